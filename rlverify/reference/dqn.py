@@ -1,0 +1,129 @@
+"""The DQN target and loss (handout §2.4.2), the NumPy reference."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from rlverify.reference import _checks
+from rlverify.reference._checks import FloatArray
+
+
+def _transitions(
+    reward: Any, terminated: Any, **q_values: Any
+) -> tuple[FloatArray, _checks.BoolArray, dict[str, FloatArray]]:
+    r = _checks.floats("reward", reward, ndim=1)
+    d = _checks.flags("terminated", terminated, ndim=1)
+    q = {name: _checks.floats(name, value, ndim=2) for name, value in q_values.items()}
+    _checks.same_length(reward=r, terminated=d, **q)
+    shapes = {value.shape for value in q.values()}
+    if len(shapes) > 1:
+        described = ", ".join(f"{name} {value.shape}" for name, value in q.items())
+        raise ValueError(f"Q-value arrays must have the same shape: {described}")
+    (shape,) = shapes
+    if shape[1] == 0:
+        raise ValueError(f"Q-values need at least one action, got shape {shape}")
+    return r, d, q
+
+
+def dqn_td_target(
+    reward: Any, next_q_values: Any, terminated: Any, *, gamma: float
+) -> FloatArray:
+    r"""The DQN regression target, bootstrapped from the target network.
+
+    .. math::
+        y_i = r_i + \gamma (1 - d_i) \max_{a'} Q(s'_i, a'; \theta^-)
+
+    Mnih et al. (2015), Algorithm 1. ``d_i`` is Gymnasium's ``terminated``; a transition cut by a time
+    limit (``truncated``) still bootstraps.
+
+    Args:
+        reward: ``r``, shape ``[B]``.
+        next_q_values: ``Q(s', ·; θ⁻)`` from the target network, shape ``[B, A]``.
+        terminated: ``d``, boolean, shape ``[B]``.
+        gamma: discount ``γ`` in [0, 1].
+
+    Returns:
+        ``y``, shape ``[B]``, float64.
+    """
+    gamma = _checks.unit_interval("gamma", gamma)
+    r, d, q = _transitions(reward, terminated, next_q_values=next_q_values)
+    q_next = q["next_q_values"]
+    B, A = q_next.shape
+    y = np.empty(B)
+    for i in range(B):
+        max_next = max(q_next[i, b] for b in range(A))
+        y[i] = r[i] + gamma * (1.0 - d[i]) * max_next
+    return y
+
+
+def double_dqn_td_target(
+    reward: Any,
+    next_q_online: Any,
+    next_q_target: Any,
+    terminated: Any,
+    *,
+    gamma: float,
+) -> FloatArray:
+    r"""The Double DQN target: the online network picks the action, the target network values it.
+
+    .. math::
+        y_i = r_i + \gamma (1 - d_i)\, Q\bigl(s'_i, \arg\max_{a'} Q(s'_i, a'; \theta); \theta^-\bigr)
+
+    van Hasselt, Guez & Silver (2016), eq. 4. Ties in the argmax go to the lowest action index.
+
+    Args:
+        reward: ``r``, shape ``[B]``.
+        next_q_online: ``Q(s', ·; θ)`` from the online network, shape ``[B, A]``.
+        next_q_target: ``Q(s', ·; θ⁻)`` from the target network, shape ``[B, A]``.
+        terminated: ``d``, boolean, shape ``[B]``.
+        gamma: discount ``γ`` in [0, 1].
+
+    Returns:
+        ``y``, shape ``[B]``, float64.
+    """
+    gamma = _checks.unit_interval("gamma", gamma)
+    r, d, q = _transitions(
+        reward, terminated, next_q_online=next_q_online, next_q_target=next_q_target
+    )
+    online, target = q["next_q_online"], q["next_q_target"]
+    B, A = online.shape
+    y = np.empty(B)
+    for i in range(B):
+        greedy = 0
+        for b in range(1, A):
+            if online[i, b] > online[i, greedy]:
+                greedy = b
+        y[i] = r[i] + gamma * (1.0 - d[i]) * target[i, greedy]
+    return y
+
+
+def dqn_loss(q_values: Any, action: Any, target: Any) -> float:
+    r"""Mean squared TD error on the actions taken.
+
+    .. math::
+        \mathcal{L}(\theta) = \frac{1}{N} \sum_i \bigl(Q(s_i, a_i; \theta) - y_i\bigr)^2
+
+    The handout prints this as :math:`\frac{1}{N}\sum_i (Q - (y)^2)`, with the square on the target
+    alone: a misplaced parenthesis. This is the mean squared error it describes in words (Mnih et al.
+    2015, eq. 2), without rlax's factor ½.
+
+    Args:
+        q_values: ``Q(s, ·; θ)``, shape ``[B, A]``.
+        action: the actions taken ``a``, integers in ``[0, A)``, shape ``[B]``.
+        target: ``y`` (for example from :func:`dqn_td_target`), shape ``[B]``.
+
+    Returns:
+        The loss, a float.
+    """
+    q = _checks.floats("q_values", q_values, ndim=2)
+    B, A = q.shape
+    a = _checks.indices("action", action, ndim=1, upper=A, what="actions of q_values")
+    y = _checks.floats("target", target, ndim=1)
+    _checks.same_length(q_values=q, action=a, target=y)
+    _checks.nonempty_batch("q_values", B)
+    total = 0.0
+    for i in range(B):
+        total += (q[i, a[i]] - y[i]) ** 2
+    return total / B

@@ -1,0 +1,32 @@
+"""The torch backend: the same functions as :mod:`rlverify.reference`, with the same names and
+arguments, vectorised on tensors of any floating dtype and device.
+
+Targets are computed without gradient, shapes are checked without waiting for the device, and the
+target-network updates work in place on a module or a sequence of tensors.
+"""
+
+from rlverify.torch.ddpg import (
+    actor_loss,
+    critic_loss,
+    ddpg_critic_target,
+    deterministic_policy_gradient,
+)
+from rlverify.torch.dqn import double_dqn_td_target, dqn_loss, dqn_td_target
+from rlverify.torch.exploration import epsilon_greedy, linear_schedule
+from rlverify.torch.q_learning import q_learning_update
+from rlverify.torch.target_update import hard_update, soft_update
+
+__all__ = [
+    "actor_loss",
+    "critic_loss",
+    "ddpg_critic_target",
+    "deterministic_policy_gradient",
+    "double_dqn_td_target",
+    "dqn_loss",
+    "dqn_td_target",
+    "epsilon_greedy",
+    "hard_update",
+    "linear_schedule",
+    "q_learning_update",
+    "soft_update",
+]

@@ -1,0 +1,103 @@
+"""Input contracts of the torch backend.
+
+These checks read only metadata (shape, dtype, device) and Python scalars, so they never wait for an
+accelerator. Index ranges are checked on CPU tensors, where it costs no synchronisation; on an
+accelerator an out-of-range index is left to the device-side assertion. The reference has its own
+checks; this module shares nothing with it on purpose.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import torch
+from torch import Tensor
+
+
+def tensor(name: str, value: object, ndim: int, *, floating: bool = True) -> Tensor:
+    if not isinstance(value, Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(value).__name__}")
+    if value.dim() != ndim:
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {tuple(value.shape)}")
+    if floating and not value.is_floating_point():
+        raise ValueError(f"{name} must be a floating-point tensor, got dtype {value.dtype}")
+    return value
+
+
+def flags(name: str, value: object, ndim: int) -> Tensor:
+    t = tensor(name, value, ndim, floating=False)
+    if t.dtype != torch.bool:
+        raise ValueError(f"{name} must be a boolean tensor, got dtype {t.dtype}")
+    return t
+
+
+def indices(name: str, value: object, ndim: int, upper: int, what: str) -> Tensor:
+    t = tensor(name, value, ndim, floating=False)
+    if t.dtype == torch.bool or t.is_floating_point() or t.is_complex():
+        raise ValueError(f"{name} must be an integer tensor, got dtype {t.dtype}")
+    if t.device.type == "cpu" and t.numel() > 0:
+        outside = (t < 0) | (t >= upper)
+        if bool(outside.any()):
+            bad = int(t[outside][0])
+            raise IndexError(
+                f"{name} holds {bad}, outside the {upper} {what} (valid: 0..{upper - 1})"
+            )
+    return t.long()
+
+
+def unit_interval(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number in [0, 1], got {value!r}")
+    result = float(value)
+    if not 0.0 <= result <= 1.0:
+        raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+    return result
+
+
+def finite_real(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a finite real number, got {value!r}")
+    result = float(value)
+    if not math.isfinite(result):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return result
+
+
+def batch(**tensors: Tensor) -> int:
+    """Check that every tensor has the same leading dimension and return it."""
+    sizes = {t.shape[0] for t in tensors.values()}
+    if len(sizes) > 1:
+        shapes = ", ".join(f"{name} {tuple(t.shape)}" for name, t in tensors.items())
+        raise ValueError(f"batch sizes differ: {shapes}")
+    return next(iter(sizes))
+
+
+def nonempty(name: str, size: int) -> None:
+    if size == 0:
+        raise ValueError(f"{name} is an empty batch; the mean over zero transitions is undefined")
+
+
+def values_of(name: str, values: object, B: int) -> Tensor:
+    """A critic's output as ``[B]``: ``[B, 1]`` is squeezed, anything else is refused."""
+    if not isinstance(values, Tensor):
+        raise TypeError(f"{name} must return a torch.Tensor, got {type(values).__name__}")
+    if values.shape == (B, 1):
+        return values.squeeze(1)
+    if values.shape != (B,):
+        raise ValueError(
+            f"{name} must return values of shape [B] or [B, 1] = ({B},) or ({B}, 1), "
+            f"returned shape {tuple(values.shape)}"
+        )
+    return values
+
+
+def actions_of(name: str, actions: object, B: int) -> Tensor:
+    if not isinstance(actions, Tensor):
+        raise TypeError(f"{name} must return a torch.Tensor, got {type(actions).__name__}")
+    if actions.dim() != 2 or actions.shape[0] != B:
+        raise ValueError(
+            f"{name} must map states [B, F] with B={B} to actions [B, A], "
+            f"returned shape {tuple(actions.shape)}"
+        )
+    return actions
