@@ -1,0 +1,124 @@
+"""The ``rlverify`` command line: ``verify``, ``check``, ``train`` and ``evaluate``.
+
+Each subcommand lives with the code it drives; this module only parses arguments and turns the errors
+a user can cause into one line on stderr and a non-zero exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from rlverify._version import __version__
+from rlverify.errors import RlverifyError
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rlverify",
+        description="Verified reinforcement-learning building blocks: check the handout's DQN/DDPG "
+        "equations, check your own implementation of them, and train the agents built from them.",
+    )
+    parser.add_argument("--version", action="version", version=f"rlverify {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    verify = commands.add_parser(
+        "verify",
+        help="cross-check rlverify.torch against the NumPy reference and print a table",
+        description="Run the Hypothesis cross-check of every equation (or the named ones): the torch "
+        "implementation against the NumPy reference, in float32 and float64.",
+    )
+    verify.add_argument("names", nargs="*", metavar="NAME", help="equations to check (default: all)")
+    verify.add_argument(
+        "--examples", type=_positive_int, default=100, help="examples per equation and dtype"
+    )
+
+    check = commands.add_parser(
+        "check",
+        help="check your own implementation of an equation against the reference",
+        description="Drive MODULE:ATTR with rlverify's strategies and compare it with the reference; "
+        "on a mismatch print the minimal input found and a diagnosis.",
+    )
+    check.add_argument("target", metavar="MODULE:ATTR", help="a dotted module or a .py path, then the name")
+    check.add_argument("--equation", required=True, metavar="NAME", help="which equation it implements")
+    check.add_argument("--backend", choices=("torch", "numpy"), default="torch")
+    check.add_argument("--examples", type=_positive_int, default=200)
+
+    train = commands.add_parser(
+        "train",
+        help="train DQN or DDPG on a Gymnasium environment",
+        description="Train the tuned preset for ENV_ID (or the defaults for another env) and write "
+        "metrics.csv, learning_curve.png, the checkpoint and summary.json to --out.",
+    )
+    train.add_argument("algo", choices=("dqn", "ddpg"))
+    train.add_argument("env_id", metavar="ENV_ID")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--steps", type=int, default=None, help="total environment steps")
+    train.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    train.add_argument("--resume", action="store_true", help="continue from DIR's checkpoint")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    evaluate = commands.add_parser(
+        "evaluate",
+        help="evaluate a trained checkpoint",
+        description="Load the checkpoint in DIR and print the mean ± std return of deterministic "
+        "evaluation episodes.",
+    )
+    evaluate.add_argument("directory", metavar="DIR")
+    evaluate.add_argument("--episodes", type=_positive_int, default=20)
+    evaluate.add_argument("--seed", type=int, default=10_000)
+    return parser
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "verify":
+        from rlverify.verify import verify_command
+
+        return verify_command(args.names, examples=args.examples)
+    if args.command == "check":
+        from rlverify.testing.commands import check_command
+
+        return check_command(
+            args.target, equation=args.equation, backend=args.backend, examples=args.examples
+        )
+    if args.command == "train":
+        from rlverify.agents.commands import train_command
+
+        return train_command(
+            args.algo,
+            args.env_id,
+            seed=args.seed,
+            steps=args.steps,
+            out=args.out,
+            resume=args.resume,
+            progress=not args.no_progress,
+        )
+    from rlverify.agents.commands import evaluate_command
+
+    return evaluate_command(args.directory, episodes=args.episodes, seed=args.seed)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _dispatch(args)
+    except RlverifyError as error:
+        print(f"rlverify {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

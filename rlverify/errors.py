@@ -1,0 +1,19 @@
+"""Errors that a user can cause and that the command line reports in one line, without a traceback."""
+
+from __future__ import annotations
+
+
+class RlverifyError(Exception):
+    """Base class of rlverify's user-facing errors: the message alone says what went wrong."""
+
+
+class ConfigError(RlverifyError, ValueError):
+    """An argument, an environment or a configuration that rlverify cannot work with."""
+
+
+class CheckpointError(RlverifyError, ValueError):
+    """A checkpoint that is missing, truncated, foreign or made by an incompatible version."""
+
+
+class TrainingDiverged(RlverifyError, FloatingPointError):
+    """A loss became NaN or infinite during training; the message names the step."""

@@ -1,0 +1,152 @@
+"""``rlverify verify``: the cross-check of every torch implementation against the NumPy reference.
+
+For each equation and dtype, Hypothesis draws cases from the registry's strategy; the torch
+implementation runs on them in that dtype and is compared with the expected outputs (the reference's,
+in float64) under the equation's tolerance. On a failure Hypothesis shrinks the case to a minimal one.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from hypothesis import HealthCheck, Phase, given, settings
+
+from rlverify.equations import EQUATIONS, Backend, Comparison, DType, Equation, get_equation
+from rlverify.errors import ConfigError
+from rlverify.testing.strategies import Case
+
+
+@dataclass
+class CrossCheckResult:
+    """The outcome of one equation's cross-check in one dtype."""
+
+    equation: str
+    dtype: DType
+    examples: int
+    max_abs_error: float
+    max_rel_error: float
+    passed: bool
+    seconds: float
+    failure: str | None = None
+    """What went wrong on the minimal failing case."""
+    minimal_case: Case | None = None
+
+
+class _Mismatch(AssertionError):
+    pass
+
+
+def cross_check(
+    equation: Equation,
+    dtype: DType,
+    *,
+    max_examples: int = 100,
+    implementation: Callable[..., Any] | None = None,
+    backend: Backend = "torch",
+    derandomize: bool = True,
+) -> CrossCheckResult:
+    """Run ``implementation`` (default: the torch one) against the expected outputs on
+    ``max_examples`` Hypothesis cases and summarise the worst errors.
+
+    On a mismatch (or an exception), Hypothesis shrinks to a minimal case, which the result holds.
+    """
+    impl = implementation if implementation is not None else equation.implementation(backend)
+    worst = {"abs": 0.0, "rel": 0.0, "examples": 0}
+    last: dict[str, Any] = {}
+
+    @settings(
+        max_examples=max_examples,
+        deadline=None,
+        database=None,
+        derandomize=derandomize,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+        phases=[Phase.explicit, Phase.reuse, Phase.generate, Phase.shrink],
+        print_blob=False,
+    )
+    @given(equation.cases())
+    def check(case: Case) -> None:
+        last["case"] = case
+        expected = equation.expected(case)
+        got = equation.run(impl, case, backend, dtype)
+        comparison: Comparison = equation.compare(case, dtype, expected, got)
+        worst["examples"] += 1
+        if comparison.within_tolerance:
+            worst["abs"] = max(worst["abs"], comparison.max_abs_error)
+            worst["rel"] = max(worst["rel"], comparison.max_rel_error)
+            return
+        raise _Mismatch(
+            f"max abs error {comparison.max_abs_error:.3g} exceeds the tolerance "
+            f"({equation.tolerance.describe()}) by {comparison.worst_excess:.3g}; "
+            f"expected {[e.tolist() for e in expected]}, got {[g.tolist() for g in got]}"
+        )
+
+    start = time.perf_counter()
+    failure: str | None = None
+    try:
+        check()
+    except _Mismatch as error:
+        failure = str(error)
+    except Exception as error:  # the implementation crashed on a valid input
+        failure = f"{type(error).__name__}: {error}"
+    seconds = time.perf_counter() - start
+    return CrossCheckResult(
+        equation=equation.name,
+        dtype=dtype,
+        examples=int(worst["examples"]),
+        max_abs_error=worst["abs"],
+        max_rel_error=worst["rel"],
+        passed=failure is None,
+        seconds=seconds,
+        failure=failure,
+        minimal_case=last.get("case") if failure else None,
+    )
+
+
+def _format_error(value: float) -> str:
+    return "0" if value == 0 else f"{value:.1e}" if math.isfinite(value) else "inf"
+
+
+def format_table(results: Sequence[CrossCheckResult]) -> str:
+    """The results as a fixed-width table."""
+    header = ("equation", "dtype", "examples", "max abs err", "max rel err", "verdict")
+    rows = [
+        (
+            r.equation,
+            r.dtype,
+            str(r.examples),
+            _format_error(r.max_abs_error),
+            _format_error(r.max_rel_error),
+            "pass" if r.passed else "FAIL",
+        )
+        for r in results
+    ]
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in [header, *rows]]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def verify_command(names: Sequence[str], *, examples: int) -> int:
+    """Cross-check the named equations (all by default), print the table, return the exit code."""
+    try:
+        selected = [get_equation(name) for name in names] if names else list(EQUATIONS)
+    except KeyError as error:
+        raise ConfigError(error.args[0]) from None
+    results = []
+    for equation in selected:
+        for dtype in equation.dtypes:
+            results.append(cross_check(equation, dtype, max_examples=examples))
+    print(format_table(results))
+    failed = [r for r in results if not r.passed]
+    for r in failed:
+        print(f"\n{r.equation} ({r.dtype}) failed: {r.failure}", file=sys.stderr)
+        print(f"  minimal case: {r.minimal_case}", file=sys.stderr)
+    total = sum(r.examples for r in results)
+    verdict = "all agree" if not failed else f"{len(failed)} failed"
+    print(f"\n{len(results)} cross-checks, {total} examples: {verdict}")
+    return 1 if failed else 0
