@@ -50,10 +50,24 @@ __all__ = [
 ]
 
 
+def _float32_inside(bound: float, toward: float) -> float:
+    """The float32 value nearest ``bound`` that lies on the side of ``toward`` (or on it)."""
+    rounded = np.float32(bound)
+    if (toward > bound and rounded < bound) or (toward < bound and rounded > bound):
+        rounded = np.nextafter(rounded, np.float32(toward))
+    return float(rounded)
+
+
 def floats(low: float, high: float) -> st.SearchStrategy[float]:
-    """Finite float32 values in ``[low, high]``, without subnormals."""
+    """Finite float32 values in ``[low, high]`` (bounds rounded inward to float32), without
+    subnormals."""
     return st.floats(
-        low, high, width=32, allow_nan=False, allow_infinity=False, allow_subnormal=False
+        _float32_inside(low, high),
+        _float32_inside(high, low),
+        width=32,
+        allow_nan=False,
+        allow_infinity=False,
+        allow_subnormal=False,
     )
 
 

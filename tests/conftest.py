@@ -1,0 +1,53 @@
+"""Shared test configuration: Hypothesis profiles, the ``verifies`` marker, and the torch-free tier."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import pytest
+from hypothesis import HealthCheck, settings
+
+settings.register_profile(
+    "dev", max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+# Hypothesis' own "ci" profile is derandomised, has no deadline and no example database; keep all of
+# that and only allow slow data generation (networks and parameter lists are big draws).
+settings.register_profile(
+    "ci",
+    parent=settings.get_profile("ci"),
+    max_examples=60,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+settings.register_profile(
+    "thorough",
+    max_examples=1000,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+
+HAS_TORCH = importlib.util.find_spec("torch") is not None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    from rlverify.equations import equation_names
+
+    known = set(equation_names())
+    skip_torch = pytest.mark.skip(reason="torch is not installed (reference tier)")
+    for item in items:
+        for marker in item.iter_markers("verifies"):
+            if not marker.args:
+                raise pytest.UsageError(f"{item.nodeid}: @pytest.mark.verifies needs equation names")
+            unknown = [name for name in marker.args if name not in known]
+            if unknown:
+                raise pytest.UsageError(
+                    f"{item.nodeid}: @pytest.mark.verifies names unknown equation(s) {unknown}"
+                )
+        if "tests/equations/" in item.nodeid and item.get_closest_marker("verifies") is None:
+            if not item.nodeid.split("::")[0].endswith(("test_isolation.py",)):
+                raise pytest.UsageError(
+                    f"{item.nodeid}: an equation test must say which equation it verifies"
+                )
+        if not HAS_TORCH and item.get_closest_marker("needs_torch") is not None:
+            item.add_marker(skip_torch)

@@ -1,0 +1,228 @@
+"""Tests of the DQN target y = r + γ(1 − d) max_a' Q(s', a'; θ⁻)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rlverify import reference
+from rlverify.testing.strategies import Case, dqn_target_cases, floats
+from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+
+NAME = "dqn_td_target"
+verifies = pytest.mark.verifies(NAME)
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """The torch implementation agrees with the NumPy reference on every drawn case.
+
+    Both compute the same formula; the tolerance is a few ulps of |r| + |max Q|.
+    """
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases())
+def test_terminated_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+    """A terminated transition's target is exactly its reward.
+
+    With d = 1 the bootstrap term γ(1 − d) max Q vanishes, whatever the next-state values are.
+    """
+    case = {**case, "terminated": np.ones_like(case["terminated"])}
+    (y,) = run(NAME, backend, case)
+    np.testing.assert_array_equal(y, case["reward"])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases())
+def test_zero_discount_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+    """With γ = 0 the target is the reward, terminated or not.
+
+    The whole bootstrap term is multiplied by γ.
+    """
+    (y,) = run(NAME, backend, {**case, "gamma": 0.0})
+    np.testing.assert_array_equal(y, case["reward"])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases())
+def test_truncated_transition_bootstraps(backend: tuple[str, str], case: Case) -> None:
+    """A transition that did not terminate (for instance one cut by a time limit) bootstraps:
+    y − r = γ max_a' Q(s', a').
+
+    Only ``terminated`` enters the formula; truncation is not termination, so it keeps the
+    bootstrap term in full.
+    """
+    case = {**case, "terminated": np.zeros_like(case["terminated"])}
+    (y,) = run(NAME, backend, case)
+    bootstrap = case["gamma"] * case["next_q_values"].max(axis=1)
+    assert close(y, case["reward"] + bootstrap, backend[1], np.abs(case["next_q_values"]).max() + 10)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases(), data=st.data())
+def test_invariant_to_permuting_actions(
+    backend: tuple[str, str], case: Case, data: st.DataObject
+) -> None:
+    """Reordering the action axis leaves the target unchanged.
+
+    max_a' is a maximum over a set: it does not depend on the order of the actions.
+    """
+    A = case["next_q_values"].shape[1]
+    order = data.draw(st.permutations(range(A)))
+    (y,) = run(NAME, backend, case)
+    (y_permuted,) = run(NAME, backend, {**case, "next_q_values": case["next_q_values"][:, order]})
+    np.testing.assert_array_equal(y, y_permuted)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases(), data=st.data())
+def test_rows_are_independent(backend: tuple[str, str], case: Case, data: st.DataObject) -> None:
+    """Permuting the batch permutes the targets the same way.
+
+    Each y_i depends only on transition i: the maximum runs over actions, never over the batch.
+    """
+    B = case["reward"].shape[0]
+    order = np.array(data.draw(st.permutations(range(B))), dtype=np.int64)
+    permuted = {
+        **case,
+        "reward": case["reward"][order],
+        "next_q_values": case["next_q_values"][order],
+        "terminated": case["terminated"][order],
+    }
+    (y,) = run(NAME, backend, case)
+    (y_permuted,) = run(NAME, backend, permuted)
+    np.testing.assert_array_equal(y[order], y_permuted)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases(), data=st.data())
+def test_monotone_in_next_state_values(
+    backend: tuple[str, str], case: Case, data: st.DataObject
+) -> None:
+    """Raising any next-state value never lowers a target.
+
+    The max is non-decreasing in each argument and γ(1 − d) ≥ 0.
+    """
+    B, A = case["next_q_values"].shape
+    raise_by = data.draw(floats(0.0, 50.0))
+    i, a = data.draw(st.integers(0, B - 1)), data.draw(st.integers(0, A - 1))
+    higher = case["next_q_values"].copy()
+    higher[i, a] += raise_by
+    (y,) = run(NAME, backend, case)
+    (y_higher,) = run(NAME, backend, {**case, "next_q_values": higher})
+    assert np.all(y_higher >= y)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_worked_example(backend: tuple[str, str]) -> None:
+    """On a hand-computed batch: y = [1 + 0.5·3, 2 (terminal), −1 + 0.5·(−2)] = [2.5, 2, −2].
+
+    The maximum of each row is 3, 5 and −2; the second transition is terminal.
+    """
+    case: Case = {
+        "reward": np.array([1.0, 2.0, -1.0]),
+        "next_q_values": np.array([[3.0, -1.0], [5.0, 4.0], [-3.0, -2.0]]),
+        "terminated": np.array([False, True, False]),
+        "gamma": 0.5,
+    }
+    (y,) = run(NAME, backend, case)
+    np.testing.assert_array_equal(y, [2.5, 2.0, -2.0])
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_torch_target_keeps_dtype_and_carries_no_gradient(dtype: str) -> None:
+    """The torch target keeps the input dtype and is cut from the graph.
+
+    A regression target is a constant for the loss: gradient must not flow back into θ⁻.
+    """
+    import torch
+
+    from rlverify.torch import dqn_td_target
+
+    q = torch.randn(4, 3, dtype=getattr(torch, dtype), requires_grad=True)
+    r = torch.randn(4, dtype=getattr(torch, dtype))
+    y = dqn_td_target(r, q * 2, torch.tensor([False, True, False, False]), gamma=0.9)
+    assert y.dtype == getattr(torch, dtype)
+    assert y.shape == (4,)
+    assert not y.requires_grad
+
+
+@verifies
+@needs_torch
+def test_torch_terminal_target_ignores_non_finite_next_values() -> None:
+    """A terminated transition's target is r even when its next-state values are inf or NaN.
+
+    The bootstrap term is dropped, not multiplied by zero (0 · inf would be NaN).
+    """
+    import torch
+
+    from rlverify.torch import dqn_td_target
+
+    q = torch.tensor([[float("inf"), 0.0], [float("nan"), 1.0]])
+    y = dqn_td_target(torch.tensor([1.0, 2.0]), q, torch.tensor([True, True]), gamma=0.99)
+    assert torch.equal(y, torch.tensor([1.0, 2.0]))
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+
+def _good() -> dict[str, np.ndarray]:
+    return {
+        "reward": np.zeros(3),
+        "next_q_values": np.zeros((3, 2)),
+        "terminated": np.zeros(3, dtype=bool),
+    }
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("gamma", [-0.1, 1.5, float("nan"), True, "0.9"])
+def test_rejects_gamma_outside_unit_interval(backend: tuple[str, str], gamma: object) -> None:
+    """γ outside [0, 1] (or not a number) is refused with a message naming γ and its value."""
+    with pytest.raises(ValueError, match=r"gamma .*" + (r"nan" if gamma != gamma else "")):
+        run(NAME, backend, {**_good(), "gamma": gamma})
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(
+    ("argument", "value", "pattern"),
+    [
+        ("reward", np.zeros((3, 1)), r"reward must have 1 dimension.*\(3, 1\)"),
+        ("reward", np.zeros(4), r"batch sizes differ: reward \(4,\)"),
+        ("next_q_values", np.zeros(3), r"next_q_values must have 2 dimension"),
+        ("next_q_values", np.zeros((3, 0)), r"at least one action"),
+        ("terminated", np.zeros(3), r"terminated must be (a )?boolean"),
+        ("terminated", np.zeros((3, 1), dtype=bool), r"terminated must have 1 dimension"),
+    ],
+)
+def test_rejects_shapes_that_do_not_fit(
+    backend: tuple[str, str], argument: str, value: np.ndarray, pattern: str
+) -> None:
+    """Shapes that do not fit [B], [B, A], [B] are refused, naming the argument and the shape;
+    a [B, 1] reward would otherwise broadcast the target to [B, B]."""
+    with pytest.raises(ValueError, match=pattern):
+        run(NAME, backend, {**_good(), argument: value, "gamma": 0.9})
+
+
+@verifies
+def test_reference_rejects_non_finite_values() -> None:
+    """The reference refuses NaN and inf: the oracle never answers on undefined input."""
+    with pytest.raises(ValueError, match="next_q_values must be finite"):
+        reference.dqn_td_target(
+            np.zeros(2), np.array([[np.inf, 0.0], [0.0, 0.0]]), np.zeros(2, bool), gamma=0.9
+        )

@@ -1,0 +1,247 @@
+"""Tests of tabular Q-learning, Q(s, a) ← Q(s, a) + α(r + γ(1 − d) max_a' Q(s', a') − Q(s, a))."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from rlverify import reference
+from rlverify.testing.strategies import Case, float_arrays, floats, q_learning_cases, unit_interval
+from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, run
+
+NAME = "q_learning_update"
+verifies = pytest.mark.verifies(NAME)
+
+
+def _single(case: Case, index: int = 0) -> Case:
+    """The first transition of a case, as scalars."""
+    one = dict(case)
+    for key in ("state", "action", "reward", "next_state", "terminated"):
+        one[key] = np.asarray(case[key]).reshape(-1)[index]
+        one[key] = np.array(one[key])
+    return one
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """The torch implementation agrees with the NumPy reference, transitions applied in order."""
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_zero_learning_rate_leaves_the_table_unchanged(backend: tuple[str, str], case: Case) -> None:
+    """With α = 0 the table does not move: every increment is α times a TD error."""
+    (table,) = run(NAME, backend, {**case, "alpha": 0.0})
+    np.testing.assert_array_equal(table, case["q_table"])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_unit_learning_rate_writes_the_target(backend: tuple[str, str], case: Case) -> None:
+    """With α = 1 the entry becomes the TD target r + γ(1 − d) max_a' Q(s', a').
+
+    Q + 1·(y − Q) = y: the old value is forgotten.
+    """
+    one = _single(case)
+    (table,) = run(NAME, backend, {**one, "alpha": 1.0})
+    Q = case["q_table"]
+    s, a, s_next = int(one["state"]), int(one["action"]), int(one["next_state"])
+    target = one["reward"] + one["gamma"] * (1.0 - bool(one["terminated"])) * Q[s_next].max()
+    assert close(table[s, a], target, backend[1], 20.0)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_only_the_visited_entry_changes(backend: tuple[str, str], case: Case) -> None:
+    """One transition changes Q(s, a) and no other entry of the table."""
+    one = _single(case)
+    (table,) = run(NAME, backend, one)
+    untouched = np.ones(case["q_table"].shape, dtype=bool)
+    untouched[int(one["state"]), int(one["action"])] = False
+    np.testing.assert_array_equal(table[untouched], case["q_table"][untouched])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_a_bellman_fixed_point_is_left_unchanged(backend: tuple[str, str], case: Case) -> None:
+    """If Q(s, a) already equals r + γ(1 − d) max_a' Q(s', a'), the update leaves it there.
+
+    The TD error is zero, so is the increment. The reward is chosen to make the drawn table a fixed
+    point for the drawn transition.
+    """
+    one = _single(case)
+    Q = case["q_table"]
+    s, a, s_next = int(one["state"]), int(one["action"]), int(one["next_state"])
+    done = bool(one["terminated"])
+    reward = Q[s, a] - one["gamma"] * (1.0 - done) * Q[s_next].max()
+    # Rounded to float32 so that every backend sees the same reward; the fixed point then holds
+    # to float32 precision.
+    reward = float(np.float32(reward))
+    (table,) = run(NAME, backend, {**one, "reward": np.array(reward)})
+    assert close(table, Q, "float32", 40.0)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_a_batch_is_the_same_as_one_transition_after_another(
+    backend: tuple[str, str], case: Case
+) -> None:
+    """Updating with N transitions at once equals N single updates in order.
+
+    A later transition must see what an earlier one wrote (a simultaneous update would read the old
+    table for all of them).
+    """
+    (batched,) = run(NAME, backend, case)
+    table = case["q_table"]
+    for i in range(np.size(case["state"])):
+        (table,) = run(NAME, backend, {**_single(case, i), "q_table": table})
+    assert close(batched, table, backend[1], 100.0)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_second_transition_reads_the_first_ones_write(backend: tuple[str, str]) -> None:
+    """Two transitions through the same entry: the second bootstraps from the value the first wrote.
+
+    From a zero table with α = 1, γ = 0.5: (s=0, a=0, r=1, s'=1) writes Q(0,0) = 1; then
+    (s=1, a=0, r=0, s'=0) writes Q(1,0) = 0.5 · max Q(0, ·) = 0.5. A simultaneous update gives 0.
+    """
+    case: Case = {
+        "q_table": np.zeros((2, 1)),
+        "state": np.array([0, 1]),
+        "action": np.array([0, 0]),
+        "reward": np.array([1.0, 0.0]),
+        "next_state": np.array([1, 0]),
+        "terminated": np.array([False, False]),
+        "alpha": 1.0,
+        "gamma": 0.5,
+    }
+    (table,) = run(NAME, backend, case)
+    np.testing.assert_array_equal(table, [[1.0], [0.5]])
+
+
+@st.composite
+def deterministic_mdps(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    S, A = draw(st.integers(1, 4)), draw(st.integers(1, 3))
+    next_state = draw(hnp.arrays(np.int64, (S, A), elements=st.integers(0, S - 1)))
+    reward = draw(float_arrays((S, A), -1.0, 1.0))
+    terminal = draw(hnp.arrays(np.bool_, (S, A), elements=st.booleans()))
+    gamma = draw(floats(0.0, 0.8))
+    return next_state, reward, terminal, gamma
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(mdp=deterministic_mdps(), alpha=st.sampled_from([1.0, 0.5]))
+def test_repeated_sweeps_converge_to_the_value_iteration_fixed_point(
+    backend: tuple[str, str], mdp: tuple[np.ndarray, np.ndarray, np.ndarray, float], alpha: float
+) -> None:
+    """Sweeping every (s, a) of a small deterministic MDP again and again converges to Q*.
+
+    Q* is computed independently by value iteration, Q ← R + γ(1 − D) max_a' Q(S', a'), a
+    γ-contraction. With α = 1 each sweep is an asynchronous value-iteration sweep; with α < 1 the
+    error still shrinks geometrically in a deterministic MDP.
+    """
+    next_state, reward, terminal, gamma = mdp
+    S, A = reward.shape
+    q_star = np.zeros((S, A))
+    for _ in range(400):
+        q_star = reward + gamma * (1.0 - terminal) * q_star.max(axis=1)[next_state]
+    states, actions = np.divmod(np.arange(S * A), A)
+    sweep: Case = {
+        "state": states,
+        "action": actions,
+        "reward": reward[states, actions],
+        "next_state": next_state[states, actions],
+        "terminated": terminal[states, actions],
+        "alpha": alpha,
+        "gamma": gamma,
+    }
+    table = np.zeros((S, A))
+    for _ in range(300):
+        (table,) = run(NAME, backend, {**sweep, "q_table": table})
+    np.testing.assert_allclose(table, q_star, atol=1e-4 if backend[1] == "float32" else 1e-8)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_input_table_is_not_modified(backend: tuple[str, str], case: Case) -> None:
+    """The update returns a new table and leaves its input as it was."""
+    from rlverify.equations import as_outputs, get_equation
+
+    equation = get_equation(NAME)
+    library, dtype = backend
+    args, kwargs = equation.arguments(case, library, dtype)  # type: ignore[arg-type]
+    before = as_outputs(args[0])
+    equation.implementation(library)(*args, **kwargs)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(as_outputs(args[0])[0], before[0])
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+
+def _good() -> Case:
+    return {
+        "q_table": np.zeros((3, 2)),
+        "state": np.array(0),
+        "action": np.array(1),
+        "reward": np.array(1.0),
+        "next_state": np.array(2),
+        "terminated": np.array(False),
+        "alpha": 0.5,
+        "gamma": 0.9,
+    }
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(
+    ("changes", "error", "pattern"),
+    [
+        ({"alpha": 1.5}, ValueError, r"alpha must be in \[0, 1\], got 1.5"),
+        ({"alpha": -0.5}, ValueError, r"alpha must be in \[0, 1\], got -0.5"),
+        ({"gamma": 2.0}, ValueError, r"gamma must be in \[0, 1\], got 2.0"),
+        ({"state": np.array(3)}, IndexError, r"state holds 3, outside the 3 states"),
+        ({"next_state": np.array(-1)}, IndexError, r"next_state holds -1"),
+        ({"action": np.array(2)}, IndexError, r"action holds 2, outside the 2 actions"),
+        ({"terminated": np.array(0.0)}, ValueError, r"terminated must be (a )?boolean"),
+        ({"state": np.array(0.0)}, ValueError, r"state must (hold|be an) integer"),
+        ({"reward": np.array([1.0, 2.0])}, ValueError, r"reward must have 0 dimension"),
+        ({"q_table": np.zeros(3)}, ValueError, r"q_table must have 2 dimension"),
+    ],
+)
+def test_rejects_bad_input(
+    backend: tuple[str, str], changes: Case, error: type[Exception], pattern: str
+) -> None:
+    """α or γ outside [0, 1], states and actions outside the table, non-boolean ``terminated`` and
+    mis-shaped arguments are refused, naming the argument and the value."""
+    with pytest.raises(error, match=pattern):
+        run(NAME, backend, {**_good(), **changes})
+
+
+@verifies
+def test_reference_rejects_a_table_with_nan() -> None:
+    """The reference refuses a table holding NaN: it never answers on undefined input."""
+    table = np.zeros((2, 2))
+    table[1, 1] = np.nan
+    with pytest.raises(ValueError, match="q_table must be finite"):
+        reference.q_learning_update(table, 0, 0, 1.0, 1, False, alpha=0.5, gamma=0.9)
+
+
+@verifies
+@given(alpha=unit_interval())
+def test_reference_accepts_python_scalars(alpha: float) -> None:
+    """The reference takes plain Python numbers for a single transition, as a textbook would."""
+    table = reference.q_learning_update(np.zeros((2, 2)), 0, 1, 1.0, 1, True, alpha=alpha, gamma=0.9)
+    assert table[0, 1] == alpha
