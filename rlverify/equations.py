@@ -24,7 +24,9 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from rlverify import reference
+from rlverify.testing import bugs
 from rlverify.testing import strategies as cases
+from rlverify.testing.bugs import BugHypothesis
 from rlverify.testing.strategies import Case, MLPParams, scale_of
 
 if TYPE_CHECKING:
@@ -88,6 +90,40 @@ class Comparison:
     within_tolerance: bool
     worst_excess: float
     """The largest ``|error| − bound``: positive when the tolerance is broken."""
+
+
+# --- what an implementation must do besides returning the right values ------------------------
+
+
+@dataclass(frozen=True)
+class GradientCheck:
+    """The gradient of a scalar result with respect to one argument: a tensor, or the parameters
+    of a network (in ``parameters()`` order)."""
+
+    argument: str
+    expected: Callable[[Case], Outputs]
+    tolerance: Tolerance
+
+
+@dataclass(frozen=True)
+class Contract:
+    """The torch contract beyond values, checked by :func:`rlverify.testing.check_equation`.
+
+    Two rules hold for every equation and need no field: arguments other than
+    :attr:`Equation.in_place` are not modified, and the in-place argument is written in place (its
+    tensors, not a new list).
+    """
+
+    result_without_gradient: bool = False
+    """The result is a regression target: computed without gradient, so it does not require grad."""
+    no_gradient_into: tuple[str, ...] = ()
+    """Arguments that no gradient may flow into from the result (the loss's target)."""
+    gradient: GradientCheck | None = None
+    """The gradient the result must carry, where it is what an optimiser follows."""
+    grad_untouched: tuple[str, ...] = ()
+    """Network arguments whose ``.grad`` the call leaves as it was."""
+    critic_at: tuple[str, str, str] | None = None
+    """``(critic, actor, states)``: the critic must be evaluated at ``(states, actor(states))``."""
 
 
 # --- the record ---------------------------------------------------------------------------------
@@ -176,6 +212,10 @@ class Equation:
     """Turns an implementation's result into outputs, where :func:`as_outputs` is not enough."""
     related: tuple[str, ...] = field(default=())
     """Names of other records this one builds on."""
+    contract: Contract = field(default_factory=Contract)
+    """What the torch implementation must do besides returning the right values."""
+    bugs: tuple[BugHypothesis, ...] = ()
+    """Plausible wrong versions of the formula, by which :mod:`rlverify.testing` names a bug."""
 
     @property
     def reference(self) -> Callable[..., Any]:
@@ -300,6 +340,36 @@ def _update_scale(case: Case) -> float:
     return scale_of(case["target"]) + scale_of(case["online"])
 
 
+# --- expected gradients ------------------------------------------------------------------------
+
+
+def _dqn_loss_gradient(case: Case) -> Outputs:
+    """∂L/∂Q(s_i, a) = 2/B (Q(s_i, a_i) − y_i) where a = a_i, zero elsewhere."""
+    q, a, y = case["q_values"], case["action"], case["target"]
+    B = q.shape[0]
+    grad = np.zeros_like(q, dtype=np.float64)
+    rows = np.arange(B)
+    grad[rows, a] = 2.0 / B * (q[rows, a] - y)
+    return [grad]
+
+
+def _critic_loss_gradient(case: Case) -> Outputs:
+    """∂L/∂Q_i = 2/B (Q_i − y_i)."""
+    q, y = case["q_values"], case["target"]
+    return [2.0 / q.shape[0] * (q - y)]
+
+
+def _actor_loss_gradient(case: Case) -> Outputs:
+    """∇θ L_actor = −Δθ, the negated deterministic policy gradient of the reference."""
+    dpg = reference.deterministic_policy_gradient(
+        case["states"], actor=case["actor"].numpy_actor(), critic=case["critic"].numpy_critic()
+    )
+    return [-g for g in dpg]
+
+
+_LOSS_GRADIENT_WHY = "one subtraction and one scaling per entry: a few ulps of |Q| + |y|."
+
+
 # --- ε-greedy: a sampler, checked by its distribution --------------------------------------------
 
 EPSILON_GREEDY_DRAWS = 2000
@@ -392,6 +462,7 @@ EQUATIONS: tuple[Equation, ...] = (
             "|Q| + N|r|; the errors of the N steps add up.",
         ),
         notes=("Transitions are applied in order: a later one sees the values an earlier one wrote.",),
+        bugs=bugs.Q_LEARNING_UPDATE,
     ),
     Equation(
         name="dqn_td_target",
@@ -416,6 +487,8 @@ EQUATIONS: tuple[Equation, ...] = (
             "one multiply and one add, each rounded once (γ itself rounds to float32): a few ulps "
             "of |r| + |max Q|.",
         ),
+        contract=Contract(result_without_gradient=True),
+        bugs=bugs.DQN_TD_TARGET,
     ),
     Equation(
         name="double_dqn_td_target",
@@ -442,6 +515,8 @@ EQUATIONS: tuple[Equation, ...] = (
         ),
         notes=("The handout names Double DQN among the variants of DQN (§2.2, item 8).",),
         related=("dqn_td_target",),
+        contract=Contract(result_without_gradient=True),
+        bugs=bugs.DOUBLE_DQN_TD_TARGET,
     ),
     Equation(
         name="dqn_loss",
@@ -466,6 +541,15 @@ EQUATIONS: tuple[Equation, ...] = (
             "B squared differences summed: the rounding error grows with B times the largest square.",
         ),
         related=("dqn_td_target",),
+        contract=Contract(
+            no_gradient_into=("target",),
+            gradient=GradientCheck(
+                "q_values",
+                _dqn_loss_gradient,
+                UlpTolerance(8, _td_scale("q_values", "target"), _LOSS_GRADIENT_WHY),
+            ),
+        ),
+        bugs=bugs.DQN_LOSS,
     ),
     Equation(
         name="ddpg_critic_target",
@@ -493,6 +577,12 @@ EQUATIONS: tuple[Equation, ...] = (
             "two small networks in float32: each layer's rounding is amplified by at most "
             "1 + Σ|W| + |b| of every later layer.",
         ),
+        contract=Contract(
+            result_without_gradient=True,
+            grad_untouched=("target_actor", "target_critic"),
+            critic_at=("target_critic", "target_actor", "next_state"),
+        ),
+        bugs=bugs.DDPG_CRITIC_TARGET,
     ),
     Equation(
         name="critic_loss",
@@ -517,6 +607,15 @@ EQUATIONS: tuple[Equation, ...] = (
             "B squared differences summed: the rounding error grows with B times the largest square.",
         ),
         related=("ddpg_critic_target",),
+        contract=Contract(
+            no_gradient_into=("target",),
+            gradient=GradientCheck(
+                "q_values",
+                _critic_loss_gradient,
+                UlpTolerance(8, _td_scale("q_values", "target"), _LOSS_GRADIENT_WHY),
+            ),
+        ),
+        bugs=bugs.CRITIC_LOSS,
     ),
     Equation(
         name="actor_loss",
@@ -544,6 +643,20 @@ EQUATIONS: tuple[Equation, ...] = (
             "performs the update.",
         ),
         related=("deterministic_policy_gradient",),
+        contract=Contract(
+            gradient=GradientCheck(
+                "actor",
+                _actor_loss_gradient,
+                UlpTolerance(
+                    64,
+                    _network_scale("critic", "actor", "states"),
+                    "float32 backpropagation against the reference's explicit chain rule.",
+                ),
+            ),
+            grad_untouched=("actor", "critic"),
+            critic_at=("critic", "actor", "states"),
+        ),
+        bugs=bugs.ACTOR_LOSS,
     ),
     Equation(
         name="deterministic_policy_gradient",
@@ -572,6 +685,8 @@ EQUATIONS: tuple[Equation, ...] = (
             "actor); the torch implementation differentiates actor_loss with autograd.",
         ),
         related=("actor_loss",),
+        contract=Contract(grad_untouched=("critic",), critic_at=("critic", "actor", "states")),
+        bugs=bugs.DETERMINISTIC_POLICY_GRADIENT,
     ),
     Equation(
         name="soft_update",
@@ -593,6 +708,7 @@ EQUATIONS: tuple[Equation, ...] = (
             _update_scale,
             "an interpolation θ' + τ(θ − θ'), rounded a couple of times in float32.",
         ),
+        bugs=bugs.SOFT_UPDATE,
     ),
     Equation(
         name="hard_update",
@@ -610,6 +726,7 @@ EQUATIONS: tuple[Equation, ...] = (
         in_place="target",
         tolerance=UlpTolerance(0, _update_scale, "a copy is exact."),
         related=("soft_update",),
+        bugs=bugs.HARD_UPDATE,
     ),
     Equation(
         name="epsilon_greedy",
@@ -639,6 +756,7 @@ EQUATIONS: tuple[Equation, ...] = (
         notes=(
             "The greedy action is taken with probability 1 − ε + ε/A; ties go to the lowest index.",
         ),
+        bugs=bugs.EPSILON_GREEDY,
     ),
     Equation(
         name="linear_schedule",
@@ -664,6 +782,7 @@ EQUATIONS: tuple[Equation, ...] = (
             "For a decaying schedule this is max(ε_end, ε_0 + t(ε_end − ε_0)/T); the clipped "
             "fraction also serves a rising one.",
         ),
+        bugs=bugs.LINEAR_SCHEDULE,
     ),
 )
 """Every equation, in the order of the handout."""
