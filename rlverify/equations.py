@@ -295,7 +295,8 @@ class Equation:
             error = np.abs(g - e)
             error = np.where(np.isnan(error), np.inf, error)
             max_abs = max(max_abs, float(np.max(error)))
-            rel = error / np.maximum(np.abs(e), np.finfo(np.float64).tiny)
+            with np.errstate(over="ignore", invalid="ignore"):  # a large error over e = 0 is inf
+                rel = error / np.maximum(np.abs(e), np.finfo(np.float64).tiny)
             max_rel = max(max_rel, float(np.max(np.where(error == 0, 0.0, rel))))
             excess = max(excess, float(np.max(error - b)))
         return Comparison(max_abs, max_rel, excess <= 0.0, excess)
