@@ -388,9 +388,13 @@ _TERMINAL_BUGS = (
 )
 
 
+def _masked(values: Callable[[Case], NDArray[np.float64]], mask: str) -> Callable[[Case], Outputs]:
+    return lambda c: _bootstrap(c, values(c), mask=mask)
+
+
 def _target_bugs(values: Callable[[Case], NDArray[np.float64]]) -> list[BugHypothesis]:
     bugs = [
-        BugHypothesis(bug, title, fix, lambda c, m=mask: _bootstrap(c, values(c), mask=m))
+        BugHypothesis(bug, title, fix, _masked(values, mask))
         for bug, mask, title, fix in _TERMINAL_BUGS
     ]
     bugs.append(

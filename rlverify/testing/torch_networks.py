@@ -3,12 +3,18 @@ NumPy reference's, in a given dtype."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor, nn
 
 from rlverify.testing.strategies import MLPParams
 
-_ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "identity": nn.Identity}
+_ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "identity": nn.Identity,
+}
 
 
 def torch_mlp(params: MLPParams, dtype: torch.dtype = torch.float32) -> nn.Sequential:
@@ -44,3 +50,26 @@ def torch_actor(params: MLPParams, dtype: torch.dtype = torch.float32) -> nn.Seq
 
 def torch_critic(params: MLPParams, dtype: torch.dtype = torch.float32) -> ConcatCritic:
     return ConcatCritic(torch_mlp(params, dtype))
+
+
+class RecordingCritic(nn.Module):
+    """A critic wrapper for the conformance kit: it records the ``(states, actions)`` of every call
+    (as float64 NumPy copies), and returns the wrapped critic's ``[B, 1]`` values, or ``[B]`` ones
+    with ``squeeze``, so that an implementation meets both layouts the contract allows."""
+
+    def __init__(self, critic: nn.Module, *, squeeze: bool = False) -> None:
+        super().__init__()
+        self.critic = critic
+        self.squeeze = squeeze
+        self.calls: list[tuple[Any, Any]] = []
+
+    def forward(self, states: Tensor, actions: Tensor) -> Tensor:
+        self.calls.append((_record(states), _record(actions)))
+        out: Tensor = self.critic(states, actions)
+        return out.squeeze(1) if self.squeeze else out
+
+
+def _record(value: object) -> Any:
+    if isinstance(value, Tensor):
+        return value.detach().cpu().double().numpy().copy()
+    return None
