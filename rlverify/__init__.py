@@ -15,15 +15,18 @@ from typing import TYPE_CHECKING, Any
 from rlverify._version import __version__
 
 if TYPE_CHECKING:
+    from rlverify.agents import DDPG, DQN
     from rlverify.equations import EQUATIONS, Equation, get_equation
 
 _LAZY = {
+    "DQN": "rlverify.agents",
+    "DDPG": "rlverify.agents",
     "EQUATIONS": "rlverify.equations",
     "Equation": "rlverify.equations",
     "get_equation": "rlverify.equations",
 }
 
-__all__ = ["EQUATIONS", "Equation", "__version__", "get_equation"]
+__all__ = ["DDPG", "DQN", "EQUATIONS", "Equation", "__version__", "get_equation"]
 
 
 def __getattr__(name: str) -> Any:

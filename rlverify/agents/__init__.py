@@ -1,0 +1,31 @@
+"""DQN and DDPG agents built from :mod:`rlverify.torch`, with presets, a replay buffer and noise.
+
+>>> from rlverify.agents import DQN
+>>> agent = DQN.from_preset("CartPole-v1", seed=0)  # doctest: +SKIP
+>>> agent.learn(agent.config.total_timesteps)  # doctest: +SKIP
+>>> agent.evaluate(n_episodes=20)  # doctest: +SKIP
+"""
+
+from rlverify.agents.buffer import Batch, ReplayBuffer
+from rlverify.agents.config import DDPGConfig, DQNConfig
+from rlverify.agents.ddpg import DDPG
+from rlverify.agents.dqn import DQN
+from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
+from rlverify.agents.presets import DDPG_PRESETS, DQN_PRESETS, ddpg_config, dqn_config
+
+__all__ = [
+    "DDPG",
+    "DDPG_PRESETS",
+    "DQN",
+    "DQN_PRESETS",
+    "ActionNoise",
+    "Batch",
+    "DDPGConfig",
+    "DQNConfig",
+    "GaussianNoise",
+    "NoNoise",
+    "OrnsteinUhlenbeckNoise",
+    "ReplayBuffer",
+    "ddpg_config",
+    "dqn_config",
+]

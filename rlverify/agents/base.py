@@ -1,0 +1,511 @@
+"""What DQN and DDPG share: the environment loop, evaluation, logging and complete checkpoints."""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+import sys
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, ClassVar, Generic, TypeVar
+
+import gymnasium as gym
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from rlverify._version import __version__
+from rlverify.agents import checkpoint
+from rlverify.agents._env import env_name, flat, make_env, observation_dim, rng_state, set_rng_state
+from rlverify.agents.buffer import ReplayBuffer
+from rlverify.agents.config import DDPGConfig, DQNConfig, config_from_dict, config_to_dict
+from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
+
+ConfigT = TypeVar("ConfigT", DQNConfig, DDPGConfig)
+AgentT = TypeVar("AgentT", bound="OffPolicyAgent[Any]")
+
+LOG_COLUMNS = ("step", "episode", "return", "length", "exploration")
+"""Columns every agent logs once per finished episode, before its loss columns and ``time_s``."""
+
+
+def check_seed(seed: object) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def check_steps(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+    if value <= 0:
+        raise ConfigError(f"{name} must be a positive number of steps, got {value}")
+    return int(value)
+
+
+class OffPolicyAgent(ABC, Generic[ConfigT]):
+    """An off-policy agent on one Gymnasium environment with a replay buffer.
+
+    The loop steps a single environment and resets it itself when an episode ends, so every stored
+    transition's next observation is the real one the step returned.
+    """
+
+    algo: ClassVar[str]
+    """``"dqn"`` or ``"ddpg"``: names the checkpoint's algorithm."""
+    loss_names: ClassVar[tuple[str, ...]]
+    """The losses one gradient step returns, in order; each is a column of the episode log."""
+    config_class: ClassVar[type[DQNConfig] | type[DDPGConfig]]
+
+    def __init__(
+        self, env: gym.Env[Any, Any] | str, config: ConfigT | None = None, seed: int = 0
+    ) -> None:
+        if isinstance(env, str):
+            env = make_env(env)
+        if not isinstance(env, gym.Env):
+            raise ConfigError(f"env must be a gymnasium.Env or an env id, got {type(env).__name__}")
+        self.seed = check_seed(seed)
+        self.env = env
+        self.env_id: str | None = env.spec.id if env.spec is not None else None
+        self.observation_dim = observation_dim(env, self.algo.upper())
+        self._check_action_space(env)
+        if config is None:
+            config = self.default_config(self.env_id)
+        if not isinstance(config, self.config_class):
+            raise ConfigError(
+                f"config must be a {self.config_class.__name__}, got {type(config).__name__}"
+            )
+        self.config: ConfigT = config
+
+        self._np_rng = np.random.default_rng(self.seed)
+        self._torch_rng = torch.Generator().manual_seed(self.seed)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            self._build()
+        env.action_space.seed(self.seed)
+        self.buffer = ReplayBuffer(config.buffer_size, self.observation_dim, self._action_shape())
+
+        self.num_timesteps = 0
+        self.num_episodes = 0
+        self.num_updates = 0
+        self.train_seconds = 0.0
+        self._schedule_total = config.total_timesteps
+        self._stop_requested = False
+        self._observation: npt.NDArray[np.float32] | None = None
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._episode_loss_sums = [0.0] * len(self.loss_names)
+        self._episode_loss_count = 0
+        self._episode_actions: list[Any] = []
+        self._episode_reset_seed: int | None = None
+        self._episode_env_rng: dict[str, Any] | None = None
+        self._last_losses: tuple[float, ...] = tuple(math.nan for _ in self.loss_names)
+        self.episode_log: dict[str, list[float]] = {
+            name: [] for name in (*LOG_COLUMNS, *self.loss_names, "time_s")
+        }
+
+    # -- what each algorithm provides
+
+    @staticmethod
+    @abstractmethod
+    def default_config(env_id: str | None) -> ConfigT:
+        """The preset for ``env_id`` or the defaults."""
+
+    @abstractmethod
+    def _check_action_space(self, env: gym.Env[Any, Any]) -> None:
+        """Raise ConfigError if the agent cannot act in ``env``."""
+
+    @abstractmethod
+    def _build(self) -> None:
+        """Create networks and optimisers (torch's global generator is seeded and restored)."""
+
+    @abstractmethod
+    def _action_shape(self) -> tuple[int, ...]:
+        """Shape of one action as the replay buffer stores it."""
+
+    @abstractmethod
+    def _act(self, observation: npt.NDArray[np.float32], step: int) -> tuple[Any, Any, float]:
+        """(action for env.step, action for the buffer, exploration level) while training."""
+
+    @abstractmethod
+    def _greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        """Deterministic env actions for ``[N, F]`` observations."""
+
+    @abstractmethod
+    def _exploratory(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        """Env actions with exploration for ``[N, F]`` observations (for ``predict``)."""
+
+    @abstractmethod
+    def _update(self, step: int) -> tuple[float, ...]:
+        """One gradient step; returns the (finite) losses in ``loss_names`` order."""
+
+    def _after_step(self, step: int) -> None:
+        """Hook after environment step ``step`` (1-based); DQN updates its target network here."""
+        del step
+
+    def _episode_started(self) -> None:
+        """Hook at every reset (DDPG resets its noise)."""
+
+    @abstractmethod
+    def _modules_state(self) -> dict[str, Any]:
+        """Networks, optimisers and algorithm-specific state for the checkpoint."""
+
+    @abstractmethod
+    def _load_modules_state(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`_modules_state`."""
+
+    # -- training
+
+    @classmethod
+    def from_preset(cls: type[AgentT], env_id: str, seed: int = 0, **overrides: Any) -> AgentT:
+        """Make ``env_id`` and an agent with its preset (or the defaults), ``overrides`` applied."""
+        env = make_env(env_id)
+        config = cls.default_config(env_id)
+        if overrides:
+            from rlverify.agents.config import replace_config
+
+            config = replace_config(config, **overrides)
+        return cls(env, config, seed)
+
+    def request_stop(self) -> None:
+        """Ask a running :meth:`learn` to return after the current step; safe in a signal handler."""
+        self._stop_requested = True
+
+    @property
+    def schedule_total(self) -> int:
+        """The run length the schedules (ε, learning rate) span: the last ``learn`` target."""
+        return self._schedule_total
+
+    def learn(
+        self: AgentT,
+        total_timesteps: int,
+        progress_bar: bool = False,
+        callback: Callable[[AgentT], bool | None] | None = None,
+    ) -> AgentT:
+        """Train until the agent has taken ``total_timesteps`` environment steps in all.
+
+        Schedules span ``total_timesteps``. Called again on a loaded checkpoint with the same
+        total, it continues the run exactly where it stopped. It returns early, in a consistent
+        state, after :meth:`request_stop` or when ``callback`` (called with the agent after every
+        environment step) returns ``False``.
+
+        Raises:
+            TrainingDiverged: a loss became NaN or infinite; the message names the step.
+        """
+        total = check_steps("total_timesteps", total_timesteps)
+        self._schedule_total = total
+        self._stop_requested = False
+        bar = self._progress_bar(total) if progress_bar else None
+        config = self.config
+        env = self.env
+        buffer = self.buffer
+        started = time.perf_counter()
+        self._clock_start = started
+        shown = self.num_timesteps
+        try:
+            if self._observation is None:
+                self._start_episode()
+            while self.num_timesteps < total and not self._stop_requested:
+                observation = self._observation
+                assert observation is not None
+                step = self.num_timesteps
+                env_action, stored_action, exploration = self._act(observation, step)
+                raw_next, reward, terminated, truncated, _ = env.step(env_action)
+                next_observation = flat(raw_next)
+                buffer.add(
+                    observation, stored_action, float(reward), next_observation,
+                    bool(terminated), bool(truncated),
+                )  # fmt: skip
+                self._episode_actions.append(env_action)
+                self._episode_return += float(reward)
+                self._episode_length += 1
+                self.num_timesteps = step + 1
+                self._after_step(step + 1)
+                if step + 1 > config.learning_starts and (step + 1) % config.train_freq == 0:
+                    for _ in range(config.gradient_steps):
+                        self._record_losses(self._update(step + 1))
+                if terminated or truncated:
+                    self._finish_episode(exploration, started)
+                    self._start_episode()
+                else:
+                    self._observation = next_observation
+                if bar is not None and self.num_timesteps - shown >= 250:
+                    bar.update(self.num_timesteps - shown)
+                    shown = self.num_timesteps
+                if callback is not None and callback(self) is False:
+                    break
+        finally:
+            self.train_seconds += time.perf_counter() - started
+            self._clock_start = None
+            if bar is not None:
+                bar.update(self.num_timesteps - shown)
+                bar.close()
+        return self
+
+    def _record_losses(self, values: tuple[float, ...]) -> None:
+        self.num_updates += 1
+        self._last_losses = values
+        for index, value in enumerate(values):
+            self._episode_loss_sums[index] += value
+        self._episode_loss_count += 1
+
+    def _diverged(self, name: str, value: float, step: int) -> TrainingDiverged:
+        return TrainingDiverged(
+            f"{self.algo.upper()} {name} became {value} at step {step} "
+            f"(update {self.num_updates + 1}); training stopped"
+        )
+
+    def _start_episode(self) -> None:
+        seed = self.seed if self.num_episodes == 0 else None
+        self._episode_reset_seed = seed
+        self._episode_env_rng = rng_state(self.env)
+        raw, _ = self.env.reset(seed=seed)
+        self._observation = flat(raw)
+        self._episode_actions = []
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._episode_loss_sums = [0.0] * len(self.loss_names)
+        self._episode_loss_count = 0
+        self._episode_started()
+
+    def _finish_episode(self, exploration: float, started: float) -> None:
+        self.num_episodes += 1
+        log = self.episode_log
+        log["step"].append(self.num_timesteps)
+        log["episode"].append(self.num_episodes)
+        log["return"].append(self._episode_return)
+        log["length"].append(self._episode_length)
+        log["exploration"].append(exploration)
+        count = self._episode_loss_count
+        for name, total in zip(self.loss_names, self._episode_loss_sums, strict=True):
+            log[name].append(total / count if count else math.nan)
+        log["time_s"].append(self.train_seconds + time.perf_counter() - started)
+        if self._bar is not None:
+            recent = log["return"][-10:]
+            self._bar.set_postfix_str(
+                f"episode {self.num_episodes}, return {sum(recent) / len(recent):.1f}",
+                refresh=False,
+            )
+
+    _bar: Any = None
+    _clock_start: float | None = None
+
+    def elapsed_seconds(self) -> float:
+        """Wall-clock seconds spent in :meth:`learn`, summed over resumes, the running call included."""
+        running = 0.0 if self._clock_start is None else time.perf_counter() - self._clock_start
+        return self.train_seconds + running
+
+    def _progress_bar(self, total: int) -> Any:
+        from tqdm import tqdm
+
+        self._bar = tqdm(
+            total=total,
+            initial=self.num_timesteps,
+            unit="step",
+            desc=f"{self.algo.upper()} {env_name(self.env)}",
+            file=sys.stderr,
+            dynamic_ncols=True,
+            mininterval=0.5,
+        )
+        return self._bar
+
+    # -- acting and evaluation
+
+    def predict(
+        self, observation: npt.ArrayLike, deterministic: bool = True
+    ) -> tuple[npt.NDArray[Any], None]:
+        """The action for one observation (or ``[N, *obs_shape]`` observations), SB3-style.
+
+        Returns:
+            ``(action, None)``: the env action (or ``[N]`` / ``[N, *action_shape]`` of them) and no
+            recurrent state. ``deterministic=False`` adds the training exploration (final ε, noise).
+        """
+        array = np.asarray(observation, dtype=np.float32)
+        shape = self.env.observation_space.shape or ()
+        if array.shape == tuple(shape):
+            batch = array.reshape(1, -1)
+            single = True
+        elif array.shape[1:] == tuple(shape) and array.ndim == len(shape) + 1:
+            batch = array.reshape(array.shape[0], -1)
+            single = False
+        else:
+            raise ValueError(
+                f"observation must have shape {tuple(shape)} or [N, *{tuple(shape)}], "
+                f"got {array.shape}"
+            )
+        actions = self._greedy(batch) if deterministic else self._exploratory(batch)
+        return (actions[0] if single else actions), None
+
+    def evaluate(self, n_episodes: int = 20, seed: int = 10_000) -> tuple[float, float]:
+        """Mean and standard deviation of the return of ``n_episodes`` deterministic episodes.
+
+        Runs on a fresh copy of the environment (the training env is untouched); episode ``i``
+        starts from ``reset(seed=seed + i)``.
+        """
+        n = check_steps("n_episodes", n_episodes)
+        seed = check_seed(seed)
+        env = self._evaluation_env()
+        returns = []
+        try:
+            for episode in range(n):
+                raw, _ = env.reset(seed=seed + episode)
+                total = 0.0
+                done = False
+                while not done:
+                    action = self._greedy(flat(raw).reshape(1, -1))[0]
+                    raw, reward, terminated, truncated, _ = env.step(action)
+                    total += float(reward)
+                    done = bool(terminated or truncated)
+                returns.append(total)
+        finally:
+            env.close()
+        return float(np.mean(returns)), float(np.std(returns))
+
+    def _evaluation_env(self) -> gym.Env[Any, Any]:
+        spec = self.env.spec
+        if spec is None:
+            raise ConfigError(
+                "evaluate needs an env made by gymnasium.make: it builds a fresh copy from the spec"
+            )
+        return gym.make(spec)
+
+    # -- checkpoints
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write a complete checkpoint: networks, optimisers, replay buffer, the state of every
+        random generator, the counters, the current episode and the log.
+
+        Atomic: a crash while saving leaves the previous file intact.
+        """
+        episode: dict[str, Any] | None = None
+        if self._observation is not None:
+            episode = {
+                "observation": self._observation,
+                "actions": np.asarray(self._episode_actions),
+                "reset_seed": self._episode_reset_seed,
+                "env_rng_before_reset": self._episode_env_rng,
+                "return": self._episode_return,
+                "length": self._episode_length,
+                "loss_sums": list(self._episode_loss_sums),
+                "loss_count": self._episode_loss_count,
+            }
+        payload = {
+            "algo": self.algo,
+            "rlverify_version": __version__,
+            "env_id": self.env_id,
+            "seed": self.seed,
+            "config": config_to_dict(self.config),
+            "counters": {
+                "num_timesteps": self.num_timesteps,
+                "num_episodes": self.num_episodes,
+                "num_updates": self.num_updates,
+                "schedule_total": self._schedule_total,
+                "train_seconds": self.elapsed_seconds(),
+            },
+            "last_losses": list(self._last_losses),
+            "modules": self._modules_state(),
+            "buffer": self.buffer.state_dict(),
+            "rng": {
+                "numpy": self._np_rng.bit_generator.state,
+                "torch": self._torch_rng.get_state(),
+                "env": rng_state(self.env),
+                "action_space": self.env.action_space.np_random.bit_generator.state,
+            },
+            "episode": episode,
+            "log": {name: list(values) for name, values in self.episode_log.items()},
+        }
+        return checkpoint.write(path, payload)
+
+    @classmethod
+    def load(
+        cls: type[AgentT], path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+    ) -> AgentT:
+        """Rebuild an agent from :meth:`save`'s file, ready to ``learn`` on or to evaluate.
+
+        ``env`` defaults to ``gymnasium.make`` of the saved env id. The current episode is replayed
+        from its saved reset and actions, so the environment is back in the exact saved state.
+
+        Raises:
+            CheckpointError: missing, truncated, foreign or mismatched file (one line).
+        """
+        return cls.restore(checkpoint.read(path, algo=cls.algo), env, str(path))
+
+    @classmethod
+    def restore(
+        cls: type[AgentT], document: dict[str, Any], env: gym.Env[Any, Any] | None, where: str
+    ) -> AgentT:
+        """Rebuild an agent from a checkpoint document already read by :func:`checkpoint.read`."""
+        try:
+            return cls._from_document(document, env, where)
+        except CheckpointError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, RuntimeError) as error:
+            detail = str(error).splitlines()[0][:160] if str(error) else ""
+            raise CheckpointError(
+                f"{where!r} does not match this {cls.algo.upper()} agent "
+                f"({type(error).__name__}: {detail})"
+            ) from None
+
+    @classmethod
+    def _from_document(
+        cls: type[AgentT], document: dict[str, Any], env: gym.Env[Any, Any] | None, where: str
+    ) -> AgentT:
+        config = config_from_dict(cls.config_class, document["config"])  # type: ignore[type-var]
+        if env is None:
+            env_id = document["env_id"]
+            if env_id is None:
+                raise CheckpointError(f"{where!r} was made on an unregistered env; pass env=")
+            env = make_env(env_id)
+        agent = cls(env, config, document["seed"])
+        counters = document["counters"]
+        agent.num_timesteps = int(counters["num_timesteps"])
+        agent.num_episodes = int(counters["num_episodes"])
+        agent.num_updates = int(counters["num_updates"])
+        agent._schedule_total = int(counters["schedule_total"])
+        agent.train_seconds = float(counters["train_seconds"])
+        agent._last_losses = tuple(float(v) for v in document["last_losses"])
+        agent._load_modules_state(document["modules"])
+        agent.buffer.load_state_dict(document["buffer"])
+        log = document["log"]
+        if set(log) != set(agent.episode_log):
+            raise CheckpointError(f"{where!r} has log columns {sorted(log)}")
+        agent.episode_log = {name: list(log[name]) for name in agent.episode_log}
+
+        rng = document["rng"]
+        episode = document["episode"]
+        if episode is not None:
+            agent._replay_episode(episode, where)
+        agent._np_rng.bit_generator.state = rng["numpy"]
+        agent._torch_rng.set_state(rng["torch"])
+        set_rng_state(agent.env, rng["env"])
+        agent.env.action_space.np_random.bit_generator.state = rng["action_space"]
+        return agent
+
+    def _replay_episode(self, episode: dict[str, Any], where: str) -> None:
+        if episode["env_rng_before_reset"] is not None:
+            set_rng_state(self.env, episode["env_rng_before_reset"])
+        raw, _ = self.env.reset(seed=episode["reset_seed"])
+        actions = episode["actions"]
+        for action in actions:
+            env_action = int(action) if actions.ndim == 1 and self._action_shape() == () else action
+            raw, *_ = self.env.step(env_action)
+        observation = flat(raw)
+        saved = np.asarray(episode["observation"], dtype=np.float32)
+        if not np.array_equal(observation, saved):
+            raise CheckpointError(
+                f"{where!r}: replaying the current episode did not reach the saved state; "
+                f"the environment is not deterministic given its seed"
+            )
+        self._observation = observation
+        self._episode_actions = list(actions)
+        self._episode_reset_seed = episode["reset_seed"]
+        self._episode_env_rng = episode["env_rng_before_reset"]
+        self._episode_return = float(episode["return"])
+        self._episode_length = int(episode["length"])
+        self._episode_loss_sums = [float(v) for v in episode["loss_sums"]]
+        self._episode_loss_count = int(episode["loss_count"])
+        self._episode_started_on_load()
+
+    def _episode_started_on_load(self) -> None:
+        """Hook after the current episode was replayed on load (noise state comes from modules)."""

@@ -1,0 +1,169 @@
+"""A preallocated NumPy ring buffer of transitions for off-policy agents."""
+
+from __future__ import annotations
+
+import numbers
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from rlverify.errors import CheckpointError
+
+
+class Batch(NamedTuple):
+    """A mini-batch of ``B`` transitions, row ``i`` of each array being one transition."""
+
+    observations: npt.NDArray[np.float32]
+    """``[B, F]``."""
+    actions: npt.NDArray[np.generic]
+    """``[B]`` int64 for discrete actions, ``[B, A]`` float32 for continuous ones."""
+    rewards: npt.NDArray[np.float32]
+    """``[B]``."""
+    next_observations: npt.NDArray[np.float32]
+    """``[B, F]``: the real observation after the action, also at the end of an episode."""
+    terminated: npt.NDArray[np.bool_]
+    """``[B]``: the episode ended in a terminal state; the target must not bootstrap."""
+    truncated: npt.NDArray[np.bool_]
+    """``[B]``: the episode was cut by a time limit, not ended; the target still bootstraps."""
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+_FIELDS = ("observations", "actions", "rewards", "next_observations", "terminated", "truncated")
+
+
+class ReplayBuffer:
+    """Fixed-capacity ring buffer; once full, each new transition overwrites the oldest.
+
+    All arrays are allocated up front. ``terminated`` and ``truncated`` are kept apart: only
+    ``terminated`` stops bootstrapping. ``next_observation`` is the real observation the step
+    returned, so a transition never spans two episodes; with a Gymnasium 1.x vector env (next-step
+    autoreset), do not add the step that follows a finished episode: it is the reset, not a
+    transition.
+
+    Args:
+        capacity: most transitions held.
+        observation_dim: ``F``, length of a (flattened) observation.
+        action_shape: ``()`` for a discrete action (stored as int64), ``(A,)`` for a continuous one
+            (stored as float32).
+    """
+
+    def __init__(self, capacity: int, observation_dim: int, action_shape: tuple[int, ...]) -> None:
+        for name, value in (("capacity", capacity), ("observation_dim", observation_dim)):
+            if not _is_int(value) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if action_shape not in ((),) and (len(action_shape) != 1 or action_shape[0] < 1):
+            raise ValueError(f"action_shape must be () or (A,) with A >= 1, got {action_shape!r}")
+        self.capacity = int(capacity)
+        self.observation_dim = int(observation_dim)
+        self.action_shape = tuple(action_shape)
+        action_dtype = np.int64 if self.action_shape == () else np.float32
+        self.observations = np.zeros((self.capacity, self.observation_dim), np.float32)
+        self.next_observations = np.zeros((self.capacity, self.observation_dim), np.float32)
+        self.actions = np.zeros((self.capacity, *self.action_shape), action_dtype)
+        self.rewards = np.zeros(self.capacity, np.float32)
+        self.terminated = np.zeros(self.capacity, np.bool_)
+        self.truncated = np.zeros(self.capacity, np.bool_)
+        self._position = 0
+        self._size = 0
+
+    def __len__(self) -> int:
+        """Number of transitions held, at most ``capacity``."""
+        return self._size
+
+    def add(
+        self,
+        observation: npt.ArrayLike,
+        action: npt.ArrayLike,
+        reward: float,
+        next_observation: npt.ArrayLike,
+        terminated: bool,
+        truncated: bool,
+    ) -> None:
+        """Store one transition, overwriting the oldest when full.
+
+        Args:
+            observation: ``[F]``.
+            action: a scalar index (discrete) or ``[A]`` (continuous).
+            reward: the reward of the step.
+            next_observation: ``[F]``, the observation the step returned (the final one at an
+                episode's end, never the next episode's first).
+            terminated: the episode reached a terminal state.
+            truncated: the episode was cut by a time limit.
+        """
+        i = self._position
+        self.observations[i] = observation
+        self.actions[i] = action
+        self.rewards[i] = reward
+        self.next_observations[i] = next_observation
+        self.terminated[i] = terminated
+        self.truncated[i] = truncated
+        self._position = (i + 1) % self.capacity
+        if self._size < self.capacity:
+            self._size += 1
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        """``batch_size`` transitions drawn uniformly, with replacement, from the filled part.
+
+        Raises:
+            ValueError: if the buffer holds fewer than ``batch_size`` transitions.
+        """
+        if not _is_int(batch_size):
+            raise ValueError(f"batch_size must be an integer, got {batch_size!r}")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if self._size < batch_size:
+            raise ValueError(
+                f"cannot sample a batch of {batch_size} from a replay buffer holding "
+                f"{self._size} transition(s); add more first"
+            )
+        index = rng.integers(0, self._size, size=batch_size)
+        return Batch(
+            self.observations[index],
+            self.actions[index],
+            self.rewards[index],
+            self.next_observations[index],
+            self.terminated[index],
+            self.truncated[index],
+        )
+
+    def state_dict(self) -> dict[str, object]:
+        """The filled part and the write position, as NumPy arrays and integers."""
+        state: dict[str, object] = {
+            name: getattr(self, name)[: self._size].copy() for name in _FIELDS
+        }
+        state["position"] = self._position
+        state["size"] = self._size
+        state["capacity"] = self.capacity
+        return state
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Restore what :meth:`state_dict` returned; a mismatched state is a CheckpointError."""
+        try:
+            size = int(state["size"])  # type: ignore[call-overload]
+            position = int(state["position"])  # type: ignore[call-overload]
+            capacity = int(state["capacity"])  # type: ignore[call-overload]
+        except (KeyError, TypeError, ValueError) as error:
+            raise CheckpointError(f"replay buffer state is incomplete: {error}") from None
+        if capacity != self.capacity or not 0 <= size <= capacity or not 0 <= position < capacity:
+            raise CheckpointError(
+                f"replay buffer state (capacity {capacity}, size {size}, position {position}) "
+                f"does not fit a buffer of capacity {self.capacity}"
+            )
+        arrays = {}
+        for name in _FIELDS:
+            array = np.asarray(state.get(name))
+            own = getattr(self, name)
+            if array.shape != (size, *own.shape[1:]):
+                raise CheckpointError(
+                    f"replay buffer field {name} has shape {array.shape}, "
+                    f"expected {(size, *own.shape[1:])}"
+                )
+            arrays[name] = array
+        for name, array in arrays.items():
+            getattr(self, name)[:size] = array
+        self._size = size
+        self._position = position

@@ -1,0 +1,277 @@
+"""Typed hyperparameters of the two agents, one docstring per field.
+
+Every field is checked when the dataclass is built, so a bad value fails at once with a
+:class:`~rlverify.errors.ConfigError` naming the field and the value, not thousands of steps later.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any, Literal, TypeVar
+
+from rlverify.errors import ConfigError
+
+_C = TypeVar("_C", "DQNConfig", "DDPGConfig")
+
+
+def _integer(owner: str, name: str, value: object, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"{owner}.{name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ConfigError(f"{owner}.{name} must be >= {minimum}, got {value!r}")
+
+
+def _real(
+    owner: str,
+    name: str,
+    value: object,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{owner}.{name} must be a real number, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ConfigError(f"{owner}.{name} must be finite, got {value!r}")
+    if low is not None and (number < low or (low_open and number == low)):
+        bound = ">" if low_open else ">="
+        raise ConfigError(f"{owner}.{name} must be {bound} {low}, got {value!r}")
+    if high is not None and number > high:
+        raise ConfigError(f"{owner}.{name} must be <= {high}, got {value!r}")
+
+
+def _hidden(owner: str, name: str, value: object) -> None:
+    if not isinstance(value, tuple) or not value:
+        raise ConfigError(
+            f"{owner}.{name} must be a non-empty tuple of layer widths, got {value!r}"
+        )
+    for width in value:
+        if isinstance(width, bool) or not isinstance(width, int) or width < 1:
+            raise ConfigError(f"{owner}.{name} must hold positive integers, got {value!r}")
+
+
+def _choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{owner}.{name} must be one of {', '.join(choices)}; got {value!r}")
+
+
+def _optional_positive(owner: str, name: str, value: object) -> None:
+    if value is not None:
+        _real(owner, name, value, low=0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyperparameters of :class:`~rlverify.agents.DQN`; step counts are environment steps."""
+
+    total_timesteps: int = 100_000
+    """Length of a training run when none is given (``rlverify train`` without ``--steps``)."""
+
+    learning_rate: float = 1e-3
+    """Adam's learning rate at the start of the run."""
+
+    learning_rate_end: float | None = None
+    """If set, the learning rate falls linearly to this over the run; ``None`` keeps it constant."""
+
+    buffer_size: int = 100_000
+    """Capacity of the replay buffer in transitions; the oldest are overwritten."""
+
+    batch_size: int = 64
+    """Transitions per gradient step."""
+
+    gamma: float = 0.99
+    """Discount factor ``γ``."""
+
+    learning_starts: int = 1_000
+    """Steps of uniformly random actions before the first gradient step."""
+
+    train_freq: int = 1
+    """Environment steps between two rounds of gradient steps."""
+
+    gradient_steps: int = 1
+    """Gradient steps per round."""
+
+    target_update_interval: int = 500
+    """Environment steps between two target-network updates."""
+
+    tau: float = 1.0
+    """Target update rate: 1 copies the online network (hard update), below 1 blends (soft)."""
+
+    exploration_initial_eps: float = 1.0
+    """``ε`` at the start of the schedule."""
+
+    exploration_final_eps: float = 0.05
+    """``ε`` at the end of the schedule and after it."""
+
+    exploration_fraction: float = 0.2
+    """Fraction of the run over which ``ε`` falls linearly from the initial to the final value."""
+
+    hidden_sizes: tuple[int, ...] = (128, 128)
+    """Widths of the Q-network's hidden ReLU layers."""
+
+    double_q: bool = True
+    """Double DQN target: the online network picks the next action, the target network scores it."""
+
+    loss: Literal["mse", "huber"] = "mse"
+    """``"mse"``: the handout's mean squared TD error; ``"huber"``: smooth L1 on that TD error."""
+
+    max_grad_norm: float | None = 10.0
+    """Clip the global gradient norm to this value before each step; ``None`` does not clip."""
+
+    def __post_init__(self) -> None:
+        owner = "DQNConfig"
+        for name, minimum in (
+            ("total_timesteps", 1),
+            ("buffer_size", 1),
+            ("batch_size", 1),
+            ("learning_starts", 0),
+            ("train_freq", 1),
+            ("gradient_steps", 0),
+            ("target_update_interval", 1),
+        ):
+            _integer(owner, name, getattr(self, name), minimum)
+        _real(owner, "learning_rate", self.learning_rate, low=0.0, low_open=True)
+        if self.learning_rate_end is not None:
+            _real(owner, "learning_rate_end", self.learning_rate_end, low=0.0)
+        for name in (
+            "gamma",
+            "tau",
+            "exploration_initial_eps",
+            "exploration_final_eps",
+            "exploration_fraction",
+        ):
+            _real(owner, name, getattr(self, name), low=0.0, high=1.0)
+        if self.tau == 0.0:
+            raise ConfigError(f"{owner}.tau must be > 0 (0 never updates the target), got 0")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"{owner}.batch_size ({self.batch_size}) must not exceed "
+                f"buffer_size ({self.buffer_size})"
+            )
+        _hidden(owner, "hidden_sizes", self.hidden_sizes)
+        if not isinstance(self.double_q, bool):
+            raise ConfigError(f"{owner}.double_q must be a bool, got {self.double_q!r}")
+        _choice(owner, "loss", self.loss, ("mse", "huber"))
+        _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """Hyperparameters of :class:`~rlverify.agents.DDPG`; step counts are environment steps.
+
+    Actions are learnt in ``[-1, 1]`` per dimension (the actor ends in ``tanh``) and scaled to the
+    environment's Box bounds; the noise scales are in that normalised space.
+    """
+
+    total_timesteps: int = 50_000
+    """Length of a training run when none is given (``rlverify train`` without ``--steps``)."""
+
+    actor_learning_rate: float = 1e-3
+    """Adam's learning rate for the actor."""
+
+    critic_learning_rate: float = 1e-3
+    """Adam's learning rate for the critic."""
+
+    buffer_size: int = 1_000_000
+    """Capacity of the replay buffer in transitions; the oldest are overwritten."""
+
+    batch_size: int = 256
+    """Transitions per gradient step."""
+
+    gamma: float = 0.99
+    """Discount factor ``γ``."""
+
+    tau: float = 0.005
+    """Soft target update rate ``τ`` of both target networks, applied after every gradient step."""
+
+    learning_starts: int = 1_000
+    """Steps of uniformly random actions (the warm-up) before the first gradient step."""
+
+    train_freq: int = 1
+    """Environment steps between two rounds of gradient steps."""
+
+    gradient_steps: int = 1
+    """Gradient steps per round."""
+
+    actor_hidden_sizes: tuple[int, ...] = (64, 64)
+    """Widths of the actor's hidden ReLU layers."""
+
+    critic_hidden_sizes: tuple[int, ...] = (64, 64)
+    """Widths of the critic's hidden ReLU layers; it reads the state and the action concatenated."""
+
+    noise: Literal["gaussian", "ou", "none"] = "ou"
+    """Exploration noise added to the actor's action: Gaussian, Ornstein–Uhlenbeck or none."""
+
+    noise_sigma: float = 0.5
+    """Scale ``σ`` of the noise, in normalised action units."""
+
+    noise_theta: float = 0.15
+    """Mean-reversion rate ``θ`` of the Ornstein–Uhlenbeck process."""
+
+    noise_dt: float = 1e-2
+    """Time step ``dt`` of the Ornstein–Uhlenbeck process."""
+
+    max_grad_norm: float | None = None
+    """Clip each network's gradient norm to this value before its step; ``None`` does not clip."""
+
+    def __post_init__(self) -> None:
+        owner = "DDPGConfig"
+        for name, minimum in (
+            ("total_timesteps", 1),
+            ("buffer_size", 1),
+            ("batch_size", 1),
+            ("learning_starts", 0),
+            ("train_freq", 1),
+            ("gradient_steps", 0),
+        ):
+            _integer(owner, name, getattr(self, name), minimum)
+        for name in ("actor_learning_rate", "critic_learning_rate", "noise_dt"):
+            _real(owner, name, getattr(self, name), low=0.0, low_open=True)
+        for name in ("gamma", "tau"):
+            _real(owner, name, getattr(self, name), low=0.0, high=1.0)
+        if self.tau == 0.0:
+            raise ConfigError(f"{owner}.tau must be > 0 (0 never updates the targets), got 0")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"{owner}.batch_size ({self.batch_size}) must not exceed "
+                f"buffer_size ({self.buffer_size})"
+            )
+        _real(owner, "noise_sigma", self.noise_sigma, low=0.0)
+        _real(owner, "noise_theta", self.noise_theta, low=0.0)
+        _hidden(owner, "actor_hidden_sizes", self.actor_hidden_sizes)
+        _hidden(owner, "critic_hidden_sizes", self.critic_hidden_sizes)
+        _choice(owner, "noise", self.noise, ("gaussian", "ou", "none"))
+        _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
+
+
+def config_to_dict(config: DQNConfig | DDPGConfig) -> dict[str, Any]:
+    """The config as plain JSON-able values (tuples become lists)."""
+    out: dict[str, Any] = {}
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        out[field.name] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def config_from_dict(cls: type[_C], values: dict[str, Any]) -> _C:
+    """Rebuild a config saved by :func:`config_to_dict`; unknown or missing fields are an error."""
+    names = {field.name for field in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ConfigError(f"{cls.__name__} has no field(s) {', '.join(unknown)}")
+    kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def replace_config(config: _C, **overrides: Any) -> _C:
+    """A copy of ``config`` with the given fields replaced; an unknown field name is an error."""
+    names = {field.name for field in dataclasses.fields(config)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ConfigError(f"{type(config).__name__} has no field(s) {', '.join(unknown)}")
+    return dataclasses.replace(config, **overrides)

@@ -1,0 +1,216 @@
+"""Deep Deterministic Policy Gradient (handout §3), composed from :mod:`rlverify.torch`."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from rlverify import torch as rlt
+from rlverify.agents._env import env_name
+from rlverify.agents.base import OffPolicyAgent
+from rlverify.agents.config import DDPGConfig
+from rlverify.agents.networks import Actor, Critic
+from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
+from rlverify.agents.presets import ddpg_config
+from rlverify.errors import ConfigError
+
+
+class DDPG(OffPolicyAgent[DDPGConfig]):
+    """DDPG with target actor and critic, experience replay, noise and a random warm-up.
+
+    Each gradient step trains the critic on :func:`rlverify.torch.ddpg_critic_target` with
+    :func:`rlverify.torch.critic_loss`, then the actor on :func:`rlverify.torch.actor_loss`, then
+    moves both targets by :func:`rlverify.torch.soft_update`. The actor acts in ``[-1, 1]`` per
+    dimension; actions are scaled affinely to the env's Box bounds (and the buffer stores the
+    normalised ones).
+
+    Args:
+        env: a Gymnasium env with a bounded Box action space and a Box observation space, or its id.
+        config: hyperparameters; ``None`` takes the preset for the env id, or the defaults.
+        seed: seeds the env's first reset, its action space, NumPy and torch generators.
+    """
+
+    algo: ClassVar[str] = "ddpg"
+    loss_names: ClassVar[tuple[str, ...]] = ("critic_loss", "actor_loss")
+    config_class: ClassVar[type[DDPGConfig]] = DDPGConfig
+
+    @staticmethod
+    def default_config(env_id: str | None) -> DDPGConfig:
+        return ddpg_config(env_id)
+
+    def _check_action_space(self, env: gym.Env[Any, Any]) -> None:
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ConfigError(
+                f"DDPG needs a Box action space; {env_name(env)} has {space}; use DQN"
+            )
+        low = np.asarray(space.low, dtype=np.float64).reshape(-1)
+        high = np.asarray(space.high, dtype=np.float64).reshape(-1)
+        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
+            raise ConfigError(
+                f"DDPG needs finite action bounds with high > low; {env_name(env)} has {space}"
+            )
+        self.action_dim = int(low.size)
+        self._env_action_shape = tuple(space.shape)
+        self._env_action_dtype = space.dtype
+        self._low = low
+        self._high = high
+
+    def _action_shape(self) -> tuple[int, ...]:
+        return (self.action_dim,)
+
+    def _build(self) -> None:
+        config = self.config
+        F, A = self.observation_dim, self.action_dim
+        self.actor = Actor(F, A, config.actor_hidden_sizes)
+        self.critic = Critic(F, A, config.critic_hidden_sizes)
+        self.actor_target = Actor(F, A, config.actor_hidden_sizes)
+        self.critic_target = Critic(F, A, config.critic_hidden_sizes)
+        rlt.hard_update(self.actor_target, self.actor)
+        rlt.hard_update(self.critic_target, self.critic)
+        self.actor_target.requires_grad_(False)
+        self.critic_target.requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(
+            self.actor.parameters(), lr=config.actor_learning_rate, fused=True
+        )
+        self.critic_optimizer = torch.optim.Adam(
+            self.critic.parameters(), lr=config.critic_learning_rate, fused=True
+        )
+        self._critic_parameters = list(self.critic.parameters())
+        # Tensor lists for soft_update, gathered once instead of walking the modules every step.
+        self._target_pairs = [
+            (
+                [*target.parameters(), *target.buffers()],
+                [*online.parameters(), *online.buffers()],
+            )
+            for target, online in (
+                (self.actor_target, self.actor),
+                (self.critic_target, self.critic),
+            )
+        ]
+        self.noise: ActionNoise
+        if config.noise == "ou":
+            self.noise = OrnsteinUhlenbeckNoise(
+                A, config.noise_sigma, self._np_rng, theta=config.noise_theta, dt=config.noise_dt
+            )
+        elif config.noise == "gaussian":
+            self.noise = GaussianNoise(A, config.noise_sigma, self._np_rng)
+        else:
+            self.noise = NoNoise(A, 0.0, self._np_rng)
+
+    # -- acting
+
+    def scale_action(self, normalised: npt.NDArray[Any]) -> npt.NDArray[Any]:
+        """Map normalised actions ``[..., A]`` in ``[-1, 1]`` affinely onto the Box bounds."""
+        scaled = self._low + (np.asarray(normalised, np.float64) + 1.0) * 0.5 * (
+            self._high - self._low
+        )
+        return np.clip(scaled, self._low, self._high).astype(self._env_action_dtype)
+
+    def _to_env(self, normalised: npt.NDArray[Any]) -> npt.NDArray[Any]:
+        return self.scale_action(normalised).reshape(self._env_action_shape)
+
+    def _episode_started(self) -> None:
+        self.noise.reset()
+
+    def _act(self, observation: npt.NDArray[np.float32], step: int) -> tuple[Any, Any, float]:
+        if step < self.config.learning_starts:
+            normalised = self._np_rng.uniform(-1.0, 1.0, size=self.action_dim)
+        else:
+            with torch.no_grad():
+                action = self.actor(torch.from_numpy(observation).unsqueeze(0))[0].numpy()
+            normalised = np.clip(action + self.noise.sample(), -1.0, 1.0)
+        stored = normalised.astype(np.float32)
+        return self._to_env(stored), stored, self.config.noise_sigma
+
+    def _normalised_greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        with torch.no_grad():
+            actions: npt.NDArray[Any] = self.actor(torch.from_numpy(observations)).numpy()
+            return actions
+
+    def _greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        normalised = self._normalised_greedy(observations)
+        return self.scale_action(normalised).reshape(-1, *self._env_action_shape)
+
+    def _exploratory(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        normalised = self._normalised_greedy(observations)
+        noisy = np.stack([np.clip(row + self.noise.sample(), -1.0, 1.0) for row in normalised])
+        return self.scale_action(noisy).reshape(-1, *self._env_action_shape)
+
+    # -- learning
+
+    def _update(self, step: int) -> tuple[float, ...]:
+        config = self.config
+        batch = self.buffer.sample(config.batch_size, self._np_rng)
+        observations = torch.from_numpy(batch.observations)
+        actions = torch.from_numpy(batch.actions)
+        rewards = torch.from_numpy(batch.rewards)
+        next_observations = torch.from_numpy(batch.next_observations)
+        terminated = torch.from_numpy(batch.terminated)
+
+        target = rlt.ddpg_critic_target(
+            rewards,
+            next_observations,
+            terminated,
+            target_actor=self.actor_target,
+            target_critic=self.critic_target,
+            gamma=config.gamma,
+        )
+        critic_value = rlt.critic_loss(self.critic(observations, actions), target)
+        value = float(critic_value.item())
+        if not math.isfinite(value):
+            raise self._diverged("critic loss", value, step)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_value.backward()
+        if config.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(self._critic_parameters, config.max_grad_norm)
+        self.critic_optimizer.step()
+
+        # The critic is only differentiated through here, not trained: skipping its weight gradients
+        # saves a third of its backward pass.
+        for parameter in self._critic_parameters:
+            parameter.requires_grad_(False)
+        try:
+            policy_value = rlt.actor_loss(observations, actor=self.actor, critic=self.critic)
+            actor_value = float(policy_value.item())
+            if not math.isfinite(actor_value):
+                raise self._diverged("actor loss", actor_value, step)
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            policy_value.backward()
+        finally:
+            for parameter in self._critic_parameters:
+                parameter.requires_grad_(True)
+        if config.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), config.max_grad_norm)
+        self.actor_optimizer.step()
+
+        for target_tensors, online_tensors in self._target_pairs:
+            rlt.soft_update(target_tensors, online_tensors, tau=config.tau)
+        return value, actor_value
+
+    # -- checkpoints
+
+    def _modules_state(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "noise": self.noise.state_dict(),
+        }
+
+    def _load_modules_state(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.noise.load_state_dict(state["noise"])

@@ -1,0 +1,178 @@
+"""Deep Q-Network (handout §2), composed from :mod:`rlverify.torch`."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch.nn import functional
+
+from rlverify import torch as rlt
+from rlverify.agents._env import env_name
+from rlverify.agents.base import OffPolicyAgent
+from rlverify.agents.config import DQNConfig
+from rlverify.agents.networks import QNetwork
+from rlverify.agents.presets import dqn_config
+from rlverify.errors import ConfigError
+
+
+class DQN(OffPolicyAgent[DQNConfig]):
+    """DQN with a target network, experience replay, ε-greedy exploration and optional Double DQN.
+
+    Each gradient step samples a batch, computes the target with
+    :func:`rlverify.torch.dqn_td_target` (or :func:`~rlverify.torch.double_dqn_td_target`) from the
+    target network, and minimises :func:`rlverify.torch.dqn_loss` (or a Huber loss on the same TD
+    error); the target network follows by :func:`~rlverify.torch.hard_update` every
+    ``target_update_interval`` steps (or :func:`~rlverify.torch.soft_update` when ``tau < 1``).
+    Actions come from :func:`rlverify.torch.epsilon_greedy` with ``ε`` from
+    :func:`rlverify.torch.linear_schedule`.
+
+    Args:
+        env: a Gymnasium env with a Discrete action space and a Box observation space, or its id.
+        config: hyperparameters; ``None`` takes the preset for the env id, or the defaults.
+        seed: seeds the env's first reset, its action space, NumPy and torch generators.
+
+    Example:
+        >>> agent = DQN.from_preset("CartPole-v1", seed=0)  # doctest: +SKIP
+        >>> agent.learn(agent.config.total_timesteps).evaluate(20)  # doctest: +SKIP
+    """
+
+    algo: ClassVar[str] = "dqn"
+    loss_names: ClassVar[tuple[str, ...]] = ("loss",)
+    config_class: ClassVar[type[DQNConfig]] = DQNConfig
+
+    @staticmethod
+    def default_config(env_id: str | None) -> DQNConfig:
+        return dqn_config(env_id)
+
+    def _check_action_space(self, env: gym.Env[Any, Any]) -> None:
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Discrete):
+            raise ConfigError(
+                f"DQN needs a Discrete action space; {env_name(env)} has {space}; use DDPG"
+            )
+        self.n_actions = int(space.n)
+        self._action_start = int(space.start)
+
+    def _action_shape(self) -> tuple[int, ...]:
+        return ()
+
+    def _build(self) -> None:
+        config = self.config
+        self.q_network = QNetwork(self.observation_dim, self.n_actions, config.hidden_sizes)
+        self.target_network = QNetwork(self.observation_dim, self.n_actions, config.hidden_sizes)
+        rlt.hard_update(self.target_network, self.q_network)
+        self.target_network.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(
+            self.q_network.parameters(), lr=config.learning_rate, fused=True
+        )
+
+    # -- acting
+
+    def exploration_rate(self, step: int) -> float:
+        """``ε`` at environment step ``step`` of a run of :attr:`schedule_total` steps."""
+        config = self.config
+        duration = max(1, round(config.exploration_fraction * self._schedule_total))
+        return rlt.linear_schedule(
+            config.exploration_initial_eps, config.exploration_final_eps, duration, step
+        )
+
+    def _act(self, observation: npt.NDArray[np.float32], step: int) -> tuple[Any, Any, float]:
+        if step < self.config.learning_starts:
+            index = int(self._np_rng.integers(self.n_actions))
+            return index + self._action_start, index, 1.0
+        epsilon = self.exploration_rate(step)
+        with torch.no_grad():
+            q_values = self.q_network(torch.from_numpy(observation).unsqueeze(0))
+            index = int(rlt.epsilon_greedy(q_values, epsilon=epsilon, rng=self._torch_rng)[0])
+        return index + self._action_start, index, epsilon
+
+    def _greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        with torch.no_grad():
+            q_values = self.q_network(torch.from_numpy(observations))
+            greedy: npt.NDArray[Any] = q_values.argmax(dim=1).numpy() + self._action_start
+            return greedy
+
+    def _exploratory(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
+        with torch.no_grad():
+            q_values = self.q_network(torch.from_numpy(observations))
+            actions = rlt.epsilon_greedy(
+                q_values, epsilon=self.config.exploration_final_eps, rng=self._torch_rng
+            )
+            return actions.numpy() + self._action_start
+
+    # -- learning
+
+    def learning_rate_at(self, step: int) -> float:
+        """The learning rate at environment step ``step`` (annealed if ``learning_rate_end`` is set)."""
+        config = self.config
+        if config.learning_rate_end is None:
+            return config.learning_rate
+        return rlt.linear_schedule(
+            config.learning_rate, config.learning_rate_end, self._schedule_total, step
+        )
+
+    def _after_step(self, step: int) -> None:
+        config = self.config
+        if step % config.target_update_interval == 0:
+            if config.tau >= 1.0:
+                rlt.hard_update(self.target_network, self.q_network)
+            else:
+                rlt.soft_update(self.target_network, self.q_network, tau=config.tau)
+
+    def _update(self, step: int) -> tuple[float, ...]:
+        config = self.config
+        batch = self.buffer.sample(config.batch_size, self._np_rng)
+        observations = torch.from_numpy(batch.observations)
+        next_observations = torch.from_numpy(batch.next_observations)
+        actions = torch.from_numpy(batch.actions)
+        rewards = torch.from_numpy(batch.rewards)
+        terminated = torch.from_numpy(batch.terminated)
+
+        with torch.no_grad():
+            next_q_target = self.target_network(next_observations)
+            if config.double_q:
+                next_q_online = self.q_network(next_observations)
+                target = rlt.double_dqn_td_target(
+                    rewards, next_q_online, next_q_target, terminated, gamma=config.gamma
+                )
+            else:
+                target = rlt.dqn_td_target(rewards, next_q_target, terminated, gamma=config.gamma)
+        q_values = self.q_network(observations)
+        if config.loss == "mse":
+            loss = rlt.dqn_loss(q_values, actions, target)
+        else:
+            taken = q_values.gather(1, actions.unsqueeze(1)).squeeze(1)
+            loss = functional.smooth_l1_loss(taken, target)
+        value = float(loss.item())
+        if not math.isfinite(value):
+            raise self._diverged("loss", value, step)
+
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate_at(step)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(
+                self.q_network.parameters(), config.max_grad_norm, foreach=True
+            )
+        self.optimizer.step()
+        return (value,)
+
+    # -- checkpoints
+
+    def _modules_state(self) -> dict[str, Any]:
+        return {
+            "q_network": self.q_network.state_dict(),
+            "target_network": self.target_network.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+        }
+
+    def _load_modules_state(self, state: dict[str, Any]) -> None:
+        self.q_network.load_state_dict(state["q_network"])
+        self.target_network.load_state_dict(state["target_network"])
+        self.optimizer.load_state_dict(state["optimizer"])

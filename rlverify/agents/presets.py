@@ -1,0 +1,102 @@
+"""Tuned hyperparameters for the four handout environments, and defaults for any other.
+
+Each preset was validated on more seeds than the regression tier names (see the docs' agent page for
+the measured returns); none stops early or looks at an evaluation while training.
+"""
+
+from __future__ import annotations
+
+from rlverify.agents.config import DDPGConfig, DQNConfig
+
+DQN_PRESETS: dict[str, DQNConfig] = {
+    "CartPole-v1": DQNConfig(
+        total_timesteps=50_000,
+        learning_rate=1e-3,
+        learning_rate_end=1e-5,
+        buffer_size=100_000,
+        batch_size=64,
+        gamma=0.99,
+        learning_starts=1_000,
+        train_freq=1,
+        gradient_steps=1,
+        target_update_interval=500,
+        tau=1.0,
+        exploration_initial_eps=1.0,
+        exploration_final_eps=0.02,
+        exploration_fraction=0.2,
+        hidden_sizes=(128, 128),
+        double_q=True,
+        loss="mse",
+        max_grad_norm=10.0,
+    ),
+    "Acrobot-v1": DQNConfig(
+        total_timesteps=100_000,
+        learning_rate=6.3e-4,
+        learning_rate_end=1e-5,
+        buffer_size=100_000,
+        batch_size=128,
+        gamma=0.99,
+        learning_starts=1_000,
+        train_freq=4,
+        gradient_steps=4,
+        target_update_interval=250,
+        tau=1.0,
+        exploration_initial_eps=1.0,
+        exploration_final_eps=0.05,
+        exploration_fraction=0.12,
+        hidden_sizes=(128, 128),
+        double_q=True,
+        loss="mse",
+        max_grad_norm=10.0,
+    ),
+}
+
+DDPG_PRESETS: dict[str, DDPGConfig] = {
+    "Pendulum-v1": DDPGConfig(
+        total_timesteps=15_000,
+        actor_learning_rate=1e-3,
+        critic_learning_rate=1e-3,
+        buffer_size=100_000,
+        batch_size=128,
+        gamma=0.98,
+        tau=0.005,
+        learning_starts=1_000,
+        actor_hidden_sizes=(64, 64),
+        critic_hidden_sizes=(64, 64),
+        noise="ou",
+        noise_sigma=0.5,
+    ),
+    "MountainCarContinuous-v0": DDPGConfig(
+        total_timesteps=50_000,
+        actor_learning_rate=1e-3,
+        critic_learning_rate=1e-3,
+        buffer_size=100_000,
+        batch_size=128,
+        gamma=0.99,
+        tau=0.005,
+        learning_starts=1_000,
+        actor_hidden_sizes=(64, 64),
+        critic_hidden_sizes=(64, 64),
+        noise="ou",
+        noise_sigma=0.5,
+    ),
+}
+
+
+def dqn_config(env_id: str | None) -> DQNConfig:
+    """The tuned preset for ``env_id``, or :class:`DQNConfig`'s defaults for any other env."""
+    return DQN_PRESETS.get(env_id or "", DQNConfig())
+
+
+def ddpg_config(env_id: str | None) -> DDPGConfig:
+    """The tuned preset for ``env_id``, or :class:`DDPGConfig`'s defaults for any other env."""
+    return DDPG_PRESETS.get(env_id or "", DDPGConfig())
+
+
+THRESHOLDS: dict[tuple[str, str], float] = {
+    ("dqn", "CartPole-v1"): 475.0,
+    ("dqn", "Acrobot-v1"): -100.0,
+    ("ddpg", "Pendulum-v1"): -200.0,
+    ("ddpg", "MountainCarContinuous-v0"): 90.0,
+}
+"""The mean return over 20 deterministic evaluation episodes each preset must reach (DESIGN.md)."""
