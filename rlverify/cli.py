@@ -39,7 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the Hypothesis cross-check of every equation (or the named ones): the torch "
         "implementation against the NumPy reference, in float32 and float64.",
     )
-    verify.add_argument("names", nargs="*", metavar="NAME", help="equations to check (default: all)")
+    verify.add_argument(
+        "names", nargs="*", metavar="NAME", help="equations to check (default: all)"
+    )
     verify.add_argument(
         "--examples", type=_positive_int, default=100, help="examples per equation and dtype"
     )
@@ -50,8 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Drive MODULE:ATTR with rlverify's strategies and compare it with the reference; "
         "on a mismatch print the minimal input found and a diagnosis.",
     )
-    check.add_argument("target", metavar="MODULE:ATTR", help="a dotted module or a .py path, then the name")
-    check.add_argument("--equation", required=True, metavar="NAME", help="which equation it implements")
+    check.add_argument(
+        "target", metavar="MODULE:ATTR", help="a dotted module or a .py path, then the name"
+    )
+    check.add_argument(
+        "--equation", required=True, metavar="NAME", help="which equation it implements"
+    )
     check.add_argument("--backend", choices=("torch", "numpy"), default="torch")
     check.add_argument("--examples", type=_positive_int, default=200)
 
@@ -89,7 +95,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "check":
         from rlverify.testing.commands import check_command
 
-        return check_command(
+        return check_command(  # type: ignore[no-any-return]
             args.target, equation=args.equation, backend=args.backend, examples=args.examples
         )
     if args.command == "train":

@@ -36,7 +36,10 @@ Backend = Literal["numpy", "torch"]
 DType = Literal["float32", "float64"]
 Outputs = list[NDArray[np.float64]]
 
-_EPS: dict[str, float] = {"float32": float(np.finfo(np.float32).eps), "float64": float(np.finfo(np.float64).eps)}
+_EPS: dict[str, float] = {
+    "float32": float(np.finfo(np.float32).eps),
+    "float64": float(np.finfo(np.float64).eps),
+}
 
 
 # --- tolerances ---------------------------------------------------------------------------------
@@ -250,7 +253,13 @@ class Equation:
         kwargs = {name: convert(prepared[name]) for name in self.keyword}
         return args, kwargs
 
-    def outputs(self, case: Case, result: Any, args: Sequence[Any], kwargs: dict[str, Any]) -> Outputs:
+    def outputs(
+        self,
+        case: Case,
+        result: Any,
+        args: Sequence[Any],
+        kwargs: dict[str, Any],  # noqa: ARG002 (in-place outputs are positional so far)
+    ) -> Outputs:
         """The outputs of one call: the in-place argument where the call returned nothing."""
         if result is None and self.in_place is not None:
             where = self.positional.index(self.in_place)
@@ -317,9 +326,9 @@ def _td_scale(*names: str) -> Callable[[Case], float]:
 
 def _mse_scale(*names: str) -> Callable[[Case], float]:
     # Summing B squares loses about B ulps of the largest square.
-    return lambda case: (np.shape(case[names[0]])[0] + 4) * sum(
-        scale_of([case[name]]) for name in names
-    ) ** 2
+    return lambda case: (
+        (np.shape(case[names[0]])[0] + 4) * sum(scale_of([case[name]]) for name in names) ** 2
+    )
 
 
 def _network_scale(*names: str) -> Callable[[Case], float]:
@@ -377,7 +386,7 @@ EPSILON_GREEDY_DRAWS = 2000
 """How many times the ε-greedy cross-check samples each row."""
 
 
-def _epsilon_greedy_prepare(case: Case, backend: Backend, dtype: Any) -> Case:
+def _epsilon_greedy_prepare(case: Case, backend: Backend, dtype: Any) -> Case:  # noqa: ARG001
     tiled = dict(case)
     tiled["q_values"] = np.repeat(case["q_values"], EPSILON_GREEDY_DRAWS, axis=0)
     if backend == "torch":
@@ -462,7 +471,9 @@ EQUATIONS: tuple[Equation, ...] = (
             "N sequential updates each round once per operation on values of size up to "
             "|Q| + N|r|; the errors of the N steps add up.",
         ),
-        notes=("Transitions are applied in order: a later one sees the values an earlier one wrote.",),
+        notes=(
+            "Transitions are applied in order: a later one sees the values an earlier one wrote.",
+        ),
         bugs=bugs.Q_LEARNING_UPDATE,
     ),
     Equation(

@@ -126,7 +126,9 @@ def format_table(results: Sequence[CrossCheckResult]) -> str:
         for r in results
     ]
     widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in [header, *rows]]
+    lines = [
+        "  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in [header, *rows]
+    ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
@@ -137,10 +139,11 @@ def verify_command(names: Sequence[str], *, examples: int) -> int:
         selected = [get_equation(name) for name in names] if names else list(EQUATIONS)
     except KeyError as error:
         raise ConfigError(error.args[0]) from None
-    results = []
-    for equation in selected:
-        for dtype in equation.dtypes:
-            results.append(cross_check(equation, dtype, max_examples=examples))
+    results = [
+        cross_check(equation, dtype, max_examples=examples)
+        for equation in selected
+        for dtype in equation.dtypes
+    ]
     print(format_table(results))
     failed = [r for r in results if not r.passed]
     for r in failed:

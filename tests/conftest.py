@@ -38,16 +38,19 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         for marker in item.iter_markers("verifies"):
             if not marker.args:
-                raise pytest.UsageError(f"{item.nodeid}: @pytest.mark.verifies needs equation names")
+                raise pytest.UsageError(
+                    f"{item.nodeid}: @pytest.mark.verifies needs equation names"
+                )
             unknown = [name for name in marker.args if name not in known]
             if unknown:
                 raise pytest.UsageError(
                     f"{item.nodeid}: @pytest.mark.verifies names unknown equation(s) {unknown}"
                 )
-        if "tests/equations/" in item.nodeid and item.get_closest_marker("verifies") is None:
-            if not item.nodeid.split("::")[0].endswith(("test_isolation.py",)):
-                raise pytest.UsageError(
-                    f"{item.nodeid}: an equation test must say which equation it verifies"
-                )
+        in_equations = "tests/equations/" in item.nodeid
+        exempt = item.nodeid.split("::")[0].endswith("test_isolation.py")
+        if in_equations and not exempt and item.get_closest_marker("verifies") is None:
+            raise pytest.UsageError(
+                f"{item.nodeid}: an equation test must say which equation it verifies"
+            )
         if not HAS_TORCH and item.get_closest_marker("needs_torch") is not None:
             item.add_marker(skip_torch)

@@ -41,11 +41,12 @@ def assert_cross_check(name: str, dtype: DType) -> None:
     """The torch implementation agrees with the reference on the registry's strategy."""
     from hypothesis import settings
 
+    profile = settings()  # the profile loaded by conftest
     result = cross_check(
         get_equation(name),
         dtype,
-        max_examples=settings.default.max_examples,
-        derandomize=settings.default.derandomize,
+        max_examples=profile.max_examples,
+        derandomize=profile.derandomize,
     )
     assert result.passed, f"{result.failure}\nminimal case: {result.minimal_case}"
     assert result.examples > 0

@@ -51,9 +51,7 @@ def floats(name: str, value: Any, ndim: int) -> FloatArray:
     ):
         raise ValueError(f"{name} must hold real numbers, got dtype {array.dtype}")
     if array.ndim != ndim:
-        raise ValueError(
-            f"{name} must have {ndim} dimension(s), got shape {tuple(array.shape)}"
-        )
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {tuple(array.shape)}")
     result = array.astype(np.float64)
     if not np.all(np.isfinite(result)):
         raise ValueError(f"{name} must be finite; it holds NaN or inf")
@@ -66,9 +64,7 @@ def flags(name: str, value: Any, ndim: int) -> BoolArray:
     if array.dtype != np.bool_:
         raise ValueError(f"{name} must be boolean, got dtype {array.dtype}")
     if array.ndim != ndim:
-        raise ValueError(
-            f"{name} must have {ndim} dimension(s), got shape {tuple(array.shape)}"
-        )
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {tuple(array.shape)}")
     return array
 
 
@@ -78,9 +74,7 @@ def indices(name: str, value: Any, ndim: int, upper: int, what: str) -> IntArray
     if array.dtype == np.bool_ or not np.issubdtype(array.dtype, np.integer):
         raise ValueError(f"{name} must hold integers, got dtype {array.dtype}")
     if array.ndim != ndim:
-        raise ValueError(
-            f"{name} must have {ndim} dimension(s), got shape {tuple(array.shape)}"
-        )
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {tuple(array.shape)}")
     outside = (array < 0) | (array >= upper)
     if np.any(outside):
         bad = array[outside].flat[0]
@@ -94,7 +88,7 @@ def same_length(**arrays: np.ndarray[Any, Any]) -> int:
     if len(set(lengths.values())) > 1:
         shapes = ", ".join(f"{name} {tuple(arrays[name].shape)}" for name in arrays)
         raise ValueError(f"batch sizes differ: {shapes}")
-    return next(iter(lengths.values()))
+    return int(next(iter(lengths.values())))
 
 
 def nonempty_batch(name: str, batch: int) -> None:
@@ -107,9 +101,7 @@ def parameter_lists(
 ) -> tuple[list[FloatArray], list[FloatArray]]:
     """Both parameter sequences as float64 arrays, checked to pair up one to one in shape."""
     if len(target) != len(online):
-        raise ValueError(
-            f"target has {len(target)} parameter arrays but online has {len(online)}"
-        )
+        raise ValueError(f"target has {len(target)} parameter arrays but online has {len(online)}")
     target_arrays: list[FloatArray] = []
     online_arrays: list[FloatArray] = []
     for index, (theta_target, theta_online) in enumerate(zip(target, online)):

@@ -102,7 +102,7 @@ def critic_loss(q_values: Any, target: Any) -> float:
     _checks.nonempty_batch("q_values", B)
     total = 0.0
     for i in range(B):
-        total += (q[i] - y[i]) ** 2
+        total += float(q[i] - y[i]) ** 2
     return total / B
 
 
@@ -125,7 +125,7 @@ def actor_loss(states: Any, *, actor: ActorFn, critic: CriticFn) -> float:
     s = _checks.floats("states", states, 2)
     _checks.nonempty_batch("states", s.shape[0])
     q = _values(critic, s, _actions(actor, s, "actor"), "critic")
-    return -sum(q[i] for i in range(len(q))) / len(q)
+    return -sum(float(q[i]) for i in range(len(q))) / len(q)
 
 
 def deterministic_policy_gradient(

@@ -27,9 +27,7 @@ def _transitions(
     return r, d, q
 
 
-def dqn_td_target(
-    reward: Any, next_q_values: Any, terminated: Any, *, gamma: float
-) -> FloatArray:
+def dqn_td_target(reward: Any, next_q_values: Any, terminated: Any, *, gamma: float) -> FloatArray:
     r"""The DQN regression target, bootstrapped from the target network.
 
     .. math::
@@ -125,5 +123,5 @@ def dqn_loss(q_values: Any, action: Any, target: Any) -> float:
     _checks.nonempty_batch("q_values", B)
     total = 0.0
     for i in range(B):
-        total += (q[i, a[i]] - y[i]) ** 2
-    return total / B
+        total += float(q[i, a[i]] - y[i]) ** 2
+    return total / int(B)

@@ -77,5 +77,8 @@ def linear_schedule(start: float, end: float, duration: int, step: int) -> float
     eps_end = _checks.finite_real("end", end)
     T = _count("duration", duration, 1)
     t = _count("step", step, 0)
-    fraction = min(t / T, 1.0)
-    return eps_0 + fraction * (eps_end - eps_0)
+    if t >= T:
+        return eps_end  # min(t/T, 1) = 1: the ramp is over
+    value = eps_0 + (t / T) * (eps_end - eps_0)
+    # Rounding must not carry the value past either end point.
+    return min(max(value, min(eps_0, eps_end)), max(eps_0, eps_end))

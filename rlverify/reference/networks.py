@@ -132,7 +132,7 @@ class MLP:
             raise ValueError(f"x has {x.shape[1]} features, the network takes {self.in_features}")
         out = np.empty((x.shape[0], self.out_features))
         for i in range(x.shape[0]):
-            inputs, pre = self._forward(x[i])
+            _, pre = self._forward(x[i])
             out[i] = _activate(self._kind(len(self.weights) - 1), pre[-1])
         return out
 
@@ -151,7 +151,9 @@ class MLP:
     def jacobian(self, x: FloatArray) -> tuple[list[FloatArray], FloatArray]:
         """For one input ``x`` (``[in]``): ``∂out_k/∂θ_j`` as ``[out, *θ_j.shape]`` arrays, and
         ``∂out/∂x`` as ``[out, in]``."""
-        per_output = [self._backward(x, np.eye(self.out_features)[k]) for k in range(self.out_features)]
+        per_output = [
+            self._backward(x, np.eye(self.out_features)[k]) for k in range(self.out_features)
+        ]
         params = [np.stack([g[j] for g, _ in per_output]) for j in range(2 * len(self.weights))]
         inputs = np.stack([dx for _, dx in per_output])
         return params, inputs
@@ -193,6 +195,8 @@ class MLPCritic:
         return self.network.forward(inputs)[:, 0]
 
     def action_gradient(self, state: FloatArray, action: FloatArray) -> FloatArray:
-        x = np.concatenate([np.asarray(state, dtype=np.float64), np.asarray(action, dtype=np.float64)])
+        x = np.concatenate(
+            [np.asarray(state, dtype=np.float64), np.asarray(action, dtype=np.float64)]
+        )
         _, d_input = self.network.jacobian(x)
         return d_input[0, self.state_features :]

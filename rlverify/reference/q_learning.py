@@ -64,4 +64,5 @@ def q_learning_update(
         max_next = max(Q[s_next[i], b] for b in range(A))
         td_target = r[i] + gamma * (1.0 - d[i]) * max_next
         Q[s[i], a[i]] = Q[s[i], a[i]] + alpha * (td_target - Q[s[i], a[i]])
-    return Q
+    result: FloatArray = Q
+    return result

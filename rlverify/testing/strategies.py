@@ -12,6 +12,7 @@ the arguments of each backend.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -29,15 +30,15 @@ __all__ = [
     "Case",
     "MLPParams",
     "action_counts",
+    "actor_loss_cases",
     "batch_sizes",
     "bool_arrays",
-    "dpg_cases",
+    "critic_loss_cases",
     "ddpg_target_cases",
+    "double_dqn_target_cases",
+    "dpg_cases",
     "dqn_loss_cases",
     "dqn_target_cases",
-    "double_dqn_target_cases",
-    "critic_loss_cases",
-    "actor_loss_cases",
     "epsilon_greedy_cases",
     "float_arrays",
     "floats",
@@ -180,7 +181,7 @@ def mlp_params(
     hidden = draw(st.lists(st.integers(1, max_width), min_size=0, max_size=max_hidden_layers))
     sizes = [in_features, *hidden, out_features]
     weights, biases = [], []
-    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+    for fan_in, fan_out in itertools.pairwise(sizes):
         weights.append(draw(float_arrays((fan_out, fan_in), -1.0, 1.0)))
         biases.append(draw(float_arrays(fan_out, -1.0, 1.0)))
     return MLPParams(tuple(weights), tuple(biases), "tanh", output_activation, state_features)
@@ -193,7 +194,9 @@ def parameter_lists(
     """Two parameter lists (target, online) of matching shapes: 1 to ``max_tensors`` arrays of rank
     0 to 2."""
     shapes = draw(
-        st.lists(hnp.array_shapes(min_dims=0, max_dims=2, max_side=5), min_size=1, max_size=max_tensors)
+        st.lists(
+            hnp.array_shapes(min_dims=0, max_dims=2, max_side=5), min_size=1, max_size=max_tensors
+        )
     )
     target = [draw(float_arrays(shape, low, high)) for shape in shapes]
     online = [draw(float_arrays(shape, low, high)) for shape in shapes]

@@ -51,11 +51,14 @@ def linear_schedule(start: float, end: float, duration: int, step: int) -> float
     """
     start = _checks.finite_real("start", start)
     end = _checks.finite_real("end", end)
-    for name, value, minimum in (("duration", duration, 1), ("step", step, 0)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-        if value < minimum:
-            raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+    counts: tuple[tuple[str, object, int], ...] = (("duration", duration, 1), ("step", step, 0))
+    for name, count, minimum in counts:
+        if isinstance(count, bool) or not isinstance(count, numbers.Integral):
+            raise ValueError(f"{name} must be an integer, got {count!r}")
+        if count < minimum:
+            raise ValueError(f"{name} must be >= {minimum}, got {count!r}")
     if step >= duration:
         return end
-    return start + (end - start) * (step / duration)
+    value = start + (end - start) * (step / duration)
+    low, high = (start, end) if start <= end else (end, start)
+    return low if value < low else high if value > high else value

@@ -16,7 +16,7 @@ def _tensors(name: str, value: Parameters) -> list[Tensor]:
     """A module's parameters, then its buffers; or the given tensors."""
     if isinstance(value, nn.Module):
         return [*value.parameters(), *value.buffers()]
-    if isinstance(value, Tensor) or not isinstance(value, Sequence):
+    if isinstance(value, Tensor) or not isinstance(value, Sequence):  # type: ignore[unreachable]
         raise TypeError(
             f"{name} must be a torch.nn.Module or a sequence of tensors, got {type(value).__name__}"
         )

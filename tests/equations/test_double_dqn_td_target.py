@@ -130,7 +130,9 @@ def test_torch_target_carries_no_gradient() -> None:
 
     online = torch.randn(3, 2, requires_grad=True)
     target = torch.randn(3, 2, requires_grad=True)
-    y = double_dqn_td_target(torch.zeros(3), online * 1, target * 1, torch.zeros(3, dtype=torch.bool), gamma=0.9)
+    y = double_dqn_td_target(
+        torch.zeros(3), online * 1, target * 1, torch.zeros(3, dtype=torch.bool), gamma=0.9
+    )
     assert not y.requires_grad
 
 

@@ -17,7 +17,8 @@ verifies = pytest.mark.verifies(NAME)
 
 def _taken(case: Case) -> np.ndarray:
     q, a = case["q_values"], case["action"]
-    return q[np.arange(len(a)), a]
+    taken: np.ndarray = q[np.arange(len(a)), a]
+    return taken
 
 
 @verifies
@@ -31,7 +32,9 @@ def test_torch_matches_reference(dtype: str) -> None:
 @verifies
 @pytest.mark.parametrize("backend", BACKENDS)
 @given(case=dqn_loss_cases())
-def test_zero_exactly_when_predictions_hit_the_targets(backend: tuple[str, str], case: Case) -> None:
+def test_zero_exactly_when_predictions_hit_the_targets(
+    backend: tuple[str, str], case: Case
+) -> None:
     """The loss is zero when Q(s_i, a_i) = y_i for every i, and positive otherwise.
 
     A mean of squares is zero iff every square is, i.e. iff every TD error is zero.
@@ -184,7 +187,11 @@ def test_rejects_bad_actions(
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_rejects_a_column_target(backend: tuple[str, str]) -> None:
     """A [B, 1] target is refused: Q(s, a) [B] − y [B, 1] would broadcast to a [B, B] matrix."""
-    case: Case = {"q_values": np.zeros((2, 3)), "action": np.array([0, 1]), "target": np.zeros((2, 1))}
+    case: Case = {
+        "q_values": np.zeros((2, 3)),
+        "action": np.array([0, 1]),
+        "target": np.zeros((2, 1)),
+    }
     with pytest.raises(ValueError, match=r"target must have 1 dimension.*\(2, 1\)"):
         run(NAME, backend, case)
 

@@ -63,7 +63,9 @@ def test_truncated_transition_bootstraps(backend: tuple[str, str], case: Case) -
     case = {**case, "terminated": np.zeros_like(case["terminated"])}
     (y,) = run(NAME, backend, case)
     bootstrap = case["gamma"] * case["next_q_values"].max(axis=1)
-    assert close(y, case["reward"] + bootstrap, backend[1], np.abs(case["next_q_values"]).max() + 10)
+    assert close(
+        y, case["reward"] + bootstrap, backend[1], np.abs(case["next_q_values"]).max() + 10
+    )
 
 
 @verifies

@@ -35,7 +35,9 @@ def test_torch_matches_reference(dtype: str) -> None:
 @verifies
 @pytest.mark.parametrize("backend", BACKENDS)
 @given(case=q_learning_cases())
-def test_zero_learning_rate_leaves_the_table_unchanged(backend: tuple[str, str], case: Case) -> None:
+def test_zero_learning_rate_leaves_the_table_unchanged(
+    backend: tuple[str, str], case: Case
+) -> None:
     """With α = 0 the table does not move: every increment is α times a TD error."""
     (table,) = run(NAME, backend, {**case, "alpha": 0.0})
     np.testing.assert_array_equal(table, case["q_table"])
@@ -243,5 +245,7 @@ def test_reference_rejects_a_table_with_nan() -> None:
 @given(alpha=unit_interval())
 def test_reference_accepts_python_scalars(alpha: float) -> None:
     """The reference takes plain Python numbers for a single transition, as a textbook would."""
-    table = reference.q_learning_update(np.zeros((2, 2)), 0, 1, 1.0, 1, True, alpha=alpha, gamma=0.9)
+    table = reference.q_learning_update(
+        np.zeros((2, 2)), 0, 1, 1.0, 1, True, alpha=alpha, gamma=0.9
+    )
     assert table[0, 1] == alpha

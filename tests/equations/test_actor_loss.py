@@ -1,0 +1,81 @@
+"""Tests of the DDPG actor loss L = −1/N Σ Q(s_i, π(s_i))."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+
+from rlverify.testing.strategies import Case, actor_loss_cases
+from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+
+NAME = "actor_loss"
+verifies = pytest.mark.verifies(NAME)
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """The torch implementation agrees with the NumPy reference on random small networks."""
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=actor_loss_cases())
+def test_is_minus_the_mean_critic_value_of_the_actors_actions(
+    backend: tuple[str, str], case: Case
+) -> None:
+    """L = −mean_i Q(s_i, π(s_i)): evaluated by hand with the reference networks.
+
+    The sign makes minimising the loss the same as maximising the critic's value (gradient
+    ascent on Q, as the handout's §3.4.2 asks).
+    """
+    (loss,) = run(NAME, backend, case)
+    actor, critic = case["actor"].numpy_actor(), case["critic"].numpy_critic()
+    expected = -np.mean(critic(case["states"], actor(case["states"])))
+    scale = case["critic"].magnitude() * case["actor"].magnitude()
+    assert close(loss, expected, backend[1], scale, ulps=16)
+
+
+@verifies
+@needs_torch
+def test_torch_gradient_flows_into_the_actor_through_the_critic() -> None:
+    """Backpropagating the loss reaches the actor's parameters through the action.
+
+    ∂L/∂θ^π = −1/N Σ ∇_a Q · ∇_θ π is non-zero for a critic that depends on the action.
+    """
+    import torch
+
+    from rlverify.torch import actor_loss
+
+    torch.manual_seed(0)
+    actor = torch.nn.Linear(3, 2)
+    critic = torch.nn.Linear(5, 1)
+    loss = actor_loss(
+        torch.randn(8, 3), actor=actor, critic=lambda s, a: critic(torch.cat([s, a], dim=1))
+    )
+    loss.backward()
+    assert actor.weight.grad is not None and bool(actor.weight.grad.abs().sum() > 0)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_an_actor_returning_one_action_for_the_whole_batch(
+    backend: tuple[str, str],
+) -> None:
+    """An actor whose output is not [B, A] is refused, naming the actor and the shape it returned."""
+    from rlverify.equations import get_equation
+
+    library, dtype = backend
+    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
+    if library == "torch":
+        import torch
+
+        states: Any = torch.zeros(4, 2, dtype=getattr(torch, dtype))
+    else:
+        states = np.zeros((4, 2))
+    with pytest.raises(ValueError, match=r"actor must map states .* returned shape \(2,\)"):
+        impl(states, actor=lambda s: s[0], critic=lambda s, a: a[:, 0])

@@ -1,0 +1,196 @@
+"""Tests of the DDPG critic target y = r + γ(1 − d) Q'(s', π'(s'))."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+
+from rlverify import reference
+from rlverify.testing.strategies import Case, ddpg_target_cases
+from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+
+NAME = "ddpg_critic_target"
+verifies = pytest.mark.verifies(NAME)
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """The torch implementation agrees with the NumPy reference on random small target networks."""
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=ddpg_target_cases())
+def test_terminated_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+    """A terminated transition's target is exactly its reward: (1 − d) = 0 removes Q'."""
+    (y,) = run(NAME, backend, {**case, "terminated": np.ones_like(case["terminated"])})
+    np.testing.assert_array_equal(y, case["reward"])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=ddpg_target_cases())
+def test_zero_discount_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+    """With γ = 0 the target is the reward: the whole bootstrap term is multiplied by γ."""
+    (y,) = run(NAME, backend, {**case, "gamma": 0.0})
+    np.testing.assert_array_equal(y, case["reward"])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=ddpg_target_cases())
+def test_bootstrap_is_the_target_critic_at_the_target_actors_action(
+    backend: tuple[str, str], case: Case
+) -> None:
+    """For a live transition, y − r = γ Q'(s', π'(s')): the target critic scores the action the
+    target actor takes in the next state (not the stored action, not the online actor's).
+
+    Computed here from the two target networks of the reference, evaluated by hand.
+    """
+    case = {**case, "terminated": np.zeros_like(case["terminated"])}
+    (y,) = run(NAME, backend, case)
+    actor = case["target_actor"].numpy_actor()
+    critic = case["target_critic"].numpy_critic()
+    next_action = actor(case["next_state"])
+    expected = case["reward"] + case["gamma"] * critic(case["next_state"], next_action)
+    scale = 10.0 + case["target_critic"].magnitude() * case["target_actor"].magnitude()
+    assert close(y, expected, backend[1], scale, ulps=16)
+
+
+class _Spy:
+    """A target network that records what it was called with."""
+
+    def __init__(self, fn: Any) -> None:
+        self.fn = fn
+        self.calls: list[tuple[Any, ...]] = []
+
+    def __call__(self, *args: Any) -> Any:
+        self.calls.append(args)
+        return self.fn(*args)
+
+
+@verifies
+def test_reference_passes_the_target_actors_action_to_the_target_critic() -> None:
+    """The reference calls π' on s' and Q' on (s', π'(s')), exactly once each."""
+    next_state = np.array([[1.0, 2.0], [3.0, 4.0]])
+    actor = _Spy(lambda s: s[:, :1] * 10.0)
+    critic = _Spy(lambda s, a: a[:, 0] + s[:, 1])
+    y = reference.ddpg_critic_target(
+        np.zeros(2),
+        next_state,
+        np.zeros(2, bool),
+        target_actor=actor,
+        target_critic=critic,
+        gamma=1.0,
+    )
+    assert len(actor.calls) == 1 and len(critic.calls) == 1
+    np.testing.assert_array_equal(critic.calls[0][1], [[10.0], [30.0]])
+    np.testing.assert_array_equal(y, [12.0, 34.0])
+
+
+@verifies
+@needs_torch
+def test_torch_passes_the_target_actors_action_and_builds_no_graph() -> None:
+    """The torch target calls π' on s' and Q' on (s', π'(s')) without gradient: the target networks'
+    parameters receive nothing, and y is a constant."""
+    import torch
+
+    from rlverify.torch import ddpg_critic_target
+
+    actor_net = torch.nn.Linear(2, 1)
+    critic_net = torch.nn.Linear(3, 1)
+    actor = _Spy(actor_net)
+    critic = _Spy(lambda s, a: critic_net(torch.cat([s, a], dim=1)))
+    next_state = torch.randn(5, 2)
+    y = ddpg_critic_target(
+        torch.randn(5),
+        next_state,
+        torch.zeros(5, dtype=torch.bool),
+        target_actor=actor,
+        target_critic=critic,
+        gamma=0.9,
+    )
+    assert not y.requires_grad
+    assert torch.equal(critic.calls[0][1], actor_net(next_state).detach())
+    assert y.shape == (5,)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=ddpg_target_cases())
+def test_column_and_flat_critic_outputs_give_the_same_target(
+    backend: tuple[str, str], case: Case
+) -> None:
+    """A critic returning [B, 1] and one returning [B] give the same [B] target.
+
+    The [B, 1] output is squeezed, never broadcast against the [B] reward into [B, B].
+    """
+    from rlverify.equations import get_equation
+
+    equation = get_equation(NAME)
+    library, dtype = backend
+    args, kwargs = equation.arguments(case, library, dtype)  # type: ignore[arg-type]
+    column = kwargs["target_critic"]
+    impl = equation.implementation(library)  # type: ignore[arg-type]
+    flat = impl(*args, **{**kwargs, "target_critic": lambda s, a: column(s, a).reshape(-1)})
+    col = impl(*args, **{**kwargs, "target_critic": lambda s, a: column(s, a).reshape(-1, 1)})
+    np.testing.assert_array_equal(np.asarray(flat.tolist()), np.asarray(col.tolist()))
+    assert np.shape(flat.tolist()) == (len(case["reward"]),)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_a_critic_output_that_is_not_one_value_per_transition(
+    backend: tuple[str, str],
+) -> None:
+    """A critic returning [B, B] (the classic broadcast accident) or [B, 2] is refused, naming the
+    critic and its output shape."""
+    from rlverify.equations import get_equation
+
+    library, dtype = backend
+    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
+    if library == "torch":
+        import torch
+
+        tensor: Any = lambda x: torch.tensor(x, dtype=getattr(torch, dtype))  # noqa: E731
+        done: Any = torch.zeros(3, dtype=torch.bool)
+    else:
+        tensor = np.asarray
+        done = np.zeros(3, dtype=bool)
+    for bad in [lambda s, a: a @ a.T, lambda s, a: s[:, :2]]:
+        with pytest.raises(ValueError, match=r"target_critic must return values of shape \[B\]"):
+            impl(
+                tensor(np.zeros(3)),
+                tensor(np.ones((3, 2))),
+                done,
+                target_actor=lambda s: s[:, :1],
+                target_critic=bad,
+                gamma=0.9,
+            )
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_mismatched_batches_and_bad_gamma(backend: tuple[str, str]) -> None:
+    """A next-state batch of another size, or γ outside [0, 1], is refused by name."""
+    from rlverify.testing.strategies import MLPParams
+
+    actor = MLPParams((np.ones((1, 2)),), (np.zeros(1),))
+    critic = MLPParams((np.ones((1, 3)),), (np.zeros(1),), state_features=2)
+    good: Case = {
+        "reward": np.zeros(3),
+        "next_state": np.zeros((3, 2)),
+        "terminated": np.zeros(3, bool),
+        "target_actor": actor,
+        "target_critic": critic,
+        "gamma": 0.9,
+    }
+    with pytest.raises(ValueError, match=r"batch sizes differ: reward \(3,\), next_state \(4, 2\)"):
+        run(NAME, backend, {**good, "next_state": np.zeros((4, 2))})
+    with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\], got -1"):
+        run(NAME, backend, {**good, "gamma": -1})

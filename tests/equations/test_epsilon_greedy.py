@@ -1,0 +1,137 @@
+"""Tests of ε-greedy action selection."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+
+from rlverify.testing.strategies import Case, epsilon_greedy_cases
+from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, needs_torch
+
+NAME = "epsilon_greedy"
+verifies = pytest.mark.verifies(NAME)
+
+
+def _sample(backend: tuple[str, str], q: np.ndarray, epsilon: float, seed: int) -> np.ndarray:
+    """Actions from one backend's epsilon_greedy on ``q``, with a generator seeded by ``seed``."""
+    library, dtype = backend
+    if library == "numpy":
+        from rlverify.reference import epsilon_greedy
+
+        return epsilon_greedy(q, epsilon=epsilon, rng=np.random.default_rng(seed))
+    import torch
+
+    from rlverify.torch import epsilon_greedy as torch_epsilon_greedy
+
+    actions = torch_epsilon_greedy(
+        torch.tensor(q, dtype=getattr(torch, dtype)),
+        epsilon=epsilon,
+        rng=torch.Generator().manual_seed(seed),
+    )
+    assert actions.dtype == torch.int64
+    result: np.ndarray = actions.numpy()
+    return result
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """Both samplers follow the formula's distribution: each row, sampled 2000 times, picks each
+    action within 6 standard errors of its exact probability (ε/A, plus 1 − ε on the greedy one)."""
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=epsilon_greedy_cases())
+def test_zero_epsilon_is_greedy(backend: tuple[str, str], case: Case) -> None:
+    """With ε = 0 every action is the argmax (the lowest index among ties), whatever the seed."""
+    actions = _sample(backend, case["q_values"], 0.0, case["seed"])
+    np.testing.assert_array_equal(actions, np.argmax(case["q_values"], axis=1))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=epsilon_greedy_cases())
+def test_actions_are_valid_indices_one_per_row(backend: tuple[str, str], case: Case) -> None:
+    """The result holds one action per row, each in 0..A−1."""
+    q = case["q_values"]
+    actions = _sample(backend, q, case["epsilon"], case["seed"])
+    assert actions.shape == (q.shape[0],)
+    assert np.all((actions >= 0) & (actions < q.shape[1]))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=epsilon_greedy_cases())
+def test_same_seed_same_actions(backend: tuple[str, str], case: Case) -> None:
+    """The generator is the only source of randomness: the same seed gives the same actions."""
+    first = _sample(backend, case["q_values"], case["epsilon"], case["seed"])
+    second = _sample(backend, case["q_values"], case["epsilon"], case["seed"])
+    np.testing.assert_array_equal(first, second)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(("epsilon", "A"), [(0.1, 2), (0.3, 4), (1.0, 3), (0.75, 6)])
+def test_greedy_frequency_is_one_minus_epsilon_plus_epsilon_over_a(
+    backend: tuple[str, str], epsilon: float, A: int
+) -> None:
+    """The greedy action is chosen with probability 1 − ε + ε/A, every other one with ε/A.
+
+    The greedy action is taken when not exploring (1 − ε) and also when exploring picks it (ε/A).
+    Checked on n = 40 000 draws with a fixed seed: each frequency must lie within 5 standard errors
+    of its probability, a false alarm rate below 6·10⁻⁷ per frequency had the seed been random.
+    """
+    n = 40_000
+    q = np.tile(np.arange(A, dtype=np.float64)[::-1], (n, 1))  # action 0 is greedy in every row
+    actions = _sample(backend, q, epsilon, seed=12345)
+    frequency = np.bincount(actions, minlength=A) / n
+    p = np.full(A, epsilon / A)
+    p[0] += 1.0 - epsilon
+    standard_error = np.sqrt(p * (1.0 - p) / n)
+    assert np.all(np.abs(frequency - p) <= 5.0 * standard_error + 1e-12), (frequency, p)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(
+    ("epsilon", "pattern"),
+    [
+        (-0.1, r"epsilon must be in \[0, 1\], got -0.1"),
+        (1.1, r"got 1.1"),
+        ("0.1", r"epsilon must be a real"),
+    ],
+)
+def test_rejects_epsilon_outside_unit_interval(
+    backend: tuple[str, str], epsilon: Any, pattern: str
+) -> None:
+    """ε outside [0, 1] is refused, naming ε and its value."""
+    with pytest.raises(ValueError, match=pattern):
+        _sample(backend, np.zeros((2, 2)), epsilon, 0)
+
+
+@verifies
+def test_reference_rejects_a_generator_of_the_wrong_kind() -> None:
+    """The reference needs a numpy Generator (the legacy global state would make runs irreproducible)."""
+    from rlverify.reference import epsilon_greedy
+
+    with pytest.raises(
+        ValueError, match=r"rng must be a numpy\.random\.Generator, got RandomState"
+    ):
+        epsilon_greedy(np.zeros((1, 2)), epsilon=0.5, rng=np.random.RandomState(0))  # type: ignore[arg-type]
+
+
+@verifies
+@needs_torch
+def test_torch_rejects_a_generator_of_the_wrong_kind() -> None:
+    """The torch version needs a torch.Generator (or None for torch's global generator)."""
+    import torch
+
+    from rlverify.torch import epsilon_greedy
+
+    with pytest.raises(ValueError, match=r"rng must be a torch\.Generator or None, got Generator"):
+        epsilon_greedy(torch.zeros(1, 2), epsilon=0.5, rng=np.random.default_rng(0))  # type: ignore[arg-type]

@@ -1,0 +1,78 @@
+"""Tests of the hard target update θ⁻ ← θ."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+
+from rlverify.equations import as_outputs, get_equation
+from rlverify.testing.strategies import Case, target_update_cases
+from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, needs_torch, run
+
+NAME = "hard_update"
+verifies = pytest.mark.verifies(NAME)
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """The in-place torch copy agrees exactly with the reference's copies."""
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=target_update_cases(with_tau=False))
+def test_is_a_soft_update_with_tau_one(backend: tuple[str, str], case: Case) -> None:
+    """A hard update is exactly the soft update at τ = 1 (and both equal θ)."""
+    hard = run(NAME, backend, case)
+    soft = run("soft_update", backend, {**case, "tau": 1.0})
+    for h, s, online in zip(hard, soft, case["online"]):
+        np.testing.assert_array_equal(h, s)
+        np.testing.assert_array_equal(h, online)
+
+
+@verifies
+@needs_torch
+@given(case=target_update_cases(with_tau=False))
+def test_torch_copies_into_the_target_and_leaves_online_alone(case: Case) -> None:
+    """The torch copy writes into the target's storage; the online tensors do not change, and later
+    changes to the online tensors do not leak into the target (a copy, not an alias)."""
+    equation = get_equation(NAME)
+    (target, online), _ = equation.arguments(case, "torch", "float64")
+    pointers = [t.data_ptr() for t in target]
+    equation.torch(target, online)
+    assert [t.data_ptr() for t in target] == pointers
+    for o, expected in zip(online, case["online"]):
+        np.testing.assert_array_equal(as_outputs(o)[0], expected)
+        o.add_(1.0)
+    for t, expected in zip(target, case["online"]):
+        np.testing.assert_array_equal(as_outputs(t)[0], expected)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_parameters_that_do_not_pair_up(backend: tuple[str, str]) -> None:
+    """Target and online must pair up tensor by tensor in shape."""
+    with pytest.raises(
+        ValueError, match=r"target shape \(2, 2\) != online shape \(4,\)|\(2, 2\).*\(4,\)"
+    ):
+        run(NAME, backend, {"target": [np.zeros((2, 2))], "online": [np.ones(4)]})
+
+
+@verifies
+@needs_torch
+def test_torch_rejects_a_single_tensor_and_tensors_of_other_dtypes() -> None:
+    """A bare tensor is not a parameter sequence, and a float64 target cannot take a float32 copy
+    silently: both are refused by name."""
+    import torch
+
+    from rlverify.torch import hard_update
+
+    with pytest.raises(
+        TypeError, match=r"target must be a torch\.nn\.Module or a sequence of tensors"
+    ):
+        hard_update(torch.zeros(2), [torch.zeros(2)])  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"torch.float64 .* torch.float32"):
+        hard_update([torch.zeros(2, dtype=torch.float64)], [torch.zeros(2)])
