@@ -74,7 +74,12 @@ class BinomialTolerance:
     z: float
     why: str
 
-    def bound(self, case: Case, dtype: DType, expected: Outputs) -> list[NDArray[np.float64]]:
+    def bound(
+        self,
+        case: Case,  # noqa: ARG002 (every tolerance takes the same arguments)
+        dtype: DType,  # noqa: ARG002
+        expected: Outputs,
+    ) -> list[NDArray[np.float64]]:
         return [self.z * np.sqrt(p * (1.0 - p) / self.draws) + 1.0 / self.draws for p in expected]
 
     def describe(self) -> str:
