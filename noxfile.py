@@ -1,0 +1,141 @@
+"""Nox sessions for rlverify.
+
+``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
+name: ``reference``, ``matrix``, ``regression``, ``docs``, ``bench``, ``mutation``.
+
+Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
+any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
+GB. Arguments after ``--`` go to the tool a session runs (``nox -s tests -- -k soft_update``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import nox
+
+nox.options.sessions = ["tests", "typecheck", "lint"]
+nox.options.error_on_missing_interpreters = False
+
+TORCH = os.environ.get("RLVERIFY_TORCH", "torch==2.13.0")
+PYPROJECT = nox.project.load_toml("pyproject.toml")
+REFERENCE_PYTHONS = ["3.10", "3.11", "3.12", "3.13"]
+
+# Joint tuples that install together with TORCH on Python 3.11 (the oldest and newest of each line).
+MATRIX = [
+    ("1.26.4", "1.0.0"),
+    ("1.26.4", "1.4.0"),
+    ("2.4.6", "1.0.0"),
+    ("2.4.6", "1.4.0"),
+]
+
+
+def _groups(*names: str) -> list[str]:
+    return [req for name in names for req in nox.project.dependency_groups(PYPROJECT, name)]
+
+
+def _install_project(session: nox.Session, *groups: str, extra: tuple[str, ...] = ()) -> None:
+    """torch (pinned) first, so that nothing else pulls a different build; then the project."""
+    session.install(TORCH, *extra)
+    session.install("-e", ".", *_groups(*groups), *extra)
+
+
+def _pytest_workers() -> list[str]:
+    return ["-n", os.environ.get("RLVERIFY_WORKERS", "2")]
+
+
+@nox.session
+def tests(session: nox.Session) -> None:
+    """The fast tier: every test not marked ``regression`` (a few minutes)."""
+    _install_project(session, "test")
+    session.run("pytest", *_pytest_workers(), *session.posargs)
+
+
+@nox.session
+def typecheck(session: nox.Session) -> None:
+    """mypy --strict over the package, the tests and the benchmarks."""
+    _install_project(session, "typecheck")
+    session.run("mypy", *session.posargs)
+
+
+@nox.session
+def lint(session: nox.Session) -> None:
+    """ruff check and ruff format --check."""
+    session.install(*_groups("lint"))
+    session.run("ruff", "check", ".", *session.posargs)
+    session.run("ruff", "format", "--check", ".")
+
+
+@nox.session(python=REFERENCE_PYTHONS)
+def reference(session: nox.Session) -> None:
+    """The reference tier on every Python the machine has, without torch: the NumPy oracle and its
+    property tests stand on their own."""
+    session.install(*_groups("reference"))
+    session.install("--no-deps", "-e", ".")
+    session.run(
+        "python",
+        "-c",
+        "import importlib.util, sys; sys.exit(importlib.util.find_spec('torch') is not None)",
+    )
+    session.run("pytest", "tests/equations", "-p", "no:cacheprovider", *session.posargs)
+
+
+@nox.session
+@nox.parametrize(("numpy", "gymnasium"), MATRIX)
+def matrix(session: nox.Session, numpy: str, gymnasium: str) -> None:
+    """The fast tier against each joint (numpy, gymnasium) version tuple, with torch pinned."""
+    pins = (f"numpy=={numpy}", f"gymnasium=={gymnasium}")
+    _install_project(session, "test", extra=pins)
+    session.run(
+        "python", "-c", "import numpy, gymnasium; print(numpy.__version__, gymnasium.__version__)"
+    )
+    session.run("pytest", *_pytest_workers(), *session.posargs)
+
+
+@nox.session
+def regression(session: nox.Session) -> None:
+    """Train every preset on seeds 0, 1, 2 and check the reward thresholds (minutes)."""
+    _install_project(session, "test")
+    session.run(
+        "pytest", "-m", "regression", "tests/regression", *_pytest_workers(), *session.posargs
+    )
+
+
+@nox.session
+def docs(session: nox.Session) -> None:
+    """Build the Sphinx site; every warning is an error."""
+    _install_project(session, "docs")
+    session.run(
+        "sphinx-build",
+        "-W",
+        "--keep-going",
+        "-n",
+        "-b",
+        "html",
+        "docs",
+        "docs/_build/html",
+        *session.posargs,
+    )
+
+
+@nox.session
+def bench(session: nox.Session) -> None:
+    """pytest-benchmark: each torch function against its reference, soft_update against
+    Stable-Baselines3's polyak_update, and agent throughput against Stable-Baselines3."""
+    _install_project(session, "bench")
+    session.run(
+        "pytest",
+        "benchmarks",
+        "-p",
+        "no:xdist",
+        "--benchmark-columns=min,median,mean,rounds",
+        *session.posargs,
+    )
+
+
+@nox.session
+def mutation(session: nox.Session) -> None:
+    """Mutation testing of rlverify/reference and rlverify/torch with the equation tests (mutmut)."""
+    _install_project(session, "test", "mutation")
+    session.run("mutmut", "run", *session.posargs)
+    session.run("python", "benchmarks/mutation_report.py")
