@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -89,7 +88,7 @@ def read(path: str | os.PathLike[str], *, algo: str | None) -> dict[str, Any]:
             f"{str(source)!r} holds objects a checkpoint never contains and was not loaded "
             f"({first[:160]})"
         ) from None
-    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as error:
+    except Exception as error:  # torch.load on arbitrary bytes can raise almost anything
         raise CheckpointError(
             f"{str(source)!r} is not a readable checkpoint (truncated or not a torch archive: "
             f"{type(error).__name__})"

@@ -1,0 +1,303 @@
+"""DQN and DDPG: supported spaces, seeding, the SB3-style API, and updates made of rlverify.torch."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import rlverify.torch as rlt
+from rlverify.agents import DDPG, DQN, DDPGConfig, DQNConfig
+from rlverify.errors import ConfigError, TrainingDiverged
+from tests.agents.conftest import NAN_REWARD_ENV, agent_state, state_equal
+
+# -- spaces and bad input ------------------------------------------------------------------------
+
+
+def test_dqn_refuses_a_box_action_space() -> None:
+    with pytest.raises(
+        ConfigError, match=r"DQN needs a Discrete action space; Pendulum-v1 .*use DDPG"
+    ):
+        DQN("Pendulum-v1")
+
+
+def test_ddpg_refuses_a_discrete_action_space() -> None:
+    with pytest.raises(ConfigError, match=r"DDPG needs a Box action space; CartPole-v1 .*use DQN"):
+        DDPG("CartPole-v1")
+
+
+def test_discrete_observations_are_refused() -> None:
+    with pytest.raises(ConfigError, match=r"DQN needs a Box observation space; FrozenLake-v1"):
+        DQN("FrozenLake-v1")
+
+
+def test_unbounded_actions_are_refused() -> None:
+    env = gym.make("Pendulum-v1")
+    env.action_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+    with pytest.raises(ConfigError, match="DDPG needs finite action bounds"):
+        DDPG(env)
+
+
+def test_unknown_env_id_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match=r"cannot make environment 'NoSuchEnv-v9'"):
+        DQN.from_preset("NoSuchEnv-v9")
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True])
+def test_bad_seed_is_named(seed: Any) -> None:
+    with pytest.raises(ConfigError, match=r"seed must be a non-negative integer"):
+        DQN("CartPole-v1", seed=seed)
+
+
+@pytest.mark.parametrize("steps", [0, -5, 2.0])
+def test_bad_step_count_is_named(steps: Any, tiny_dqn: DQNConfig) -> None:
+    with pytest.raises(ConfigError, match=r"total_timesteps must be a positive"):
+        DQN("CartPole-v1", tiny_dqn).learn(steps)
+
+
+def test_wrong_config_type_is_refused(tiny_ddpg: DDPGConfig) -> None:
+    with pytest.raises(ConfigError, match="config must be a DQNConfig, got DDPGConfig"):
+        DQN("CartPole-v1", tiny_ddpg)  # type: ignore[arg-type]
+
+
+def test_non_finite_loss_stops_and_names_the_step(tiny_dqn: DQNConfig) -> None:
+    """A NaN reward makes the TD target and the loss NaN; training stops before the optimiser
+    steps, naming the environment step, and the weights are still finite."""
+    agent = DQN(NAN_REWARD_ENV, tiny_dqn, seed=0)
+    with pytest.raises(TrainingDiverged, match=r"DQN loss became nan at step \d+ \(update \d+\)"):
+        agent.learn(5_000)
+    assert 300 <= agent.num_timesteps < 5_000
+    assert all(torch.isfinite(p).all() for p in agent.q_network.parameters())
+
+
+# -- seeding --------------------------------------------------------------------------------------
+
+
+def test_same_seed_same_run_bit_for_bit(tiny_dqn: DQNConfig) -> None:
+    """Two agents with one seed produce identical weights, optimiser state, buffer and log."""
+    first = DQN("CartPole-v1", tiny_dqn, seed=7).learn(600)
+    second = DQN("CartPole-v1", tiny_dqn, seed=7).learn(600)
+    assert state_equal(agent_state(first), agent_state(second))
+
+
+def test_different_seeds_differ(tiny_dqn: DQNConfig) -> None:
+    first = DQN("CartPole-v1", tiny_dqn, seed=1).learn(300)
+    second = DQN("CartPole-v1", tiny_dqn, seed=2).learn(300)
+    assert not state_equal(agent_state(first), agent_state(second))
+
+
+def test_ddpg_same_seed_same_run(tiny_ddpg: DDPGConfig) -> None:
+    first = DDPG("Pendulum-v1", tiny_ddpg, seed=5).learn(300)
+    second = DDPG("Pendulum-v1", tiny_ddpg, seed=5).learn(300)
+    assert state_equal(agent_state(first), agent_state(second))
+
+
+def test_agent_leaves_torch_global_generator_alone(tiny_dqn: DQNConfig) -> None:
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    DQN("CartPole-v1", tiny_dqn, seed=0).learn(300)
+    torch.testing.assert_close(torch.rand(3), expected, rtol=0, atol=0)
+
+
+# -- API --------------------------------------------------------------------------------------------
+
+
+def test_predict_single_and_batched(tiny_dqn: DQNConfig) -> None:
+    agent = DQN("CartPole-v1", tiny_dqn, seed=0)
+    obs, _ = agent.env.reset(seed=0)
+    action, state = agent.predict(obs, deterministic=True)
+    assert state is None
+    assert action.shape == ()
+    assert agent.env.action_space.contains(int(action))
+    actions, _ = agent.predict(np.stack([obs] * 5))
+    assert actions.shape == (5,)
+    with pytest.raises(ValueError, match=r"observation must have shape \(4,\)"):
+        agent.predict(np.zeros(3))
+
+
+def test_evaluate_returns_mean_and_std(tiny_dqn: DQNConfig) -> None:
+    agent = DQN("CartPole-v1", tiny_dqn, seed=0)
+    mean, std = agent.evaluate(n_episodes=3, seed=5)
+    assert isinstance(mean, float)
+    assert std >= 0.0
+    assert (mean, std) == agent.evaluate(n_episodes=3, seed=5)
+
+
+def test_ddpg_actions_scale_to_the_box_bounds(tiny_ddpg: DDPGConfig) -> None:
+    """Normalised −1 and 1 land on Pendulum's bounds ±2, and training actions stay within them."""
+    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0)
+    np.testing.assert_allclose(agent.scale_action(np.array([-1.0])), [-2.0])
+    np.testing.assert_allclose(agent.scale_action(np.array([1.0])), [2.0])
+    np.testing.assert_allclose(agent.scale_action(np.array([0.0])), [0.0])
+    np.testing.assert_allclose(agent.scale_action(np.array([5.0])), [2.0])
+    obs, _ = agent.env.reset(seed=0)
+    action, _ = agent.predict(obs)
+    assert action.shape == (1,)
+    assert -2.0 <= float(action[0]) <= 2.0
+
+
+def test_ddpg_warm_up_is_uniform_random(tiny_ddpg: DDPGConfig) -> None:
+    """During the warm-up the stored (normalised) actions cover [-1, 1] roughly uniformly."""
+    config = DDPGConfig(**{**tiny_ddpg.__dict__, "learning_starts": 2_000, "buffer_size": 2_000})
+    agent = DDPG("Pendulum-v1", config, seed=0).learn(2_000)
+    actions = agent.buffer.actions[: len(agent.buffer), 0]
+    assert actions.min() >= -1.0
+    assert actions.max() <= 1.0
+    histogram, _ = np.histogram(actions, bins=4, range=(-1, 1))
+    assert histogram.min() > 400
+
+
+def test_ou_noise_explores_and_resets_each_episode(tiny_ddpg: DDPGConfig) -> None:
+    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0)
+    draws = np.array([agent.noise.sample() for _ in range(500)])
+    assert draws.std() > 0.05
+    assert abs(np.corrcoef(draws[:-1, 0], draws[1:, 0])[0, 1]) > 0.9  # correlated in time
+    agent.noise.reset()
+    assert np.array_equal(agent.noise.state_dict()["state"], np.zeros(1))  # type: ignore[arg-type]
+
+
+# -- the updates go through rlverify.torch --------------------------------------------------------
+
+
+@pytest.fixture
+def spy(monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[..., Counter[str]]]:
+    """Wrap rlverify.torch functions: count calls, optionally transform what they return."""
+    calls: Counter[str] = Counter()
+
+    def install(
+        *names: str, transform: dict[str, Callable[[Any], Any]] | None = None
+    ) -> Counter[str]:
+        for name in names:
+            original = getattr(rlt, name)
+            change = (transform or {}).get(name)
+
+            def wrapper(
+                *args: Any, _o: Any = original, _n: str = name, _c: Any = change, **kw: Any
+            ) -> Any:
+                calls[_n] += 1
+                result = _o(*args, **kw)
+                return _c(result) if _c is not None else result
+
+            monkeypatch.setattr(rlt, name, wrapper)
+        return calls
+
+    yield install
+
+
+def test_dqn_update_calls_the_verified_functions(
+    spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig
+) -> None:
+    names = ("dqn_td_target", "double_dqn_td_target", "dqn_loss", "hard_update", "soft_update",
+             "epsilon_greedy", "linear_schedule")  # fmt: skip
+    calls = spy(*names)
+    config = DQNConfig(**{**tiny_dqn.__dict__, "double_q": False})
+    agent = DQN("CartPole-v1", config, seed=0).learn(600)
+    updates = agent.num_updates
+    assert updates == (600 - 100) // 2
+    assert calls["dqn_td_target"] == updates
+    assert calls["double_dqn_td_target"] == 0
+    assert calls["dqn_loss"] == updates
+    assert calls["hard_update"] == 1 + 600 // 50  # the initial copy, then every 50 steps
+    assert calls["epsilon_greedy"] == 500
+    assert calls["linear_schedule"] >= 500
+
+
+def test_double_and_soft_variants(spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig) -> None:
+    calls = spy("dqn_td_target", "double_dqn_td_target", "soft_update", "hard_update")
+    config = DQNConfig(**{**tiny_dqn.__dict__, "double_q": True, "tau": 0.1})
+    agent = DQN("CartPole-v1", config, seed=0).learn(400)
+    assert calls["double_dqn_td_target"] == agent.num_updates > 0
+    assert calls["dqn_td_target"] == 0
+    assert calls["soft_update"] == 400 // 50
+    assert calls["hard_update"] == 1
+
+
+def test_dqn_trains_on_the_loss_dqn_loss_returns(
+    spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig
+) -> None:
+    """With dqn_loss's value multiplied by zero the Q-network cannot move: the gradient that trains
+    it is the gradient of what dqn_loss returns, nothing computed beside it."""
+    spy("dqn_loss", transform={"dqn_loss": lambda loss: loss * 0.0})
+    agent = DQN("CartPole-v1", tiny_dqn, seed=0)
+    before = {k: v.clone() for k, v in agent.q_network.state_dict().items()}
+    agent.learn(400)
+    assert agent.num_updates > 0
+    assert state_equal(before, agent.q_network.state_dict())
+
+
+def test_ddpg_update_calls_the_verified_functions(
+    spy: Callable[..., Counter[str]], tiny_ddpg: DDPGConfig
+) -> None:
+    calls = spy("ddpg_critic_target", "critic_loss", "actor_loss", "soft_update", "hard_update")
+    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0).learn(300)
+    updates = agent.num_updates
+    assert updates == 300 - 100
+    assert calls["ddpg_critic_target"] == updates
+    assert calls["critic_loss"] == updates
+    assert calls["actor_loss"] == updates
+    assert calls["soft_update"] == 2 * updates
+    assert calls["hard_update"] == 2
+
+
+@pytest.mark.parametrize(("zeroed", "frozen"), [("critic_loss", "critic"), ("actor_loss", "actor")])
+def test_ddpg_trains_on_the_verified_losses(
+    spy: Callable[..., Counter[str]], tiny_ddpg: DDPGConfig, zeroed: str, frozen: str
+) -> None:
+    spy(zeroed, transform={zeroed: lambda loss: loss * 0.0})
+    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0)
+    network = getattr(agent, frozen)
+    before = {k: v.clone() for k, v in network.state_dict().items()}
+    agent.learn(250)
+    assert agent.num_updates > 0
+    assert state_equal(before, network.state_dict())
+
+
+def test_ddpg_targets_move_only_through_soft_update(
+    monkeypatch: pytest.MonkeyPatch, tiny_ddpg: DDPGConfig
+) -> None:
+    monkeypatch.setattr(rlt, "soft_update", lambda target, online, *, tau: None)
+    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0)
+    before = {k: v.clone() for k, v in agent.actor_target.state_dict().items()}
+    agent.learn(250)
+    assert state_equal(before, agent.actor_target.state_dict())
+    assert not state_equal(before, agent.actor.state_dict())
+
+
+def test_truncated_transitions_still_bootstrap(
+    monkeypatch: pytest.MonkeyPatch, tiny_dqn: DQNConfig
+) -> None:
+    """The target is handed the sampled ``terminated`` flags alone: a time-limit cut
+    (``truncated``) must not zero the bootstrap."""
+    handed: list[torch.Tensor] = []
+    original = rlt.double_dqn_td_target
+
+    def spy_target(reward: Any, online: Any, target: Any, terminated: Any, **kw: Any) -> Any:
+        handed.append(terminated.clone())
+        return original(reward, online, target, terminated, **kw)
+
+    monkeypatch.setattr(rlt, "double_dqn_td_target", spy_target)
+    env = gym.make("CartPole-v1", max_episode_steps=10)
+    config = DQNConfig(**{**tiny_dqn.__dict__, "buffer_size": 300, "batch_size": 64})
+    agent = DQN(env, config, seed=0)
+    sampled: list[Any] = []
+    sample = agent.buffer.sample
+
+    def spy_sample(batch_size: int, rng: np.random.Generator) -> Any:
+        batch = sample(batch_size, rng)
+        sampled.append(batch)
+        return batch
+
+    monkeypatch.setattr(agent.buffer, "sample", spy_sample)
+    agent.learn(300)
+    assert len(handed) == len(sampled) > 0
+    cut_only = 0
+    for flags, batch in zip(handed, sampled, strict=True):
+        np.testing.assert_array_equal(flags.numpy(), batch.terminated)
+        cut_only += int((batch.truncated & ~batch.terminated).sum())
+    assert cut_only > 0
