@@ -1,0 +1,65 @@
+"""Sphinx configuration of rlverify's documentation.
+
+Build: ``sphinx-build -W --keep-going -n -b html docs docs/_build/html`` (or ``nox -s docs``).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+sys.path.insert(0, str(DOCS / "_ext"))
+
+import rlverify  # noqa: E402
+
+project = "rlverify"
+author = "rlverify developers"
+copyright = "rlverify developers"
+release = rlverify.__version__
+version = release
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.viewcode",
+    "myst_parser",
+    "rlverify_docs.sphinx_ext",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build", "_ext"]
+nitpicky = True
+
+# Math becomes MathML Core when the page is built: no script, no font download, no network.
+html_math_renderer = "mathml"
+
+html_theme = "furo"
+html_title = f"rlverify {release}"
+html_static_path = ["_static"]
+html_css_files = ["rlverify.css"]
+
+myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+
+autodoc_typehints = "description"
+autodoc_typehints_description_target = "documented_params"
+autodoc_member_order = "bysource"
+autodoc_preserve_defaults = True
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+napoleon_use_rtype = False
+
+# The offline build has no inventories of other projects to link their types to; their names stay
+# plain text. Everything of rlverify's own must resolve.
+# References in docstrings that have no target yet; each is for the owner of that file to fix (an
+# attribute set in __init__ without a doc comment, a method named without its class).
+nitpick_ignore = [
+    ("py:meth", "parameters"),  # rlverify/reference/ddpg.py: deterministic_policy_gradient
+    *(("py:attr", name) for name in ("failures", "case", "expected", "got", "problem")),  # check.py
+    ("py:attr", "schedule_total"),  # rlverify/agents/dqn.py: DQN.exploration_rate
+]
+nitpick_ignore_regex = [
+    (r"py:.*", r"(numpy|np|torch|nn|hypothesis|st|gymnasium|gym|collections|typing|types)(\..*)?"),
+    (r"py:.*", r"(Tensor|NDArray|SearchStrategy|DrawFn|Generator|Module|Parameter|Callable)"),
+]
