@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -83,10 +85,14 @@ def read(path: str | os.PathLike[str], *, algo: str | None) -> dict[str, Any]:
     try:
         document = torch.load(source, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
-        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        if not zipfile.is_zipfile(source):
+            raise CheckpointError(
+                f"{str(source)!r} is not a readable checkpoint (not a torch archive)"
+            ) from None
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(error))
+        what = f": {found.group(1)}" if found else ""
         raise CheckpointError(
-            f"{str(source)!r} holds objects a checkpoint never contains and was not loaded "
-            f"({first[:160]})"
+            f"{str(source)!r} holds objects a checkpoint never contains and was not loaded{what}"
         ) from None
     except Exception as error:  # torch.load on arbitrary bytes can raise almost anything
         raise CheckpointError(

@@ -26,7 +26,7 @@ class NaNRewardCartPole(CartPoleEnv):
         self._nan_after = nan_after
 
     def step(self, action: Any) -> Any:
-        obs, reward, terminated, truncated, info = super().step(action)
+        obs, reward, terminated, truncated, info = super().step(action)  # type: ignore[no-untyped-call]
         self._steps += 1
         if self._steps >= self._nan_after:
             reward = float("nan")

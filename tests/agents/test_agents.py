@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -166,7 +166,7 @@ def test_ou_noise_explores_and_resets_each_episode(tiny_ddpg: DDPGConfig) -> Non
 
 
 @pytest.fixture
-def spy(monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[..., Counter[str]]]:
+def spy(monkeypatch: pytest.MonkeyPatch) -> Callable[..., Counter[str]]:
     """Wrap rlverify.torch functions: count calls, optionally transform what they return."""
     calls: Counter[str] = Counter()
 
@@ -187,7 +187,7 @@ def spy(monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[..., Counter[str]]
             monkeypatch.setattr(rlt, name, wrapper)
         return calls
 
-    yield install
+    return install
 
 
 def test_dqn_update_calls_the_verified_functions(

@@ -61,7 +61,7 @@ def test_terminated_and_truncated_are_kept_apart() -> None:
 def test_sampling_before_a_batch_is_held_is_a_clear_error() -> None:
     """Fewer transitions than the batch size: a ValueError that says how many are held."""
     buffer = _filled(3, capacity=10)
-    with pytest.raises(ValueError, match="batch of 4 .* holding 3 transition"):
+    with pytest.raises(ValueError, match=r"batch of 4 .* holding 3 transition"):
         buffer.sample(4, np.random.default_rng(0))
     with pytest.raises(ValueError, match="batch_size must be >= 1"):
         buffer.sample(0, np.random.default_rng(0))

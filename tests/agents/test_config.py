@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import itertools
 import textwrap
 from typing import Any
 
@@ -29,7 +30,7 @@ def test_every_field_has_a_docstring(cls: type[Any]) -> None:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     documented = set()
-    for node, following in zip(body, body[1:], strict=False):
+    for node, following in itertools.pairwise(body):
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
             is_doc = isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
             if is_doc and isinstance(following.value.value, str) and following.value.value.strip():
@@ -88,12 +89,12 @@ def test_dict_round_trip(config: DQNConfig | DDPGConfig) -> None:
     """A config survives the JSON-able form the checkpoint and summary.json store."""
     values = config_to_dict(config)
     assert all(not isinstance(v, tuple) for v in values.values())
-    assert config_from_dict(type(config), values) == config
+    assert config_from_dict(type(config), values) == config  # type: ignore[type-var]
 
 
 def test_unknown_fields_are_refused() -> None:
-    with pytest.raises(ConfigError, match="DQNConfig has no field.* learning_rat"):
+    with pytest.raises(ConfigError, match=r"DQNConfig has no field.* learning_rat"):
         replace_config(DQNConfig(), learning_rat=1e-3)
-    with pytest.raises(ConfigError, match="DDPGConfig has no field.* colour"):
+    with pytest.raises(ConfigError, match=r"DDPGConfig has no field.* colour"):
         config_from_dict(DDPGConfig, {"colour": "red"})
     assert replace_config(DQNConfig(), gamma=0.9).gamma == 0.9
