@@ -1,0 +1,82 @@
+"""The ``rlverify`` command line: version, ``verify`` and its exit codes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import rlverify
+from rlverify.cli import main
+
+needs_torch = pytest.mark.needs_torch
+
+
+def test_version_flag_prints_the_package_version(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"rlverify {rlverify.__version__}"
+
+
+def test_python_dash_m_runs_the_same_command_line() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "rlverify", "--version"], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == f"rlverify {rlverify.__version__}"
+
+
+@needs_torch
+def test_verify_prints_a_row_per_equation_and_dtype_and_passes(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["verify", "dqn_td_target", "soft_update", "--examples", "5"]) == 0
+    out = capsys.readouterr().out
+    header = out.splitlines()[0].split()
+    assert header[:3] == ["equation", "dtype", "examples"]
+    rows = [line.split() for line in out.splitlines()[2:6]]
+    assert [(row[0], row[1], row[-1]) for row in rows] == [
+        ("dqn_td_target", "float32", "pass"),
+        ("dqn_td_target", "float64", "pass"),
+        ("soft_update", "float32", "pass"),
+        ("soft_update", "float64", "pass"),
+    ]
+    assert "4 cross-checks, 20 examples: all agree" in out
+
+
+@needs_torch
+def test_verify_exits_one_and_reports_the_minimal_case_when_torch_disagrees(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import torch
+
+    import rlverify.torch
+
+    def bootstraps_through_terminals(
+        reward: torch.Tensor, next_q_values: torch.Tensor, terminated: torch.Tensor, *, gamma: float
+    ) -> torch.Tensor:
+        return reward + gamma * next_q_values.max(dim=1).values
+
+    monkeypatch.setattr(rlverify.torch, "dqn_td_target", bootstraps_through_terminals)
+    assert main(["verify", "dqn_td_target", "--examples", "50"]) == 1
+    captured = capsys.readouterr()
+    assert "FAIL" in captured.out
+    assert "dqn_td_target (float32) failed" in captured.err
+    assert "minimal case" in captured.err
+    assert "'terminated': array([ True])" in captured.err
+
+
+def test_verify_rejects_an_unknown_equation_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["verify", "dqn_targte"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "no equation named 'dqn_targte'; known:" in err
+    assert "Traceback" not in err
+
+
+def test_verify_rejects_a_non_positive_example_count(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["verify", "--examples", "0"])
+    assert exit_info.value.code == 2
+    assert "must be positive, got 0" in capsys.readouterr().err
