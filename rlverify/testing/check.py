@@ -14,10 +14,11 @@ a few dozen more, and reports those that reproduce the implementation's outputs 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -45,7 +46,7 @@ __all__ = ["CheckReport", "Diagnosis", "EquationMismatch", "Failure", "check_equ
 
 Layout = Literal["[B, 1]", "[B]"]
 
-DIAGNOSIS_SAMPLES = 30
+DIAGNOSIS_SAMPLES = 20
 """How many inputs beyond the failing ones a bug hypothesis must also explain."""
 HYPOTHESIS_SLACK = 64.0
 """A bug formula is compared with the implementation's outputs at this many times the equation's
@@ -169,10 +170,11 @@ class EquationMismatch(AssertionError):
 def _format_failure(equation: Equation, failure: Failure) -> list[str]:
     lines = ["Minimal failing input:"]
     lines += _format_case(equation, failure.case, failure.layout)
+    listed = equation.in_place is not None
     if failure.expected is not None:
-        lines.append(f"expected: {_format_outputs(failure.expected)}")
+        lines.append(f"expected: {_format_outputs(failure.expected, listed)}")
     if failure.got is not None:
-        lines.append(f"got:      {_format_outputs(failure.got)}")
+        lines.append(f"got:      {_format_outputs(failure.got, listed)}")
     bugs = dict.fromkeys(d.bug for d in failure.diagnosis)
     if not failure.diagnosis:
         lines.append("Diagnosis: no known bug of this equation explains these outputs.")
@@ -221,8 +223,8 @@ def _format_case(equation: Equation, case: Case, layout: Layout | None) -> list[
     return lines
 
 
-def _format_outputs(outputs: Outputs) -> str:
-    if len(outputs) == 1:
+def _format_outputs(outputs: Outputs, listed: bool = False) -> str:
+    if len(outputs) == 1 and not listed:
         return _array(outputs[0])
     return "[" + ", ".join(_array(o) for o in outputs) + "]"
 
@@ -581,7 +583,7 @@ def _settings(max_examples: int, phases: Sequence[Phase]) -> settings:
         phases=phases,
         suppress_health_check=list(HealthCheck),
         print_blob=False,
-        report_multiple_bugs=True,
+        report_multiple_bugs=False,
         verbosity=Verbosity.quiet,
     )
 
@@ -708,9 +710,11 @@ def _diagnose(
     dtype: DType,
     minimal: tuple[Case, Layout | None, _Outcome],
     others: Sequence[tuple[Case, Layout | None, _Outcome]],
-) -> list[Diagnosis]:
+) -> tuple[list[Diagnosis], list[Diagnosis]]:
     """The bug hypotheses that reproduce the implementation's outputs on the minimal case, on the
-    other failing cases and on :data:`DIAGNOSIS_SAMPLES` fresh ones."""
+    other failing cases and on :data:`DIAGNOSIS_SAMPLES` fresh ones; and the contract bugs seen on
+    the fresh cases that fail (a shrunk case can hide them: at τ = 1 writing into the online network
+    changes nothing)."""
     equation = runner.equation
     case, _, outcome = minimal
     runs: list[tuple[Case, Outputs]] = []
@@ -721,15 +725,17 @@ def _diagnose(
         if other.got is not None and id(other_case) not in seen:
             seen.add(id(other_case))
             runs.append((other_case, other.got))
+    observed: dict[str, Diagnosis] = {}
     for sample_case, sample_layout in _samples(equation, DIAGNOSIS_SAMPLES):
         result = runner.run(sample_case, sample_layout, dtype)
-        if result.got is not None and not any(d.bug == "broadcast" for d in result.diagnosis):
+        if result.problem is not None and result.kind == outcome.kind:
+            for d in result.diagnosis:
+                observed.setdefault(d.bug, d)
+        if result.got is not None:
             runs.append((sample_case, result.got))
-    if not runs:
-        return []
     found: list[Diagnosis] = []
     for bug in equation.bugs:
-        if all(_explains(equation, bug, c, dtype, got) for c, got in runs):
+        if runs and all(_explains(equation, bug, c, dtype, got) for c, got in runs):
             if any(d.bug == bug.bug for d in found):
                 continue
             found.append(
@@ -741,7 +747,7 @@ def _diagnose(
                     f"{len(runs) - 1} other inputs",
                 )
             )
-    return found
+    return found, list(observed.values())
 
 
 def _explains(
@@ -820,6 +826,34 @@ def check_equation(
     else:
         chosen = tuple(dtypes) if dtypes else equation.dtypes
     runner = _Runner(equation, implementation, backend)
+    with _single_threaded(backend):
+        return _check(equation, runner, backend, chosen, max_examples)
+
+
+@contextlib.contextmanager
+def _single_threaded(backend: Backend) -> Iterator[None]:
+    """Run torch on one thread while checking: the inputs are tiny, and on a loaded machine waking
+    a pool of threads costs a thousand times more than the work itself."""
+    if backend != "torch":
+        yield
+        return
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _check(
+    equation: Equation,
+    runner: _Runner,
+    backend: Backend,
+    chosen: tuple[DType, ...],
+    max_examples: int,
+) -> CheckReport:
     started = time.perf_counter()
     examples = 0
     max_abs = 0.0
@@ -838,9 +872,14 @@ def check_equation(
         for counterexample in search.minimal:
             outcome = counterexample.outcome
             diagnosis = list(outcome.diagnosis)
-            if outcome.kind == "value":
+            if outcome.kind in ("value", "shape"):
                 minimal = (counterexample.case, counterexample.layout, outcome)
-                diagnosis += _diagnose(runner, dtype, minimal, search.failures)
+                formulas, observed = _diagnose(runner, dtype, minimal, search.failures)
+                named = {d.bug for d in diagnosis}
+                diagnosis = formulas + diagnosis + [d for d in observed if d.bug not in named]
+                if any(d.bug == "updates_online" for d in diagnosis):
+                    # the stronger finding: the target stayed put because the online side moved
+                    diagnosis = [d for d in diagnosis if d.bug != "target_not_updated"]
             if search.flaky:
                 diagnosis.append(
                     _contract("nondeterministic", "the minimal input passed on replay")
