@@ -41,6 +41,7 @@ html_css_files = ["rlverify.css"]
 
 myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
+myst_update_mathjax = False  # no MathJax here: math is MathML
 
 autodoc_typehints = "description"
 autodoc_typehints_description_target = "documented_params"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import re
 import string
+import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,8 +73,9 @@ def equation_label(name: str) -> str:
 
 
 def _heading(text: str, underline: str) -> list[str]:
-    # Wide characters (Greek, arrows) count once; two per character is always long enough.
-    return [text, underline * (2 * len(text)), ""]
+    # As wide as docutils measures the title: East Asian wide characters take two columns.
+    width = sum(2 if unicodedata.east_asian_width(char) in "WF" else 1 for char in text)
+    return [text, underline * width, ""]
 
 
 def _math(latex: str) -> list[str]:
@@ -219,8 +221,7 @@ def render_equation(
         lines += _indent([escape(equation.erratum or "The two formulas differ."), ""])
     else:
         lines += [
-            f"The registry records no difference from the handout (§{escape(equation.section)}): "
-            "the function implements this formula as written.",
+            f"The registry records no erratum for this equation (handout §{escape(equation.section)}).",
             "",
         ]
     if equation.notes:

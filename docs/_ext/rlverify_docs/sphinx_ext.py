@@ -8,6 +8,7 @@ When the build starts, one page per equation of :data:`rlverify.equations.EQUATI
 
 from __future__ import annotations
 
+import hashlib
 import re
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
@@ -21,6 +22,7 @@ from sphinx.util import logging
 if TYPE_CHECKING:
     from docutils.parsers.rst.states import Inliner
     from sphinx.application import Sphinx
+    from sphinx.environment import BuildEnvironment
     from sphinx.util.typing import ExtensionMetadata
 
 logger = logging.getLogger(__name__)
@@ -57,6 +59,29 @@ def write_pages(app: Sphinx) -> None:
     repo = trace.Repository(root, docs_dir=Path(app.srcdir).name)
     for problem in trace.find_problems(repo, EQUATIONS, tests):
         logger.warning("traceability: %s", problem, type="rlverify", subtype="traceability")
+
+
+def _fingerprint(root: Path) -> str:
+    """Changes whenever a Python file of the package or the tests changes."""
+    digest = hashlib.sha256()
+    for folder in ("rlverify", "tests"):
+        for path in sorted((root / folder).rglob("*.py")):
+            stat = path.stat()
+            digest.update(f"{path}:{stat.st_mtime_ns}:{stat.st_size}".encode())
+    return digest.hexdigest()
+
+
+def outdated_by_code(
+    app: Sphinx, env: BuildEnvironment, _added: set[str], _changed: set[str], _removed: set[str]
+) -> list[str]:
+    """Sphinx does not notice that a docstring changed: reread every page that autodoc fills when
+    the code or the tests changed since the last build."""
+    fingerprint = _fingerprint(_repository(app))
+    previous = env.__dict__.get("rlverify_fingerprint")
+    env.__dict__["rlverify_fingerprint"] = fingerprint
+    if previous == fingerprint:
+        return []
+    return [name for name in env.found_docs if name.startswith(("api/", "equations/"))]
 
 
 def link_to_test(
@@ -119,6 +144,7 @@ def setup(app: Sphinx) -> ExtensionMetadata:
     from rlverify_docs import api, docstrings, mathml
 
     app.connect("builder-inited", write_pages)
+    app.connect("env-get-outdated", outdated_by_code)
     app.add_role("test", link_to_test)
     app.add_directive("rlverify-toctree", OptionalTocTree)
     api.setup(app)
