@@ -8,6 +8,27 @@ hide, and Hypothesis shrinks toward it.
 A *case* is a plain ``dict`` from argument name to value: float64 arrays, boolean arrays, int64 arrays,
 Python floats and ints, or :class:`MLPParams` for a network. :mod:`rlverify.equations` turns a case into
 the arguments of each backend.
+
+The public strategies, for properties of your own:
+
+- numbers: :func:`floats`, :func:`unit_interval` (γ, α, τ, ε), :func:`batch_sizes`,
+  :func:`action_counts`;
+- arrays: :func:`float_arrays`, :func:`bool_arrays`, :func:`index_arrays`, :func:`q_value_batches`;
+- RL data: :func:`transitions` (a replay-buffer batch, discrete or continuous actions);
+- networks: :func:`mlp_params`, :func:`actor_critic_params` (an actor and a critic that fit each
+  other), :func:`parameter_lists` (target and online parameters of matching shapes);
+- one strategy of cases per equation: :func:`dqn_target_cases`, :func:`q_learning_cases`, ...
+  (:attr:`rlverify.equations.Equation.cases` names the one of each equation).
+
+For example, a property of your own DQN target, ``y = r`` wherever ``terminated``::
+
+    from hypothesis import given
+    from rlverify.testing import strategies as rs
+
+    @given(rs.transitions(actions=3), rs.q_value_batches(), rs.unit_interval())
+    def test_terminal_target_is_the_reward(batch, next_q, gamma): ...
+
+(draw ``next_q`` with the batch's size in a composite strategy, as :func:`dqn_target_cases` does).
 """
 
 from __future__ import annotations
@@ -30,6 +51,7 @@ __all__ = [
     "Case",
     "MLPParams",
     "action_counts",
+    "actor_critic_params",
     "actor_loss_cases",
     "batch_sizes",
     "bool_arrays",
@@ -42,11 +64,14 @@ __all__ = [
     "epsilon_greedy_cases",
     "float_arrays",
     "floats",
+    "index_arrays",
     "linear_schedule_cases",
     "mlp_params",
     "parameter_lists",
     "q_learning_cases",
+    "q_value_batches",
     "target_update_cases",
+    "transitions",
     "unit_interval",
 ]
 
@@ -103,6 +128,7 @@ def bool_arrays(shape: int | tuple[int, ...]) -> st.SearchStrategy[NDArray[np.bo
 
 
 def index_arrays(shape: int | tuple[int, ...], upper: int) -> st.SearchStrategy[NDArray[np.int64]]:
+    """int64 arrays of indices in ``[0, upper)``: actions, or states of a table."""
     return hnp.arrays(np.int64, shape, elements=st.integers(0, upper - 1))
 
 
@@ -201,6 +227,70 @@ def parameter_lists(
     target = [draw(float_arrays(shape, low, high)) for shape in shapes]
     online = [draw(float_arrays(shape, low, high)) for shape in shapes]
     return target, online
+
+
+@st.composite
+def q_value_batches(
+    draw: st.DrawFn,
+    batch_size: int | None = None,
+    actions: int | None = None,
+    *,
+    low: float = -100.0,
+    high: float = 100.0,
+    ties: bool = True,
+) -> NDArray[np.float64]:
+    """Q-values ``[B, A]`` of a batch of states: ``B`` and ``A`` drawn unless given; with ``ties``,
+    equal maxima (where an argmax must pick the lowest index) are common."""
+    B = batch_size if batch_size is not None else draw(batch_sizes())
+    A = actions if actions is not None else draw(action_counts())
+    return draw(float_arrays((B, A), low, high, ties=ties))
+
+
+@st.composite
+def transitions(
+    draw: st.DrawFn,
+    *,
+    batch_size: int | None = None,
+    state_features: int | None = None,
+    actions: int | None = None,
+    action_dim: int | None = None,
+    max_batch: int = 32,
+) -> Case:
+    """A batch of transitions as a replay buffer returns it.
+
+    Keys: ``state`` and ``next_state`` ``[B, F]`` in [-10, 10]; ``action``, ``[B]`` integers in
+    ``[0, actions)`` (discrete, the default) or ``[B, action_dim]`` floats in [-1, 1] (continuous, when
+    ``action_dim`` is given); ``reward`` ``[B]`` in [-10, 10]; ``terminated`` and ``truncated``, ``[B]``
+    booleans, drawn independently (Gymnasium allows both). Sizes are drawn unless given.
+    """
+    if actions is not None and action_dim is not None:
+        raise ValueError("give actions (discrete) or action_dim (continuous), not both")
+    B = batch_size if batch_size is not None else draw(batch_sizes(max_batch))
+    F = state_features if state_features is not None else draw(st.integers(1, 4))
+    action: NDArray[np.float64] | NDArray[np.int64]
+    if action_dim is not None:
+        action = draw(float_arrays((B, action_dim), -1.0, 1.0))
+    else:
+        action = draw(index_arrays(B, actions if actions is not None else draw(action_counts())))
+    return {
+        "state": draw(float_arrays((B, F), -10.0, 10.0)),
+        "action": action,
+        "reward": draw(float_arrays(B, -10.0, 10.0)),
+        "next_state": draw(float_arrays((B, F), -10.0, 10.0)),
+        "terminated": draw(bool_arrays(B)),
+        "truncated": draw(bool_arrays(B)),
+    }
+
+
+@st.composite
+def actor_critic_params(
+    draw: st.DrawFn, /, state_features: int, action_dim: int, **mlp: Any
+) -> tuple[MLPParams, MLPParams]:
+    """An actor ``F → A`` with a tanh output and a critic ``[s, a] → 1`` that fits it, as DDPG's
+    (target) networks; ``mlp`` goes to :func:`mlp_params` for both (``max_width``, ...)."""
+    actor = draw(mlp_params(state_features, action_dim, output_activation="tanh", **mlp))
+    critic = draw(mlp_params(state_features + action_dim, 1, state_features=state_features, **mlp))
+    return actor, critic
 
 
 # --- one strategy of cases per equation ---------------------------------------------------------

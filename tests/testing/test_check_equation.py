@@ -1,0 +1,302 @@
+"""check_equation on correct code (no false alarm) and the parts of its contract one bug at a time."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import settings
+
+pytest.importorskip("torch")
+
+import torch
+
+import rlverify.reference
+import rlverify.torch
+from rlverify.equations import EQUATIONS, Equation
+from rlverify.errors import ConfigError
+from rlverify.testing import CheckReport, EquationMismatch, check_equation
+from tests.testing import independent
+
+pytestmark = pytest.mark.needs_torch
+
+Tensor = torch.Tensor
+
+
+def _examples() -> int:
+    """The active Hypothesis profile's max_examples: 30 (dev), 60 (ci), 1000 (thorough)."""
+    assert settings.default is not None
+    return int(settings.default.max_examples)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+@pytest.mark.parametrize("equation", EQUATIONS, ids=lambda e: e.name)
+def test_rlverify_own_implementations_pass(equation: Equation, backend: str) -> None:
+    """No false alarm on rlverify.torch and rlverify.reference, at the profile's example count."""
+    implementation = getattr(
+        rlverify.torch if backend == "torch" else rlverify.reference, equation.name
+    )
+    report = check_equation(
+        equation.name,
+        implementation,
+        backend=backend,  # type: ignore[arg-type]
+        max_examples=_examples(),
+    )
+    assert report.equation == equation.name
+    assert report.examples >= _examples()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(independent.TORCH))
+def test_independent_torch_implementations_pass(name: str) -> None:
+    """No false alarm on correct code written in another style than rlverify's own."""
+    check_equation(name, independent.TORCH[name], max_examples=_examples())
+
+
+@pytest.mark.parametrize("name", sorted(independent.NUMPY))
+def test_independent_numpy_implementations_pass(name: str) -> None:
+    """The NumPy backend; an in-place NumPy soft update (returning None) is accepted."""
+    check_equation(name, independent.NUMPY[name], backend="numpy", max_examples=_examples())
+
+
+def test_the_report_says_what_was_checked() -> None:
+    report = check_equation("dqn_loss", rlverify.torch.dqn_loss, max_examples=10)
+    assert isinstance(report, CheckReport)
+    assert report.dtypes == ("float32", "float64")
+    assert report.examples == 20
+    assert "no gradient into target" in report.checks
+    assert "gradient w.r.t. q_values" in report.checks
+    assert "dqn_loss (torch, float32, float64): agrees with the reference on 20 examples" in str(
+        report
+    )
+
+
+def test_dtypes_can_be_restricted() -> None:
+    report = check_equation(
+        "soft_update", rlverify.torch.soft_update, max_examples=10, dtypes=["float64"]
+    )
+    assert report.dtypes == ("float64",)
+
+
+# --- the counterexample ---------------------------------------------------------------------------
+
+
+def no_terminal_mask(
+    reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+) -> Tensor:
+    with torch.no_grad():
+        return reward + gamma * next_q_values.max(dim=1).values
+
+
+def test_the_counterexample_is_shrunk_to_the_bug() -> None:
+    """The minimal input is one terminal transition with γ = 1 and one action worth 1: the smallest
+    input where a missing (1 − d) shows."""
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", no_terminal_mask, max_examples=50)
+    mismatch = caught.value
+    case = mismatch.case
+    assert case["reward"].tolist() == [0.0]
+    assert case["terminated"].tolist() == [True]
+    assert case["gamma"] == 1.0
+    assert case["next_q_values"].tolist() == [[1.0]]
+    assert mismatch.expected is not None
+    assert mismatch.got is not None
+    assert mismatch.expected[0].tolist() == [0.0]
+    assert mismatch.got[0].tolist() == [1.0]
+    assert mismatch.bugs == ("no_terminal_mask",)
+    assert mismatch.dtype == "float32"
+    assert 0 < mismatch.seconds_to_counterexample <= mismatch.seconds
+    assert isinstance(mismatch, AssertionError)
+    report = mismatch.report()
+    for line in (
+        "terminated    = [ True]",
+        "expected: [0.]",
+        "got:      [1.]",
+        "[no_terminal_mask]",
+    ):
+        assert line in report
+
+
+def test_a_wrong_value_is_reported_before_a_broken_contract() -> None:
+    """Code with two bugs (no mask, no no_grad): the wrong value is what the user sees first."""
+
+    def two_bugs(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        return reward + gamma * next_q_values.max(dim=1).values
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", two_bugs, max_examples=50)
+    assert caught.value.bugs == ("no_terminal_mask",)
+
+
+def test_an_unexplained_failure_says_so() -> None:
+    def off_by_one(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        return rlverify.torch.dqn_td_target(reward, next_q_values, terminated, gamma=gamma) + 1
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", off_by_one, max_examples=20)
+    assert caught.value.bugs == ()
+    assert "no known bug of this equation explains" in str(caught.value)
+
+
+def test_a_crash_is_a_failure_with_the_input_that_crashes() -> None:
+    def needs_two(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        if reward.shape[0] < 2:
+            raise RuntimeError("batch too small")
+        return rlverify.torch.dqn_td_target(reward, next_q_values, terminated, gamma=gamma)
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", needs_two, max_examples=20)
+    assert caught.value.bugs == ("crash",)
+    assert caught.value.case["reward"].shape == (1,)
+    assert "RuntimeError: batch too small" in caught.value.problem
+
+
+def test_nondeterministic_code_is_reported() -> None:
+    calls = {"n": 0}
+
+    def sometimes(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        calls["n"] += 1
+        y = rlverify.torch.dqn_td_target(reward, next_q_values, terminated, gamma=gamma)
+        return y + 1 if calls["n"] == 3 else y
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", sometimes, max_examples=20)
+    assert "nondeterministic" in caught.value.bugs
+
+
+# --- the contract, one clause at a time -----------------------------------------------------------
+
+
+def test_critics_are_fed_in_both_layouts() -> None:
+    """A target that only works with [B, 1] critics (.squeeze(1)) fails on a [B] critic."""
+    seen: set[tuple[int, ...]] = set()
+
+    def column_only(
+        reward: Tensor,
+        next_state: Tensor,
+        terminated: Tensor,
+        *,
+        target_actor: Any,
+        target_critic: Any,
+        gamma: float,
+    ) -> Tensor:
+        with torch.no_grad():
+            q: Tensor = target_critic(next_state, target_actor(next_state))
+            seen.add(tuple(q.shape[1:]))
+            return reward + gamma * (~terminated) * q.squeeze(1)
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("ddpg_critic_target", column_only, max_examples=50)
+    assert seen == {(), (1,)}
+    assert caught.value.layout == "[B]"
+    assert caught.value.bugs == ("crash",)
+
+
+def test_a_numpy_implementation_may_not_modify_its_input() -> None:
+    def overwrites(
+        q_table: Any, state: Any, action: Any, reward: Any, next_state: Any, terminated: Any,
+        *, alpha: float, gamma: float,
+    ) -> Any:  # fmt: skip
+        Q = q_table  # the caller's array
+        for s, a, r, s2, d in zip(
+            np.ravel(state), np.ravel(action), np.ravel(reward), np.ravel(next_state),
+            np.ravel(terminated), strict=True,
+        ):  # fmt: skip
+            Q[s, a] += alpha * (r + gamma * (1 - d) * Q[s2].max() - Q[s, a])
+        return Q
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("q_learning_update", overwrites, backend="numpy", max_examples=50)
+    assert caught.value.bugs == ("modifies_input",)
+    assert "q_table" in caught.value.problem
+
+
+def test_a_torch_target_update_must_write_in_place() -> None:
+    """Returning the right new tensors is not enough on torch: the target's tensors must change."""
+
+    def returns_new(
+        target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float
+    ) -> list[Tensor]:
+        return [tau * o + (1 - tau) * t for t, o in zip(target, online, strict=True)]
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("soft_update", returns_new, max_examples=50)
+    assert caught.value.bugs[0] == "target_not_updated"
+
+
+def test_the_actor_loss_gradient_is_checked() -> None:
+    """The right value with a wrong gradient: the critic's part of the graph cut by .data."""
+
+    def value_only(states: Tensor, *, actor: Any, critic: Any) -> Tensor:
+        values: Tensor = critic(states, actor(states).data)
+        return -values.mean()
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("actor_loss", value_only, max_examples=30)
+    assert caught.value.bugs == ("no_gradient",)
+
+
+def test_a_loss_returned_as_a_float_has_no_gradient() -> None:
+    def as_float(q_values: Tensor, target: Tensor) -> float:
+        return float(((q_values - target) ** 2).mean())
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("critic_loss", as_float, max_examples=30)
+    assert caught.value.bugs == ("no_gradient",)
+
+
+def test_torch_runs_single_threaded_while_checking_and_is_restored() -> None:
+    threads = torch.get_num_threads()
+    seen = []
+
+    def spy(target: Sequence[Tensor], online: Sequence[Tensor]) -> None:
+        seen.append(torch.get_num_threads())
+        rlverify.torch.hard_update(target, online)
+
+    check_equation("hard_update", spy, max_examples=5)
+    assert set(seen) == {1}
+    assert torch.get_num_threads() == threads
+
+
+# --- errors -------------------------------------------------------------------------------------
+
+
+def test_an_unknown_equation_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="no equation named 'dqn_target'; known: actor_loss"):
+        check_equation("dqn_target", rlverify.torch.dqn_td_target)
+
+
+def test_an_unknown_backend_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="backend must be 'torch' or 'numpy', got 'jax'"):
+        check_equation("dqn_td_target", rlverify.torch.dqn_td_target, backend="jax")  # type: ignore[arg-type]
+
+
+def test_a_non_callable_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="must be callable, got int"):
+        check_equation("dqn_td_target", 3)  # type: ignore[arg-type]
+
+
+def test_importing_the_kit_package_stays_light() -> None:
+    """``import rlverify.testing`` loads neither the checker nor torch (rlverify.equations imports
+    rlverify.testing.strategies, so the package must not import the checker eagerly)."""
+    code = (
+        "import sys, rlverify.testing, rlverify.equations\n"
+        "assert 'rlverify.testing.check' not in sys.modules\n"
+        "assert 'torch' not in sys.modules, 'torch imported'\n"
+        "from rlverify.testing import check_equation, EquationMismatch\n"
+        "assert issubclass(EquationMismatch, AssertionError)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

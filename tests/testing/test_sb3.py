@@ -1,0 +1,48 @@
+"""Proof on real code: Stable-Baselines3's ``polyak_update`` passes the kit through a two-line adapter,
+and passing its arguments in the wrong order is caught and named."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+import torch
+from stable_baselines3.common.utils import polyak_update
+
+from rlverify.testing import EquationMismatch, check_equation
+
+pytestmark = pytest.mark.needs_torch
+
+Tensor = torch.Tensor
+
+
+def sb3_soft_update(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float) -> None:
+    # SB3 takes (params, target_params, tau): the online parameters first.
+    polyak_update(online, target, tau)
+
+
+def sb3_hard_update(target: Sequence[Tensor], online: Sequence[Tensor]) -> None:
+    polyak_update(online, target, 1.0)  # SB3: "tau=1 corresponds to copying"
+
+
+def test_sb3_polyak_update_is_a_correct_soft_update() -> None:
+    report = check_equation("soft_update", sb3_soft_update, max_examples=100)
+    assert report.dtypes == ("float32", "float64")
+
+
+def test_sb3_polyak_update_with_tau_one_is_a_correct_hard_update() -> None:
+    check_equation("hard_update", sb3_hard_update, max_examples=50)
+
+
+def test_sb3_polyak_update_with_our_argument_order_updates_the_online_network() -> None:
+    def no_adapter(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float) -> None:
+        polyak_update(target, online, tau)
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("soft_update", no_adapter, max_examples=50)
+    assert caught.value.bugs == ("updates_online",)
+    assert "SB3's polyak_update takes the online parameters first" in str(caught.value)
