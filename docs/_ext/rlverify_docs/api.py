@@ -235,7 +235,7 @@ def api_lines(module_name: str, exclude: frozenset[str] = frozenset()) -> list[s
             lines += [f".. autodata:: {symbol.fullname}"]
             if len(repr(symbol.value)) > _LONG_VALUE:
                 lines += ["   :no-value:"]
-            lines += ["", *(f"   {line}" if line else "" for line in _attribute_doc(symbol)), ""]
+            lines += [""]
     return lines
 
 
@@ -260,37 +260,92 @@ class PublicApi(SphinxDirective):
 # --- the completeness check -----------------------------------------------------------------
 
 
+def _per_document(env: BuildEnvironment, key: str) -> dict[str, dict[str, bool]]:
+    found: dict[str, dict[str, bool]] = env.__dict__.setdefault(key, {})
+    return found
+
+
 def _documented(env: BuildEnvironment) -> dict[str, dict[str, bool]]:
     """Per document, the Python objects it describes and whether each has a description."""
-    found: dict[str, dict[str, bool]] = env.__dict__.setdefault("rlverify_documented", {})
-    return found
+    return _per_document(env, "rlverify_documented")
+
+
+def _docstrings(env: BuildEnvironment) -> dict[str, dict[str, bool]]:
+    """Per document, the objects autodoc documented and whether their docstring had any text."""
+    return _per_document(env, "rlverify_docstrings")
+
+
+def _strategy_of(obj: Any) -> list[str]:
+    """For the case strategy of an equation, a description from the registry."""
+    from rlverify.equations import EQUATIONS
+
+    for equation in EQUATIONS:
+        if equation.cases is obj:
+            return [
+                f"The Hypothesis strategy of cases of :func:`~rlverify.reference.{equation.name}`: "
+                f"a :data:`Case` of its arguments ({', '.join(equation.positional + equation.keyword)})"
+                f". See :ref:`{pages.equation_label(equation.name)}` for its cross-check."
+            ]
+    return []
+
+
+def fill_docstring(
+    app: Sphinx, what: str, name: str, obj: Any, _options: Any, lines: list[str]
+) -> None:
+    """Supply a docstring where the object has none: a value re-exported by a package gets the
+    docstring written where it is assigned; an equation's case strategy is described from the
+    registry; otherwise ``rlverify_stand_in_docstrings`` may hold one, until the code has its own."""
+    if any(line.strip() for line in lines):
+        return
+    found: list[str] = []
+    if what == "data" and "." in name:
+        module, attribute = name.rsplit(".", 1)
+        found = _attribute_doc(PublicSymbol(module, attribute, obj))
+    if not found and what == "function":
+        found = _strategy_of(obj)
+    if not found:
+        stand_in: dict[str, str] = app.config.rlverify_stand_in_docstrings
+        found = stand_in.get(name, "").splitlines()
+    lines[:] = found
+
+
+def record_docstring(
+    app: Sphinx, _what: str, name: str, _obj: Any, _options: Any, lines: list[str]
+) -> None:
+    """Remember whether autodoc found a docstring: the type hints it adds are no description."""
+    mine = _docstrings(app.env).setdefault(app.env.docname, {})
+    mine[name] = mine.get(name, False) or any(line.strip() for line in lines)
 
 
 def collect(app: Sphinx, doctree: nodes.document) -> None:
     env = app.env
+    from_autodoc = _docstrings(env).get(env.docname, {})
     mine: dict[str, bool] = {}
     for desc in doctree.findall(addnodes.desc):
         if desc.get("domain") != "py":
             continue
         content = [c for c in desc.children if isinstance(c, addnodes.desc_content)]
-        described = bool(content and content[0].astext().strip())
+        written = bool(content and content[0].astext().strip())
         for signature in desc.findall(addnodes.desc_signature):
             module, fullname = signature.get("module"), signature.get("fullname")
             if fullname:
                 full = f"{module}.{fullname}" if module else str(fullname)
+                described = from_autodoc.get(full, written)
                 mine[full] = mine.get(full, False) or described
     _documented(env)[env.docname] = mine
 
 
 def purge(_app: Sphinx, env: BuildEnvironment, docname: str) -> None:
     _documented(env).pop(docname, None)
+    _docstrings(env).pop(docname, None)
 
 
 def merge(_app: Sphinx, env: BuildEnvironment, docnames: set[str], other: BuildEnvironment) -> None:
-    theirs = _documented(other)
-    for docname in docnames:
-        if docname in theirs:
-            _documented(env)[docname] = theirs[docname]
+    for per_document in (_documented, _docstrings):
+        theirs = per_document(other)
+        for docname in docnames:
+            if docname in theirs:
+                per_document(env)[docname] = theirs[docname]
 
 
 def check(_app: Sphinx, env: BuildEnvironment) -> None:
@@ -392,6 +447,9 @@ def resolve_reexport(
 def setup(app: Sphinx) -> None:
     app.add_directive("rlverify-api", PublicApi)
     app.connect("missing-reference", resolve_reexport)
+    app.add_config_value("rlverify_stand_in_docstrings", {}, "env", types=frozenset({dict}))
+    app.connect("autodoc-process-docstring", fill_docstring, priority=450)
+    app.connect("autodoc-process-docstring", record_docstring, priority=900)
     app.connect("doctree-read", collect)
     app.connect("env-purge-doc", purge)
     app.connect("env-merge-info", merge)
