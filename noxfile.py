@@ -137,5 +137,10 @@ def bench(session: nox.Session) -> None:
 def mutation(session: nox.Session) -> None:
     """Mutation testing of rlverify/reference and rlverify/torch with the equation tests (mutmut)."""
     _install_project(session, "test", "mutation")
+    session.env["HYPOTHESIS_PROFILE"] = "ci"  # derandomised: a mutant is killed or not, every run
     session.run("mutmut", "run", *session.posargs)
-    session.run("python", "benchmarks/mutation_report.py")
+    session.run("mutmut", "export-cicd-stats")
+    session.run(
+        "python", "-c", "import json; print(json.load(open('mutants/mutmut-cicd-stats.json')))"
+    )
+    session.run("mutmut", "results")
