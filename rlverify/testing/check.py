@@ -154,7 +154,7 @@ class EquationMismatch(AssertionError):
         lines = [
             f"{eq.name} ({self.backend}, {self.dtype}) does not match the reference: {self.problem}",
             f"  {eq.title}: {eq.formula}",
-            f"  {self.examples} examples; first counterexample after "
+            f"  {self.examples} examples run (shrinking included); first counterexample after "
             f"{self.seconds_to_counterexample:.2f} s.",
         ]
         for index, failure in enumerate(self.failures):
@@ -189,9 +189,10 @@ def _format_failure(equation: Equation, failure: Failure) -> list[str]:
 
 
 def _array(value: Any) -> str:
-    return np.array2string(
-        np.asarray(value), precision=6, separator=", ", threshold=64, max_line_width=10_000
-    )
+    array = np.asarray(value)
+    if array.ndim >= 2:  # one line, not one line per row
+        return "[" + ", ".join(_array(row) for row in array) + "]"
+    return np.array2string(array, precision=6, separator=", ", threshold=64, max_line_width=10_000)
 
 
 def _format_value(value: Any) -> str:

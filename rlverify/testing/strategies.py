@@ -25,10 +25,11 @@ For example, a property of your own DQN target, ``y = r`` wherever ``terminated`
     from hypothesis import given
     from rlverify.testing import strategies as rs
 
-    @given(rs.transitions(actions=3), rs.q_value_batches(), rs.unit_interval())
-    def test_terminal_target_is_the_reward(batch, next_q, gamma): ...
-
-(draw ``next_q`` with the batch's size in a composite strategy, as :func:`dqn_target_cases` does).
+    @given(rs.dqn_target_cases())
+    def test_terminal_target_is_the_reward(case):
+        y = my_td_target(case["reward"], case["next_q_values"], case["terminated"],
+                         gamma=case["gamma"])
+        assert (y[case["terminated"]] == case["reward"][case["terminated"]]).all()
 """
 
 from __future__ import annotations
