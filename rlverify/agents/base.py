@@ -188,7 +188,8 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         Schedules span ``total_timesteps``. Called again on a loaded checkpoint with the same
         total, it continues the run exactly where it stopped. It returns early, in a consistent
         state, after :meth:`request_stop` or when ``callback`` (called with the agent after every
-        environment step) returns ``False``.
+        environment step) returns ``False``. While it runs, torch flushes subnormal floats to zero
+        (``torch.set_flush_denormal``); it turns that off again, torch's default, when it returns.
 
         Raises:
             TrainingDiverged: a loss became NaN or infinite; the message names the step.
@@ -203,6 +204,9 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         started = time.perf_counter()
         self._clock_start = started
         shown = self.num_timesteps
+        # Adam's second-moment estimates decay into subnormal floats, which CPUs process tens of
+        # times slower; flushing them to zero made the optimiser step ~10x faster here.
+        torch.set_flush_denormal(True)
         try:
             if self._observation is None:
                 self._start_episode()
@@ -236,6 +240,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                 if callback is not None and callback(self) is False:
                     break
         finally:
+            torch.set_flush_denormal(False)
             self.train_seconds += time.perf_counter() - started
             self._clock_start = None
             if bar is not None:

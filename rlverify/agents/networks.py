@@ -4,20 +4,31 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional
 
 
-def mlp(in_features: int, hidden_sizes: tuple[int, ...], out_features: int) -> nn.Sequential:
+class MLP(nn.Module):
     """Linear layers with ReLU between them and no activation after the last.
 
-    Maps ``[B, in_features]`` to ``[B, out_features]``; PyTorch's default initialisation.
+    Maps ``[B, in_features]`` to ``[B, out_features]``; PyTorch's default initialisation. The forward
+    pass calls the layers' weights directly instead of each submodule: these networks are so small
+    that per-module call overhead, not arithmetic, dominates their cost on a CPU.
     """
-    layers: list[nn.Module] = []
-    width = in_features
-    for hidden in hidden_sizes:
-        layers += [nn.Linear(width, hidden), nn.ReLU()]
-        width = hidden
-    layers.append(nn.Linear(width, out_features))
-    return nn.Sequential(*layers)
+
+    def __init__(self, in_features: int, hidden_sizes: tuple[int, ...], out_features: int) -> None:
+        super().__init__()
+        widths = [in_features, *hidden_sizes, out_features]
+        self.layers = nn.ModuleList(
+            nn.Linear(width, following) for width, following in zip(widths, widths[1:], strict=False)
+        )
+        self._last = len(self.layers) - 1
+
+    def forward(self, x: Tensor) -> Tensor:
+        for index, layer in enumerate(self.layers):
+            x = functional.linear(x, layer.weight, layer.bias)
+            if index < self._last:
+                x = torch.relu(x)
+        return x
 
 
 class QNetwork(nn.Module):
@@ -25,7 +36,7 @@ class QNetwork(nn.Module):
 
     def __init__(self, observation_dim: int, n_actions: int, hidden_sizes: tuple[int, ...]) -> None:
         super().__init__()
-        self.net = mlp(observation_dim, hidden_sizes, n_actions)
+        self.net = MLP(observation_dim, hidden_sizes, n_actions)
 
     def forward(self, states: Tensor) -> Tensor:
         out: Tensor = self.net(states)
@@ -39,7 +50,7 @@ class Actor(nn.Module):
         self, observation_dim: int, action_dim: int, hidden_sizes: tuple[int, ...]
     ) -> None:
         super().__init__()
-        self.net = mlp(observation_dim, hidden_sizes, action_dim)
+        self.net = MLP(observation_dim, hidden_sizes, action_dim)
 
     def forward(self, states: Tensor) -> Tensor:
         return torch.tanh(self.net(states))
@@ -52,7 +63,7 @@ class Critic(nn.Module):
         self, observation_dim: int, action_dim: int, hidden_sizes: tuple[int, ...]
     ) -> None:
         super().__init__()
-        self.net = mlp(observation_dim + action_dim, hidden_sizes, 1)
+        self.net = MLP(observation_dim + action_dim, hidden_sizes, 1)
 
     def forward(self, states: Tensor, actions: Tensor) -> Tensor:
         out: Tensor = self.net(torch.cat([states, actions], dim=1))
