@@ -711,11 +711,11 @@ def _diagnose(
     dtype: DType,
     minimal: tuple[Case, Layout | None, _Outcome],
     others: Sequence[tuple[Case, Layout | None, _Outcome]],
-) -> tuple[list[Diagnosis], list[Diagnosis]]:
+) -> tuple[list[Diagnosis], list[Diagnosis], set[str]]:
     """The bug hypotheses that reproduce the implementation's outputs on the minimal case, on the
     other failing cases and on :data:`DIAGNOSIS_SAMPLES` fresh ones; and the contract bugs seen on
     the fresh cases that fail (a shrunk case can hide them: at τ = 1 writing into the online network
-    changes nothing)."""
+    changes nothing); and the contract bugs of the minimal case that the fresh cases refute."""
     equation = runner.equation
     case, _, outcome = minimal
     runs: list[tuple[Case, Outputs]] = []
@@ -727,13 +727,20 @@ def _diagnose(
             seen.add(id(other_case))
             runs.append((other_case, other.got))
     observed: dict[str, Diagnosis] = {}
+    counts: dict[str, int] = {}
+    failing = 0
     for sample_case, sample_layout in _samples(equation, DIAGNOSIS_SAMPLES):
         result = runner.run(sample_case, sample_layout, dtype)
         if result.problem is not None and result.kind == outcome.kind:
+            failing += 1
             for d in result.diagnosis:
                 observed.setdefault(d.bug, d)
+                counts[d.bug] = counts.get(d.bug, 0) + 1
         if result.got is not None:
             runs.append((sample_case, result.got))
+    # Something that did not happen (the target did not move) may be an accident of a degenerate
+    # input, where the right update is no change either: it must hold on every failing sample.
+    refuted = {bug for bug in _ABSENCES if failing and counts.get(bug, 0) < failing}
     found: list[Diagnosis] = []
     for bug in equation.bugs:
         if runs and all(_explains(equation, bug, c, dtype, got) for c, got in runs):
@@ -748,7 +755,11 @@ def _diagnose(
                     f"{len(runs) - 1} other inputs",
                 )
             )
-    return found, list(observed.values())
+    return found, [d for bug, d in observed.items() if bug not in refuted], refuted
+
+
+_ABSENCES = ("target_not_updated",)
+"""Contract bugs that are the absence of a change."""
 
 
 def _explains(
@@ -875,9 +886,13 @@ def _check(
             diagnosis = list(outcome.diagnosis)
             if outcome.kind in ("value", "shape"):
                 minimal = (counterexample.case, counterexample.layout, outcome)
-                formulas, observed = _diagnose(runner, dtype, minimal, search.failures)
+                formulas, observed, refuted = _diagnose(runner, dtype, minimal, search.failures)
+                diagnosis = [d for d in diagnosis if d.bug not in refuted]
                 named = {d.bug for d in diagnosis}
-                diagnosis = formulas + diagnosis + [d for d in observed if d.bug not in named]
+                diagnosis += [d for d in observed if d.bug not in named]
+                if formulas:  # a formula that explains the shape says more than "wrong shape"
+                    diagnosis = [d for d in diagnosis if d.bug != "wrong_shape"]
+                diagnosis = formulas + diagnosis
                 if any(d.bug == "updates_online" for d in diagnosis):
                     # the stronger finding: the target stayed put because the online side moved
                     diagnosis = [d for d in diagnosis if d.bug != "target_not_updated"]

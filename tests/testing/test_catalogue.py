@@ -49,7 +49,8 @@ def test_the_catalogue_covers_every_equation_and_every_named_bug_class() -> None
 @pytest.mark.slow
 @pytest.mark.parametrize("bug", CATALOGUE, ids=lambda bug: bug.id)
 def test_every_bug_is_caught_and_named(bug: Bug) -> None:
-    """The kit raises EquationMismatch, and its first diagnosis is the bug that was planted."""
+    """The kit raises EquationMismatch and names the planted bug, and nothing else: a wrong name
+    sends the user after a bug that is not there."""
     with pytest.raises(EquationMismatch) as caught:
         check_equation(
             bug.equation,
@@ -58,9 +59,7 @@ def test_every_bug_is_caught_and_named(bug: Bug) -> None:
             max_examples=FAST_EXAMPLES,
         )
     mismatch = caught.value
-    assert mismatch.bugs[:1] == (bug.bug,), mismatch.report()
-    for also in bug.also:
-        assert also in mismatch.bugs, mismatch.report()
+    assert mismatch.bugs == (bug.bug, *bug.also), mismatch.report()
     report = str(mismatch)
     assert f"[{bug.bug}]" in report
     assert bug.equation in report

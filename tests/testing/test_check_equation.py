@@ -249,6 +249,19 @@ def test_the_actor_loss_gradient_is_checked() -> None:
     assert caught.value.bugs == ("no_gradient",)
 
 
+def test_the_right_loss_with_a_wrong_gradient_is_caught() -> None:
+    """The value of the mean squared error with half its gradient (a detached term in the sum)."""
+
+    def half_gradient(q_values: Tensor, target: Tensor) -> Tensor:
+        error = q_values - target.detach()
+        return (error * error.detach()).mean()
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("critic_loss", half_gradient, max_examples=30)
+    assert caught.value.bugs == ("wrong_gradient",)
+    assert "d result / d q_values: expected" in caught.value.problem
+
+
 def test_a_loss_returned_as_a_float_has_no_gradient() -> None:
     def as_float(q_values: Tensor, target: Tensor) -> float:
         return float(((q_values - target) ** 2).mean())
