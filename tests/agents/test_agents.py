@@ -301,3 +301,23 @@ def test_truncated_transitions_still_bootstrap(
         np.testing.assert_array_equal(flags.numpy(), batch.terminated)
         cut_only += int((batch.truncated & ~batch.terminated).sum())
     assert cut_only > 0
+
+
+def test_top_level_names_are_the_agents() -> None:
+    import rlverify
+    import rlverify.agents
+
+    assert rlverify.DQN is rlverify.agents.DQN
+    assert rlverify.DDPG is rlverify.agents.DDPG
+
+
+def test_exploratory_predict(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None:
+    """deterministic=False explores: over many calls it picks more than one action."""
+    dqn = DQN("CartPole-v1", DQNConfig(**{**tiny_dqn.__dict__, "exploration_final_eps": 0.5}))
+    obs, _ = dqn.env.reset(seed=0)
+    assert len({int(dqn.predict(obs, deterministic=False)[0]) for _ in range(50)}) == 2
+    ddpg = DDPG("Pendulum-v1", tiny_ddpg)
+    obs, _ = ddpg.env.reset(seed=0)
+    noisy = {float(ddpg.predict(obs, deterministic=False)[0][0]) for _ in range(5)}
+    assert len(noisy) == 5
+    assert all(-2.0 <= a <= 2.0 for a in noisy)

@@ -260,3 +260,14 @@ def test_sigterm_saves_and_resume_equals_uninterrupted(
     assert state_equal(
         agent_state(DQN.load(interrupted / CHECKPOINT)), agent_state(DQN.load(whole / CHECKPOINT))
     )
+
+
+def test_progress_bar_goes_to_stderr(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --no-progress a tqdm bar (steps/s and the recent return) is drawn on stderr."""
+    code, _, err = _run(
+        capsys, "train", "dqn", "CartPole-v1", "--steps", "300", "--out", str(tmp_path / "p")
+    )
+    assert code == 0
+    assert "DQN CartPole-v1" in err
+    assert "step/s" in err
+    assert "return" in err
