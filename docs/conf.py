@@ -53,21 +53,13 @@ napoleon_use_rtype = False
 
 # Public symbols whose code has no docstring yet: their owners should move these texts into the code
 # (a real docstring takes precedence, and the entry can then go).
-rlverify_stand_in_docstrings = {
-    "rlverify.equations.Outputs": "The outputs of one call, as a list of float64 arrays.",
-    "rlverify.equations.equation_names": "The registered equations' names, in the registry's order.",
-    "rlverify.testing.strategies.Case": (
-        "One drawn input of an equation: a plain dict from argument name to value."
-    ),
-    "rlverify.testing.strategies.bool_arrays": "Boolean arrays of the given shape.",
-}
+rlverify_stand_in_docstrings: dict[str, str] = {}
 
 # The offline build has no inventories of other projects to link their types to; their names stay
 # plain text. Everything of rlverify's own must resolve.
 # References in docstrings that have no target yet; each is for the owner of that file to fix (an
 # attribute set in __init__ without a doc comment, a method named without its class).
 nitpick_ignore = [
-    ("py:meth", "parameters"),  # rlverify/reference/ddpg.py: deterministic_policy_gradient
     *(("py:attr", name) for name in ("failures", "case", "expected", "got", "problem")),  # check.py
     ("py:attr", "schedule_total"),  # rlverify/agents/dqn.py: DQN.exploration_rate
 ]

@@ -29,12 +29,34 @@ from rlverify.testing import strategies as cases
 from rlverify.testing.bugs import BugHypothesis
 from rlverify.testing.strategies import Case, MLPParams, scale_of
 
+__all__ = [
+    "EQUATIONS",
+    "Backend",
+    "BinomialTolerance",
+    "Comparison",
+    "Contract",
+    "DType",
+    "Equation",
+    "GradientCheck",
+    "Outputs",
+    "Symbol",
+    "Tolerance",
+    "UlpTolerance",
+    "as_outputs",
+    "equation_names",
+    "get_equation",
+]
+
 if TYPE_CHECKING:
     import torch
 
 Backend = Literal["numpy", "torch"]
+"""Which library an implementation works in: ``"numpy"`` (the reference's) or ``"torch"``."""
 DType = Literal["float32", "float64"]
+"""The floating dtype a torch implementation is run in (the reference always works in float64)."""
 Outputs = list[NDArray[np.float64]]
+"""An implementation's results, normalised: a list of float64 arrays (one per returned value or
+updated tensor)."""
 
 _EPS: dict[str, float] = {
     "float32": float(np.finfo(np.float32).eps),
@@ -87,6 +109,8 @@ class BinomialTolerance:
 
 
 Tolerance = UlpTolerance | BinomialTolerance
+"""How close an implementation must come to the expected outputs: in ulps for a formula, in standard
+errors for a sampler."""
 
 
 @dataclass(frozen=True)
@@ -817,4 +841,5 @@ def get_equation(name: str) -> Equation:
 
 
 def equation_names() -> list[str]:
+    """The names of every registered equation, in the order of :data:`EQUATIONS`."""
     return [equation.name for equation in EQUATIONS]

@@ -148,7 +148,7 @@ def deterministic_policy_gradient(
             (for instance :class:`~rlverify.reference.networks.MLPCritic`).
 
     Returns:
-        One array per actor parameter, in :meth:`parameters` order, each of that parameter's shape.
+        One array per actor parameter, in ``actor.parameters()`` order, each of that parameter's shape.
     """
     s = _checks.floats("states", states, 2)
     N = s.shape[0]

@@ -47,6 +47,8 @@ from numpy.typing import NDArray
 from rlverify.reference.networks import MLP, Activation, MLPActor, MLPCritic
 
 Case = dict[str, Any]
+"""One input of an equation: argument name → value (float64, boolean or int64 arrays, Python numbers,
+or :class:`MLPParams` for a network)."""
 
 __all__ = [
     "Case",
@@ -125,6 +127,7 @@ def float_arrays(
 
 
 def bool_arrays(shape: int | tuple[int, ...]) -> st.SearchStrategy[NDArray[np.bool_]]:
+    """Boolean arrays of the given shape, such as ``terminated`` flags."""
     return hnp.arrays(np.bool_, shape, elements=st.booleans())
 
 
