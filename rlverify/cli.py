@@ -95,7 +95,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "check":
         from rlverify.testing.commands import check_command
 
-        return check_command(  # type: ignore[no-any-return]
+        return check_command(
             args.target, equation=args.equation, backend=args.backend, examples=args.examples
         )
     if args.command == "train":
