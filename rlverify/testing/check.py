@@ -656,14 +656,22 @@ def _counterexamples(error: BaseException) -> list[_Counterexample]:
 
 
 def _search(
-    runner: _Runner, dtype: DType, max_examples: int, started: float, *, contract: bool
+    runner: _Runner,
+    dtype: DType,
+    max_examples: int,
+    started: float,
+    *,
+    contract: bool,
+    shrink: bool,
 ) -> _Search:
     """One Hypothesis search. Without ``contract``, a run with the right values that breaks the
     contract is only counted: a wrong value, shape or crash is looked for first, since it usually
     tells more (and the same code often breaks the contract too)."""
     search = _Search()
 
-    @_settings(max_examples, [Phase.explicit, Phase.generate, Phase.shrink])
+    phases = [Phase.explicit, Phase.generate, *([Phase.shrink] if shrink else [])]
+
+    @_settings(max_examples, phases)
     @given(_strategy(runner.equation))
     def check(drawn: tuple[Case, Layout | None]) -> None:
         case, layout = drawn
@@ -799,6 +807,7 @@ def check_equation(
     backend: Backend = "torch",
     max_examples: int = 200,
     dtypes: Sequence[DType] | None = None,
+    shrink: bool = True,
 ) -> CheckReport:
     """Check ``implementation`` of the equation ``name`` against rlverify's reference.
 
@@ -813,6 +822,9 @@ def check_equation(
         backend: ``"torch"`` (tensors in) or ``"numpy"`` (float64 arrays in).
         max_examples: Hypothesis examples per dtype.
         dtypes: the torch dtypes to run (default: the equation's, float32 and float64).
+        shrink: shrink the failing input to a minimal one (the default). Without it the check is
+            several times faster on a failure, and the counterexample is the first failing input
+            found; the diagnosis is made the same way.
 
     Returns:
         A :class:`CheckReport` when every example agrees.
@@ -839,7 +851,7 @@ def check_equation(
         chosen = tuple(dtypes) if dtypes else equation.dtypes
     runner = _Runner(equation, implementation, backend)
     with _single_threaded(backend):
-        return _check(equation, runner, backend, chosen, max_examples)
+        return _check(equation, runner, backend, chosen, max_examples, shrink)
 
 
 @contextlib.contextmanager
@@ -865,17 +877,18 @@ def _check(
     backend: Backend,
     chosen: tuple[DType, ...],
     max_examples: int,
+    shrink: bool,
 ) -> CheckReport:
     started = time.perf_counter()
     examples = 0
     max_abs = 0.0
     for dtype in chosen:
-        search = _search(runner, dtype, max_examples, started, contract=False)
+        search = _search(runner, dtype, max_examples, started, contract=False, shrink=shrink)
         examples += search.examples
         max_abs = max(max_abs, search.max_abs_error)
         if not search.minimal and search.contract_seen:
             first = search.first_failure
-            search = _search(runner, dtype, max_examples, started, contract=True)
+            search = _search(runner, dtype, max_examples, started, contract=True, shrink=shrink)
             search.first_failure = first
             examples += search.examples
         if not search.minimal:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
 
 pytest.importorskip("torch")
 
@@ -46,17 +47,38 @@ def test_the_catalogue_covers_every_equation_and_every_named_bug_class() -> None
     assert {bug.backend for bug in CATALOGUE} == {"torch", "numpy"}
 
 
-@pytest.mark.slow
+THOROUGH = settings.default is not None and settings.default.max_examples >= 200
+"""Under HYPOTHESIS_PROFILE=thorough every bug is also shrunk; the fast tier shrinks one per
+equation (shrinking is most of the time of a failing check, and the diagnosis does not depend on it)."""
+SHRUNK = {
+    bug.id
+    for bug in CATALOGUE
+    if THOROUGH or bug is next(b for b in CATALOGUE if b.equation == bug.equation)
+}
+
+
 @pytest.mark.parametrize("bug", CATALOGUE, ids=lambda bug: bug.id)
 def test_every_bug_is_caught_and_named(bug: Bug) -> None:
     """The kit raises EquationMismatch and names the planted bug, and nothing else: a wrong name
     sends the user after a bug that is not there."""
+    _assert_caught(bug, shrink=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bug", [b for b in CATALOGUE if b.id in SHRUNK], ids=lambda bug: bug.id)
+def test_every_bug_is_named_on_its_minimal_input(bug: Bug) -> None:
+    """The same after shrinking: a degenerate minimal input must not lead the diagnosis astray."""
+    _assert_caught(bug, shrink=True)
+
+
+def _assert_caught(bug: Bug, *, shrink: bool) -> None:
     with pytest.raises(EquationMismatch) as caught:
         check_equation(
             bug.equation,
             bug.implementation,
             backend=bug.backend,  # type: ignore[arg-type]
             max_examples=FAST_EXAMPLES,
+            shrink=shrink,
         )
     mismatch = caught.value
     assert mismatch.bugs == (bug.bug, *bug.also), mismatch.report()

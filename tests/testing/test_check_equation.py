@@ -28,9 +28,11 @@ Tensor = torch.Tensor
 
 
 def _examples() -> int:
-    """The active Hypothesis profile's max_examples: 30 (dev), 60 (ci), 1000 (thorough)."""
+    """Examples per dtype for correct code: the thorough profile's 1000 (the false-alarm run), and
+    20 in the fast tier, where rlverify's own cross-checks already run at the profile's count."""
     assert settings.default is not None
-    return int(settings.default.max_examples)
+    profile = int(settings.default.max_examples)
+    return profile if profile >= 200 else 20
 
 
 @pytest.mark.slow
