@@ -19,16 +19,30 @@ from typing import TYPE_CHECKING, Any
 from rlverify.testing import strategies
 
 if TYPE_CHECKING:
-    from rlverify.testing.check import CheckReport, Diagnosis, EquationMismatch, check_equation
+    from rlverify.testing.check import (
+        CheckReport,
+        Diagnosis,
+        EquationMismatch,
+        Failure,
+        check_equation,
+    )
 
 _LAZY = {
     "CheckReport": "rlverify.testing.check",
     "Diagnosis": "rlverify.testing.check",
     "EquationMismatch": "rlverify.testing.check",
+    "Failure": "rlverify.testing.check",
     "check_equation": "rlverify.testing.check",
 }
 
-__all__ = ["CheckReport", "Diagnosis", "EquationMismatch", "check_equation", "strategies"]
+__all__ = [
+    "CheckReport",
+    "Diagnosis",
+    "EquationMismatch",
+    "Failure",
+    "check_equation",
+    "strategies",
+]
 
 
 def __getattr__(name: str) -> Any:
