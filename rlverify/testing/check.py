@@ -108,6 +108,8 @@ class EquationMismatch(AssertionError):
     :attr:`failures` holds each distinct way it fails (wrong values, a wrong shape, a broken contract,
     a crash), each with its own shrunk minimal input, expected and got, and the known bugs that
     explain it. The first one is also :attr:`case`, :attr:`expected`, :attr:`got` and :attr:`problem`.
+    Wrong values are looked for before a broken contract; :attr:`also_broke` says what the contract
+    check found on inputs whose values were right, if anything.
     """
 
     def __init__(
@@ -121,8 +123,11 @@ class EquationMismatch(AssertionError):
         seconds_to_counterexample: float,
         seconds: float,
         flaky: bool = False,
+        also_broke: str | None = None,
     ) -> None:
         self.equation = equation
+        # What a run with right values broke, if one did: wrong values are looked for first.
+        self.also_broke = also_broke
         self.backend: Backend = backend
         self.dtype: DType = dtype
         self.failures = tuple(failures)
@@ -162,6 +167,12 @@ class EquationMismatch(AssertionError):
             if len(self.failures) > 1:
                 lines.append(f"Failure {index + 1} of {len(self.failures)}: {failure.problem}")
             lines += _format_failure(eq, failure)
+        if self.also_broke:
+            lines += [
+                "",
+                f"Note: on other inputs the values were right but the contract was broken "
+                f"({self.also_broke}); run the check again after fixing the values.",
+            ]
         if self.flaky:
             lines += ["", "Note: the failure did not reproduce on a second run; is it random?"]
         return "\n".join(lines)
@@ -644,6 +655,8 @@ class _Search:
     flaky: bool = False
     contract_seen: int = 0
     """Runs with the right values that broke the contract, while contract failures were deferred."""
+    contract_problem: str | None = None
+    """What the first of them broke."""
 
 
 def _counterexamples(error: BaseException) -> list[_Counterexample]:
@@ -684,6 +697,8 @@ def _search(
             search.first_failure = time.perf_counter() - started
         if outcome.kind == "contract" and not contract:
             search.contract_seen += 1
+            if search.contract_problem is None:
+                search.contract_problem = outcome.problem
             return
         search.failures.append((case, layout, outcome))
         raise _KINDS[outcome.kind](case, layout, outcome)
@@ -933,6 +948,7 @@ def _check(
             seconds_to_counterexample=search.first_failure or math.nan,
             seconds=time.perf_counter() - started,
             flaky=search.flaky,
+            also_broke=search.contract_problem,
         )
     return CheckReport(
         equation=equation.name,

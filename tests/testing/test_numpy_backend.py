@@ -1,0 +1,49 @@
+"""The kit's NumPy backend runs without torch, so the reference tier can use it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+import rlverify.reference
+from rlverify.testing import EquationMismatch, check_equation
+
+
+def test_numpy_checks_never_import_torch() -> None:
+    code = (
+        "import sys\n"
+        "import rlverify.reference as r\n"
+        "from rlverify.testing import check_equation\n"
+        "for name in ('dqn_td_target', 'ddpg_critic_target', 'soft_update', 'epsilon_greedy',\n"
+        "             'deterministic_policy_gradient'):\n"
+        "    check_equation(name, getattr(r, name), backend='numpy', max_examples=5)\n"
+        "assert 'torch' not in sys.modules, 'the NumPy backend imported torch'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_numpy_bug_is_caught_without_torch() -> None:
+    def target_without_mask(
+        reward: NDArray[np.float64],
+        next_q_values: NDArray[np.float64],
+        terminated: NDArray[np.bool_],
+        *,
+        gamma: float,
+    ) -> NDArray[np.float64]:
+        return np.asarray(reward + gamma * next_q_values.max(axis=1), dtype=np.float64)
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", target_without_mask, backend="numpy", max_examples=30)
+    assert caught.value.bugs == ("no_terminal_mask",)
+    assert caught.value.dtype == "float64"
+
+
+def test_the_reference_passes_its_own_check() -> None:
+    report = check_equation(
+        "q_learning_update", rlverify.reference.q_learning_update, backend="numpy", max_examples=10
+    )
+    assert report.dtypes == ("float64",)
