@@ -697,8 +697,9 @@ def _search(
             search.first_failure = time.perf_counter() - started
         if outcome.kind == "contract" and not contract:
             search.contract_seen += 1
-            if search.contract_problem is None:
-                search.contract_problem = outcome.problem
+            if search.contract_problem is None and outcome.diagnosis:
+                first = outcome.diagnosis[0]
+                search.contract_problem = f"[{first.bug}] {first.title}"
             return
         search.failures.append((case, layout, outcome))
         raise _KINDS[outcome.kind](case, layout, outcome)

@@ -135,7 +135,8 @@ def test_a_wrong_value_is_reported_before_a_broken_contract() -> None:
     with pytest.raises(EquationMismatch) as caught:
         check_equation("dqn_td_target", two_bugs, max_examples=50)
     assert caught.value.bugs == ("no_terminal_mask",)
-    assert caught.value.also_broke == "the result requires grad although it is a target"
+    assert caught.value.also_broke is not None
+    assert caught.value.also_broke.startswith("[target_with_gradient] computes the target with")
     assert "run the check again after fixing the values" in str(caught.value)
 
 
