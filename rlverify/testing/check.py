@@ -108,7 +108,7 @@ class EquationMismatch(AssertionError):
     :attr:`failures` holds each distinct way it fails (wrong values, a wrong shape, a broken contract,
     a crash), each with its own shrunk minimal input, expected and got, and the known bugs that
     explain it. The first one is also :attr:`case`, :attr:`expected`, :attr:`got` and :attr:`problem`.
-    Wrong values are looked for before a broken contract; :attr:`also_broke` says what the contract
+    Wrong values are looked for before a broken contract; ``also_broke`` says what the contract
     check found on inputs whose values were right, if anything.
     """
 
