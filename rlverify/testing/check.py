@@ -343,7 +343,6 @@ class _Runner:
         self.equation = equation
         self.implementation = implementation
         self.backend: Backend = backend
-        self.names = (*equation.positional, *equation.keyword)
 
     # building the arguments
 
@@ -428,10 +427,12 @@ class _Runner:
 
         comparison = equation.compare(case, dtype, expected, got)
         outcome.abs_error = comparison.max_abs_error
+        # The target of an update is its output (NumPy code may also update it in place): only the
+        # other arguments must be left alone.
         modified = [
             name
             for name, value in named.items()
-            if not (written_in_place and name == in_place) and _changed(before[name], _state(value))
+            if name != in_place and _changed(before[name], _state(value))
         ]
         if not comparison.within_tolerance:
             outcome.problem = (
@@ -439,7 +440,7 @@ class _Runner:
                 f"({equation.tolerance.describe()}) by {comparison.worst_excess:.3g}"
             ) + _warned(caught)
             if written_in_place and not _changed(before[in_place], _state(originals)):  # type: ignore[index]
-                bug = "updates_online" if "online" in modified else "target_not_updated"
+                bug = "updates_online" if modified else "target_not_updated"
                 evidence = "after the call the target tensors hold their old values"
                 if modified:
                     evidence += f"; {', '.join(modified)} changed"

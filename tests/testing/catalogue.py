@@ -29,7 +29,7 @@ CriticFn = Callable[[Tensor, Tensor], Tensor]
 class Bug:
     equation: str
     bug: str
-    """The diagnosis the kit must give (first of its bugs)."""
+    """The diagnosis the kit must give: its first bug, and with :attr:`also` all of them."""
     implementation: Callable[..., Any]
     backend: str = "torch"
     also: tuple[str, ...] = ()
@@ -677,13 +677,13 @@ def main(argv: Sequence[str]) -> int:
     results = [detect(bug, max_examples) for bug in CATALOGUE]
     for r in results:
         verdict = "caught" if r.caught else "MISSED"
-        right = "ok" if r.bugs[:1] == (r.bug.bug,) else f"diagnosed {r.bugs}"
+        right = "ok" if r.bugs == (r.bug.bug, *r.bug.also) else f"diagnosed {r.bugs}"
         print(
             f"{r.bug.id:60s} {verdict} {right:10s} first counterexample "
             f"{r.seconds_to_counterexample:6.3f} s, total {r.seconds:6.2f} s"
         )
     caught = [r for r in results if r.caught]
-    named = [r for r in caught if r.bugs[:1] == (r.bug.bug,)]
+    named = [r for r in caught if r.bugs == (r.bug.bug, *r.bug.also)]
     print(
         f"\n{len(caught)}/{len(results)} caught, {len(named)}/{len(results)} diagnosed as "
         f"expected; median time to the first counterexample "

@@ -47,3 +47,14 @@ def test_the_reference_passes_its_own_check() -> None:
         "q_learning_update", rlverify.reference.q_learning_update, backend="numpy", max_examples=10
     )
     assert report.dtypes == ("float64",)
+
+
+def test_a_numpy_update_may_write_in_place_and_return_its_target() -> None:
+    def in_place_and_returned(
+        target: list[NDArray[np.float64]], online: list[NDArray[np.float64]], *, tau: float
+    ) -> list[NDArray[np.float64]]:
+        for t, o in zip(target, online, strict=True):
+            t += tau * (o - t)
+        return target
+
+    check_equation("soft_update", in_place_and_returned, backend="numpy", max_examples=20)
