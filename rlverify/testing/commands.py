@@ -93,7 +93,9 @@ def check_command(target: str, *, equation: str, backend: str, examples: int) ->
     if backend not in ("torch", "numpy"):
         raise ConfigError(f"backend must be 'torch' or 'numpy', got {backend!r}")
     implementation = load_target(target)
-    print(f"Checking {target} against {equation} ({backend}), up to {examples} examples per dtype.\n")
+    print(
+        f"Checking {target} against {equation} ({backend}), up to {examples} examples per dtype.\n"
+    )
     try:
         report = check_equation(
             equation,
