@@ -193,7 +193,7 @@ def test_sigterm_saves_and_resume_equals_uninterrupted(
 ) -> None:
     """SIGTERM mid-run: exit 143, a one-line resume hint, a complete checkpoint; --resume then ends
     exactly where the uninterrupted run ends (metrics.csv and every saved state)."""
-    steps = "3000"
+    steps = "2500"
     interrupted = tmp_path / "interrupted"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen(
@@ -217,7 +217,7 @@ def test_sigterm_saves_and_resume_equals_uninterrupted(
     )
     assert process.stdout is not None
     assert "training DQN on CartPole-v1" in process.stdout.readline()
-    time.sleep(1.0)
+    time.sleep(0.6)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
     if process.returncode == 0:
