@@ -137,7 +137,9 @@ def bench(session: nox.Session) -> None:
 def mutation(session: nox.Session) -> None:
     """Mutation testing of rlverify/reference and rlverify/torch with the equation tests (mutmut)."""
     _install_project(session, "test", "mutation")
-    session.env["HYPOTHESIS_PROFILE"] = "ci"  # derandomised: a mutant is killed or not, every run
+    session.env["HYPOTHESIS_PROFILE"] = "mutation"  # derandomised, no shrinking
+    # mutmut forks a worker per mutant; a forked torch thread pool can deadlock, so use one thread.
+    session.env["OMP_NUM_THREADS"] = "1"
     session.run("mutmut", "run", *session.posargs)
     session.run("mutmut", "export-cicd-stats")
     session.run(

@@ -17,6 +17,7 @@ from rlverify._version import __version__
 if TYPE_CHECKING:
     from rlverify.agents import DDPG, DQN
     from rlverify.equations import EQUATIONS, Equation, get_equation
+    from rlverify.testing import EquationMismatch, check_equation
 
 _LAZY = {
     "DQN": "rlverify.agents",
@@ -24,9 +25,20 @@ _LAZY = {
     "EQUATIONS": "rlverify.equations",
     "Equation": "rlverify.equations",
     "get_equation": "rlverify.equations",
+    "check_equation": "rlverify.testing",
+    "EquationMismatch": "rlverify.testing",
 }
 
-__all__ = ["DDPG", "DQN", "EQUATIONS", "Equation", "__version__", "get_equation"]
+__all__ = [
+    "DDPG",
+    "DQN",
+    "EQUATIONS",
+    "Equation",
+    "EquationMismatch",
+    "__version__",
+    "check_equation",
+    "get_equation",
+]
 
 
 def __getattr__(name: str) -> Any:

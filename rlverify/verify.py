@@ -139,6 +139,10 @@ def verify_command(names: Sequence[str], *, examples: int) -> int:
         selected = [get_equation(name) for name in names] if names else list(EQUATIONS)
     except KeyError as error:
         raise ConfigError(error.args[0]) from None
+    import torch
+
+    # Every case is a tiny tensor: one thread avoids the thread pool's hand-off latency.
+    torch.set_num_threads(1)
     results = [
         cross_check(equation, dtype, max_examples=examples)
         for equation in selected
