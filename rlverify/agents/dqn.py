@@ -67,6 +67,9 @@ class DQN(OffPolicyAgent[DQNConfig]):
         self.target_network = QNetwork(self.observation_dim, self.n_actions, config.hidden_sizes)
         rlt.hard_update(self.target_network, self.q_network)
         self.target_network.requires_grad_(False)
+        # Tensor lists for the target updates, gathered once instead of walking the modules each time.
+        self._target_tensors = [*self.target_network.parameters(), *self.target_network.buffers()]
+        self._online_tensors = [*self.q_network.parameters(), *self.q_network.buffers()]
         self.optimizer = torch.optim.Adam(
             self.q_network.parameters(), lr=config.learning_rate, fused=True
         )
@@ -120,9 +123,9 @@ class DQN(OffPolicyAgent[DQNConfig]):
         config = self.config
         if step % config.target_update_interval == 0:
             if config.tau >= 1.0:
-                rlt.hard_update(self.target_network, self.q_network)
+                rlt.hard_update(self._target_tensors, self._online_tensors)
             else:
-                rlt.soft_update(self.target_network, self.q_network, tau=config.tau)
+                rlt.soft_update(self._target_tensors, self._online_tensors, tau=config.tau)
 
     def _update(self, step: int) -> tuple[float, ...]:
         config = self.config

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import torch
 from torch import Tensor, nn
 from torch.nn import functional
@@ -19,7 +21,7 @@ class MLP(nn.Module):
         super().__init__()
         widths = [in_features, *hidden_sizes, out_features]
         self.layers = nn.ModuleList(
-            nn.Linear(width, following) for width, following in zip(widths, widths[1:], strict=False)
+            nn.Linear(width, following) for width, following in itertools.pairwise(widths)
         )
         self._last = len(self.layers) - 1
 
