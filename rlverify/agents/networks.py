@@ -23,10 +23,11 @@ class MLP(nn.Module):
         self.layers = nn.ModuleList(
             nn.Linear(width, following) for width, following in itertools.pairwise(widths)
         )
-        self._last = len(self.layers) - 1
+        self._linears: list[nn.Linear] = list(self.layers)  # type: ignore[arg-type]
+        self._last = len(self._linears) - 1
 
     def forward(self, x: Tensor) -> Tensor:
-        for index, layer in enumerate(self.layers):
+        for index, layer in enumerate(self._linears):
             x = functional.linear(x, layer.weight, layer.bias)
             if index < self._last:
                 x = torch.relu(x)
