@@ -14,7 +14,7 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DDPGConfig
-from rlverify.agents.networks import Actor, Critic
+from rlverify.agents.networks import Actor, Critic, clear_gradients, clip_gradients
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
 from rlverify.agents.presets import ddpg_config
 from rlverify.errors import ConfigError
@@ -82,6 +82,7 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
             self.critic.parameters(), lr=config.critic_learning_rate, fused=True
         )
         self._critic_parameters = list(self.critic.parameters())
+        self._actor_parameters = list(self.actor.parameters())
         # Tensor lists for soft_update, gathered once instead of walking the modules every step.
         self._target_pairs = [
             (
@@ -165,10 +166,10 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         value = float(critic_value.item())
         if not math.isfinite(value):
             raise self._diverged("critic loss", value, step)
-        self.critic_optimizer.zero_grad(set_to_none=True)
+        clear_gradients(self._critic_parameters)
         critic_value.backward()
         if config.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(self._critic_parameters, config.max_grad_norm)
+            clip_gradients(self._critic_parameters, config.max_grad_norm)
         self.critic_optimizer.step()
 
         # The critic is only differentiated through here, not trained: skipping its weight gradients
@@ -180,13 +181,13 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
             actor_value = float(policy_value.item())
             if not math.isfinite(actor_value):
                 raise self._diverged("actor loss", actor_value, step)
-            self.actor_optimizer.zero_grad(set_to_none=True)
+            clear_gradients(self._actor_parameters)
             policy_value.backward()
         finally:
             for parameter in self._critic_parameters:
                 parameter.requires_grad_(True)
         if config.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), config.max_grad_norm)
+            clip_gradients(self._actor_parameters, config.max_grad_norm)
         self.actor_optimizer.step()
 
         for target_tensors, online_tensors in self._target_pairs:

@@ -15,7 +15,7 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DQNConfig
-from rlverify.agents.networks import QNetwork
+from rlverify.agents.networks import QNetwork, clear_gradients, clip_gradients
 from rlverify.agents.presets import dqn_config
 from rlverify.errors import ConfigError
 
@@ -70,6 +70,7 @@ class DQN(OffPolicyAgent[DQNConfig]):
         # Tensor lists for the target updates, gathered once instead of walking the modules each time.
         self._target_tensors = [*self.target_network.parameters(), *self.target_network.buffers()]
         self._online_tensors = [*self.q_network.parameters(), *self.q_network.buffers()]
+        self._parameters = list(self.q_network.parameters())
         self.optimizer = torch.optim.Adam(
             self.q_network.parameters(), lr=config.learning_rate, fused=True
         )
@@ -159,12 +160,10 @@ class DQN(OffPolicyAgent[DQNConfig]):
 
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate_at(step)
-        self.optimizer.zero_grad(set_to_none=True)
+        clear_gradients(self._parameters)
         loss.backward()
         if config.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(
-                self.q_network.parameters(), config.max_grad_norm, foreach=True
-            )
+            clip_gradients(self._parameters, config.max_grad_norm)
         self.optimizer.step()
         return (value,)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn
@@ -71,3 +72,23 @@ class Critic(nn.Module):
     def forward(self, states: Tensor, actions: Tensor) -> Tensor:
         out: Tensor = self.net(torch.cat([states, actions], dim=1))
         return out.squeeze(1)
+
+
+def clip_gradients(parameters: Sequence[Tensor], max_norm: float) -> None:
+    """Scale the gradients of ``parameters`` so that their global L2 norm is at most ``max_norm``.
+
+    The arithmetic of :func:`torch.nn.utils.clip_grad_norm_` (coefficient
+    ``max_norm / (norm + 1e-6)``, capped at 1), in four fused calls instead of its general
+    machinery, which costs more than the clipping itself on these small networks.
+    """
+    grads = [p.grad for p in parameters if p.grad is not None]
+    if not grads:
+        return
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+
+
+def clear_gradients(parameters: Sequence[Tensor]) -> None:
+    """``optimizer.zero_grad(set_to_none=True)`` without the optimiser's bookkeeping."""
+    for p in parameters:
+        p.grad = None

@@ -321,3 +321,22 @@ def test_exploratory_predict(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None
     noisy = {float(ddpg.predict(obs, deterministic=False)[0][0]) for _ in range(5)}
     assert len(noisy) == 5
     assert all(-2.0 <= a <= 2.0 for a in noisy)
+
+
+@pytest.mark.parametrize("max_norm", [1e-3, 0.5, 1e6])
+def test_clip_gradients_matches_torch(max_norm: float) -> None:
+    """The lean clipping is torch.nn.utils.clip_grad_norm_, bit for bit, below and above the cap."""
+    from rlverify.agents.networks import QNetwork, clip_gradients
+
+    torch.manual_seed(0)
+    ours, theirs = QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))
+    theirs.load_state_dict(ours.state_dict())
+    x = torch.randn(8, 4)
+    for net in (ours, theirs):
+        net(x).square().mean().mul(50).backward()
+    torch.nn.utils.clip_grad_norm_(theirs.parameters(), max_norm)
+    clip_gradients(list(ours.parameters()), max_norm)
+    for mine, reference in zip(ours.parameters(), theirs.parameters(), strict=True):
+        assert mine.grad is not None
+        assert reference.grad is not None
+        assert torch.equal(mine.grad, reference.grad)
