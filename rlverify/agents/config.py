@@ -177,6 +177,9 @@ class DDPGConfig:
     critic_learning_rate: float = 1e-3
     """Adam's learning rate for the critic."""
 
+    learning_rate_end_fraction: float | None = None
+    """If set, both learning rates fall linearly over the run to this fraction of their start."""
+
     buffer_size: int = 1_000_000
     """Capacity of the replay buffer in transitions; the oldest are overwritten."""
 
@@ -210,6 +213,9 @@ class DDPGConfig:
     noise_sigma: float = 0.5
     """Scale ``σ`` of the noise, in normalised action units."""
 
+    noise_sigma_end: float | None = None
+    """If set, ``σ`` falls linearly over the run to this value; ``None`` keeps it constant."""
+
     noise_theta: float = 0.15
     """Mean-reversion rate ``θ`` of the Ornstein–Uhlenbeck process."""
 
@@ -242,6 +248,10 @@ class DDPGConfig:
                 f"buffer_size ({self.buffer_size})"
             )
         _real(owner, "noise_sigma", self.noise_sigma, low=0.0)
+        if self.noise_sigma_end is not None:
+            _real(owner, "noise_sigma_end", self.noise_sigma_end, low=0.0)
+        if self.learning_rate_end_fraction is not None:
+            _real(owner, "learning_rate_end_fraction", self.learning_rate_end_fraction, low=0.0)
         _real(owner, "noise_theta", self.noise_theta, low=0.0)
         _hidden(owner, "actor_hidden_sizes", self.actor_hidden_sizes)
         _hidden(owner, "critic_hidden_sizes", self.critic_hidden_sizes)

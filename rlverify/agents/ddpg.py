@@ -119,15 +119,33 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
     def _episode_started(self) -> None:
         self.noise.reset()
 
+    def noise_scale(self, step: int) -> float:
+        """``σ`` of the exploration noise at environment step ``step`` (annealed if configured)."""
+        config = self.config
+        if config.noise_sigma_end is None:
+            return config.noise_sigma
+        return rlt.linear_schedule(
+            config.noise_sigma, config.noise_sigma_end, self._schedule_total, step
+        )
+
+    def learning_rate_scale(self, step: int) -> float:
+        """The factor on both learning rates at environment step ``step``."""
+        fraction = self.config.learning_rate_end_fraction
+        if fraction is None:
+            return 1.0
+        return rlt.linear_schedule(1.0, fraction, self._schedule_total, step)
+
     def _act(self, observation: npt.NDArray[np.float32], step: int) -> tuple[Any, Any, float]:
+        sigma = self.noise_scale(step)
         if step < self.config.learning_starts:
             normalised = self._np_rng.uniform(-1.0, 1.0, size=self.action_dim)
         else:
             with torch.no_grad():
                 action = self.actor(torch.from_numpy(observation).unsqueeze(0))[0].numpy()
+            self.noise.sigma = sigma
             normalised = np.clip(action + self.noise.sample(), -1.0, 1.0)
         stored = normalised.astype(np.float32)
-        return self._to_env(stored), stored, self.config.noise_sigma
+        return self._to_env(stored), stored, sigma
 
     def _normalised_greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
         with torch.no_grad():
@@ -147,6 +165,12 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
 
     def _update(self, step: int) -> tuple[float, ...]:
         config = self.config
+        if config.learning_rate_end_fraction is not None:
+            scale = self.learning_rate_scale(step)
+            for group in self.critic_optimizer.param_groups:
+                group["lr"] = config.critic_learning_rate * scale
+            for group in self.actor_optimizer.param_groups:
+                group["lr"] = config.actor_learning_rate * scale
         batch = self.buffer.sample(config.batch_size, self._np_rng)
         observations = torch.from_numpy(batch.observations)
         actions = torch.from_numpy(batch.actions)

@@ -340,3 +340,20 @@ def test_clip_gradients_matches_torch(max_norm: float) -> None:
         assert mine.grad is not None
         assert reference.grad is not None
         assert torch.equal(mine.grad, reference.grad)
+
+
+def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None:
+    """ε, the DQN learning rate, the DDPG noise scale and learning rates follow their linear
+    schedules over the run length given to learn."""
+    dqn = DQN("CartPole-v1", DQNConfig(**{**tiny_dqn.__dict__, "learning_rate_end": 1e-4}))
+    dqn.learn(400)
+    assert dqn.exploration_rate(0) == 1.0
+    assert dqn.exploration_rate(80) == dqn.config.exploration_final_eps  # 20% of 400 steps
+    assert dqn.learning_rate_at(200) == pytest.approx((1e-3 + 1e-4) / 2)
+    assert dqn.optimizer.param_groups[0]["lr"] == pytest.approx(dqn.learning_rate_at(400), abs=1e-6)
+    overrides = {"noise_sigma_end": 0.1, "learning_rate_end_fraction": 0.2}
+    ddpg = DDPG("Pendulum-v1", DDPGConfig(**{**tiny_ddpg.__dict__, **overrides})).learn(500)
+    assert ddpg.noise_scale(0) == 0.5
+    assert ddpg.noise_scale(500) == pytest.approx(0.1)
+    assert ddpg.episode_log["exploration"][-1] == ddpg.noise_scale(399)  # the last step of an episode
+    assert ddpg.actor_optimizer.param_groups[0]["lr"] == pytest.approx(0.2e-3, rel=1e-2)
