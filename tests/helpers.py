@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import numpy as np
@@ -56,3 +57,71 @@ def close(a: Any, b: Any, dtype: str, scale: float = 1.0, ulps: float = 8.0) -> 
     """``a`` and ``b`` agree to ``ulps`` units of ``dtype``'s epsilon, scaled by ``scale``."""
     atol = ulps * EPS[dtype] * max(1.0, scale)
     return bool(np.allclose(np.asarray(a, float), np.asarray(b, float), rtol=0.0, atol=atol))
+
+
+def _named(argument: str) -> str:
+    """A pattern that finds ``argument`` as a whole name (not inside a longer identifier)."""
+    return rf"(?<![A-Za-z0-9_]){re.escape(argument)}(?![A-Za-z0-9_])"
+
+
+def _call_raw(name: str, backend: tuple[str, str], case: Case, replace: dict[str, Any]) -> None:
+    """Call ``name`` with the case's converted arguments, some replaced by raw values."""
+    equation = get_equation(name)
+    library, dtype = backend
+    args, kwargs = equation.arguments(case, library, dtype)  # type: ignore[arg-type]
+    for argument, value in replace.items():
+        if argument in equation.positional:
+            args[equation.positional.index(argument)] = value
+        else:
+            kwargs[argument] = value
+    equation.implementation(library)(*args, **kwargs)  # type: ignore[arg-type]
+
+
+def assert_bad_arguments_are_named(
+    name: str,
+    backend: tuple[str, str],
+    case: Case,
+    *,
+    batch: tuple[str, ...] = (),
+    empty: str | None = None,
+) -> None:
+    """Every array argument of ``case``, given the wrong rank, the wrong batch length, a value that
+    is not finite (reference) or not a tensor (torch), is refused with an error naming it.
+
+    ``batch`` lists the arguments that share the leading batch dimension; ``empty`` names the
+    argument the error must name when the whole batch is empty (losses, which take a mean).
+    """
+    equation = get_equation(name)
+    library = backend[0]
+    arrays = [
+        argument
+        for argument in (*equation.positional, *equation.keyword)
+        if isinstance(case.get(argument), np.ndarray)
+    ]
+    for argument in arrays:
+        with pytest.raises(ValueError, match=_named(argument)):
+            run(name, backend, {**case, argument: case[argument][..., None]})
+    for argument in batch if len(batch) > 1 else ():
+        longer = np.concatenate([case[argument], case[argument][:1]])
+        with pytest.raises(
+            ValueError,
+            match=r"batch sizes differ: .*" + _named(argument) + re.escape(f" {longer.shape}"),
+        ):
+            run(name, backend, {**case, argument: longer})
+    if empty is not None:
+        with pytest.raises(ValueError, match=_named(empty) + " is an empty batch"):
+            run(name, backend, {**case, **{argument: case[argument][:0] for argument in batch}})
+    if library == "numpy":
+        for argument in arrays:
+            value = case[argument]
+            if value.dtype == np.float64 and value.size:
+                bad = value.copy()
+                bad.flat[0] = np.nan
+                with pytest.raises(ValueError, match=_named(argument) + " must be finite"):
+                    run(name, backend, {**case, argument: bad})
+    else:
+        for argument in arrays:
+            with pytest.raises(
+                TypeError, match=_named(argument) + " must be a torch.Tensor, got list"
+            ):
+                _call_raw(name, backend, case, {argument: case[argument].tolist()})

@@ -9,7 +9,15 @@ import pytest
 from hypothesis import given
 
 from rlverify.testing.strategies import Case, actor_loss_cases
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    needs_torch,
+    run,
+)
 
 NAME = "actor_loss"
 verifies = pytest.mark.verifies(NAME)
@@ -79,3 +87,33 @@ def test_rejects_an_actor_returning_one_action_for_the_whole_batch(
         states = np.zeros((4, 2))
     with pytest.raises(ValueError, match=r"actor must map states .* returned shape \(2,\)"):
         impl(states, actor=lambda s: s[0], critic=lambda s, a: a[:, 0])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=actor_loss_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(NAME, backend, case, batch=("states",), empty="states")
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_a_critic_returning_a_matrix(backend: tuple[str, str]) -> None:
+    """A critic whose output is [B, B] (a broadcast accident) is refused, naming the critic."""
+    from rlverify.equations import get_equation
+
+    library, dtype = backend
+    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
+    if library == "torch":
+        import torch
+
+        states: Any = torch.zeros(4, 2, dtype=getattr(torch, dtype))
+    else:
+        states = np.zeros((4, 2))
+    with pytest.raises(
+        ValueError,
+        match=r"critic must return values of shape \[B\] or \[B, 1\] = \(4,\) or \(4, 1\), returned shape \(4, 4\)",
+    ):
+        impl(states, actor=lambda s: s[:, :1], critic=lambda s, a: a @ a.T)

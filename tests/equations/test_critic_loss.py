@@ -7,7 +7,15 @@ import pytest
 from hypothesis import given
 
 from rlverify.testing.strategies import Case, critic_loss_cases
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    needs_torch,
+    run,
+)
 
 NAME = "critic_loss"
 verifies = pytest.mark.verifies(NAME)
@@ -106,3 +114,14 @@ def test_rejects_batches_of_different_sizes_and_empty_batches(backend: tuple[str
         run(NAME, backend, {"q_values": np.zeros(3), "target": np.zeros(2)})
     with pytest.raises(ValueError, match="empty batch"):
         run(NAME, backend, {"q_values": np.zeros(0), "target": np.zeros(0)})
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=critic_loss_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(
+        NAME, backend, case, batch=("q_values", "target"), empty="q_values"
+    )

@@ -10,7 +10,15 @@ from hypothesis import given
 
 from rlverify import reference
 from rlverify.testing.strategies import Case, ddpg_target_cases
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    needs_torch,
+    run,
+)
 
 NAME = "ddpg_critic_target"
 verifies = pytest.mark.verifies(NAME)
@@ -194,3 +202,14 @@ def test_rejects_mismatched_batches_and_bad_gamma(backend: tuple[str, str]) -> N
         run(NAME, backend, {**good, "next_state": np.zeros((4, 2))})
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\], got -1"):
         run(NAME, backend, {**good, "gamma": -1})
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=ddpg_target_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(
+        NAME, backend, case, batch=("reward", "next_state", "terminated")
+    )

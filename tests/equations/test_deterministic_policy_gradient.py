@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from rlverify import reference
+from rlverify.reference.networks import Activation
 from rlverify.testing.strategies import Case, dpg_cases, float_arrays
-from tests.helpers import TORCH_DTYPES, assert_cross_check, needs_torch
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    needs_torch,
+)
 
 NAME = "deterministic_policy_gradient"
 verifies = pytest.mark.verifies(NAME)
@@ -231,3 +239,159 @@ def test_torch_rejects_an_actor_that_is_not_a_module() -> None:
             actor=lambda s: s,  # type: ignore[arg-type]
             critic=lambda s, a: a[:, 0],
         )
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dpg_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(NAME, backend, case, batch=("states",), empty="states")
+
+
+# --- the reference's networks: the Jacobians the chain rule multiplies --------------------------
+
+
+@st.composite
+def networks(draw: st.DrawFn) -> tuple[Any, np.ndarray]:
+    from rlverify.reference import MLP
+
+    sizes = draw(st.lists(st.integers(1, 4), min_size=2, max_size=4))
+    kinds: list[Activation] = ["tanh", "relu", "identity"]
+    hidden, output = draw(st.sampled_from(kinds)), draw(st.sampled_from(kinds))
+    weights = [draw(float_arrays((o, i), -1.0, 1.0)) for i, o in itertools.pairwise(sizes)]
+    biases = [draw(float_arrays(o, -1.0, 1.0)) for o in sizes[1:]]
+    x = draw(float_arrays(sizes[0], -2.0, 2.0))
+    return MLP(weights, biases, hidden_activation=hidden, output_activation=output), x
+
+
+@verifies
+@given(net=networks())
+def test_reference_network_jacobians_match_central_differences(net: tuple[Any, np.ndarray]) -> None:
+    """The hand-written backpropagation of the reference MLP gives ∂out/∂θ and ∂out/∂x equal to
+    central differences, for tanh, ReLU and identity layers.
+
+    The policy gradient's reference is only as good as these two Jacobians (∇_θ π and ∇_a Q). A
+    ReLU kink within h of a pre-activation would make the difference one-sided, so such draws are
+    discarded.
+    """
+    network, x = net
+    h = 1e-6
+    _, pre = network._forward(x)
+    assume(all(np.all(np.abs(z) > 1e-3) for z in pre))
+    d_params, d_input = network.jacobian(x)
+    for theta, jacobian in zip(network.parameters(), d_params):
+        for index in np.ndindex(theta.shape):
+            saved = theta[index]
+            theta[index] = saved + h
+            up = network.forward(x[None])[0]
+            theta[index] = saved - h
+            down = network.forward(x[None])[0]
+            theta[index] = saved
+            np.testing.assert_allclose(
+                jacobian[:, index[0]] if len(index) == 1 else jacobian[:, index[0], index[1]],
+                (up - down) / (2 * h),
+                atol=1e-6,
+            )
+    for i in range(x.shape[0]):
+        step = np.zeros_like(x)
+        step[i] = h
+        numeric = (network.forward((x + step)[None])[0] - network.forward((x - step)[None])[0]) / (
+            2 * h
+        )
+        np.testing.assert_allclose(d_input[:, i], numeric, atol=1e-6)
+
+
+@verifies
+def test_reference_networks_refuse_parameters_that_do_not_chain() -> None:
+    """Layers that do not fit together, a critic with more than one output, or a state width that
+    leaves no room for the action are refused, naming the layer or the width."""
+    from rlverify.reference import MLP, MLPCritic
+
+    w2, b2 = np.zeros((2, 3)), np.zeros(2)
+    with pytest.raises(
+        ValueError, match=r"one bias per weight matrix .* got 2 weights and 1 biases"
+    ):
+        MLP([w2, w2], [b2])
+    with pytest.raises(ValueError, match=r"at least one layer, got 0 weights"):
+        MLP([], [])
+    with pytest.raises(
+        ValueError, match=r"layer 0: weight shape \(2, 3\) does not fit bias \(3,\)"
+    ):
+        MLP([w2], [np.zeros(3)])
+    with pytest.raises(
+        ValueError, match=r"layer 1: weight shape \(1, 3\) does not follow layer 0's \(2, 3\)"
+    ):
+        MLP([w2, np.zeros((1, 3))], [b2, np.zeros(1)])
+    with pytest.raises(
+        ValueError, match=r"layer 2: weight shape \(1, 4\) does not follow layer 1's \(2, 2\)"
+    ):
+        MLP([w2, np.zeros((2, 2)), np.zeros((1, 4))], [b2, b2, np.zeros(1)])
+    with pytest.raises(ValueError, match=r"weights\[0\] must have 2 dimension"):
+        MLP([np.zeros(3)], [b2])
+    with pytest.raises(ValueError, match=r"biases\[0\] must have 1 dimension"):
+        MLP([w2], [np.zeros((2, 1))])
+    with pytest.raises(ValueError, match=r"x has 2 features, the network takes 3"):
+        MLP([w2], [b2]).forward(np.zeros((1, 2)))
+    with pytest.raises(ValueError, match=r"a critic has one output, this network has 2"):
+        MLPCritic(MLP([w2], [b2]), 1)
+    one = MLP([np.zeros((1, 3))], [np.zeros(1)])
+    assert MLPCritic(one, 0).state_features == 0  # a critic of the action alone is allowed
+    for width in (3, -1):
+        with pytest.raises(
+            ValueError, match=rf"state_features={width} leaves no room for an action in 3 inputs"
+        ):
+            MLPCritic(one, width)
+
+
+@verifies
+def test_reference_network_defaults_are_tanh_hidden_and_identity_output() -> None:
+    """Without activation arguments an MLP has tanh hidden layers and a linear output: on a
+    one-unit chain with unit weights, x ↦ tanh(x)."""
+    from rlverify.reference import MLP
+
+    one = np.ones((1, 1))
+    network = MLP([one, one], [np.zeros(1), np.zeros(1)])
+    np.testing.assert_allclose(network.forward(np.array([[0.5], [-3.0]])), np.tanh([[0.5], [-3.0]]))
+
+
+@verifies
+@needs_torch
+def test_torch_returns_zeros_for_frozen_and_unused_parameters() -> None:
+    """One gradient per actor parameter, in order: a frozen parameter (requires_grad False) or one
+    the forward pass never uses gets zeros, and the others still get −∇_θ actor_loss."""
+    import torch
+
+    from rlverify.torch import actor_loss, deterministic_policy_gradient
+
+    class Actor(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.linear = torch.nn.Linear(2, 1)
+            self.unused = torch.nn.Parameter(torch.ones(3))
+
+        def forward(self, s: torch.Tensor) -> torch.Tensor:
+            out: torch.Tensor = self.linear(s)
+            return out
+
+    torch.manual_seed(0)
+    actor = Actor()
+    actor.linear.bias.requires_grad_(False)
+    states = torch.randn(5, 2)
+
+    def critic(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return -(a - s[:, :1]).square().squeeze(1)
+
+    names = [name for name, _ in actor.named_parameters()]
+    gradient = dict(zip(names, deterministic_policy_gradient(states, actor=actor, critic=critic)))
+    weight, bias, unused = gradient["linear.weight"], gradient["linear.bias"], gradient["unused"]
+    assert torch.equal(bias, torch.zeros(1)) and torch.equal(unused, torch.zeros(3))
+    actor_loss(states, actor=actor, critic=critic).backward()
+    assert actor.linear.weight.grad is not None
+    torch.testing.assert_close(weight, -actor.linear.weight.grad)
+    frozen = torch.nn.Linear(2, 1).requires_grad_(False)
+    assert all(
+        torch.equal(g, torch.zeros_like(g))
+        for g in deterministic_policy_gradient(states, actor=frozen, critic=critic)
+    )

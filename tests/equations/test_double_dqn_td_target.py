@@ -8,7 +8,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify.testing.strategies import Case, double_dqn_target_cases
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    needs_torch,
+    run,
+)
 
 NAME = "double_dqn_td_target"
 verifies = pytest.mark.verifies(NAME)
@@ -165,3 +173,14 @@ def test_rejects_gamma_above_one(backend: tuple[str, str]) -> None:
     }
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\], got 1.01"):
         run(NAME, backend, case)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=double_dqn_target_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(
+        NAME, backend, case, batch=("reward", "next_q_online", "next_q_target", "terminated")
+    )

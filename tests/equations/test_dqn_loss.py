@@ -9,7 +9,15 @@ from hypothesis import strategies as st
 
 from rlverify import reference
 from rlverify.testing.strategies import Case, dqn_loss_cases, floats
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    needs_torch,
+    run,
+)
 
 NAME = "dqn_loss"
 verifies = pytest.mark.verifies(NAME)
@@ -207,3 +215,14 @@ def test_rejects_an_empty_batch(backend: tuple[str, str]) -> None:
     }
     with pytest.raises(ValueError, match="empty batch"):
         run(NAME, backend, case)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_loss_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(
+        NAME, backend, case, batch=("q_values", "action", "target"), empty="q_values"
+    )

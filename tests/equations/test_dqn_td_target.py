@@ -9,7 +9,15 @@ from hypothesis import strategies as st
 
 from rlverify import reference
 from rlverify.testing.strategies import Case, dqn_target_cases, floats
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    needs_torch,
+    run,
+)
 
 NAME = "dqn_td_target"
 verifies = pytest.mark.verifies(NAME)
@@ -228,3 +236,14 @@ def test_reference_rejects_non_finite_values() -> None:
         reference.dqn_td_target(
             np.zeros(2), np.array([[np.inf, 0.0], [0.0, 0.0]]), np.zeros(2, bool), gamma=0.9
         )
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=dqn_target_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(
+        NAME, backend, case, batch=("reward", "next_q_values", "terminated")
+    )

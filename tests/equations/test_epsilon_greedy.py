@@ -9,7 +9,13 @@ import pytest
 from hypothesis import given
 
 from rlverify.testing.strategies import Case, epsilon_greedy_cases
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, needs_torch
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    needs_torch,
+)
 
 NAME = "epsilon_greedy"
 verifies = pytest.mark.verifies(NAME)
@@ -68,10 +74,19 @@ def test_actions_are_valid_indices_one_per_row(backend: tuple[str, str], case: C
 @pytest.mark.parametrize("backend", BACKENDS)
 @given(case=epsilon_greedy_cases())
 def test_same_seed_same_actions(backend: tuple[str, str], case: Case) -> None:
-    """The generator is the only source of randomness: the same seed gives the same actions."""
-    first = _sample(backend, case["q_values"], case["epsilon"], case["seed"])
-    second = _sample(backend, case["q_values"], case["epsilon"], case["seed"])
+    """The generator is the only source of randomness: the same seed gives the same actions, and
+    another seed other ones.
+
+    Checked on 500 copies of the rows with ε = 1/2: with two or more actions, each row disagrees
+    between two independent streams with probability at least 1/8, so all 500 agreeing by chance
+    has probability below (7/8)⁵⁰⁰ ≈ 10⁻²⁹.
+    """
+    q = np.repeat(case["q_values"], 500, axis=0)
+    first = _sample(backend, q, 0.5, case["seed"])
+    second = _sample(backend, q, 0.5, case["seed"])
     np.testing.assert_array_equal(first, second)
+    other = _sample(backend, q, 0.5, (case["seed"] + 1) % 2**32)
+    assert not np.array_equal(first, other) or q.shape[1] == 1
 
 
 @verifies
@@ -135,3 +150,12 @@ def test_torch_rejects_a_generator_of_the_wrong_kind() -> None:
 
     with pytest.raises(ValueError, match=r"rng must be a torch\.Generator or None, got Generator"):
         epsilon_greedy(torch.zeros(1, 2), epsilon=0.5, rng=np.random.default_rng(0))  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=epsilon_greedy_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assert_bad_arguments_are_named(NAME, backend, case, batch=())

@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from rlverify import reference
 from rlverify.testing.strategies import Case, float_arrays, floats, q_learning_cases, unit_interval
-from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, run
+from tests.helpers import (
+    BACKENDS,
+    TORCH_DTYPES,
+    assert_bad_arguments_are_named,
+    assert_cross_check,
+    close,
+    run,
+)
 
 NAME = "q_learning_update"
 verifies = pytest.mark.verifies(NAME)
@@ -221,6 +228,16 @@ def _good() -> Case:
         ({"state": np.array(0.0)}, ValueError, r"state must (hold|be an) integer"),
         ({"reward": np.array([1.0, 2.0])}, ValueError, r"reward must have 0 dimension"),
         ({"q_table": np.zeros(3)}, ValueError, r"q_table must have 2 dimension"),
+        (
+            {"q_table": np.zeros((3, 0))},
+            ValueError,
+            r"q_table must have at least one state and one action, got shape \(3, 0\)",
+        ),
+        (
+            {"state": np.zeros((1, 1), dtype=np.int64)},
+            ValueError,
+            r"state must be (a scalar or 1-D|0-d or 1-D), got shape \(1, 1\)",
+        ),
     ],
 )
 def test_rejects_bad_input(
@@ -249,3 +266,15 @@ def test_reference_accepts_python_scalars(alpha: float) -> None:
         np.zeros((2, 2)), 0, 1, 1.0, 1, True, alpha=alpha, gamma=0.9
     )
     assert table[0, 1] == alpha
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=q_learning_cases())
+def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+    """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
+    tensor (torch) is refused with an error that names that argument."""
+    assume(np.ndim(case["state"]) == 1)  # a scalar transition has no batch to mismatch
+    assert_bad_arguments_are_named(
+        NAME, backend, case, batch=("state", "action", "reward", "next_state", "terminated")
+    )
