@@ -9,16 +9,16 @@ from __future__ import annotations
 from rlverify.agents.config import DDPGConfig, DQNConfig
 
 DQN_PRESETS: dict[str, DQNConfig] = {
-    # Soft (Polyak) target updates after every step and a learning rate annealed towards zero were
-    # what held the greedy policy at 500 through the end of training on every seed tried; hard
-    # copies every 100-500 steps let it fall back to ~230-330 (a slow drift off the track) late in
-    # the run on two seeds in eight.
+    # Soft (Polyak) target updates after every step, a learning rate annealed towards zero, and
+    # 128-unit layers with batches of 128. With hard copies every 100 steps (50k steps) the greedy
+    # policy fell back to ~230-260 late in the run on two seeds of eight (a slow drift off the
+    # track); with 64-unit layers and batches of 64 it collapsed to ~110 on two others.
     "CartPole-v1": DQNConfig(
         total_timesteps=100_000,
         learning_rate=5e-4,
         learning_rate_end=1e-5,
         buffer_size=100_000,
-        batch_size=64,
+        batch_size=128,
         gamma=0.99,
         learning_starts=1_000,
         train_freq=1,
@@ -28,7 +28,7 @@ DQN_PRESETS: dict[str, DQNConfig] = {
         exploration_initial_eps=1.0,
         exploration_final_eps=0.02,
         exploration_fraction=0.1,
-        hidden_sizes=(64, 64),
+        hidden_sizes=(128, 128),
         double_q=True,
         loss="mse",
         max_grad_norm=10.0,
