@@ -213,3 +213,54 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
     assert_bad_arguments_are_named(
         NAME, backend, case, batch=("reward", "next_state", "terminated")
     )
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_a_target_actor_that_loses_the_batch(backend: tuple[str, str]) -> None:
+    """A target actor returning one action for the whole batch, or [B] instead of [B, A], is
+    refused, naming the target actor and the shape it returned."""
+    from rlverify.equations import get_equation
+
+    library, dtype = backend
+    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
+    if library == "torch":
+        import torch
+
+        tensor: Any = lambda x: torch.tensor(x, dtype=getattr(torch, dtype))  # noqa: E731
+        done: Any = torch.zeros(3, dtype=torch.bool)
+    else:
+        tensor = np.asarray
+        done = np.zeros(3, dtype=bool)
+    for bad, shape in [(lambda s: s[0], r"\(2,\)"), (lambda s: s[:, 0], r"\(3,\)")]:
+        with pytest.raises(
+            ValueError, match=r"^target_actor must map states .*returned shape " + shape
+        ):
+            impl(
+                tensor(np.zeros(3)),
+                tensor(np.ones((3, 2))),
+                done,
+                target_actor=bad,
+                target_critic=lambda s, a: a[:, 0],
+                gamma=0.9,
+            )
+
+
+@verifies
+@needs_torch
+def test_torch_rejects_networks_that_return_something_other_than_a_tensor() -> None:
+    """A target actor or critic that returns a NumPy array is refused by name: its values would
+    leave the graph and the device unnoticed."""
+    import torch
+
+    from rlverify.torch import ddpg_critic_target
+
+    args = (torch.zeros(2), torch.zeros(2, 1), torch.zeros(2, dtype=torch.bool))
+    with pytest.raises(TypeError, match=r"^target_actor must return a torch\.Tensor, got ndarray"):
+        ddpg_critic_target(
+            *args, target_actor=lambda s: s.numpy(), target_critic=lambda s, a: a[:, 0], gamma=0.5
+        )
+    with pytest.raises(TypeError, match=r"^target_critic must return a torch\.Tensor, got ndarray"):
+        ddpg_critic_target(
+            *args, target_actor=lambda s: s, target_critic=lambda s, a: a.numpy(), gamma=0.5
+        )

@@ -174,7 +174,11 @@ def test_torch_lets_no_gradient_into_the_target() -> None:
 @pytest.mark.parametrize(
     ("action", "error", "pattern"),
     [
-        (np.array([0, 3]), IndexError, r"action holds 3, outside the 3 actions"),
+        (
+            np.array([0, 3]),
+            IndexError,
+            r"action holds 3, outside the 3 actions of q_values \(valid: 0\.\.2\)",
+        ),
         (np.array([-1, 0]), IndexError, r"action holds -1"),
         (np.array([0.0, 1.0]), ValueError, r"action must (hold|be an) integer"),
         (np.array([[0], [1]]), ValueError, r"action must have 1 dimension"),
@@ -226,3 +230,14 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
     assert_bad_arguments_are_named(
         NAME, backend, case, batch=("q_values", "action", "target"), empty="q_values"
     )
+
+
+@verifies
+def test_reference_rejects_values_that_are_not_numbers() -> None:
+    """Ragged nested lists and strings are not Q-values: the reference names the argument."""
+    with pytest.raises(ValueError, match=r"^q_values must be an array of numbers"):
+        reference.dqn_loss([[1.0, 2.0], [3.0]], [0, 0], [0.0, 0.0])
+    with pytest.raises(ValueError, match=r"^target must hold real numbers, got dtype <U1"):
+        reference.dqn_loss([[1.0]], [0], ["a"])
+    with pytest.raises(ValueError, match=r"^target must hold real numbers, got dtype bool"):
+        reference.dqn_loss([[1.0]], [0], [True])

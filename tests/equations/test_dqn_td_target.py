@@ -247,3 +247,23 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
     assert_bad_arguments_are_named(
         NAME, backend, case, batch=("reward", "next_q_values", "terminated")
     )
+
+
+@verifies
+@needs_torch
+def test_torch_rejects_integer_values() -> None:
+    """Integer Q-values or rewards are refused, naming the argument and its dtype: a target must be
+    floating point to carry a discounted value."""
+    import torch
+
+    from rlverify.torch import dqn_td_target
+
+    done = torch.zeros(2, dtype=torch.bool)
+    with pytest.raises(
+        ValueError, match=r"^next_q_values must be a floating-point tensor, got dtype torch\.int64"
+    ):
+        dqn_td_target(torch.zeros(2), torch.zeros(2, 3, dtype=torch.int64), done, gamma=0.5)
+    with pytest.raises(
+        ValueError, match=r"^terminated must be a boolean tensor, got dtype torch\.float32"
+    ):
+        dqn_td_target(torch.zeros(2), torch.zeros(2, 3), torch.zeros(2), gamma=0.5)

@@ -159,3 +159,13 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
     assert_bad_arguments_are_named(NAME, backend, case, batch=())
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_rows_without_actions(backend: tuple[str, str]) -> None:
+    """Q-values with no action column are refused: there is nothing to choose from."""
+    with pytest.raises(
+        ValueError, match=r"^q_values needs at least one action, got shape \(2, 0\)"
+    ):
+        _sample(backend, np.zeros((2, 0)), 0.5, 0)

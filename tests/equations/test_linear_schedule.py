@@ -103,3 +103,19 @@ def test_rejects_bad_arguments(
     refused, naming the argument and its value."""
     with pytest.raises(ValueError, match=pattern):
         _schedule(library)(*args)
+
+
+@verifies
+@pytest.mark.parametrize("library", IMPLEMENTATIONS)
+@pytest.mark.parametrize(("argument", "position"), [("start", 0), ("end", 1)])
+def test_rejects_end_points_that_are_not_numbers(
+    library: str, argument: str, position: int
+) -> None:
+    """A boolean or a string is not an end point: refused, naming the argument and the value."""
+    for bad in (True, "1.0"):
+        args: list[object] = [1.0, 0.1, 10, 1]
+        args[position] = bad
+        with pytest.raises(
+            ValueError, match=rf"^{argument} must be a finite real number, got {bad!r}"
+        ):
+            _schedule(library)(*args)

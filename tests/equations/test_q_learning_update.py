@@ -221,8 +221,16 @@ def _good() -> Case:
         ({"alpha": 1.5}, ValueError, r"alpha must be in \[0, 1\], got 1.5"),
         ({"alpha": -0.5}, ValueError, r"alpha must be in \[0, 1\], got -0.5"),
         ({"gamma": 2.0}, ValueError, r"gamma must be in \[0, 1\], got 2.0"),
-        ({"state": np.array(3)}, IndexError, r"state holds 3, outside the 3 states"),
-        ({"next_state": np.array(-1)}, IndexError, r"next_state holds -1"),
+        (
+            {"state": np.array(3)},
+            IndexError,
+            r"^state holds 3, outside the 3 states of q_table \(valid: 0\.\.2\)",
+        ),
+        (
+            {"next_state": np.array(-1)},
+            IndexError,
+            r"next_state holds -1, outside the 3 states of q_table \(valid: 0\.\.2\)",
+        ),
         ({"action": np.array(2)}, IndexError, r"action holds 2, outside the 2 actions"),
         ({"terminated": np.array(0.0)}, ValueError, r"terminated must be (a )?boolean"),
         ({"state": np.array(0.0)}, ValueError, r"state must (hold|be an) integer"),

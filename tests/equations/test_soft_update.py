@@ -166,3 +166,23 @@ def test_rejects_parameters_that_do_not_pair_up(backend: tuple[str, str]) -> Non
         )
     with pytest.raises(ValueError, match=r"\(2,\).*\(3,\)"):
         run(NAME, backend, {"target": [np.zeros(2)], "online": [np.ones(3)], "tau": 0.5})
+
+
+@verifies
+@needs_torch
+def test_torch_rejects_what_is_not_a_parameter_sequence() -> None:
+    """Non-tensors among the parameters, a bare tensor, and a tensor that is both target and online
+    are refused, naming the argument and the position."""
+    import torch
+
+    from rlverify.torch import soft_update
+
+    with pytest.raises(TypeError, match=r"^target\[1\] must be a torch\.Tensor, got ndarray"):
+        soft_update([torch.zeros(1), np.zeros(1)], [torch.zeros(1), torch.zeros(1)], tau=0.5)  # type: ignore[list-item]
+    with pytest.raises(
+        TypeError, match=r"^online must be a torch\.nn\.Module or a sequence of tensors, got Tensor"
+    ):
+        soft_update([torch.zeros(1)], torch.zeros(1), tau=0.5)  # type: ignore[arg-type]
+    shared = torch.zeros(2)
+    with pytest.raises(ValueError, match=r"^tensor 0 is the same tensor in target and online"):
+        soft_update([shared], [shared], tau=0.5)
