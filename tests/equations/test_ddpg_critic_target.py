@@ -256,11 +256,12 @@ def test_torch_rejects_networks_that_return_something_other_than_a_tensor() -> N
     from rlverify.torch import ddpg_critic_target
 
     args = (torch.zeros(2), torch.zeros(2, 1), torch.zeros(2, dtype=torch.bool))
+    as_array: Any = lambda t: t.numpy()  # noqa: E731 (deliberately the wrong return type)
     with pytest.raises(TypeError, match=r"^target_actor must return a torch\.Tensor, got ndarray"):
         ddpg_critic_target(
-            *args, target_actor=lambda s: s.numpy(), target_critic=lambda s, a: a[:, 0], gamma=0.5
+            *args, target_actor=as_array, target_critic=lambda s, a: a[:, 0], gamma=0.5
         )
     with pytest.raises(TypeError, match=r"^target_critic must return a torch\.Tensor, got ndarray"):
         ddpg_critic_target(
-            *args, target_actor=lambda s: s, target_critic=lambda s, a: a.numpy(), gamma=0.5
+            *args, target_actor=lambda s: s, target_critic=lambda s, a: as_array(a), gamma=0.5
         )
