@@ -1,7 +1,9 @@
 """Tuned hyperparameters for the four handout environments, and defaults for any other.
 
-Each preset was validated on more seeds than the regression tier names (see the docs' agent page for
-the measured returns); none stops early or looks at an evaluation while training.
+Every preset trains for a fixed number of steps; none stops early or looks at an evaluation while
+training. The regression tier (``tests/regression``) checks seeds 0, 1 and 2 against
+:data:`THRESHOLDS`; the presets were also run on seeds 3-7, and the returns measured on every seed are
+listed in the agents' closing report (mean of 20 deterministic episodes, reset seeds 10000-10019).
 """
 
 from __future__ import annotations
