@@ -7,6 +7,7 @@ end the summary prints, per group, each implementation's median time and its rat
 
 from __future__ import annotations
 
+import os
 from collections import defaultdict
 from typing import Any
 
@@ -18,8 +19,9 @@ def pytest_configure(config: pytest.Config) -> None:  # noqa: ARG001 (hook signa
         import torch
     except ImportError:  # pragma: no cover
         return
-    # Timings on a shared 2-core machine: one thread keeps them comparable between runs.
-    torch.set_num_threads(1)
+    # One thread by default: on a shared 2-core machine it keeps timings comparable between runs.
+    # RLVERIFY_BENCH_THREADS=2 measures with torch's thread pool instead.
+    torch.set_num_threads(int(os.environ.get("RLVERIFY_BENCH_THREADS", "1")))
 
 
 def pytest_terminal_summary(

@@ -119,12 +119,12 @@ TIMED = [e.name for e in EQUATIONS if e.name != "linear_schedule"]
 @pytest.mark.parametrize("name", TIMED)
 def test_equation_speed(benchmark: Any, name: str, impl: str, B: int) -> None:
     """Median time of one call; the summary prints reference median / torch median per group."""
+    benchmark.group = f"{name} B={B}"
+    benchmark.extra_info.update(impl=impl, baseline="reference")
     if impl == "reference" and B == 1024 and name in ("deterministic_policy_gradient",):
         benchmark.pedantic(_call(name, impl, B), rounds=3, iterations=1)
     else:
         benchmark(_call(name, impl, B))
-    benchmark.group = f"{name} B={B}"
-    benchmark.extra_info.update(impl=impl, baseline="reference")
 
 
 def _mlp_pair() -> tuple[Any, Any]:
@@ -143,18 +143,29 @@ def _mlp_pair() -> tuple[Any, Any]:
     return make(), make()
 
 
+@pytest.mark.parametrize("style", ["lists", "modules"])
 @pytest.mark.parametrize("impl", ["rlverify", "sb3"])
-def test_soft_update_against_stable_baselines3(benchmark: Any, impl: str) -> None:
+def test_soft_update_against_stable_baselines3(benchmark: Any, impl: str, style: str) -> None:
     """rlverify.torch.soft_update (one fused lerp) against SB3's polyak_update (a Python loop of mul_
-    and add_ per tensor) on the same 3-400-300-1 MLP, τ = 0.005. Goal: ≥ 2× faster."""
+    and add_ per tensor) on the same 3-400-300-1 MLP, τ = 0.005. Goal: ≥ 2× faster.
+
+    ``lists``: both get pre-gathered parameter lists. ``modules``: each called the way its users
+    call it, rlverify on the modules, SB3 on ``.parameters()`` generators.
+    """
     target, online = _mlp_pair()
+    benchmark.group = f"soft_update 3-400-300-1 MLP, {style}"
+    benchmark.extra_info.update(impl=impl, baseline="sb3")
+    params, target_params = list(online.parameters()), list(target.parameters())
     if impl == "rlverify":
         from rlverify.torch import soft_update
 
-        benchmark(lambda: soft_update(target, online, tau=0.005))
+        if style == "lists":
+            benchmark(lambda: soft_update(target_params, params, tau=0.005))
+        else:
+            benchmark(lambda: soft_update(target, online, tau=0.005))
     else:
         polyak = pytest.importorskip("stable_baselines3.common.utils").polyak_update
-        params, target_params = list(online.parameters()), list(target.parameters())
-        benchmark(lambda: polyak(params, target_params, 0.005))
-    benchmark.group = "soft_update 3-400-300-1 MLP"
-    benchmark.extra_info.update(impl=impl, baseline="sb3")
+        if style == "lists":
+            benchmark(lambda: polyak(params, target_params, 0.005))
+        else:
+            benchmark(lambda: polyak(online.parameters(), target.parameters(), 0.005))

@@ -74,5 +74,23 @@ def test_torch_rejects_a_single_tensor_and_tensors_of_other_dtypes() -> None:
         TypeError, match=r"target must be a torch\.nn\.Module or a sequence of tensors"
     ):
         hard_update(torch.zeros(2), [torch.zeros(2)])  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"torch.float64 .* torch.float32"):
+    with pytest.raises(
+        ValueError, match=r"torch\.float64 does not match online \(2,\) torch\.float32"
+    ):
         hard_update([torch.zeros(2, dtype=torch.float64)], [torch.zeros(2)])
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+def test_torch_names_tensors_on_different_devices() -> None:
+    """A target on one device and an online tensor on another are refused with a message naming
+    the tensor and both devices (the meta device stands in for an accelerator here)."""
+    import torch
+
+    from rlverify.torch import hard_update, soft_update
+
+    target, online = [torch.zeros(2)], [torch.zeros(2, device="meta")]
+    with pytest.raises(ValueError, match=r"^tensor 0: target is on cpu but online on meta$"):
+        soft_update(target, online, tau=0.5)
+    with pytest.raises(ValueError, match=r"^tensor 0: target is on cpu but online on meta$"):
+        hard_update(target, online)
