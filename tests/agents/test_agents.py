@@ -355,5 +355,7 @@ def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfi
     ddpg = DDPG("Pendulum-v1", DDPGConfig(**{**tiny_ddpg.__dict__, **overrides})).learn(500)
     assert ddpg.noise_scale(0) == 0.5
     assert ddpg.noise_scale(500) == pytest.approx(0.1)
-    assert ddpg.episode_log["exploration"][-1] == ddpg.noise_scale(399)  # the last step of an episode
+    assert ddpg.episode_log["exploration"][-1] == ddpg.noise_scale(
+        399
+    )  # the last step of an episode
     assert ddpg.actor_optimizer.param_groups[0]["lr"] == pytest.approx(0.2e-3, rel=1e-2)
