@@ -72,6 +72,9 @@ DDPG_PRESETS: dict[str, DDPGConfig] = {
         noise="ou",
         noise_sigma=0.5,
     ),
+    # Known weakness: on seeds 5 and 6 (of 0-7 tried) the final policy reaches the flag but scores
+    # 88.1 and 88.2, below the 90 threshold. Annealing the learning rate to a tenth fixed those two
+    # but left seed 1 (which found the flag late) at 61; annealing the noise stopped exploration.
     "MountainCarContinuous-v0": DDPGConfig(
         total_timesteps=50_000,
         actor_learning_rate=1e-3,
