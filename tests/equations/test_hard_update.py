@@ -94,3 +94,22 @@ def test_torch_names_tensors_on_different_devices() -> None:
         soft_update(target, online, tau=0.5)
     with pytest.raises(ValueError, match=r"^tensor 0: target is on cpu but online on meta$"):
         hard_update(target, online)
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+def test_torch_lets_other_runtime_errors_through_unchanged() -> None:
+    """An error that is not about devices (here: writing into an inference-mode tensor) reaches the
+    caller as torch raised it, not disguised as a device mismatch."""
+    import torch
+
+    from rlverify.torch import hard_update, soft_update
+
+    with torch.inference_mode():
+        frozen = [torch.zeros(2)]
+    for update in (
+        lambda: soft_update(frozen, [torch.ones(2)], tau=0.5),
+        lambda: hard_update(frozen, [torch.ones(2)]),
+    ):
+        with pytest.raises(RuntimeError, match=r"[Ii]nference"):
+            update()
