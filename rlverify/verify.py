@@ -16,7 +16,15 @@ from typing import Any
 
 from hypothesis import HealthCheck, Phase, given, settings
 
-from rlverify.equations import EQUATIONS, Backend, Comparison, DType, Equation, get_equation
+from rlverify.equations import (
+    EQUATIONS,
+    Backend,
+    BinomialTolerance,
+    Comparison,
+    DType,
+    Equation,
+    get_equation,
+)
 from rlverify.errors import ConfigError
 from rlverify.testing.strategies import Case
 
@@ -111,6 +119,10 @@ def _format_error(value: float) -> str:
     return "0" if value == 0 else f"{value:.1e}" if math.isfinite(value) else "inf"
 
 
+def _is_sampler(name: str) -> bool:
+    return isinstance(get_equation(name).tolerance, BinomialTolerance)
+
+
 def format_table(results: Sequence[CrossCheckResult]) -> str:
     """The results as a fixed-width table."""
     header = ("equation", "dtype", "examples", "max abs err", "max rel err", "verdict")
@@ -120,7 +132,8 @@ def format_table(results: Sequence[CrossCheckResult]) -> str:
             r.dtype,
             str(r.examples),
             _format_error(r.max_abs_error),
-            _format_error(r.max_rel_error),
+            # A sampler's frequencies have no meaningful relative error next to tiny probabilities.
+            "—" if _is_sampler(r.equation) else _format_error(r.max_rel_error),
             "pass" if r.passed else "FAIL",
         )
         for r in results
