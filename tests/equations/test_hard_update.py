@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -107,9 +109,10 @@ def test_torch_lets_other_runtime_errors_through_unchanged() -> None:
 
     with torch.inference_mode():
         frozen = [torch.zeros(2)]
-    for update in (
+    updates: list[Callable[[], None]] = [
         lambda: soft_update(frozen, [torch.ones(2)], tau=0.5),
         lambda: hard_update(frozen, [torch.ones(2)]),
-    ):
+    ]
+    for update in updates:
         with pytest.raises(RuntimeError, match=r"[Ii]nference"):
             update()
