@@ -86,6 +86,7 @@ def matrix(session: nox.Session, numpy: str, gymnasium: str) -> None:
     """The fast tier against each joint (numpy, gymnasium) version tuple, with torch pinned."""
     pins = (f"numpy=={numpy}", f"gymnasium=={gymnasium}")
     _install_project(session, "test", extra=pins)
+    session.env["HYPOTHESIS_PROFILE"] = os.environ.get("RLVERIFY_MATRIX_PROFILE", "matrix")
     session.run(
         "python", "-c", "import numpy, gymnasium; print(numpy.__version__, gymnasium.__version__)"
     )

@@ -26,6 +26,9 @@ settings.register_profile(
     parent=settings.get_profile("ci"),
     phases=[Phase.explicit, Phase.reuse, Phase.generate],
 )
+# The version matrix looks for incompatibilities between releases, not for rare counterexamples:
+# the ci profile's guarantees with fewer examples, so four extra runs of the fast tier stay cheap.
+settings.register_profile("matrix", parent=settings.get_profile("ci"), max_examples=15)
 settings.register_profile(
     "thorough",
     max_examples=1000,
