@@ -28,7 +28,9 @@ extensions = [
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
-exclude_patterns = ["_build", "_ext"]
+# The tutorial notebooks are downloads, not pages: the build never executes them
+# (tests/docs/test_notebooks.py runs them with their smoke budget instead).
+exclude_patterns = ["_build", "_ext", "tutorials/notebooks"]
 nitpicky = True
 
 # Math becomes MathML Core when the page is built: no script, no font download, no network.
