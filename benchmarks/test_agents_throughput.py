@@ -8,7 +8,11 @@
    scoring is not counted as training time. Reported: training seconds until the score first reached
    475, and the success rate (final score >= 475).
 
-Both sides run one torch thread (see conftest.py). ``RLVERIFY_BENCH_QUICK=1`` shortens every run
+The throughput runs are repeated with one torch thread and with one thread per core the process may
+use (torch's default, 2 on the project's machine), both libraries under the same setting, so each group
+compares like with like. ``RLVERIFY_BENCH_THREADS=N`` (which conftest.py also applies to every other
+benchmark) runs them with ``N`` threads only. Time to threshold runs with conftest.py's setting (one
+thread unless ``RLVERIFY_BENCH_THREADS`` says otherwise). ``RLVERIFY_BENCH_QUICK=1`` shortens every run
 (for a smoke test of this file, not for figures).
 """
 
@@ -16,7 +20,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +42,17 @@ EVAL_SEED = 10_000
 EVAL_EVERY = 5_000
 THRESHOLD = 475.0
 SEEDS = (0, 1) if QUICK else (0, 1, 2, 3, 4)
+
+
+def _thread_counts() -> tuple[int, ...]:
+    chosen = os.environ.get("RLVERIFY_BENCH_THREADS")
+    if chosen:
+        return (int(chosen),)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return tuple(sorted({1, cores or 1}))
+
+
+THREADS = _thread_counts()
 
 # SB3 zoo, hyperparams/dqn.yml, CartPole-v1 (n_timesteps 5e4).
 ZOO_DQN_STEPS = 10_000 if QUICK else 50_000
@@ -138,43 +153,79 @@ def _timed(fn: Callable[[], Any], into: _Timed) -> Callable[[], None]:
     return run
 
 
+@pytest.fixture
+def threads(request: pytest.FixtureRequest) -> Iterator[int]:
+    """Run the test with ``request.param`` torch threads, then restore conftest.py's setting."""
+    import torch
+
+    before = torch.get_num_threads()
+    count: int = request.param
+    torch.set_num_threads(count)
+    try:
+        yield count
+    finally:
+        torch.set_num_threads(before)
+
+
 def _throughput(
     benchmark: Any,
     capsys: pytest.CaptureFixture[str],
     group: str,
     impl: str,
+    threads: int,
     steps: int,
     build: Callable[[], Any],
 ) -> None:
+    import torch
+
+    assert torch.get_num_threads() == threads
     model = build()
     timed = _Timed()
+    group = f"{group}, {threads} thread{'s' if threads > 1 else ''}"
     benchmark.group = group
-    benchmark.extra_info.update({"impl": impl, "baseline": "sb3", "steps": steps})
+    benchmark.extra_info.update(
+        {"impl": impl, "baseline": "sb3", "steps": steps, "torch_threads": threads}
+    )
     benchmark.pedantic(_timed(lambda: model.learn(steps), timed), rounds=1, iterations=1)
     benchmark.extra_info["steps_per_second"] = steps / timed.seconds
     _report(capsys, f"{group} [{impl}]: {steps} steps in {timed.seconds:.1f} s "
             f"= {steps / timed.seconds:,.0f} env steps/s")  # fmt: skip
 
 
+# Thread count outermost, so each library's runs under one setting follow each other.
 @pytest.mark.parametrize("impl", ["sb3", "rlverify"])
+@pytest.mark.parametrize("threads", THREADS, indirect=True)
 def test_dqn_cartpole_zoo_throughput(
-    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str
+    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str, threads: int
 ) -> None:
     build = (lambda: _sb3_dqn(0)) if impl == "sb3" else (lambda: DQN("CartPole-v1", RLV_ZOO_DQN, 0))
     _throughput(
-        benchmark, capsys, "agents: DQN CartPole-v1, zoo config", impl, ZOO_DQN_STEPS, build
+        benchmark,
+        capsys,
+        "agents: DQN CartPole-v1, zoo config",
+        impl,
+        threads,
+        ZOO_DQN_STEPS,
+        build,
     )
 
 
 @pytest.mark.parametrize("impl", ["sb3", "rlverify"])
+@pytest.mark.parametrize("threads", THREADS, indirect=True)
 def test_ddpg_pendulum_zoo_throughput(
-    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str
+    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str, threads: int
 ) -> None:
     build = (
         (lambda: _sb3_ddpg(0)) if impl == "sb3" else (lambda: DDPG("Pendulum-v1", RLV_ZOO_DDPG, 0))
     )
     _throughput(
-        benchmark, capsys, "agents: DDPG Pendulum-v1, zoo config", impl, ZOO_DDPG_STEPS, build
+        benchmark,
+        capsys,
+        "agents: DDPG Pendulum-v1, zoo config",
+        impl,
+        threads,
+        ZOO_DDPG_STEPS,
+        build,
     )
 
 

@@ -189,7 +189,8 @@ def _bootstrap(
 
 
 def _mse(case: Case, q: NDArray[np.float64]) -> NDArray[np.float64]:
-    return q - np.asarray(case["target"], dtype=np.float64)
+    target: NDArray[np.float64] = np.asarray(case["target"], dtype=np.float64)
+    return q - target
 
 
 def _huber(delta: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -290,7 +291,7 @@ def _tabular(
         elif bootstrap == "current":
             value = table[s[i]].max()
         else:  # the whole table
-            value = table.max()
+            value = np.max(table)
         if discount_reward:
             return float(gamma * (r[i] + m[i] * value))
         return float(r[i] + gamma * m[i] * value)

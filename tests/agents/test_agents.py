@@ -150,7 +150,7 @@ def test_ddpg_warm_up_is_uniform_random(tiny_ddpg: DDPGConfig) -> None:
     assert actions.min() >= -1.0
     assert actions.max() <= 1.0
     histogram, _ = np.histogram(actions, bins=4, range=(-1, 1))
-    assert histogram.min() > 400
+    assert np.min(histogram) > 400
 
 
 def test_ou_noise_explores_and_resets_each_episode(tiny_ddpg: DDPGConfig) -> None:
@@ -159,7 +159,8 @@ def test_ou_noise_explores_and_resets_each_episode(tiny_ddpg: DDPGConfig) -> Non
     assert draws.std() > 0.05
     assert abs(np.corrcoef(draws[:-1, 0], draws[1:, 0])[0, 1]) > 0.9  # correlated in time
     agent.noise.reset()
-    assert np.array_equal(agent.noise.state_dict()["state"], np.zeros(1))  # type: ignore[arg-type]
+    state: Any = agent.noise.state_dict()["state"]
+    assert np.array_equal(state, np.zeros(1))
 
 
 # -- the updates go through rlverify.torch --------------------------------------------------------
