@@ -80,10 +80,11 @@ def reference(session: nox.Session) -> None:
     session.run("pytest", "tests/equations", "-p", "no:cacheprovider", *session.posargs)
 
 
-@nox.session
+@nox.session(python="3.11")
 @nox.parametrize(("numpy", "gymnasium"), MATRIX)
 def matrix(session: nox.Session, numpy: str, gymnasium: str) -> None:
-    """The fast tier against each joint (numpy, gymnasium) version tuple, with torch pinned."""
+    """The fast tier against each joint (numpy, gymnasium) version tuple, with torch pinned, on
+    Python 3.11 (numpy 1.26 has no wheels for 3.13)."""
     pins = (f"numpy=={numpy}", f"gymnasium=={gymnasium}")
     _install_project(session, "test", extra=pins)
     session.env["HYPOTHESIS_PROFILE"] = os.environ.get("RLVERIFY_MATRIX_PROFILE", "matrix")
