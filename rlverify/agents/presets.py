@@ -2,8 +2,9 @@
 
 Every preset trains for a fixed number of steps; none stops early or looks at an evaluation while
 training. The regression tier (``tests/regression``) checks seeds 0, 1 and 2 against
-:data:`THRESHOLDS`; the presets were also run on seeds 3-7, and the returns measured on every seed are
-listed in the agents' closing report (mean of 20 deterministic episodes, reset seeds 10000-10019).
+:data:`THRESHOLDS`; the presets were also run on seeds 3-7 (MountainCarContinuous-v0 on 3-11), and
+the returns measured on every seed are listed in the agents' closing report (mean of 20 deterministic
+episodes, reset seeds 10000-10019).
 """
 
 from __future__ import annotations
@@ -72,13 +73,16 @@ DDPG_PRESETS: dict[str, DDPGConfig] = {
         noise="ou",
         noise_sigma=0.5,
     ),
-    # Known weakness: on seeds 5 and 6 (of 0-7 tried) the final policy reaches the flag but scores
-    # 88.1 and 88.2, below the 90 threshold. Annealing the learning rate to a tenth fixed those two
-    # but left seed 1 (which found the flag late) at 61; annealing the noise stopped exploration.
+    # Pendulum's preset with gamma 0.99, run for 100k steps with both learning rates falling linearly to
+    # a tenth. At 50k steps and a constant rate, seeds 5 and 6 (of 0-7) ended at 88.1 and 88.2: the
+    # policy still swings between good and poor as late as step 75k on some seeds (seed 8 fell to -80
+    # there). Annealing alone at 50k left seed 1, which first reaches the flag at step 21k, at 61.4;
+    # annealing the noise as well stopped exploration (0 on seeds 5 and 6).
     "MountainCarContinuous-v0": DDPGConfig(
-        total_timesteps=50_000,
+        total_timesteps=100_000,
         actor_learning_rate=1e-3,
         critic_learning_rate=1e-3,
+        learning_rate_end_fraction=0.1,
         buffer_size=100_000,
         batch_size=128,
         gamma=0.99,

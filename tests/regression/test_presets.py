@@ -30,9 +30,9 @@ EVAL_EPISODES = 20
 EVAL_SEED = 10_000
 # Longest first, for xdist's load balancing.
 PRESETS = [
+    ("ddpg", "MountainCarContinuous-v0"),
     ("dqn", "CartPole-v1"),
     ("dqn", "Acrobot-v1"),
-    ("ddpg", "MountainCarContinuous-v0"),
     ("ddpg", "Pendulum-v1"),
 ]
 
