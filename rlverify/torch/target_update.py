@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import operator
 from collections.abc import Sequence
 
 import torch
@@ -12,22 +11,37 @@ from rlverify.torch import _checks
 
 Parameters = nn.Module | Sequence[Tensor]
 
+# Grad mode is thread-local; the updates switch it off around the in-place ops and restore it.
+_set_grad_enabled = torch._C._set_grad_enabled
+
 
 def _module_tensors(module: nn.Module) -> list[Tensor]:
     """``[*module.parameters(), *module.buffers()]`` in the same order, in one walk of the modules.
 
-    This runs on every target update; walking the module tree once instead of twice halves the
-    Python overhead, which on a small network costs as much as the arithmetic.
+    This runs on every target update, and on a small network the Python overhead costs as much as
+    the arithmetic: one recursive walk that skips shared modules and tensors (as ``parameters()``
+    does) takes about a third of the time of ``module.modules()``'s generator, which builds a name
+    for every submodule, and half that of walking twice.
     """
     parameters: list[Tensor] = []
     buffers: list[Tensor] = []
-    seen: set[int] = set()
-    for submodule in module.modules():
-        for tensors, found in ((parameters, submodule._parameters), (buffers, submodule._buffers)):
-            for t in found.values():
-                if t is not None and id(t) not in seen:
-                    seen.add(id(t))
-                    tensors.append(t)
+    seen: set[object] = set()  # modules and tensors, both hashed by identity
+
+    def visit(submodule: nn.Module) -> None:
+        seen.add(submodule)
+        for t in submodule._parameters.values():
+            if t is not None and t not in seen:
+                seen.add(t)
+                parameters.append(t)
+        for b in submodule._buffers.values():
+            if b is not None and b not in seen:
+                seen.add(b)
+                buffers.append(b)
+        for child in submodule._modules.values():
+            if child is not None and child not in seen:
+                visit(child)
+
+    visit(module)
     return parameters + buffers
 
 
@@ -55,20 +69,23 @@ def _pairs(target: Parameters, online: Parameters) -> tuple[list[Tensor], list[T
         raise ValueError(
             f"target has {len(target_tensors)} tensors but online has {len(online_tensors)}"
         )
-    # One comparison of two lists on the common path; the loop below only runs to say what is wrong.
-    layout = [(t.shape, t.dtype) for t in target_tensors]
-    if layout != [(o.shape, o.dtype) for o in online_tensors] or any(
-        map(operator.is_, target_tensors, online_tensors)
-    ):
-        for index, (t, o) in enumerate(zip(target_tensors, online_tensors)):
-            if t.shape != o.shape or t.dtype != o.dtype:
-                raise ValueError(
-                    f"tensor {index}: target {tuple(t.shape)} {t.dtype} does not match "
-                    f"online {tuple(o.shape)} {o.dtype}"
-                )
-            if t is o:
-                raise ValueError(f"tensor {index} is the same tensor in target and online")
+    for t, o in zip(target_tensors, online_tensors):
+        if t.shape != o.shape or t.dtype != o.dtype or t is o:
+            raise _mismatch(target_tensors, online_tensors)
     return target_tensors, online_tensors
+
+
+def _mismatch(target: list[Tensor], online: list[Tensor]) -> ValueError:
+    """The error for the first pair that differs in shape or dtype, or is one tensor."""
+    for index, (t, o) in enumerate(zip(target, online)):
+        if t.shape != o.shape or t.dtype != o.dtype:
+            return ValueError(
+                f"tensor {index}: target {tuple(t.shape)} {t.dtype} does not match "
+                f"online {tuple(o.shape)} {o.dtype}"
+            )
+        if t is o:
+            return ValueError(f"tensor {index} is the same tensor in target and online")
+    raise AssertionError("no pair differs")  # pragma: no cover (called only when one does)
 
 
 def _on_other_devices(target: list[Tensor], online: list[Tensor], error: RuntimeError) -> Exception:
@@ -103,14 +120,17 @@ def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
         floating_online = [o for t, o in pairs if t.is_floating_point()]
         exact_target = [t for t, _ in pairs if not t.is_floating_point()]
         exact_online = [o for t, o in pairs if not t.is_floating_point()]
+    grad_enabled = torch.is_grad_enabled()
+    _set_grad_enabled(False)  # what torch.no_grad() does, without its ~2 µs of Python per call
     try:
-        with torch.no_grad():
-            if floating_target:
-                torch._foreach_lerp_(floating_target, floating_online, tau)
-            if exact_target:
-                torch._foreach_copy_(exact_target, exact_online)
+        if floating_target:
+            torch._foreach_lerp_(floating_target, floating_online, tau)
+        if exact_target:
+            torch._foreach_copy_(exact_target, exact_online)
     except RuntimeError as error:
         raise _on_other_devices(target_tensors, online_tensors, error) from error
+    finally:
+        _set_grad_enabled(grad_enabled)
 
 
 def hard_update(target: Parameters, online: Parameters) -> None:
@@ -121,8 +141,11 @@ def hard_update(target: Parameters, online: Parameters) -> None:
         online: ``θ``, the same structure.
     """
     target_tensors, online_tensors = _pairs(target, online)
+    grad_enabled = torch.is_grad_enabled()
+    _set_grad_enabled(False)
     try:
-        with torch.no_grad():
-            torch._foreach_copy_(target_tensors, online_tensors)
+        torch._foreach_copy_(target_tensors, online_tensors)
     except RuntimeError as error:
         raise _on_other_devices(target_tensors, online_tensors, error) from error
+    finally:
+        _set_grad_enabled(grad_enabled)

@@ -116,3 +116,30 @@ def test_torch_lets_other_runtime_errors_through_unchanged() -> None:
     for update in updates:
         with pytest.raises(RuntimeError, match=r"[Ii]nference"):
             update()
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+@pytest.mark.parametrize("grad_enabled", [True, False])
+def test_torch_records_no_graph_and_restores_grad_mode(grad_enabled: bool) -> None:
+    """The target is written outside autograd: its parameters stay leaves with no gradient and no
+    history, and the caller's grad mode (on or off) is the same afterwards, also when the update
+    raises. A target written under grad mode would fail on a leaf, or chain every update into a graph."""
+    import torch
+
+    from rlverify.torch import hard_update, soft_update
+
+    updates: list[Callable[[torch.nn.Module, torch.nn.Module], None]] = [
+        lambda t, o: soft_update(t, o, tau=0.5),
+        hard_update,
+    ]
+    for update in updates:
+        target, online = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+        with torch.set_grad_enabled(grad_enabled):
+            update(target, online)
+            assert torch.is_grad_enabled() is grad_enabled
+            for p in target.parameters():
+                assert p.is_leaf and p.requires_grad and p.grad is None and p.grad_fn is None
+            with pytest.raises(ValueError, match="target is on cpu but online on meta"):
+                update(target, online.to("meta"))
+            assert torch.is_grad_enabled() is grad_enabled

@@ -112,6 +112,30 @@ def test_torch_updates_the_target_in_place_and_only_the_target(dtype: str, case:
 
 @verifies
 @needs_torch
+def test_torch_walks_a_module_as_parameters_then_buffers() -> None:
+    """On a module, the update pairs ``[*parameters(), *buffers()]`` in that order: a shared
+    submodule or a weight tied between modules counts once, a missing bias is skipped, and
+    non-persistent buffers count.
+    A walk that differs from torch's own order would average mismatched tensors."""
+    import torch
+
+    from rlverify.torch.target_update import _module_tensors
+
+    shared = torch.nn.Linear(2, 2)
+    tied = torch.nn.Linear(2, 2, bias=False)
+    tied.register_buffer("scratch", torch.zeros(2), persistent=False)
+    inner = torch.nn.Sequential(tied, torch.nn.BatchNorm1d(2), shared)
+    net = torch.nn.Sequential(shared, torch.nn.ModuleDict({"a": inner, "b": shared}), tied)
+    net.head = torch.nn.Linear(2, 2)
+    net.head.weight = shared.weight  # one parameter in two modules
+    expected = [*net.parameters(), *net.buffers()]
+    walked = _module_tensors(net)
+    assert len(walked) == len(expected) == 10
+    assert all(w is e for w, e in zip(walked, expected))
+
+
+@verifies
+@needs_torch
 @given(tau=unit_interval())
 def test_torch_updates_a_whole_module_parameters_and_buffers(tau: float) -> None:
     """On modules, every parameter and floating buffer (BatchNorm's running statistics) is averaged,
