@@ -23,7 +23,10 @@ def q_learning_update(
     :func:`rlverify.reference.q_learning_update` for the formula.
 
     The updates are a recurrence (a later transition reads what an earlier one wrote), so they run one
-    after another; the state and action indices are read to the host once, up front.
+    after another, in the table's dtype. On the CPU (float32 or float64) the loop runs over a NumPy
+    view of the new table and keeps each row's maximum up to date, instead of paying torch's
+    per-operation dispatch for every scalar; on other devices and dtypes it runs with tensor
+    operations, the indices read to the host once, up front. Both give the same numbers.
 
     Args:
         q_table: ``[S, A]``, floating point. Not modified.
@@ -60,7 +63,41 @@ def q_learning_update(
         Q = table.detach().clone()
         bootstrap_weight = gamma * (~d).to(Q.dtype)  # γ(1 − d), per transition
         rewards = r.to(Q.dtype)
-        for i, (si, ai, sn) in enumerate(zip(s.tolist(), a.tolist(), s_next.tolist())):
-            td_error = rewards[i] + bootstrap_weight[i] * Q[sn].max() - Q[si, ai]
-            Q[si, ai] += alpha * td_error
+        if Q.device.type == "cpu" and Q.dtype in (torch.float32, torch.float64):
+            _recurrence_on_host(Q, s, a, s_next, rewards, bootstrap_weight, alpha)
+        else:
+            _recurrence_with_tensors(Q, s, a, s_next, rewards, bootstrap_weight, alpha)
     return Q
+
+
+def _recurrence_with_tensors(
+    Q: Tensor, s: Tensor, a: Tensor, s_next: Tensor, r: Tensor, weight: Tensor, alpha: float
+) -> None:
+    """``Q[s, a] += α(r + w·max Q[s'] − Q[s, a])`` for each transition in turn, in place."""
+    for i, (si, ai, sn) in enumerate(zip(s.tolist(), a.tolist(), s_next.tolist())):
+        td_error = r[i] + weight[i] * Q[sn].max() - Q[si, ai]
+        Q[si, ai] += alpha * td_error
+
+
+def _recurrence_on_host(
+    Q: Tensor, s: Tensor, a: Tensor, s_next: Tensor, r: Tensor, weight: Tensor, alpha: float
+) -> None:
+    """The same recurrence on a NumPy view of the CPU table ``Q``, with NumPy scalars of its dtype
+    (so every operation rounds as the tensor operation would).
+
+    ``best[k]`` is row ``k``'s maximum, kept current: a write that is at least the maximum becomes
+    it; a write into the entry that held the maximum (or any NaN) recomputes the row.
+    """
+    table = Q.numpy()
+    alpha_ = table.dtype.type(alpha)
+    best = table.max(axis=1)
+    transitions = zip(s.tolist(), a.tolist(), s_next.tolist(), r.numpy(), weight.numpy())
+    for si, ai, sn, ri, wi in transitions:
+        q = table[si, ai]
+        value = q + alpha_ * (ri + wi * best[sn] - q)
+        table[si, ai] = value
+        top = best[si]
+        if value >= top:
+            best[si] = value
+        elif not (q < top and value < top):
+            best[si] = table[si].max()

@@ -40,6 +40,36 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+@given(case=q_learning_cases(max_states=4, max_transitions=24), values=st.sampled_from([0, 1, 2]))
+def test_torch_host_loop_equals_the_tensor_loop(dtype: str, case: Case, values: int) -> None:
+    """The CPU path (a NumPy loop that keeps each row's maximum) and the path for other devices
+    (tensor operations) give the same table, bit for bit. Few states and few distinct values make
+    writes into a row's maximum, ties and repeated entries common, where a stale maximum would show.
+    """
+    import torch
+
+    from rlverify.equations import get_equation
+    from rlverify.torch import q_learning as module
+
+    if values:  # values from a small set: many ties, and maxima overwritten by smaller ones
+        grid = np.linspace(-1.0, 1.0, values + 1)
+        table = np.asarray(case["q_table"], dtype=np.float64)
+        case = {**case, "q_table": grid[np.arange(table.size).reshape(table.shape) % grid.size]}
+    args, kwargs = get_equation(NAME).arguments(case, "torch", dtype)  # type: ignore[arg-type]
+    alpha, gamma = kwargs["alpha"], kwargs["gamma"]
+    table, state, action, reward, next_state, terminated = args
+    results = []
+    for recurrence in (module._recurrence_on_host, module._recurrence_with_tensors):
+        Q = table.clone()
+        s, a, s2 = (x.reshape(-1) for x in (state, action, next_state))
+        weight = gamma * (~terminated.reshape(-1)).to(Q.dtype)
+        recurrence(Q, s, a, s2, reward.reshape(-1).to(Q.dtype), weight, alpha)
+        results.append(Q)
+    assert torch.equal(results[0], results[1])
+
+
+@verifies
 @pytest.mark.parametrize("backend", BACKENDS)
 @given(case=q_learning_cases())
 def test_zero_learning_rate_leaves_the_table_unchanged(
