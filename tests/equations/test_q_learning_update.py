@@ -16,6 +16,7 @@ from tests.helpers import (
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    needs_torch,
     run,
 )
 
@@ -37,6 +38,41 @@ def _single(case: Case, index: int = 0) -> Case:
 def test_torch_matches_reference(dtype: str) -> None:
     """The torch implementation agrees with the NumPy reference, transitions applied in order."""
     assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
+def test_torch_half_precision_table_takes_the_tensor_loop(dtype: str) -> None:
+    """A half-precision table (which NumPy cannot view as bfloat16) is updated by the tensor loop,
+    keeps its dtype, and gives the reference's table: the values are chosen so that every step is
+    exact in 8 bits of mantissa (halves and quarters), so any difference is a wrong update."""
+    import torch
+
+    from rlverify.torch import q_learning_update
+
+    table = np.array([[0.0, 1.0], [0.5, -1.0], [2.0, 0.25]])
+    transitions = {
+        "state": np.array([0, 1, 0, 2, 1]),
+        "action": np.array([1, 0, 1, 0, 1]),
+        "reward": np.array([1.0, -1.0, 0.5, 0.0, 1.0]),
+        "next_state": np.array([1, 2, 0, 1, 2]),
+        "terminated": np.array([False, False, True, False, False]),
+    }
+    expected = reference.q_learning_update(table, **transitions, alpha=0.5, gamma=0.5)
+    half = getattr(torch, dtype)
+    got = q_learning_update(
+        torch.tensor(table, dtype=half),
+        *(torch.from_numpy(transitions[k]) for k in ("state", "action")),
+        torch.tensor(transitions["reward"], dtype=half),
+        torch.from_numpy(transitions["next_state"]),
+        torch.from_numpy(transitions["terminated"]),
+        alpha=0.5,
+        gamma=0.5,
+    )
+    assert got.dtype == half
+    np.testing.assert_array_equal(got.double().numpy(), expected)
+    assert not np.array_equal(expected, table)
 
 
 @verifies

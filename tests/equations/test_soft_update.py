@@ -114,8 +114,8 @@ def test_torch_updates_the_target_in_place_and_only_the_target(dtype: str, case:
 @needs_torch
 def test_torch_walks_a_module_as_parameters_then_buffers() -> None:
     """On a module, the update pairs ``[*parameters(), *buffers()]`` in that order: a shared
-    submodule or a weight tied between modules counts once, a missing bias is skipped, and
-    non-persistent buffers count.
+    submodule or a weight tied between modules counts once, a missing bias or buffer is skipped,
+    and non-persistent buffers count.
     A walk that differs from torch's own order would average mismatched tensors."""
     import torch
 
@@ -124,13 +124,14 @@ def test_torch_walks_a_module_as_parameters_then_buffers() -> None:
     shared = torch.nn.Linear(2, 2)
     tied = torch.nn.Linear(2, 2, bias=False)
     tied.register_buffer("scratch", torch.zeros(2), persistent=False)
-    inner = torch.nn.Sequential(tied, torch.nn.BatchNorm1d(2), shared)
+    untracked = torch.nn.BatchNorm1d(2, track_running_stats=False)  # its buffers are None
+    inner = torch.nn.Sequential(tied, torch.nn.BatchNorm1d(2), untracked, shared)
     net = torch.nn.Sequential(shared, torch.nn.ModuleDict({"a": inner, "b": shared}), tied)
     net.head = torch.nn.Linear(2, 2)
     net.head.weight = shared.weight  # one parameter in two modules
     expected = [*net.parameters(), *net.buffers()]
     walked = _module_tensors(net)
-    assert len(walked) == len(expected) == 10
+    assert len(walked) == len(expected) == 12
     assert all(w is e for w, e in zip(walked, expected))
 
 
@@ -207,6 +208,10 @@ def test_torch_rejects_what_is_not_a_parameter_sequence() -> None:
         TypeError, match=r"^online must be a torch\.nn\.Module or a sequence of tensors, got Tensor"
     ):
         soft_update([torch.zeros(1)], torch.zeros(1), tau=0.5)  # type: ignore[arg-type]
+    with pytest.raises(
+        TypeError, match=r"^target must be a torch\.nn\.Module or a sequence of tensors, got int"
+    ):
+        soft_update(3, [torch.zeros(1)], tau=0.5)  # type: ignore[arg-type]
     shared = torch.zeros(2)
     with pytest.raises(ValueError, match=r"^tensor 0 is the same tensor in target and online"):
         soft_update([shared], [shared], tau=0.5)
