@@ -63,7 +63,8 @@ def test_torch_half_precision_table_takes_the_tensor_loop(dtype: str) -> None:
     half = getattr(torch, dtype)
     got = q_learning_update(
         torch.tensor(table, dtype=half),
-        *(torch.from_numpy(transitions[k]) for k in ("state", "action")),
+        torch.from_numpy(transitions["state"]),
+        torch.from_numpy(transitions["action"]),
         torch.tensor(transitions["reward"], dtype=half),
         torch.from_numpy(transitions["next_state"]),
         torch.from_numpy(transitions["terminated"]),
