@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -69,23 +69,15 @@ def _pairs(target: Parameters, online: Parameters) -> tuple[list[Tensor], list[T
         raise ValueError(
             f"target has {len(target_tensors)} tensors but online has {len(online_tensors)}"
         )
-    for t, o in zip(target_tensors, online_tensors):
-        if t.shape != o.shape or t.dtype != o.dtype or t is o:
-            raise _mismatch(target_tensors, online_tensors)
-    return target_tensors, online_tensors
-
-
-def _mismatch(target: list[Tensor], online: list[Tensor]) -> ValueError:
-    """The error for the first pair that differs in shape or dtype, or is one tensor."""
-    for index, (t, o) in enumerate(zip(target, online)):
+    for index, (t, o) in enumerate(zip(target_tensors, online_tensors)):
         if t.shape != o.shape or t.dtype != o.dtype:
-            return ValueError(
+            raise ValueError(
                 f"tensor {index}: target {tuple(t.shape)} {t.dtype} does not match "
                 f"online {tuple(o.shape)} {o.dtype}"
             )
         if t is o:
-            return ValueError(f"tensor {index} is the same tensor in target and online")
-    raise AssertionError("no pair differs")  # pragma: no cover (called only when one does)
+            raise ValueError(f"tensor {index} is the same tensor in target and online")
+    return target_tensors, online_tensors
 
 
 def _on_other_devices(target: list[Tensor], online: list[Tensor], error: RuntimeError) -> Exception:
@@ -94,6 +86,22 @@ def _on_other_devices(target: list[Tensor], online: list[Tensor], error: Runtime
         if t.device != o.device:
             return ValueError(f"tensor {index}: target is on {t.device} but online on {o.device}")
     return error
+
+
+def _write_without_grad(
+    write: Callable[[], None], target: list[Tensor], online: list[Tensor]
+) -> None:
+    """Run ``write`` (the in-place foreach ops) with grad mode off, as ``torch.no_grad()`` would but
+    without its ~2 µs of Python per call, restoring the caller's grad mode; a device mismatch gets
+    a clear error."""
+    grad_enabled = torch.is_grad_enabled()
+    _set_grad_enabled(False)
+    try:
+        write()
+    except RuntimeError as error:
+        raise _on_other_devices(target, online, error) from error
+    finally:
+        _set_grad_enabled(grad_enabled)
 
 
 def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
@@ -120,17 +128,14 @@ def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
         floating_online = [o for t, o in pairs if t.is_floating_point()]
         exact_target = [t for t, _ in pairs if not t.is_floating_point()]
         exact_online = [o for t, o in pairs if not t.is_floating_point()]
-    grad_enabled = torch.is_grad_enabled()
-    _set_grad_enabled(False)  # what torch.no_grad() does, without its ~2 µs of Python per call
-    try:
+
+    def write() -> None:
         if floating_target:
             torch._foreach_lerp_(floating_target, floating_online, tau)
         if exact_target:
             torch._foreach_copy_(exact_target, exact_online)
-    except RuntimeError as error:
-        raise _on_other_devices(target_tensors, online_tensors, error) from error
-    finally:
-        _set_grad_enabled(grad_enabled)
+
+    _write_without_grad(write, target_tensors, online_tensors)
 
 
 def hard_update(target: Parameters, online: Parameters) -> None:
@@ -141,11 +146,6 @@ def hard_update(target: Parameters, online: Parameters) -> None:
         online: ``θ``, the same structure.
     """
     target_tensors, online_tensors = _pairs(target, online)
-    grad_enabled = torch.is_grad_enabled()
-    _set_grad_enabled(False)
-    try:
-        torch._foreach_copy_(target_tensors, online_tensors)
-    except RuntimeError as error:
-        raise _on_other_devices(target_tensors, online_tensors, error) from error
-    finally:
-        _set_grad_enabled(grad_enabled)
+    _write_without_grad(
+        lambda: torch._foreach_copy_(target_tensors, online_tensors), target_tensors, online_tensors
+    )
