@@ -151,13 +151,9 @@ def test_column_and_flat_critic_outputs_give_the_same_target(
     assert np.shape(flat.tolist()) == (len(case["reward"]),)
 
 
-@verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_a_critic_output_that_is_not_one_value_per_transition(
-    backend: tuple[str, str],
-) -> None:
-    """A critic returning [B, B] (the classic broadcast accident) or [B, 2] is refused, naming the
-    critic and its output shape."""
+def _target_of_three(backend: tuple[str, str], *, target_actor: Any, target_critic: Any) -> Any:
+    """The backend's ddpg_critic_target on three zero rewards from two-feature states (γ = 0.9),
+    with the given networks."""
     from rlverify.equations import get_equation
 
     library, dtype = backend
@@ -170,16 +166,26 @@ def test_rejects_a_critic_output_that_is_not_one_value_per_transition(
     else:
         tensor = np.asarray
         done = np.zeros(3, dtype=bool)
+    return impl(
+        tensor(np.zeros(3)),
+        tensor(np.ones((3, 2))),
+        done,
+        target_actor=target_actor,
+        target_critic=target_critic,
+        gamma=0.9,
+    )
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rejects_a_critic_output_that_is_not_one_value_per_transition(
+    backend: tuple[str, str],
+) -> None:
+    """A critic returning [B, B] (the classic broadcast accident) or [B, 2] is refused, naming the
+    critic and its output shape."""
     for bad in [lambda s, a: a @ a.T, lambda s, a: s[:, :2]]:
         with pytest.raises(ValueError, match=r"target_critic must return values of shape \[B\]"):
-            impl(
-                tensor(np.zeros(3)),
-                tensor(np.ones((3, 2))),
-                done,
-                target_actor=lambda s: s[:, :1],
-                target_critic=bad,
-                gamma=0.9,
-            )
+            _target_of_three(backend, target_actor=lambda s: s[:, :1], target_critic=bad)
 
 
 @verifies
@@ -220,30 +226,11 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
 def test_rejects_a_target_actor_that_loses_the_batch(backend: tuple[str, str]) -> None:
     """A target actor returning one action for the whole batch, or [B] instead of [B, A], is
     refused, naming the target actor and the shape it returned."""
-    from rlverify.equations import get_equation
-
-    library, dtype = backend
-    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
-    if library == "torch":
-        import torch
-
-        tensor: Any = lambda x: torch.tensor(x, dtype=getattr(torch, dtype))  # noqa: E731
-        done: Any = torch.zeros(3, dtype=torch.bool)
-    else:
-        tensor = np.asarray
-        done = np.zeros(3, dtype=bool)
     for bad, shape in [(lambda s: s[0], r"\(2,\)"), (lambda s: s[:, 0], r"\(3,\)")]:
         with pytest.raises(
             ValueError, match=r"^target_actor must map states .*returned shape " + shape
         ):
-            impl(
-                tensor(np.zeros(3)),
-                tensor(np.ones((3, 2))),
-                done,
-                target_actor=bad,
-                target_critic=lambda s, a: a[:, 0],
-                gamma=0.9,
-            )
+            _target_of_three(backend, target_actor=bad, target_critic=lambda s, a: a[:, 0])
 
 
 @verifies

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from unittest import mock
+
 import numpy as np
 import pytest
 from hypothesis import assume, given
@@ -94,16 +96,11 @@ def test_torch_host_loop_equals_the_tensor_loop(dtype: str, case: Case, values: 
         table = np.asarray(case["q_table"], dtype=np.float64)
         case = {**case, "q_table": grid[np.arange(table.size).reshape(table.shape) % grid.size]}
     args, kwargs = get_equation(NAME).arguments(case, "torch", dtype)  # type: ignore[arg-type]
-    alpha, gamma = kwargs["alpha"], kwargs["gamma"]
-    table, state, action, reward, next_state, terminated = args
-    results = []
-    for recurrence in (module._recurrence_on_host, module._recurrence_with_tensors):
-        Q = table.clone()
-        s, a, s2 = (x.reshape(-1) for x in (state, action, next_state))
-        weight = gamma * (~terminated.reshape(-1)).to(Q.dtype)
-        recurrence(Q, s, a, s2, reward.reshape(-1).to(Q.dtype), weight, alpha)
-        results.append(Q)
-    assert torch.equal(results[0], results[1])
+    on_host = module.q_learning_update(*args, **kwargs)
+    # The same call with the CPU path swapped for the tensor loop.
+    with mock.patch.object(module, "_recurrence_on_host", module._recurrence_with_tensors):
+        with_tensors = module.q_learning_update(*args, **kwargs)
+    assert torch.equal(on_host, with_tensors)
 
 
 @verifies
