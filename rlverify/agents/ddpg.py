@@ -14,7 +14,7 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DDPGConfig
-from rlverify.agents.networks import Actor, Critic, clear_gradients, clip_gradients
+from rlverify.agents.networks import Actor, AdamStep, Critic, clear_gradients, clip_gradients
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
 from rlverify.agents.presets import ddpg_config
 from rlverify.errors import ConfigError
@@ -81,6 +81,8 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         self.critic_optimizer = torch.optim.Adam(
             self.critic.parameters(), lr=config.critic_learning_rate, fused=True
         )
+        self._actor_step = AdamStep(self.actor_optimizer)
+        self._critic_step = AdamStep(self.critic_optimizer)
         self._critic_parameters = list(self.critic.parameters())
         self._actor_parameters = list(self.actor.parameters())
         # Tensor lists for soft_update, gathered once instead of walking the modules every step.
@@ -194,7 +196,7 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         critic_value.backward()
         if config.max_grad_norm is not None:
             clip_gradients(self._critic_parameters, config.max_grad_norm)
-        self.critic_optimizer.step()
+        self._critic_step()
 
         # The critic is only differentiated through here, not trained: skipping its weight gradients
         # saves a third of its backward pass.
@@ -212,7 +214,7 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
                 parameter.requires_grad_(True)
         if config.max_grad_norm is not None:
             clip_gradients(self._actor_parameters, config.max_grad_norm)
-        self.actor_optimizer.step()
+        self._actor_step()
 
         for target_tensors, online_tensors in self._target_pairs:
             rlt.soft_update(target_tensors, online_tensors, tau=config.tau)

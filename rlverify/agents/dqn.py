@@ -15,7 +15,7 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DQNConfig
-from rlverify.agents.networks import QNetwork, clear_gradients, clip_gradients
+from rlverify.agents.networks import AdamStep, QNetwork, clear_gradients, clip_gradients
 from rlverify.agents.presets import dqn_config
 from rlverify.errors import ConfigError
 
@@ -74,6 +74,7 @@ class DQN(OffPolicyAgent[DQNConfig]):
         self.optimizer = torch.optim.Adam(
             self.q_network.parameters(), lr=config.learning_rate, fused=True
         )
+        self._optimizer_step = AdamStep(self.optimizer)
 
     # -- acting
 
@@ -164,7 +165,7 @@ class DQN(OffPolicyAgent[DQNConfig]):
         loss.backward()
         if config.max_grad_norm is not None:
             clip_gradients(self._parameters, config.max_grad_norm)
-        self.optimizer.step()
+        self._optimizer_step()
         return (value,)
 
     # -- checkpoints

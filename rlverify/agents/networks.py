@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -31,7 +32,7 @@ class MLP(nn.Module):
         for index, layer in enumerate(self._linears):
             x = functional.linear(x, layer.weight, layer.bias)
             if index < self._last:
-                x = torch.relu(x)
+                x = torch.relu_(x)  # in place on the layer's fresh output: one tensor less a layer
         return x
 
 
@@ -92,3 +93,89 @@ def clear_gradients(parameters: Sequence[Tensor]) -> None:
     """``optimizer.zero_grad(set_to_none=True)`` without the optimiser's bookkeeping."""
     for p in parameters:
         p.grad = None
+
+
+class AdamStep:
+    """``optimizer.step()`` for a fused CPU :class:`torch.optim.Adam`, without the step's bookkeeping.
+
+    :meth:`torch.optim.Optimizer.step` regroups the parameters, their gradients and their state by
+    device and dtype on every call; for the agents' small networks that costs more than the update
+    (about 200 µs a step against 85 µs for the fused kernel alone, one thread, 122k parameters).
+    This keeps the state lists from the first step and calls the same kernel with the same
+    arguments, so the parameters and the optimiser state are those of ``optimizer.step()``, bit for
+    bit. The state stays in the optimiser (``state_dict``/``load_state_dict`` as usual; a loaded
+    state is picked up on the next call). Anything the lean path does not cover (several parameter
+    groups, AMSGrad, step hooks, a non-CPU tensor, a missing gradient or state, a torch without the
+    kernel) falls through to ``optimizer.step()``.
+    """
+
+    def __init__(self, optimizer: torch.optim.Adam) -> None:
+        self.optimizer = optimizer
+        self._state: object = None
+        self._lists: tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor]] | None = None
+        self._kernel = getattr(torch, "_fused_adam_", None)
+
+    def _cached_lists(
+        self, group: dict[str, Any]
+    ) -> tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor]] | None:
+        state = self.optimizer.state
+        if self._state is state and self._lists is not None:
+            return self._lists
+        params: list[Tensor] = list(group["params"])
+        entries = [state.get(p) for p in params]
+        if not all(entries) or any(p.device.type != "cpu" for p in params):
+            return None
+        try:
+            lists = (
+                params,
+                [entry["exp_avg"] for entry in entries],  # type: ignore[index]
+                [entry["exp_avg_sq"] for entry in entries],  # type: ignore[index]
+                [entry["step"] for entry in entries],  # type: ignore[index]
+            )
+        except KeyError:
+            return None
+        self._state, self._lists = state, lists
+        return lists
+
+    def __call__(self) -> None:
+        optimizer = self.optimizer
+        groups = optimizer.param_groups
+        group = groups[0]
+        lean = (
+            self._kernel is not None
+            and len(groups) == 1
+            and group.get("fused")
+            and not group.get("amsgrad")
+            and not group.get("decoupled_weight_decay")
+            and not group.get("capturable")
+            and not group.get("differentiable")
+            and not isinstance(group["lr"], Tensor)
+            and not optimizer._optimizer_step_pre_hooks
+            and not optimizer._optimizer_step_post_hooks
+        )
+        lists = self._cached_lists(group) if lean else None
+        grads = [p.grad for p in lists[0]] if lists is not None else []
+        if lists is None or any(g is None for g in grads):
+            optimizer.step()
+            return
+        params, exp_avgs, exp_avg_sqs, steps = lists
+        beta1, beta2 = group["betas"]
+        with torch.no_grad():
+            torch._foreach_add_(steps, 1)
+            self._kernel(  # type: ignore[misc]
+                params,
+                grads,
+                exp_avgs,
+                exp_avg_sqs,
+                [],
+                steps,
+                lr=group["lr"],
+                beta1=beta1,
+                beta2=beta2,
+                weight_decay=group["weight_decay"],
+                eps=group["eps"],
+                amsgrad=False,
+                maximize=group["maximize"],
+                grad_scale=None,
+                found_inf=None,
+            )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -360,3 +361,77 @@ def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfi
         399
     )  # the last step of an episode
     assert ddpg.actor_optimizer.param_groups[0]["lr"] == pytest.approx(0.2e-3, rel=1e-2)
+
+
+def _adam_pair(**options: Any) -> tuple[list[Any], list[torch.optim.Adam]]:
+    from rlverify.agents.networks import QNetwork
+
+    torch.manual_seed(0)
+    nets = [QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))]
+    nets[1].load_state_dict(nets[0].state_dict())
+    optimizers = [
+        torch.optim.Adam(net.parameters(), lr=1e-2, fused=True, **options) for net in nets
+    ]
+    return nets, optimizers
+
+
+def _train_step(
+    net: torch.nn.Module, optimizer: torch.optim.Adam, x: torch.Tensor, lr: float
+) -> None:
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+    optimizer.zero_grad()
+    net(x).square().mean().backward()
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"weight_decay": 0.1, "betas": (0.5, 0.9), "eps": 1e-3},
+        {"maximize": True},
+        {"amsgrad": True},  # not on the lean path: it must fall back, not drop the maximum
+    ],
+)
+def test_adam_step_is_optimizer_step_bit_for_bit(options: dict[str, Any]) -> None:
+    """AdamStep gives the parameters and optimiser state of optimizer.step(), bit for bit, over many
+    steps with a changing learning rate and across a state_dict reload (which it must pick up)."""
+    from rlverify.agents.networks import AdamStep
+
+    (ours, theirs), (our_opt, their_opt) = _adam_pair(**options)
+    step = AdamStep(our_opt)
+    generator = torch.Generator().manual_seed(1)
+    for index in range(12):
+        x = torch.randn(8, 4, generator=generator)
+        lr = 1e-2 / (1 + index)
+        _train_step(ours, our_opt, x, lr)
+        _train_step(theirs, their_opt, x, lr)
+        step()
+        their_opt.step()
+        if index == 5:  # a reload replaces the state tensors: the cached lists must not be used
+            # (a copy: load_state_dict may keep the very tensors it is given, step counters included)
+            our_opt.load_state_dict(copy.deepcopy(their_opt.state_dict()))
+    for mine, reference in zip(ours.parameters(), theirs.parameters(), strict=True):
+        assert torch.equal(mine, reference)
+        for key in ("exp_avg", "exp_avg_sq", "step"):
+            assert torch.equal(our_opt.state[mine][key], their_opt.state[reference][key])
+
+
+def test_adam_step_falls_back_where_it_cannot_take_the_lean_path() -> None:
+    """A missing gradient or a step hook goes through optimizer.step() (which skips the parameter
+    without a gradient and runs the hook)."""
+    from rlverify.agents.networks import AdamStep
+
+    (net, _), (optimizer, _) = _adam_pair()
+    step = AdamStep(optimizer)
+    _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
+    step()
+    first = next(iter(net.parameters()))
+    first.grad = None  # optimizer.step() skips it; the lean path would crash on None
+    step()
+    assert int(optimizer.state[first]["step"]) == 1
+    calls: list[int] = []
+    optimizer.register_step_post_hook(lambda *_: calls.append(1))
+    _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
+    step()
+    assert calls == [1]
