@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional
@@ -78,15 +80,24 @@ class Critic(nn.Module):
 def clip_gradients(parameters: Sequence[Tensor], max_norm: float) -> None:
     """Scale the gradients of ``parameters`` so that their global L2 norm is at most ``max_norm``.
 
-    The arithmetic of :func:`torch.nn.utils.clip_grad_norm_` (coefficient
-    ``max_norm / (norm + 1e-6)``, capped at 1), in four fused calls instead of its general
-    machinery, which costs more than the clipping itself on these small networks.
+    The arithmetic of :func:`torch.nn.utils.clip_grad_norm_`, bit for bit: the coefficient
+    ``max_norm / (norm + 1e-6)`` in float32 (as torch evaluates it: the reciprocal times
+    ``max_norm``), capped at 1. The norm comes back to the host once and the coefficient is worked
+    out there, so the gradients are only touched when they are scaled down (torch multiplies them by
+    1.0 otherwise); its general machinery costs more than the clipping on these small networks.
     """
     grads = [p.grad for p in parameters if p.grad is not None]
     if not grads:
         return
     total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
-    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+    if total.dtype != torch.float32:
+        torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+        return
+    with np.errstate(all="ignore"):
+        shifted = np.float32(total.item()) + np.float32(1e-6)
+        coefficient = (np.float32(1.0) / shifted) * np.float32(max_norm)
+    if coefficient < 1.0 or math.isnan(coefficient):  # a NaN norm spreads, as in torch
+        torch._foreach_mul_(grads, float(coefficient))
 
 
 def clear_gradients(parameters: Sequence[Tensor]) -> None:

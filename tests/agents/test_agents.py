@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -325,23 +326,31 @@ def test_exploratory_predict(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None
     assert all(-2.0 <= a <= 2.0 for a in noisy)
 
 
-@pytest.mark.parametrize("max_norm", [1e-3, 0.5, 1e6])
-def test_clip_gradients_matches_torch(max_norm: float) -> None:
-    """The lean clipping is torch.nn.utils.clip_grad_norm_, bit for bit, below and above the cap."""
+@pytest.mark.parametrize("max_norm", [1e-3, 0.5, 0.7, 3.0, 1e6, math.inf])
+@pytest.mark.parametrize("scale", [1.0, 37.0, 1e-30, math.inf, math.nan])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_clip_gradients_matches_torch(max_norm: float, scale: float, seed: int) -> None:
+    """The lean clipping is torch.nn.utils.clip_grad_norm_, bit for bit: below and above the cap,
+    at an infinite cap, for tiny, infinite and NaN norms."""
     from rlverify.agents.networks import QNetwork, clip_gradients
 
-    torch.manual_seed(0)
+    torch.manual_seed(seed)
     ours, theirs = QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))
     theirs.load_state_dict(ours.state_dict())
     x = torch.randn(8, 4)
     for net in (ours, theirs):
         net(x).square().mean().mul(50).backward()
+        for p in net.parameters():
+            assert p.grad is not None
+            p.grad.mul_(scale)
     torch.nn.utils.clip_grad_norm_(theirs.parameters(), max_norm)
     clip_gradients(list(ours.parameters()), max_norm)
     for mine, reference in zip(ours.parameters(), theirs.parameters(), strict=True):
         assert mine.grad is not None
         assert reference.grad is not None
-        assert torch.equal(mine.grad, reference.grad)
+        assert torch.equal(mine.grad, reference.grad) or (
+            mine.grad.isnan().all() and reference.grad.isnan().all()
+        )
 
 
 def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None:
