@@ -141,9 +141,11 @@ class DQN(OffPolicyAgent[DQNConfig]):
         with torch.no_grad():
             next_q_target = self.target_network(next_observations)
         if config.double_q:
-            # One online pass over states and next states together: half the calls, same values.
-            both = self.q_network(torch.cat([observations, next_observations]))
-            q_values, next_q_online = both[: config.batch_size], both[config.batch_size :]
+            # The next states' online values only pick the action: without gradient, so the
+            # backward pass runs over the batch alone.
+            with torch.no_grad():
+                next_q_online = self.q_network(next_observations)
+            q_values = self.q_network(observations)
             target = rlt.double_dqn_td_target(
                 rewards, next_q_online, next_q_target, terminated, gamma=config.gamma
             )
