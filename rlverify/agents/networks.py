@@ -111,7 +111,7 @@ class AdamStep:
 
     :meth:`torch.optim.Optimizer.step` regroups the parameters, their gradients and their state by
     device and dtype on every call; for the agents' small networks that costs more than the update
-    (about 200 µs a step against 85 µs for the fused kernel alone, one thread, 122k parameters).
+    (about 200 µs a step against 90 µs for the fused kernel alone, one thread, 122k parameters).
     This keeps the state lists from the first step and calls the same kernel with the same
     arguments, so the parameters and the optimiser state are those of ``optimizer.step()``, bit for
     bit. The state stays in the optimiser (``state_dict``/``load_state_dict`` as usual; a loaded
