@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional
+from torch.optim import optimizer as _optimizer_module
 
 
 class MLP(nn.Module):
@@ -116,8 +117,8 @@ class AdamStep:
     arguments, so the parameters and the optimiser state are those of ``optimizer.step()``, bit for
     bit. The state stays in the optimiser (``state_dict``/``load_state_dict`` as usual; a loaded
     state is picked up on the next call). Anything the lean path does not cover (several parameter
-    groups, AMSGrad, step hooks, a non-CPU tensor, a missing gradient or state, a torch without the
-    kernel) falls through to ``optimizer.step()``.
+    groups, AMSGrad, step hooks of the optimiser or global ones, a non-CPU tensor, a missing
+    gradient or state, a torch without the kernel) falls through to ``optimizer.step()``.
     """
 
     def __init__(self, optimizer: torch.optim.Adam) -> None:
@@ -163,6 +164,8 @@ class AdamStep:
             and not isinstance(group["lr"], Tensor)
             and not optimizer._optimizer_step_pre_hooks
             and not optimizer._optimizer_step_post_hooks
+            and not getattr(_optimizer_module, "_global_optimizer_pre_hooks", None)
+            and not getattr(_optimizer_module, "_global_optimizer_post_hooks", None)
         )
         lists = self._cached_lists(group) if lean else None
         grads = [p.grad for p in lists[0]] if lists is not None else []

@@ -429,6 +429,8 @@ def test_adam_step_is_optimizer_step_bit_for_bit(options: dict[str, Any]) -> Non
 def test_adam_step_falls_back_where_it_cannot_take_the_lean_path() -> None:
     """A missing gradient or a step hook goes through optimizer.step() (which skips the parameter
     without a gradient and runs the hook)."""
+    from torch.optim.optimizer import register_optimizer_step_post_hook
+
     from rlverify.agents.networks import AdamStep
 
     (net, _), (optimizer, _) = _adam_pair()
@@ -439,8 +441,38 @@ def test_adam_step_falls_back_where_it_cannot_take_the_lean_path() -> None:
     first.grad = None  # optimizer.step() skips it; the lean path would crash on None
     step()
     assert int(optimizer.state[first]["step"]) == 1
-    calls: list[int] = []
-    optimizer.register_step_post_hook(lambda *_: calls.append(1))
+    calls: list[str] = []
+    handle = register_optimizer_step_post_hook(lambda *_: calls.append("global"))
+    try:
+        _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
+        step()
+    finally:
+        handle.remove()
+    optimizer.register_step_post_hook(lambda *_: calls.append("own"))
     _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
     step()
-    assert calls == [1]
+    assert calls == ["global", "own"]
+
+
+def test_adam_step_with_mixed_dtypes_matches_optimizer_step() -> None:
+    """Parameters of two dtypes in one group (optimizer.step() splits them by dtype, AdamStep
+    passes them in one call) give the same result, bit for bit."""
+    from rlverify.agents.networks import AdamStep
+
+    def make() -> tuple[list[torch.Tensor], torch.optim.Adam]:
+        params = [
+            torch.linspace(-1, 1, 6, dtype=dtype).requires_grad_()
+            for dtype in (torch.float32, torch.float64)
+        ]
+        return params, torch.optim.Adam(params, lr=1e-2, fused=True)
+
+    (ours, our_opt), (theirs, their_opt) = make(), make()
+    step = AdamStep(our_opt)
+    for index in range(4):
+        for params in (ours, theirs):
+            for p in params:
+                p.grad = torch.full_like(p, 0.3 * index - 0.5)
+        step()
+        their_opt.step()
+    for mine, reference in zip(ours, theirs, strict=True):
+        assert torch.equal(mine, reference)
