@@ -168,11 +168,14 @@ class AdamStep:
             and not getattr(_optimizer_module, "_global_optimizer_post_hooks", None)
         )
         lists = self._cached_lists(group) if lean else None
-        grads = [p.grad for p in lists[0]] if lists is not None else []
-        if lists is None or any(g is None for g in grads):
+        if lists is None:
             optimizer.step()
             return
         params, exp_avgs, exp_avg_sqs, steps = lists
+        grads = [p.grad for p in params]
+        if any(g is None for g in grads):
+            optimizer.step()
+            return
         beta1, beta2 = group["betas"]
         with torch.no_grad():
             torch._foreach_add_(steps, 1)

@@ -326,17 +326,25 @@ def test_exploratory_predict(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None
     assert all(-2.0 <= a <= 2.0 for a in noisy)
 
 
+def _twin_qnetworks(seed: int) -> tuple[Any, Any]:
+    """Two small Q-networks with the same weights; torch's global generator seeded with ``seed``."""
+    from rlverify.agents.networks import QNetwork
+
+    torch.manual_seed(seed)
+    first, second = QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))
+    second.load_state_dict(first.state_dict())
+    return first, second
+
+
 @pytest.mark.parametrize("max_norm", [1e-3, 0.5, 0.7, 3.0, 1e6, math.inf])
 @pytest.mark.parametrize("scale", [1.0, 37.0, 1e-30, math.inf, math.nan])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_clip_gradients_matches_torch(max_norm: float, scale: float, seed: int) -> None:
     """The lean clipping is torch.nn.utils.clip_grad_norm_, bit for bit: below and above the cap,
     at an infinite cap, for tiny, infinite and NaN norms."""
-    from rlverify.agents.networks import QNetwork, clip_gradients
+    from rlverify.agents.networks import clip_gradients
 
-    torch.manual_seed(seed)
-    ours, theirs = QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))
-    theirs.load_state_dict(ours.state_dict())
+    ours, theirs = _twin_qnetworks(seed)
     x = torch.randn(8, 4)
     for net in (ours, theirs):
         net(x).square().mean().mul(50).backward()
@@ -373,11 +381,7 @@ def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfi
 
 
 def _adam_pair(**options: Any) -> tuple[list[Any], list[torch.optim.Adam]]:
-    from rlverify.agents.networks import QNetwork
-
-    torch.manual_seed(0)
-    nets = [QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))]
-    nets[1].load_state_dict(nets[0].state_dict())
+    nets = list(_twin_qnetworks(0))
     optimizers = [
         torch.optim.Adam(net.parameters(), lr=1e-2, fused=True, **options) for net in nets
     ]
