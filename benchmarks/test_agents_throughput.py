@@ -8,6 +8,10 @@
    scoring is not counted as training time. Reported: training seconds until the score first reached
    475, and the success rate (final score >= 475).
 
+A third group runs the DDPG case with bfloat16 matrix products in both libraries (rlverify's
+``hidden_precision="bfloat16"``; for SB3, torch's ``set_float32_matmul_precision("medium")``): on CPUs
+with bfloat16 units (AMX, AVX-512 BF16) that is the faster way to train these wide networks.
+
 The throughput runs are repeated with one torch thread and with one thread per core the process may
 use (torch's default, 2 on the project's machine), both libraries under the same setting, so each group
 compares like with like. ``RLVERIFY_BENCH_THREADS=N`` (which conftest.py also applies to every other
@@ -18,6 +22,7 @@ thread unless ``RLVERIFY_BENCH_THREADS`` says otherwise). ``RLVERIFY_BENCH_QUICK
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -227,6 +232,40 @@ def test_ddpg_pendulum_zoo_throughput(
         ZOO_DDPG_STEPS,
         build,
     )
+
+
+@pytest.mark.parametrize("impl", ["sb3", "rlverify"])
+@pytest.mark.parametrize("threads", THREADS, indirect=True)
+def test_ddpg_pendulum_zoo_bfloat16_throughput(
+    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str, threads: int
+) -> None:
+    """The same runs with bfloat16 matrix products, each library by its own means.
+
+    SB3 has no setting of its own: torch's ``set_float32_matmul_precision("medium")`` makes every
+    float32 matrix product of its networks use bfloat16 (on CPUs that have it). rlverify runs with
+    ``hidden_precision="bfloat16"``, which does so for the products between hidden layers only.
+    """
+    import torch
+
+    before = torch.get_float32_matmul_precision()
+    if impl == "sb3":
+        torch.set_float32_matmul_precision("medium")
+        build: Callable[[], Any] = lambda: _sb3_ddpg(0)  # noqa: E731
+    else:
+        config = dataclasses.replace(RLV_ZOO_DDPG, hidden_precision="bfloat16")
+        build = lambda: DDPG("Pendulum-v1", config, 0)  # noqa: E731
+    try:
+        _throughput(
+            benchmark,
+            capsys,
+            "agents: DDPG Pendulum-v1, zoo config, bfloat16 products",
+            impl,
+            threads,
+            ZOO_DDPG_STEPS,
+            build,
+        )
+    finally:
+        torch.set_float32_matmul_precision(before)
 
 
 # -- time to threshold ----------------------------------------------------------------------------

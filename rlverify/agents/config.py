@@ -15,6 +15,7 @@ from typing import Any, Literal, TypeVar
 from rlverify.errors import ConfigError
 
 _C = TypeVar("_C", "DQNConfig", "DDPGConfig")
+_PRECISIONS = ("float32", "bfloat16")
 
 
 def _integer(owner: str, name: str, value: object, minimum: int) -> None:
@@ -123,6 +124,13 @@ class DQNConfig:
     max_grad_norm: float | None = 10.0
     """Clip the global gradient norm to this value before each step; ``None`` does not clip."""
 
+    hidden_precision: Literal["float32", "bfloat16"] = "float32"
+    """``"bfloat16"`` runs the products between two hidden layers in bfloat16 (as ``torch.autocast``
+    would): a few times faster on CPUs with AMX or AVX-512 BF16 units, slower on CPUs without. The
+    input and output layers, the parameters, the optimiser state, targets and losses stay float32. It
+    pays for wide networks only (measured on 400×300, not on the 64- or 128-wide presets) and leaves a
+    single-hidden-layer network unchanged."""
+
     def __post_init__(self) -> None:
         owner = "DQNConfig"
         for name, minimum in (
@@ -158,6 +166,7 @@ class DQNConfig:
             raise ConfigError(f"{owner}.double_q must be a bool, got {self.double_q!r}")
         _choice(owner, "loss", self.loss, ("mse", "huber"))
         _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
+        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
 
 
 @dataclass(frozen=True)
@@ -225,6 +234,13 @@ class DDPGConfig:
     max_grad_norm: float | None = None
     """Clip each network's gradient norm to this value before its step; ``None`` does not clip."""
 
+    hidden_precision: Literal["float32", "bfloat16"] = "float32"
+    """``"bfloat16"`` runs the products between two hidden layers in bfloat16 (as ``torch.autocast``
+    would): a few times faster on CPUs with AMX or AVX-512 BF16 units, slower on CPUs without. The
+    input and output layers, the parameters, the optimiser state, targets and losses stay float32. It
+    pays for wide networks only (measured on 400×300, not on the 64- or 128-wide presets) and leaves a
+    single-hidden-layer network unchanged."""
+
     def __post_init__(self) -> None:
         owner = "DDPGConfig"
         for name, minimum in (
@@ -257,6 +273,7 @@ class DDPGConfig:
         _hidden(owner, "critic_hidden_sizes", self.critic_hidden_sizes)
         _choice(owner, "noise", self.noise, ("gaussian", "ou", "none"))
         _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
+        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
 
 
 def config_to_dict(config: DQNConfig | DDPGConfig) -> dict[str, Any]:

@@ -14,7 +14,14 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DDPGConfig
-from rlverify.agents.networks import Actor, AdamStep, Critic, clear_gradients, clip_gradients
+from rlverify.agents.networks import (
+    Actor,
+    AdamStep,
+    Critic,
+    clear_gradients,
+    clip_gradients,
+    precision_dtype,
+)
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
 from rlverify.agents.presets import ddpg_config
 from rlverify.errors import ConfigError
@@ -67,10 +74,11 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
     def _build(self) -> None:
         config = self.config
         F, A = self.observation_dim, self.action_dim
-        self.actor = Actor(F, A, config.actor_hidden_sizes)
-        self.critic = Critic(F, A, config.critic_hidden_sizes)
-        self.actor_target = Actor(F, A, config.actor_hidden_sizes)
-        self.critic_target = Critic(F, A, config.critic_hidden_sizes)
+        dtype = precision_dtype(config.hidden_precision)
+        self.actor = Actor(F, A, config.actor_hidden_sizes, hidden_dtype=dtype)
+        self.critic = Critic(F, A, config.critic_hidden_sizes, hidden_dtype=dtype)
+        self.actor_target = Actor(F, A, config.actor_hidden_sizes, hidden_dtype=dtype)
+        self.critic_target = Critic(F, A, config.critic_hidden_sizes, hidden_dtype=dtype)
         rlt.hard_update(self.actor_target, self.actor)
         rlt.hard_update(self.critic_target, self.critic)
         self.actor_target.requires_grad_(False)

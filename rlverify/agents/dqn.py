@@ -15,7 +15,13 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DQNConfig
-from rlverify.agents.networks import AdamStep, QNetwork, clear_gradients, clip_gradients
+from rlverify.agents.networks import (
+    AdamStep,
+    QNetwork,
+    clear_gradients,
+    clip_gradients,
+    precision_dtype,
+)
 from rlverify.agents.presets import dqn_config
 from rlverify.errors import ConfigError
 
@@ -63,8 +69,11 @@ class DQN(OffPolicyAgent[DQNConfig]):
 
     def _build(self) -> None:
         config = self.config
-        self.q_network = QNetwork(self.observation_dim, self.n_actions, config.hidden_sizes)
-        self.target_network = QNetwork(self.observation_dim, self.n_actions, config.hidden_sizes)
+        sizes, dtype = config.hidden_sizes, precision_dtype(config.hidden_precision)
+        self.q_network = QNetwork(self.observation_dim, self.n_actions, sizes, hidden_dtype=dtype)
+        self.target_network = QNetwork(
+            self.observation_dim, self.n_actions, sizes, hidden_dtype=dtype
+        )
         rlt.hard_update(self.target_network, self.q_network)
         self.target_network.requires_grad_(False)
         # Tensor lists for the target updates, gathered once instead of walking the modules each time.

@@ -13,6 +13,18 @@ from torch import Tensor, nn
 from torch.nn import functional
 from torch.optim import optimizer as _optimizer_module
 
+_PRECISION_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def precision_dtype(precision: str) -> torch.dtype:
+    """The torch dtype a config's ``hidden_precision`` names (``"float32"`` or ``"bfloat16"``)."""
+    try:
+        return _PRECISION_DTYPES[precision]
+    except KeyError:
+        raise ValueError(
+            f"precision must be one of {', '.join(_PRECISION_DTYPES)}, got {precision!r}"
+        ) from None
+
 
 class MLP(nn.Module):
     """Linear layers with ReLU between them and no activation after the last.
@@ -20,31 +32,70 @@ class MLP(nn.Module):
     Maps ``[B, in_features]`` to ``[B, out_features]``; PyTorch's default initialisation. The forward
     pass calls the layers' weights directly instead of each submodule: these networks are so small
     that per-module call overhead, not arithmetic, dominates their cost on a CPU.
+
+    ``hidden_dtype=torch.bfloat16`` runs the layers between two hidden layers in bfloat16, as
+    ``torch.autocast`` would (inputs, weights and bias cast, bfloat16 result); the first and the last
+    layer, the parameters and their gradients stay float32, so observations go in and values come out
+    at full precision. A network with one hidden layer has no such layer and is unchanged.
     """
 
-    def __init__(self, in_features: int, hidden_sizes: tuple[int, ...], out_features: int) -> None:
+    def __init__(
+        self,
+        in_features: int,
+        hidden_sizes: tuple[int, ...],
+        out_features: int,
+        *,
+        hidden_dtype: torch.dtype = torch.float32,
+    ) -> None:
         super().__init__()
+        if hidden_dtype not in (torch.float32, torch.bfloat16):
+            raise ValueError(
+                f"hidden_dtype must be torch.float32 or torch.bfloat16, got {hidden_dtype}"
+            )
         widths = [in_features, *hidden_sizes, out_features]
         self.layers = nn.ModuleList(
             nn.Linear(width, following) for width, following in itertools.pairwise(widths)
         )
+        self.hidden_dtype = hidden_dtype
         self._linears: list[nn.Linear] = list(self.layers)  # type: ignore[arg-type]
         self._last = len(self._linears) - 1
 
     def forward(self, x: Tensor) -> Tensor:
+        if self.hidden_dtype is not torch.float32:
+            return self._forward_mixed(x, self.hidden_dtype)
         for index, layer in enumerate(self._linears):
             x = functional.linear(x, layer.weight, layer.bias)
             if index < self._last:
                 x = torch.relu_(x)  # in place on the layer's fresh output: one tensor less a layer
         return x
 
+    def _forward_mixed(self, x: Tensor, dtype: torch.dtype) -> Tensor:
+        for index, layer in enumerate(self._linears):
+            weight, bias = layer.weight, layer.bias
+            if 0 < index < self._last:
+                x = functional.linear(x.to(dtype), weight.to(dtype), bias.to(dtype))
+            else:
+                if index:
+                    x = x.to(weight.dtype)  # back to float32 after a bfloat16 layer
+                x = functional.linear(x, weight, bias)
+            if index < self._last:
+                x = torch.relu_(x)
+        return x
+
 
 class QNetwork(nn.Module):
     """``Q(s, ·)``: maps states ``[B, F]`` to one value per action, ``[B, A]``."""
 
-    def __init__(self, observation_dim: int, n_actions: int, hidden_sizes: tuple[int, ...]) -> None:
+    def __init__(
+        self,
+        observation_dim: int,
+        n_actions: int,
+        hidden_sizes: tuple[int, ...],
+        *,
+        hidden_dtype: torch.dtype = torch.float32,
+    ) -> None:
         super().__init__()
-        self.net = MLP(observation_dim, hidden_sizes, n_actions)
+        self.net = MLP(observation_dim, hidden_sizes, n_actions, hidden_dtype=hidden_dtype)
 
     def forward(self, states: Tensor) -> Tensor:
         out: Tensor = self.net(states)
@@ -55,10 +106,15 @@ class Actor(nn.Module):
     """``π(s)``: maps states ``[B, F]`` to normalised actions ``[B, A]`` in ``[-1, 1]``."""
 
     def __init__(
-        self, observation_dim: int, action_dim: int, hidden_sizes: tuple[int, ...]
+        self,
+        observation_dim: int,
+        action_dim: int,
+        hidden_sizes: tuple[int, ...],
+        *,
+        hidden_dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
-        self.net = MLP(observation_dim, hidden_sizes, action_dim)
+        self.net = MLP(observation_dim, hidden_sizes, action_dim, hidden_dtype=hidden_dtype)
 
     def forward(self, states: Tensor) -> Tensor:
         return torch.tanh(self.net(states))
@@ -68,10 +124,15 @@ class Critic(nn.Module):
     """``Q(s, a)``: maps states ``[B, F]`` and normalised actions ``[B, A]`` to values ``[B]``."""
 
     def __init__(
-        self, observation_dim: int, action_dim: int, hidden_sizes: tuple[int, ...]
+        self,
+        observation_dim: int,
+        action_dim: int,
+        hidden_sizes: tuple[int, ...],
+        *,
+        hidden_dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
-        self.net = MLP(observation_dim + action_dim, hidden_sizes, 1)
+        self.net = MLP(observation_dim + action_dim, hidden_sizes, 1, hidden_dtype=hidden_dtype)
 
     def forward(self, states: Tensor, actions: Tensor) -> Tensor:
         out: Tensor = self.net(torch.cat([states, actions], dim=1))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -480,3 +481,92 @@ def test_adam_step_with_mixed_dtypes_matches_optimizer_step() -> None:
         their_opt.step()
     for mine, reference in zip(ours, theirs, strict=True):
         assert torch.equal(mine, reference)
+
+
+# -- bfloat16 hidden layers ------------------------------------------------------------------------
+
+
+def _mlp_pair(hidden: tuple[int, ...]) -> tuple[Any, Any]:
+    """A float32 MLP and a bfloat16-hidden MLP with the same weights, and a batch for them."""
+    from rlverify.agents.networks import MLP
+
+    torch.manual_seed(11)
+    exact = MLP(5, hidden, 3)
+    mixed = MLP(5, hidden, 3, hidden_dtype=torch.bfloat16)
+    mixed.load_state_dict(exact.state_dict())
+    return exact, mixed
+
+
+def test_bfloat16_runs_only_the_hidden_to_hidden_layers_in_bfloat16() -> None:
+    exact, mixed = _mlp_pair((32, 24, 16))
+    x = torch.randn(64, 5, generator=torch.Generator().manual_seed(3)) * 3.0
+    w = [(layer.weight, layer.bias) for layer in exact.layers]
+    bf = torch.bfloat16
+    # By hand: the first and last layer in float32, the two between hidden layers in bfloat16.
+    h = torch.relu(x @ w[0][0].T + w[0][1])
+    h = torch.relu(torch.nn.functional.linear(h.to(bf), w[1][0].to(bf), w[1][1].to(bf)))
+    h = torch.relu(torch.nn.functional.linear(h, w[2][0].to(bf), w[2][1].to(bf)))
+    expected = torch.nn.functional.linear(h.float(), w[3][0], w[3][1])
+    out = mixed(x)
+    assert out.dtype == torch.float32
+    assert torch.equal(out, expected)
+    reference = exact(x)
+    assert not torch.equal(out, reference)  # the setting does change the arithmetic ...
+    torch.testing.assert_close(out, reference, rtol=0.05, atol=0.05)  # ... by bfloat16's rounding
+
+
+def test_bfloat16_gradients_are_float32_and_close_to_exact() -> None:
+    exact, mixed = _mlp_pair((48, 40))
+    x = torch.randn(128, 5, generator=torch.Generator().manual_seed(4))
+    exact(x).square().mean().backward()
+    mixed(x).square().mean().backward()
+    for a, b in zip(exact.parameters(), mixed.parameters(), strict=True):
+        assert b.grad is not None and a.grad is not None
+        assert b.dtype == b.grad.dtype == torch.float32
+        cosine = torch.nn.functional.cosine_similarity(a.grad.flatten(), b.grad.flatten(), dim=0)
+        assert cosine > 0.99
+
+
+def test_one_hidden_layer_has_nothing_to_run_in_bfloat16() -> None:
+    exact, mixed = _mlp_pair((16,))
+    x = torch.randn(8, 5)
+    assert torch.equal(exact(x), mixed(x))
+
+
+def test_mlp_refuses_other_hidden_dtypes() -> None:
+    from rlverify.agents.networks import MLP, precision_dtype
+
+    with pytest.raises(ValueError, match=r"hidden_dtype must be torch.float32 or torch.bfloat16"):
+        MLP(2, (4, 4), 1, hidden_dtype=torch.float16)
+    with pytest.raises(ValueError, match=r"precision must be one of float32, bfloat16, got 'x'"):
+        precision_dtype("x")
+
+
+def test_hidden_precision_reaches_every_network_and_the_checkpoint(
+    tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig, tmp_path: Any
+) -> None:
+    dqn_config = dataclasses.replace(tiny_dqn, hidden_sizes=(16, 16), hidden_precision="bfloat16")
+    ddpg_config = dataclasses.replace(
+        tiny_ddpg,
+        actor_hidden_sizes=(16, 16),
+        critic_hidden_sizes=(16, 16),
+        hidden_precision="bfloat16",
+    )
+    dqn = DQN("CartPole-v1", dqn_config, seed=2).learn(300)
+    ddpg = DDPG("Pendulum-v1", ddpg_config, seed=2).learn(300)
+    networks = [dqn.q_network, dqn.target_network, ddpg.actor, ddpg.critic]
+    networks += [ddpg.actor_target, ddpg.critic_target]
+    assert all(network.net.hidden_dtype is torch.bfloat16 for network in networks)  # type: ignore[union-attr]
+    # Reproducible like float32 runs, and different from them.
+    again = DDPG("Pendulum-v1", ddpg_config, seed=2).learn(300)
+    assert state_equal(agent_state(ddpg), agent_state(again))
+    exact = DDPG("Pendulum-v1", dataclasses.replace(ddpg_config, hidden_precision="float32"), 2)
+    assert not state_equal(agent_state(ddpg), agent_state(exact.learn(300)))
+    # A checkpoint brings the setting back with it.
+    for agent, cls in ((dqn, DQN), (ddpg, DDPG)):
+        path = tmp_path / f"{cls.__name__}.pt"
+        agent.save(path)
+        loaded = cls.load(path)
+        assert loaded.config.hidden_precision == "bfloat16"
+        obs = np.stack([agent.env.observation_space.sample() for _ in range(4)])
+        assert np.array_equal(agent.predict(obs)[0], loaded.predict(obs)[0])

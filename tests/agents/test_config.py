@@ -58,6 +58,8 @@ def test_every_field_has_a_docstring(cls: type[Any]) -> None:
         (DDPGConfig, "noise_sigma", -0.5, r"noise_sigma must be >= 0.0"),
         (DDPGConfig, "buffer_size", 10, r"batch_size \(256\) must not exceed buffer_size \(10\)"),
         (DDPGConfig, "learning_starts", -1, r"learning_starts must be >= 0, got -1"),
+        (DQNConfig, "hidden_precision", "float16", r"hidden_precision must be one of float32, bf"),
+        (DDPGConfig, "hidden_precision", "bf16", r"DDPGConfig.hidden_precision .*got 'bf16'"),
     ],
 )
 def test_bad_values_name_the_field_and_value(
