@@ -125,11 +125,9 @@ class DQNConfig:
     """Clip the global gradient norm to this value before each step; ``None`` does not clip."""
 
     hidden_precision: Literal["float32", "bfloat16"] = "float32"
-    """``"bfloat16"`` runs the products between two hidden layers in bfloat16 (as ``torch.autocast``
-    would): a few times faster on CPUs with AMX or AVX-512 BF16 units, slower on CPUs without. The
-    input and output layers, the parameters, the optimiser state, targets and losses stay float32. It
-    pays for wide networks only (measured on 400×300, not on the 64- or 128-wide presets) and leaves a
-    single-hidden-layer network unchanged."""
+    """``"bfloat16"``: the Q-network and its target multiply between hidden layers in bfloat16, the
+    rest in float32, as :attr:`DDPGConfig.hidden_precision` describes. DQN's usual networks are too
+    narrow to gain from it; it is here for wide ones."""
 
     def __post_init__(self) -> None:
         owner = "DQNConfig"
