@@ -66,6 +66,9 @@ nitpick_ignore = [
     ("py:attr", "schedule_total"),  # rlverify/agents/dqn.py: DQN.exploration_rate
 ]
 nitpick_ignore_regex = [
-    (r"py:.*", r"(numpy|np|torch|nn|hypothesis|st|gymnasium|gym|collections|typing|types)(\..*)?"),
+    (
+        r"py:.*",
+        r"(numpy|np|torch|nn|hypothesis|st|gymnasium|gym|collections|typing|types|pathlib)(\..*)?",
+    ),
     (r"py:.*", r"(Tensor|NDArray|SearchStrategy|DrawFn|Generator|Module|Parameter|Callable)"),
 ]

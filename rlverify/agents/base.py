@@ -191,6 +191,12 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         environment step) returns ``False``. While it runs, torch flushes subnormal floats to zero
         (``torch.set_flush_denormal``); it turns that off again, torch's default, when it returns.
 
+        The thread count is torch's, which this leaves alone: ``rlverify train`` sets one thread,
+        and from Python ``torch.set_num_threads(1)`` is the faster choice for networks as small
+        as the presets' (on the project's two-core machine, 20,000 steps of CartPole's preset take
+        21.3 s on one thread and 28.0 s on two; Pendulum's 15,000 take 16.2 s and 25.8 s), where
+        handing tiny products and the Adam step to a second thread costs more than it saves.
+
         Raises:
             TrainingDiverged: a loss became NaN or infinite; the message names the step.
         """
@@ -440,7 +446,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
     def restore(
         cls: type[AgentT], document: dict[str, Any], env: gym.Env[Any, Any] | None, where: str
     ) -> AgentT:
-        """Rebuild an agent from a checkpoint document already read by :func:`checkpoint.read`."""
+        """Rebuild an agent from a checkpoint document already read (``rlverify.agents.checkpoint.read``)."""
         try:
             return cls._from_document(document, env, where)
         except CheckpointError:

@@ -176,6 +176,19 @@ def _role(value: Any) -> str:
     return "data"
 
 
+def _inherited_option(cls: type, exported: list[type]) -> list[str]:
+    """``:inherited-members:`` for a class that inherits from a base the page does not document.
+
+    DQN and DDPG get ``learn``, ``predict``, ``save`` and the rest from a private base class; they are
+    documented on each class, and members from bases outside rlverify (``ABC``, ``Generic``) are not.
+    """
+    ours = [b for b in cls.__mro__[1:] if b.__module__.split(".")[0] == "rlverify"]
+    if not any(base not in exported for base in ours):
+        return []
+    foreign = sorted({b.__name__ for b in cls.__mro__[1:] if b not in ours})
+    return [f"   :inherited-members: {', '.join(foreign)}"]
+
+
 def api_lines(module_name: str, exclude: frozenset[str] = frozenset()) -> list[str]:
     """The reStructuredText that documents ``module_name``, less the names in ``exclude`` (which the
     page documents by hand)."""
@@ -228,7 +241,11 @@ def api_lines(module_name: str, exclude: frozenset[str] = frozenset()) -> list[s
         elif kind == "exc":
             lines += [f".. autoexception:: {symbol.fullname}", "   :show-inheritance:", ""]
         elif kind == "class":
-            lines += [f".. autoclass:: {symbol.fullname}", "   :members:", "   :undoc-members:", ""]
+            lines += [f".. autoclass:: {symbol.fullname}", "   :members:", "   :undoc-members:"]
+            lines += _inherited_option(
+                symbol.value, exported=[s.value for s in symbols if isinstance(s.value, type)]
+            )
+            lines += [""]
         elif kind == "func":
             lines += [f".. autofunction:: {symbol.fullname}", ""]
         else:
