@@ -446,7 +446,8 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
     def restore(
         cls: type[AgentT], document: dict[str, Any], env: gym.Env[Any, Any] | None, where: str
     ) -> AgentT:
-        """Rebuild an agent from a checkpoint document already read (``rlverify.agents.checkpoint.read``)."""
+        """Rebuild an agent from a checkpoint document already read
+        (``rlverify.agents.checkpoint.read``)."""
         try:
             return cls._from_document(document, env, where)
         except CheckpointError:

@@ -48,7 +48,7 @@ class MLP(nn.Module):
         hidden_dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
-        if hidden_dtype not in (torch.float32, torch.bfloat16):
+        if hidden_dtype not in _PRECISION_DTYPES.values():
             raise ValueError(
                 f"hidden_dtype must be torch.float32 or torch.bfloat16, got {hidden_dtype}"
             )

@@ -487,7 +487,7 @@ def test_adam_step_with_mixed_dtypes_matches_optimizer_step() -> None:
 
 
 def _mlp_pair(hidden: tuple[int, ...]) -> tuple[Any, Any]:
-    """A float32 MLP and a bfloat16-hidden MLP with the same weights, and a batch for them."""
+    """A float32 MLP and a bfloat16-hidden MLP with the same weights."""
     from rlverify.agents.networks import MLP
 
     torch.manual_seed(11)
