@@ -1,4 +1,4 @@
-"""The ``rlverify`` command line: ``verify``, ``check``, ``train`` and ``evaluate``.
+"""The ``rlverify`` command line: ``verify``, ``check``, ``train``, ``presets`` and ``evaluate``.
 
 Each subcommand lives with the code it drives; this module only parses arguments and turns the errors
 a user can cause into one line on stderr and a non-zero exit code.
@@ -22,6 +22,33 @@ def _positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {value}")
     return value
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The options ``train`` and ``sweep`` share."""
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="total environment steps (default: the preset's total_timesteps)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change one config field of the preset, parsed by its type (e.g. gamma=0.9, "
+        "hidden_sizes=64,64, max_grad_norm=None); repeatable",
+    )
+    parser.add_argument(
+        "--eval-every",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="also evaluate the greedy policy every N steps, into evaluations.csv (the time it "
+        "takes is not training time); default: only at the end",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,22 +85,55 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument(
         "--equation", required=True, metavar="NAME", help="which equation it implements"
     )
-    check.add_argument("--backend", choices=("torch", "numpy"), default="torch")
-    check.add_argument("--examples", type=_positive_int, default=200)
+    check.add_argument(
+        "--backend",
+        choices=("torch", "numpy"),
+        default="torch",
+        help="what your function takes and returns: torch tensors or NumPy arrays (default: torch)",
+    )
+    check.add_argument(
+        "--examples",
+        type=_positive_int,
+        default=200,
+        help="Hypothesis examples to try per dtype before it passes (default: 200); more finds "
+        "rarer bugs, slower",
+    )
 
     train = commands.add_parser(
         "train",
         help="train DQN or DDPG on a Gymnasium environment",
         description="Train the tuned preset for ENV_ID (or the defaults for another env) and write "
-        "metrics.csv, learning_curve.png, the checkpoint and summary.json to --out.",
+        "checkpoint.pt, metrics.csv, evaluations.csv, learning_curve.png and summary.json to the "
+        "run folder.",
+        epilog="Ctrl-C (or SIGTERM) stops after the current step and saves a resumable checkpoint; "
+        "the same command with --resume then ends exactly as an uninterrupted run would. A "
+        "checkpoint is also written every 10,000 steps. See a preset's fields with "
+        "'rlverify presets ALGO ENV_ID'.",
     )
     train.add_argument("algo", choices=("dqn", "ddpg"))
     train.add_argument("env_id", metavar="ENV_ID")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--steps", type=int, default=None, help="total environment steps")
-    train.add_argument("--out", default=None, metavar="DIR", help="output directory")
-    train.add_argument("--resume", action="store_true", help="continue from DIR's checkpoint")
+    _add_run_options(train)
+    train.add_argument("--seed", type=int, default=0, help="random seed of the run (default: 0)")
+    train.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="run folder (default: runs/ALGO-ENV_ID-seedSEED in the current directory)",
+    )
+    train.add_argument(
+        "--resume", action="store_true", help="continue the run in the run folder's checkpoint"
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    presets = commands.add_parser(
+        "presets",
+        help="show the tuned presets and their fields",
+        description="Without arguments, list the presets; with ALGO (and ENV_ID), print that "
+        "preset's (or the defaults') fields, types, values and one-line docs. Any field can be "
+        "changed with --set FIELD=VALUE on train and sweep.",
+    )
+    presets.add_argument("algo", nargs="?", choices=("dqn", "ddpg"))
+    presets.add_argument("env_id", nargs="?", metavar="ENV_ID")
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -109,7 +169,13 @@ def _dispatch(args: argparse.Namespace) -> int:
             out=args.out,
             resume=args.resume,
             progress=not args.no_progress,
+            overrides=args.overrides,
+            eval_every=args.eval_every,
         )
+    if args.command == "presets":
+        from rlverify.agents.commands import presets_command
+
+        return presets_command(args.algo, args.env_id)
     from rlverify.agents.commands import evaluate_command
 
     return evaluate_command(args.directory, episodes=args.episodes, seed=args.seed)

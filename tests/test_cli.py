@@ -80,3 +80,14 @@ def test_verify_rejects_a_non_positive_example_count(capsys: pytest.CaptureFixtu
         main(["verify", "--examples", "0"])
     assert exit_info.value.code == 2
     assert "must be positive, got 0" in capsys.readouterr().err
+
+
+def test_check_help_describes_backend_and_examples(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["check", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert (
+        "what your function takes and returns: torch tensors or NumPy arrays (default: torch)"
+        in text
+    )
+    assert "Hypothesis examples to try per dtype before it passes (default: 200)" in text

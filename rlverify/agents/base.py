@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 import os
 import sys
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, ClassVar, Generic, TypeVar
 
@@ -207,8 +208,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         config = self.config
         env = self.env
         buffer = self.buffer
-        started = time.perf_counter()
-        self._clock_start = started
+        self._clock_start = time.perf_counter()
         shown = self.num_timesteps
         # Adam's second-moment estimates decay into subnormal floats, which CPUs process tens of
         # times slower; flushing them to zero made the optimiser step ~10x faster here.
@@ -236,7 +236,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                     for _ in range(config.gradient_steps):
                         self._record_losses(self._update(step + 1))
                 if terminated or truncated:
-                    self._finish_episode(exploration, started)
+                    self._finish_episode(exploration)
                     self._start_episode()
                 else:
                     self._observation = next_observation
@@ -247,7 +247,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                     break
         finally:
             torch.set_flush_denormal(False)
-            self.train_seconds += time.perf_counter() - started
+            self.train_seconds = self.elapsed_seconds()
             self._clock_start = None
             if bar is not None:
                 bar.update(self.num_timesteps - shown)
@@ -280,7 +280,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         self._episode_loss_count = 0
         self._episode_started()
 
-    def _finish_episode(self, exploration: float, started: float) -> None:
+    def _finish_episode(self, exploration: float) -> None:
         self.num_episodes += 1
         log = self.episode_log
         log["step"].append(self.num_timesteps)
@@ -291,7 +291,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         count = self._episode_loss_count
         for name, total in zip(self.loss_names, self._episode_loss_sums, strict=True):
             log[name].append(total / count if count else math.nan)
-        log["time_s"].append(self.train_seconds + time.perf_counter() - started)
+        log["time_s"].append(self.elapsed_seconds())
         if self._bar is not None:
             recent = log["return"][-10:]
             self._bar.set_postfix_str(
@@ -306,6 +306,21 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         """Wall-clock seconds spent in :meth:`learn`, summed over resumes, the running call included."""
         running = 0.0 if self._clock_start is None else time.perf_counter() - self._clock_start
         return self.train_seconds + running
+
+    @contextlib.contextmanager
+    def paused_clock(self) -> Iterator[None]:
+        """Leave the time spent in the ``with`` block out of the training time.
+
+        For work a :meth:`learn` callback does that is not training, such as a periodic evaluation
+        (``rlverify train --eval-every``): :meth:`elapsed_seconds` and the log's ``time_s`` then
+        count training alone.
+        """
+        paused = time.perf_counter()
+        try:
+            yield
+        finally:
+            if self._clock_start is not None:
+                self._clock_start += time.perf_counter() - paused
 
     def _progress_bar(self, total: int) -> Any:
         from tqdm import tqdm

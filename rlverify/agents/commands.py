@@ -12,6 +12,7 @@ import json
 import signal
 import sys
 import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -21,9 +22,16 @@ import torch
 from rlverify._version import __version__
 from rlverify.agents import checkpoint
 from rlverify.agents.base import OffPolicyAgent, check_seed, check_steps
-from rlverify.agents.config import config_to_dict
+from rlverify.agents.config import DDPGConfig, DQNConfig, config_to_dict
 from rlverify.agents.ddpg import DDPG
 from rlverify.agents.dqn import DQN
+from rlverify.agents.overrides import (
+    apply_overrides,
+    check_matches,
+    field_docs,
+    field_type,
+    parse_overrides,
+)
 from rlverify.agents.presets import THRESHOLDS
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
 
@@ -31,6 +39,9 @@ CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
 CURVE = "learning_curve.png"
 SUMMARY = "summary.json"
+EVALUATIONS = "evaluations.csv"
+EVALUATION_COLUMNS = ("step", "train_seconds", "mean_return", "std_return")
+"""Columns of ``evaluations.csv``: one row per greedy evaluation (``--eval-every``), the final one last."""
 EVAL_EPISODES = 20
 EVAL_SEED = 10_000
 CHECKPOINT_EVERY = 10_000
@@ -119,6 +130,40 @@ def write_curve(agent: OffPolicyAgent[Any], path: Path, threshold: float | None)
     plt.close(figure)
 
 
+def read_evaluations(path: Path) -> list[dict[str, float]]:
+    """The rows of ``evaluations.csv``: ``step``, ``train_seconds``, ``mean_return``, ``std_return``."""
+    if not path.is_file():
+        return []
+    with path.open(newline="") as handle:
+        return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(handle)]
+
+
+def _write_evaluations(path: Path, rows: list[dict[str, float]]) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(EVALUATION_COLUMNS)
+        for row in rows:
+            writer.writerow([repr(row[name]) for name in EVALUATION_COLUMNS])
+
+
+def time_to_threshold(
+    evaluations: list[dict[str, float]], threshold: float | None
+) -> tuple[int | None, float | None]:
+    """Steps and training seconds at the first evaluation at or above ``threshold``, else None."""
+    if threshold is None:
+        return None, None
+    for row in evaluations:
+        if row["mean_return"] >= threshold:
+            return int(row["step"]), row["train_seconds"]
+    return None, None
+
+
+def _differences(config: DQNConfig | DDPGConfig, preset: DQNConfig | DDPGConfig) -> dict[str, Any]:
+    """The fields where ``config`` differs from ``preset`` (the ``--set`` overrides), JSON-able."""
+    mine, theirs = config_to_dict(config), config_to_dict(preset)
+    return {name: value for name, value in mine.items() if theirs[name] != value}
+
+
 def train_command(
     algo: str,
     env_id: str,
@@ -128,8 +173,18 @@ def train_command(
     out: str | None,
     resume: bool,
     progress: bool,
+    overrides: Sequence[str] = (),
+    eval_every: int | None = None,
+    checkpoint_every: int | None = None,
+    on_checkpoint: Callable[[OffPolicyAgent[Any], Path], None] | None = None,
 ) -> int:
     """Train ``algo`` on ``env_id`` and write the run directory; returns the exit code.
+
+    ``overrides`` are ``FIELD=VALUE`` strings applied to the preset (:mod:`rlverify.agents.overrides`);
+    with ``resume`` they must agree with the checkpoint's config. ``eval_every`` adds a greedy
+    evaluation every that many steps to ``evaluations.csv`` (its time is not training time); the
+    final evaluation is always its last row. ``on_checkpoint`` is called after every save with the
+    agent and the run directory; ``checkpoint_every`` defaults to :data:`CHECKPOINT_EVERY` (``rlverify sweep`` reports the checkpoint to Ray Tune there).
 
     Exit codes: 0 done; 130 or 143 stopped by SIGINT or SIGTERM with a checkpoint saved. User errors
     raise :class:`~rlverify.errors.RlverifyError` subclasses, which the CLI prints as one line.
@@ -139,12 +194,18 @@ def train_command(
     seed = check_seed(seed)
     if steps is not None:
         steps = check_steps("--steps", steps)
+    if eval_every is not None:
+        eval_every = check_steps("--eval-every", eval_every)
+    every = check_steps(
+        "checkpoint_every", CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
+    )
     directory = Path(out) if out is not None else default_out(algo, env_id, seed)
     path = directory / CHECKPOINT
     # Small networks gain nothing from more threads, and a fixed count keeps runs bit-for-bit equal.
     torch.set_num_threads(1)
 
     agent: DQN | DDPG
+    evaluations: list[dict[str, float]] = []
     if resume:
         if not path.is_file():
             raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
@@ -154,28 +215,60 @@ def train_command(
                 f"{str(path)!r} is a run of {agent.env_id} with seed {agent.seed}, "
                 f"not {env_id} with seed {seed}"
             )
+        check_matches(agent.config, parse_overrides(cls.config_class, overrides), str(path))
         total = steps if steps is not None else agent.schedule_total
         if total < agent.num_timesteps:
             raise ConfigError(
                 f"--steps {total} is fewer than the {agent.num_timesteps} steps already trained"
             )
+        # Evaluations after the checkpoint are taken again, with the same outcome.
+        evaluations = [
+            row
+            for row in read_evaluations(directory / EVALUATIONS)
+            if row["step"] <= agent.num_timesteps
+        ]
     else:
         if path.exists():
             raise ConfigError(
                 f"{str(directory)!r} already holds a run; pass --resume to continue it "
                 f"or choose another --out"
             )
-        agent = cls.from_preset(env_id, seed=seed)
+        _, values = apply_overrides(cls.default_config(env_id), overrides)
+        agent = cls.from_preset(env_id, seed=seed, **values)
         total = steps if steps is not None else agent.config.total_timesteps
     directory.mkdir(parents=True, exist_ok=True)
+    _write_evaluations(directory / EVALUATIONS, evaluations)
 
     last_saved = agent.num_timesteps if resume else None
 
-    def periodic(current: OffPolicyAgent[Any]) -> None:
+    def save() -> None:
         nonlocal last_saved
-        if current.num_timesteps % CHECKPOINT_EVERY == 0 and current.num_timesteps < total:
-            current.save(path)
-            last_saved = current.num_timesteps
+        agent.save(path)
+        last_saved = agent.num_timesteps
+        if on_checkpoint is not None:
+            on_checkpoint(agent, directory)
+
+    def evaluate_now() -> tuple[float, float]:
+        with agent.paused_clock():
+            mean, std = agent.evaluate(EVAL_EPISODES, EVAL_SEED)
+        evaluations.append(
+            {
+                "step": float(agent.num_timesteps),
+                "train_seconds": agent.elapsed_seconds(),
+                "mean_return": mean,
+                "std_return": std,
+            }
+        )
+        _write_evaluations(directory / EVALUATIONS, evaluations)
+        return mean, std
+
+    def periodic(current: OffPolicyAgent[Any]) -> None:
+        if current.num_timesteps >= total:
+            return
+        if eval_every is not None and current.num_timesteps % eval_every == 0:
+            evaluate_now()
+        if current.num_timesteps % every == 0:
+            save()
 
     print(
         f"training {algo.upper()} on {env_id} (seed {seed}) to step {total} in {directory}",
@@ -209,7 +302,8 @@ def train_command(
     write_metrics(agent, directory / METRICS)
     threshold = THRESHOLDS.get((algo, env_id))
     write_curve(agent, directory / CURVE, threshold)
-    mean, std = agent.evaluate(EVAL_EPISODES, EVAL_SEED)
+    mean, std = evaluate_now()
+    reached_steps, reached_seconds = time_to_threshold(evaluations, threshold)
     summary: dict[str, Any] = {
         "algo": algo,
         "env_id": env_id,
@@ -219,15 +313,21 @@ def train_command(
         "eval_std_return": std,
         "eval_episodes": EVAL_EPISODES,
         "eval_seed": EVAL_SEED,
+        "eval_every": eval_every,
         "train_seconds": agent.elapsed_seconds(),
         "episodes": agent.num_episodes,
         "gradient_steps": agent.num_updates,
         "threshold": threshold,
         "reached_threshold": None if threshold is None else mean >= threshold,
+        "time_to_threshold_steps": reached_steps,
+        "time_to_threshold_seconds": reached_seconds,
+        "overrides": _differences(agent.config, cls.default_config(env_id)),
         "config": config_to_dict(agent.config),
         "rlverify_version": __version__,
     }
     (directory / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+    if on_checkpoint is not None:
+        on_checkpoint(agent, directory)
     print(
         f"{algo.upper()} {env_id} seed {seed}: {agent.num_timesteps} steps in "
         f"{agent.elapsed_seconds():.1f} s; evaluation over {EVAL_EPISODES} episodes: "
@@ -239,6 +339,10 @@ def train_command(
 def load_agent(path: str | Path) -> DQN | DDPG:
     """Load a checkpoint file, or the ``checkpoint.pt`` in a run directory, whichever algorithm."""
     source = Path(path)
+    if not source.exists():
+        raise CheckpointError(
+            f"{str(source)!r} does not exist (expected a run folder or a checkpoint file)"
+        )
     if source.is_dir():
         source = source / CHECKPOINT
     document = checkpoint.read(source, algo=None)
@@ -257,3 +361,40 @@ def evaluate_command(directory: str, *, episodes: int, seed: int) -> int:
         f"{mean:.2f} ± {std:.2f} over {episodes} episodes"
     )
     return 0
+
+
+def presets_command(algo: str | None, env_id: str | None) -> int:
+    """Print the presets (no arguments), or one config's fields with values and one-line docs."""
+    if algo is None:
+        print(f"{'algo':<6} {'environment':<26} {'threshold':>9} {'steps':>8}")
+        for (name, env), threshold in THRESHOLDS.items():
+            config = _agent_class(name).default_config(env)
+            print(f"{name:<6} {env:<26} {threshold:>9g} {config.total_timesteps:>8}")
+        print("fields of one: rlverify presets ALGO ENV_ID; change one: --set FIELD=VALUE")
+        return 0
+    cls = _agent_class(algo)
+    config = cls.default_config(env_id)
+    if env_id is not None and (cls.algo, env_id) in THRESHOLDS:
+        title = (
+            f"{cls.algo.upper()} preset for {env_id} (threshold {THRESHOLDS[(cls.algo, env_id)]:g})"
+        )
+    else:
+        named = ", ".join(env for name, env in THRESHOLDS if name == cls.algo)
+        where = f"no preset for {env_id}; " if env_id is not None else ""
+        title = f"{cls.algo.upper()} defaults ({where}presets: {named})"
+    print(f"{title}; change a field with --set FIELD=VALUE")
+    docs = field_docs(cls.config_class)
+    rows = [
+        (name, field_type(cls.config_class, name), _show(value), docs.get(name, ""))
+        for name, value in config_to_dict(config).items()
+    ]
+    widths = [max(len(row[i]) for row in rows) for i in range(3)]
+    for row in rows:
+        print("  ".join(cell.ljust(width) for cell, width in zip(row, widths)) + "  " + row[3])
+    return 0
+
+
+def _show(value: object) -> str:
+    if isinstance(value, list):
+        return ",".join(str(v) for v in value)
+    return str(value)

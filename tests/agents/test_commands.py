@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -10,12 +11,21 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import pytest
 import torch
 
-from rlverify.agents import DQN
-from rlverify.agents.commands import CHECKPOINT, METRICS
+from rlverify.agents import DDPG, DQN
+from rlverify.agents.commands import (
+    CHECKPOINT,
+    EVALUATIONS,
+    METRICS,
+    read_evaluations,
+    time_to_threshold,
+)
+from rlverify.agents.config import replace_config
 from rlverify.cli import main
 from tests.agents.conftest import NAN_REWARD_ENV, agent_state, state_equal
 
@@ -125,7 +135,8 @@ def test_same_seed_same_metrics_and_weights(
             "seed must be a non-negative integer, got -1",
         ),
         (["train", "dqn", "CartPole-v1", "--resume"], "nothing to resume: no checkpoint.pt in"),
-        (["evaluate", "{tmp}/missing"], "no checkpoint file at"),
+        (["evaluate", "{tmp}/missing"], "/missing' does not exist"),
+        (["evaluate", "{tmp}"], "no checkpoint file at"),
     ],
 )
 def test_user_errors_are_one_line(
@@ -271,3 +282,235 @@ def test_progress_bar_goes_to_stderr(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "DQN CartPole-v1" in err
     assert "step/s" in err
     assert "return" in err
+
+
+def _summary(path: Path) -> dict[str, Any]:
+    result: dict[str, Any] = json.loads((path / "summary.json").read_text())
+    return result
+
+
+def _short_run(capsys: pytest.CaptureFixture[str], out: Path, *extra: str) -> tuple[int, str, str]:
+    return _run(
+        capsys, "train", "dqn", "CartPole-v1", "--steps", "1200", "--out", str(out),
+        "--no-progress", *extra,
+    )  # fmt: skip
+
+
+def test_set_overrides_train_with_the_values_and_record_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--set FIELD=VALUE reaches the agent: summary.json's config and the checkpoint's carry it,
+    and summary.json's overrides name the fields that differ from the preset."""
+    out = tmp_path / "run"
+    code, _, _ = _short_run(
+        capsys, out, "--set", "gamma=0.9", "--set", "learning_rate=0.0005",
+        "--set", "hidden_sizes=32,16", "--set", "max_grad_norm=None", "--set", "loss=huber",
+    )  # fmt: skip
+    assert code == 0
+    summary = _summary(out)
+    config = summary["config"]
+    assert (config["gamma"], config["learning_rate"]) == (0.9, 0.0005)
+    assert (config["hidden_sizes"], config["max_grad_norm"], config["loss"]) == (
+        [32, 16],
+        None,
+        "huber",
+    )
+    assert summary["overrides"] == {
+        "gamma": 0.9,
+        "hidden_sizes": [32, 16],
+        "max_grad_norm": None,
+        "loss": "huber",
+    }
+    agent = DQN.load(out / CHECKPOINT)
+    assert agent.config.gamma == 0.9
+    assert agent.config.hidden_sizes == (32, 16)
+    assert next(agent.q_network.parameters()).shape == (32, 4)
+
+
+@pytest.mark.parametrize(
+    ("item", "match"),
+    [
+        ("nosuch=1", "--set nosuch=1: DQNConfig has no field 'nosuch'; fields: total_timesteps, "),
+        ("gamma=abc", "--set gamma=abc: DQNConfig.gamma (float) takes a real number, got 'abc'"),
+        ("gamma=1.5", "--set gamma=1.5: DQNConfig.gamma must be <= 1.0, got 1.5"),
+        ("batch_size=12.5", "DQNConfig.batch_size (int) takes an integer, got '12.5'"),
+        ("loss=l1", "DQNConfig.loss (Literal['mse', 'huber']) takes one of mse, huber, got 'l1'"),
+        ("double_q=maybe", "DQNConfig.double_q (bool) takes true or false, got 'maybe'"),
+        ("hidden_sizes=64,x", "takes comma-separated integers, e.g. 64,64, got '64,x'"),
+        ("hidden_sizes=0,4", "DQNConfig.hidden_sizes must hold positive integers, got (0, 4)"),
+        ("gamma", "--set takes FIELD=VALUE, got 'gamma'"),
+    ],
+)
+def test_bad_overrides_exit_two_with_one_line_naming_the_field(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], item: str, match: str
+) -> None:
+    code, _, err = _short_run(capsys, tmp_path / "bad", "--set", item)
+    assert match in _one_line_error(code, err)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_resume_refuses_overrides_that_contradict_the_checkpoint(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    DQN("CartPole-v1", replace_config(DQN.default_config("CartPole-v1"), gamma=0.9)).save(
+        tmp_path / CHECKPOINT
+    )
+    code, _, err = _run(
+        capsys, "train", "dqn", "CartPole-v1", "--out", str(tmp_path), "--resume",
+        "--set", "gamma=0.95", "--no-progress",
+    )  # fmt: skip
+    line = _one_line_error(code, err)
+    assert "--set gamma=0.95 contradicts" in line
+    assert "which was trained with gamma=0.9" in line
+
+
+def test_resume_accepts_overrides_the_checkpoint_agrees_with(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    code, _, _ = _short_run(capsys, out, "--set", "gamma=0.9", "--steps", "300")
+    assert code == 0
+    code, _, _ = _short_run(capsys, out, "--set", "gamma=0.9", "--resume", "--steps", "400")
+    assert code == 0
+    assert _summary(out)["config"]["gamma"] == 0.9
+    assert _summary(out)["total_timesteps"] == 400
+
+
+def test_eval_every_adds_evaluations_without_changing_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--eval-every 300 evaluates at steps 300, 600, 900 and the final 1200 into evaluations.csv;
+    the run itself (metrics, weights) is bit for bit the one without it, and the last row is the
+    summary's evaluation."""
+    code, _, _ = _short_run(capsys, tmp_path / "plain")
+    assert code == 0
+    code, _, _ = _short_run(capsys, tmp_path / "evaluated", "--eval-every", "300")
+    assert code == 0
+    assert _metrics(tmp_path / "plain") == _metrics(tmp_path / "evaluated")
+    assert state_equal(
+        agent_state(DQN.load(tmp_path / "plain" / CHECKPOINT)),
+        agent_state(DQN.load(tmp_path / "evaluated" / CHECKPOINT)),
+    )
+    rows = read_evaluations(tmp_path / "evaluated" / EVALUATIONS)
+    assert [row["step"] for row in rows] == [300, 600, 900, 1200]
+    summary = _summary(tmp_path / "evaluated")
+    assert rows[-1]["mean_return"] == summary["eval_mean_return"]
+    assert rows[-1]["train_seconds"] == summary["train_seconds"]
+    assert [row["train_seconds"] for row in rows] == sorted(row["train_seconds"] for row in rows)
+    assert [row["step"] for row in read_evaluations(tmp_path / "plain" / EVALUATIONS)] == [1200]
+    # Each periodic evaluation scores the policy of its step: the same as evaluating then.
+    agent = DQN.from_preset("CartPole-v1")
+    agent.learn(1200, callback=lambda a: a.num_timesteps < 600)
+    assert agent.evaluate(20, 10_000)[0] == rows[1]["mean_return"]
+
+
+def test_evaluation_time_is_not_training_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With a clock that an evaluation moves by 1000 s, train_seconds and every time_s stay below
+    1000: the evaluations' time is left out, as --eval-every promises."""
+    import rlverify.agents.base as base
+
+    clock = [0.0]
+
+    def perf_counter() -> float:
+        clock[0] += 1e-6
+        return clock[0]
+
+    real_evaluate = base.OffPolicyAgent.evaluate
+
+    def slow_evaluate(self: Any, n_episodes: int = 20, seed: int = 10_000) -> tuple[float, float]:
+        clock[0] += 1000.0
+        return real_evaluate(self, n_episodes, seed)
+
+    monkeypatch.setattr(base, "time", SimpleNamespace(perf_counter=perf_counter))
+    monkeypatch.setattr(base.OffPolicyAgent, "evaluate", slow_evaluate)
+    out = tmp_path / "run"
+    code, _, _ = _short_run(capsys, out, "--eval-every", "300")
+    assert code == 0
+    assert _summary(out)["train_seconds"] < 1.0
+    assert max(read_evaluations(out / EVALUATIONS), key=lambda r: r["step"])["train_seconds"] < 1.0
+    with (out / METRICS).open() as handle:
+        assert max(float(row["time_s"]) for row in csv.DictReader(handle)) < 1.0
+
+
+@pytest.mark.slow
+def test_resume_keeps_the_evaluations_up_to_the_checkpoint(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run stopped at 600 steps with evaluations every 300 and resumed to 1200 has the same
+    evaluations as the uninterrupted run, even when rows after the checkpoint were written."""
+    code, _, _ = _short_run(capsys, tmp_path / "whole", "--eval-every", "300")
+    assert code == 0
+    part = tmp_path / "part"
+    code, _, _ = _short_run(capsys, part, "--eval-every", "300", "--steps", "600")
+    assert code == 0
+    with (part / EVALUATIONS).open("a") as handle:  # a row the killed run wrote after its save
+        handle.write("900.0,1.0,-5.0,0.0\n")
+    code, _, _ = _short_run(capsys, part, "--eval-every", "300", "--resume")
+    assert code == 0
+
+    def scores(path: Path) -> list[tuple[float, float]]:
+        return [(r["step"], r["mean_return"]) for r in read_evaluations(path / EVALUATIONS)]
+
+    # The stopped run's final evaluation at 600 is a row of its own, as a periodic one would be.
+    assert scores(part) == scores(tmp_path / "whole")
+
+
+def test_time_to_threshold_is_the_first_evaluation_at_or_above_it() -> None:
+    rows = [
+        {"step": 100.0, "train_seconds": 1.0, "mean_return": 10.0, "std_return": 0.0},
+        {"step": 200.0, "train_seconds": 2.5, "mean_return": 475.0, "std_return": 0.0},
+        {"step": 300.0, "train_seconds": 4.0, "mean_return": 500.0, "std_return": 0.0},
+    ]
+    assert time_to_threshold(rows, 475.0) == (200, 2.5)
+    assert time_to_threshold(rows, 501.0) == (None, None)
+    assert time_to_threshold(rows, None) == (None, None)
+
+
+def test_presets_lists_the_four_presets(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, "presets")
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[1].split() == ["dqn", "CartPole-v1", "475", "100000"]
+    assert [line.split()[:2] for line in lines[1:5]] == [
+        ["dqn", "CartPole-v1"], ["dqn", "Acrobot-v1"], ["ddpg", "Pendulum-v1"],
+        ["ddpg", "MountainCarContinuous-v0"],
+    ]  # fmt: skip
+
+
+def test_presets_prints_every_field_with_its_value_and_doc(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    code, out, _ = _run(capsys, "presets", "ddpg", "Pendulum-v1")
+    assert code == 0
+    rows = {line.split()[0]: line for line in out.splitlines()[1:]}
+    config = DDPG.default_config("Pendulum-v1")
+    assert list(rows) == [field.name for field in dataclasses.fields(config)]
+    assert rows["total_timesteps"].split()[:3] == ["total_timesteps", "int", "15000"]
+    assert rows["gamma"].split()[2] == "0.98"
+    assert "64,64" in rows["actor_hidden_sizes"]
+    assert rows["tau"].endswith(
+        "Soft target update rate τ of both target networks, applied after every gradient step"
+    )
+    assert "threshold -200" in out.splitlines()[0]
+    code, out, _ = _run(capsys, "presets", "dqn", "MountainCar-v0")
+    assert "DQN defaults (no preset for MountainCar-v0; presets: CartPole-v1, Acrobot-v1)" in out
+    assert (
+        "500" in {line.split()[0]: line for line in out.splitlines()[1:]}["target_update_interval"]
+    )
+
+
+def test_train_help_shows_defaults_and_the_ctrl_c_checkpoint(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "random seed of the run (default: 0)" in text
+    assert "default: runs/ALGO-ENV_ID-seedSEED" in text
+    assert (
+        "Ctrl-C (or SIGTERM) stops after the current step and saves a resumable checkpoint" in text
+    )
+    assert "--set FIELD=VALUE" in text
+    assert "--eval-every N" in text
