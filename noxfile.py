@@ -20,6 +20,13 @@ nox.options.error_on_missing_interpreters = False
 TORCH = os.environ.get("RLVERIFY_TORCH", "torch==2.13.0")
 PYPROJECT = nox.project.load_toml("pyproject.toml")
 REFERENCE_PYTHONS = ["3.10", "3.11", "3.12", "3.13"]
+# The tests that need nothing but the base tier (torch-only cases in them are marked needs_torch).
+REFERENCE_TESTS = [
+    "tests/equations",
+    "tests/testing/test_numpy_backend.py",
+    "tests/testing/test_strategies.py",
+    "tests/test_install_tiers.py",
+]
 
 # Joint tuples that install together with TORCH on Python 3.11 (the oldest and newest of each line).
 MATRIX = [
@@ -35,9 +42,10 @@ def _groups(*names: str) -> list[str]:
 
 
 def _install_project(session: nox.Session, *groups: str, extra: tuple[str, ...] = ()) -> None:
-    """torch (pinned) first, so that nothing else pulls a different build; then the project."""
+    """torch (pinned) first, so that nothing else pulls a different build; then the project with
+    every extra but the sweeps' (``[train]`` pulls ``[agents]`` and ``[torch]``)."""
     session.install(TORCH, *extra)
-    session.install("-e", ".", *_groups(*groups), *extra)
+    session.install("-e", ".[train]", *_groups(*groups), *extra)
 
 
 def _pytest_workers() -> list[str]:
@@ -68,16 +76,15 @@ def lint(session: nox.Session) -> None:
 
 @nox.session(python=REFERENCE_PYTHONS)
 def reference(session: nox.Session) -> None:
-    """The reference tier on every Python the machine has, without torch: the NumPy oracle and its
-    property tests stand on their own."""
-    session.install(*_groups("reference"))
-    session.install("--no-deps", "-e", ".")
+    """The base tier, ``pip install rlverify`` without extras, on every Python the machine has:
+    the NumPy reference with its property tests, and the kit's NumPy backend, without torch."""
+    session.install("-e", ".", *_groups("reference"))
     session.run(
         "python",
         "-c",
         "import importlib.util, sys; sys.exit(importlib.util.find_spec('torch') is not None)",
     )
-    session.run("pytest", "tests/equations", "-p", "no:cacheprovider", *session.posargs)
+    session.run("pytest", *REFERENCE_TESTS, "-p", "no:cacheprovider", *session.posargs)
 
 
 @nox.session(python="3.11")

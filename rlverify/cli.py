@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from rlverify._extras import missing_dependency
 from rlverify._version import __version__
 from rlverify.errors import RlverifyError
 
@@ -187,6 +188,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _dispatch(args)
+    except ModuleNotFoundError as error:
+        missing = missing_dependency(error, args.command)
+        if missing is None:
+            raise
+        print(f"rlverify {args.command}: error: {missing}", file=sys.stderr)
+        return 2
     except RlverifyError as error:
         print(f"rlverify {args.command}: error: {error}", file=sys.stderr)
         return 2

@@ -5,6 +5,14 @@ Targets are computed without gradient, shapes are checked without waiting for th
 target-network updates work in place on a module or a sequence of tensors.
 """
 
+try:
+    import torch as _torch  # noqa: F401  (every module below needs it)
+except ModuleNotFoundError as _error:  # `pip install rlverify` alone is the torch-free tier
+    raise ModuleNotFoundError(
+        "rlverify.torch needs torch, which is not installed: pip install 'rlverify[torch]'",
+        name=_error.name,
+    ) from None
+
 from rlverify.torch.ddpg import (
     actor_loss,
     critic_loss,
