@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -60,11 +62,19 @@ def test_notebook_runs(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    monkeypatch.chdir(tmp_path)  # the notebooks write their checkpoints under ./runs
+    monkeypatch.chdir(tmp_path)
     namespace: dict[str, Any] = {"__name__": "__main__"}
     try:
         for index, source in enumerate(_code_cells(_read(name))):
             exec(compile(source, f"{name}.ipynb, code cell {index + 1}", "exec"), namespace)
     finally:
         plt.close("all")
+        if isinstance(namespace.get("RUNS"), Path):
+            shutil.rmtree(namespace["RUNS"], ignore_errors=True)
     assert namespace["FULL_RUN"] is False
+    # Jupyter runs a notebook in its own folder: nothing may be written there (the docs tree), only
+    # into the temporary folder the notebook makes for its checkpoints.
+    assert list(tmp_path.iterdir()) == [], "the notebook wrote into its working directory"
+    runs = namespace["RUNS"]
+    assert runs.is_absolute()
+    assert runs.parent == Path(tempfile.gettempdir())
