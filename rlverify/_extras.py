@@ -18,6 +18,7 @@ _COMMAND_EXTRAS: dict[str, tuple[str, str]] = {
     "verify": ("torch", ""),
     "check": ("torch", " (or check with --backend numpy)"),
     "evaluate": ("agents", ""),
+    "presets": ("agents", ""),
     "train": ("train", ""),
 }
 

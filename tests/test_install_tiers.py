@@ -147,6 +147,7 @@ def _cli(*argv: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
         pytest.param(("verify", "dqn_td_target"), "torch", id="verify"),
         pytest.param(("train", "dqn", "CartPole-v1", "--steps", "10"), "train", id="train"),
         pytest.param(("evaluate", "runs/nowhere"), "agents", id="evaluate"),
+        pytest.param(("presets", "dqn"), "agents", id="presets"),
     ],
 )
 def test_a_command_that_needs_an_extra_names_it_in_one_line(
