@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
@@ -11,38 +14,76 @@ from rlverify.torch import _checks
 
 Parameters = nn.Module | Sequence[Tensor]
 
-# Grad mode is thread-local; the updates switch it off around the in-place ops and restore it.
-_set_grad_enabled = torch._C._set_grad_enabled
-
 
 def _module_tensors(module: nn.Module) -> list[Tensor]:
-    """``[*module.parameters(), *module.buffers()]`` in the same order, in one walk of the modules.
+    """``[*module.parameters(), *module.buffers()]``: each tensor once, parameters first."""
+    return [*module.parameters(), *module.buffers()]
 
-    This runs on every target update, and on a small network the Python overhead costs as much as
-    the arithmetic: one recursive walk that skips shared modules and tensors (as ``parameters()``
-    does) takes about a third of the time of ``module.modules()``'s generator, which builds a name
-    for every submodule, and half that of walking twice.
+
+def _lerp_each(targets: list[Tensor], onlines: list[Tensor], weight: float) -> None:
+    for t, o in zip(targets, onlines):
+        t.lerp_(o, weight)
+
+
+def _copy_each(targets: list[Tensor], onlines: list[Tensor]) -> None:
+    for t, o in zip(targets, onlines):
+        t.copy_(o)
+
+
+@dataclass(frozen=True)
+class _Writes:
+    """The in-place list operations the updates use: torch's multi-tensor ones, or a loop."""
+
+    lerp: Callable[[list[Tensor], list[Tensor], float], object]
+    copy: Callable[[list[Tensor], list[Tensor]], object]
+    multi_tensor: bool
+
+
+def _probe_tensors(start: float, end: float) -> list[Tensor]:
+    """A few tensors of the kinds a network holds: float32 and float64, a matrix, a vector, a scalar."""
+    return [
+        torch.linspace(start, end, 12, dtype=torch.float32).reshape(3, 4),
+        torch.linspace(end, start, 5, dtype=torch.float64),
+        torch.tensor(start / 3.0, dtype=torch.float32),
+    ]
+
+
+def _check_multi_tensor(lerp: Callable[..., object], copy: Callable[..., object]) -> None:
+    """Raise unless ``lerp``/``copy`` write what ``Tensor.lerp_``/``Tensor.copy_`` write, bit for bit."""
+    online = _probe_tensors(5.0, -1.0 / 3.0)
+    for weight in (0.005, 0.7):  # lerp changes formula at a weight of 0.5
+        ours, theirs = _probe_tensors(-2.0, 3.0), _probe_tensors(-2.0, 3.0)
+        lerp(ours, online, weight)
+        _lerp_each(theirs, online, weight)
+        if not all(torch.equal(a, b) for a, b in zip(ours, theirs)):
+            raise AssertionError(f"its lerp differs from Tensor.lerp_ at weight {weight}")
+    ours = _probe_tensors(-2.0, 3.0)
+    copy(ours, online)
+    if not all(torch.equal(a, b) for a, b in zip(ours, online)):
+        raise AssertionError("its copy differs from Tensor.copy_")
+
+
+@functools.cache
+def _writes() -> _Writes:
+    """torch's multi-tensor ``torch._foreach_lerp_`` and ``torch._foreach_copy_`` (private, and about
+    half the time of a loop over the tensors on a small network), once they have written the same
+    bits as the public per-tensor ops on a probe; otherwise, with one warning, that loop.
+
+    Checked once per process, on first use: a torch without them, with another signature or with
+    another result falls back instead of updating the target wrongly.
     """
-    parameters: list[Tensor] = []
-    buffers: list[Tensor] = []
-    seen: set[object] = set()  # modules and tensors, both hashed by identity
-
-    def visit(submodule: nn.Module) -> None:
-        seen.add(submodule)
-        for t in submodule._parameters.values():
-            if t is not None and t not in seen:
-                seen.add(t)
-                parameters.append(t)
-        for b in submodule._buffers.values():
-            if b is not None and b not in seen:
-                seen.add(b)
-                buffers.append(b)
-        for child in submodule._modules.values():
-            if child is not None and child not in seen:
-                visit(child)
-
-    visit(module)
-    return parameters + buffers
+    try:
+        lerp, copy = torch._foreach_lerp_, torch._foreach_copy_
+        _check_multi_tensor(lerp, copy)
+    except Exception as error:  # missing, another signature, another result: all fall back
+        warnings.warn(
+            "rlverify.torch.soft_update/hard_update: torch's multi-tensor ops failed their "
+            f"self-check ({type(error).__name__}: {error}); updating tensor by tensor instead",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return _Writes(_lerp_each, _copy_each, multi_tensor=False)
+    return _Writes(lerp, copy, multi_tensor=True)
 
 
 def _tensors(name: str, value: Parameters) -> list[Tensor]:
@@ -89,27 +130,34 @@ def _on_other_devices(target: list[Tensor], online: list[Tensor], error: Runtime
 
 
 def _write_without_grad(
-    write: Callable[[], None], target: list[Tensor], online: list[Tensor]
+    write: Callable[[], object], target: list[Tensor], online: list[Tensor]
 ) -> None:
-    """Run ``write`` (the in-place foreach ops) with grad mode off, as ``torch.no_grad()`` would but
-    without its ~2 µs of Python per call, restoring the caller's grad mode; a device mismatch gets
-    a clear error."""
+    """Run ``write`` (the in-place list ops) with grad mode off and restore the caller's grad mode
+    (``torch.set_grad_enabled`` called as a function: half the cost of entering ``torch.no_grad()``);
+    a device mismatch gets a clear error."""
     grad_enabled = torch.is_grad_enabled()
-    _set_grad_enabled(False)
+    torch.set_grad_enabled(False)
     try:
         write()
     except RuntimeError as error:
         raise _on_other_devices(target, online, error) from error
     finally:
-        _set_grad_enabled(grad_enabled)
+        torch.set_grad_enabled(grad_enabled)
 
 
 def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
     r"""Polyak averaging in place, :math:`\theta' \leftarrow \tau\theta + (1 - \tau)\theta'`; see
     :func:`rlverify.reference.soft_update`.
 
-    One fused ``lerp`` over all floating-point tensors (``θ' + τ(θ − θ')``, exact at ``τ = 0`` and at
-    ``τ = 1``); integer buffers such as BatchNorm's batch counter are copied. Only ``target`` changes.
+    One multi-tensor ``lerp`` over all floating-point tensors (``θ' + τ(θ − θ')``, exact at ``τ = 0``
+    and at ``τ = 1``); integer buffers such as BatchNorm's batch counter are copied. Only ``target``
+    changes. torch's multi-tensor ops are private: they are checked once per process against
+    ``Tensor.lerp_`` and ``Tensor.copy_``, and the update goes tensor by tensor (with a warning)
+    where they fail that check.
+
+    A module is read with ``parameters()`` and ``buffers()`` on every call (about 8 µs for a small
+    network, as much as the update itself); a training loop can gather the tensor lists once and
+    pass those, as the agents do.
 
     Args:
         target: ``θ'``, a module (its parameters and buffers) or a sequence of tensors; updated in place.
@@ -129,11 +177,13 @@ def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
         exact_target = [t for t, _ in pairs if not t.is_floating_point()]
         exact_online = [o for t, o in pairs if not t.is_floating_point()]
 
+    writes = _writes()
+
     def write() -> None:
         if floating_target:
-            torch._foreach_lerp_(floating_target, floating_online, tau)
+            writes.lerp(floating_target, floating_online, tau)
         if exact_target:
-            torch._foreach_copy_(exact_target, exact_online)
+            writes.copy(exact_target, exact_online)
 
     _write_without_grad(write, target_tensors, online_tensors)
 
@@ -146,6 +196,7 @@ def hard_update(target: Parameters, online: Parameters) -> None:
         online: ``θ``, the same structure.
     """
     target_tensors, online_tensors = _pairs(target, online)
+    copy = _writes().copy
     _write_without_grad(
-        lambda: torch._foreach_copy_(target_tensors, online_tensors), target_tensors, online_tensors
+        lambda: copy(target_tensors, online_tensors), target_tensors, online_tensors
     )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -143,3 +145,93 @@ def test_torch_records_no_graph_and_restores_grad_mode(grad_enabled: bool) -> No
             with pytest.raises(ValueError, match="target is on cpu but online on meta"):
                 update(target, online.to("meta"))
             assert torch.is_grad_enabled() is grad_enabled
+
+
+def _break_multi_tensor_op(torch: Any, monkeypatch: pytest.MonkeyPatch, how: str) -> None:
+    """Make torch's private multi-tensor ops fail the updates' self-check in one way."""
+    real_lerp = torch._foreach_lerp_
+    if how == "lerp missing":
+        monkeypatch.delattr(torch, "_foreach_lerp_")
+    elif how == "copy missing":
+        monkeypatch.delattr(torch, "_foreach_copy_")
+    elif how == "lerp signature changed":
+        monkeypatch.setattr(torch, "_foreach_lerp_", lambda targets, weight: None)
+    elif how == "lerp result changed":  # a rounding that differs from Tensor.lerp_ in the last bit
+        monkeypatch.setattr(
+            torch, "_foreach_lerp_", lambda t, o, w: real_lerp(t, o, w * (1 + 2**-20))
+        )
+    else:  # "copy result changed"
+        monkeypatch.setattr(torch, "_foreach_copy_", lambda t, o: None)
+
+
+@pytest.fixture
+def fresh_self_check() -> Iterator[Callable[[], Any]]:
+    """The updates' once-per-process choice of list operations, forgotten before and after."""
+    from rlverify.torch.target_update import _writes
+
+    _writes.cache_clear()
+    yield _writes
+    _writes.cache_clear()
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+def test_torch_takes_the_multi_tensor_ops_that_pass_their_self_check(
+    fresh_self_check: Callable[[], Any],
+) -> None:
+    """On the torch versions this project tests, torch's multi-tensor ops write what the public
+    per-tensor ops write, so the updates use them, and say nothing."""
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        writes = fresh_self_check()
+    assert writes.multi_tensor
+    assert writes.lerp is torch._foreach_lerp_
+    assert writes.copy is torch._foreach_copy_
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+@pytest.mark.parametrize(
+    "how",
+    [
+        "lerp missing",
+        "copy missing",
+        "lerp signature changed",
+        "lerp result changed",
+        "copy result changed",
+    ],
+)
+def test_torch_falls_back_to_per_tensor_ops_once_warned(
+    monkeypatch: pytest.MonkeyPatch, fresh_self_check: Callable[[], Any], how: str
+) -> None:
+    """A torch whose multi-tensor op is gone, takes other arguments or writes other bits makes the
+    updates go tensor by tensor, with one warning per process, and give the same targets as on the
+    multi-tensor path, bit for bit."""
+    import torch
+
+    from rlverify.torch import hard_update, soft_update
+
+    def nets() -> tuple[torch.nn.Module, torch.nn.Module]:
+        torch.manual_seed(3)
+        return torch.nn.Linear(3, 5), torch.nn.Linear(3, 5)
+
+    expected_soft, online = nets()
+    soft_update(expected_soft, online, tau=0.3)
+    expected_hard = [t.clone() for t in online.parameters()]
+
+    _break_multi_tensor_op(torch, monkeypatch, how)
+    fresh_self_check.cache_clear()  # type: ignore[attr-defined]
+    target, online = nets()
+    with pytest.warns(RuntimeWarning, match=r"failed their self-check .* tensor by tensor"):
+        soft_update(target, online, tau=0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per process: the later updates say nothing
+        hard_update(nets()[0], online)
+        soft_update(target, online, tau=0.0)  # τ = 0 leaves the target as it is
+    assert not fresh_self_check().multi_tensor
+    assert all(torch.equal(a, b) for a, b in zip(target.parameters(), expected_soft.parameters()))
+    copied, _ = nets()
+    hard_update(copied, online)
+    assert all(torch.equal(a, b) for a, b in zip(copied.parameters(), expected_hard))
