@@ -65,6 +65,16 @@ def _case(name: str, B: int) -> Case:
         }
     if name == "dqn_loss":
         return {"q_values": f32((B, A)), "action": rng.integers(0, A, B), "target": f32(B)}
+    if name == "huber_td_loss":
+        return {
+            "q_values": f32((B, A)),
+            "action": rng.integers(0, A, B),
+            "target": f32(B),
+            "delta": 1.0,
+        }
+    if name == "clip_grad_norm":
+        # B plays the part of the layer width, as for the target updates; a norm above the cap.
+        return {"gradients": [f32((B, B)), f32(B)], "max_norm": 0.5}
     if name == "critic_loss":
         return {"q_values": f32(B), "target": f32(B)}
     actor = _mlp(rng, [F, 32, 32, 1], tanh_out=True)
@@ -169,3 +179,25 @@ def test_soft_update_against_stable_baselines3(benchmark: Any, impl: str, style:
             benchmark(lambda: polyak(params, target_params, 0.005))
         else:
             benchmark(lambda: polyak(online.parameters(), target.parameters(), 0.005))
+
+
+@pytest.mark.parametrize("cap", ["above", "below"])
+@pytest.mark.parametrize("impl", ["rlverify", "torch"])
+def test_clip_grad_norm_against_torch(benchmark: Any, impl: str, cap: str) -> None:
+    """rlverify.torch.clip_grad_norm against torch.nn.utils.clip_grad_norm_ on the gradients of a
+    3-400-300-1 MLP, with the norm above the cap (every gradient scaled) and below it."""
+    import torch
+
+    _, network = _mlp_pair()
+    network(torch.randn(64, 3)).square().mean().backward()
+    parameters = list(network.parameters())
+    gradients = [p.grad for p in parameters if p.grad is not None]
+    max_norm = 1e-3 if cap == "above" else 1e6
+    benchmark.group = f"clip_grad_norm 3-400-300-1 MLP, norm {cap} the cap"
+    benchmark.extra_info.update(impl=impl, baseline="torch")
+    if impl == "rlverify":
+        from rlverify.torch import clip_grad_norm
+
+        benchmark(lambda: clip_grad_norm(gradients, max_norm=max_norm))
+    else:
+        benchmark(lambda: torch.nn.utils.clip_grad_norm_(parameters, max_norm))

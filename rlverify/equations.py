@@ -215,8 +215,8 @@ class Equation:
     name: str
     """The function's name in :mod:`rlverify.reference` and :mod:`rlverify.torch`."""
     title: str
-    section: str
-    """Where the handout gives it."""
+    section: str | None
+    """Where the handout gives it; ``None`` for an equation added beyond the handout."""
     formula: str
     """LaTeX of the formula as implemented."""
     symbols: tuple[Symbol, ...]
@@ -288,9 +288,11 @@ class Equation:
         result: Any,
         args: Sequence[Any],
         kwargs: dict[str, Any],  # noqa: ARG002 (in-place outputs are positional so far)
+        backend: Backend = "numpy",
     ) -> Outputs:
-        """The outputs of one call: the in-place argument where the call returned nothing."""
-        if result is None and self.in_place is not None:
+        """The outputs of one call: the in-place argument where the call returned nothing, or
+        always on torch, where that argument is the output (whatever else the call returns)."""
+        if self.in_place is not None and (result is None or backend == "torch"):
             where = self.positional.index(self.in_place)
             result = args[where]
         if self.collect is not None:
@@ -307,7 +309,7 @@ class Equation:
         """Call ``implementation`` on ``case`` the way ``backend`` expects and return its outputs."""
         args, kwargs = self.arguments(case, backend, dtype)
         result = implementation(*args, **kwargs)
-        return self.outputs(case, result, args, kwargs)
+        return self.outputs(case, result, args, kwargs, backend)
 
     def expected(self, case: Case) -> Outputs:
         """What a correct implementation returns on ``case`` (within :attr:`tolerance`)."""
@@ -407,6 +409,30 @@ def _actor_loss_gradient(case: Case) -> Outputs:
 
 
 _LOSS_GRADIENT_WHY = "one subtraction and one scaling per entry: a few ulps of |Q| + |y|."
+
+
+def _huber_scale(case: Case) -> float:
+    # Each term h_δ(x) is at most min(δ, |x|)·|x| and its slope at most δ, so rounding x and the
+    # term costs a few ulps of min(δ, s)·s with s = |Q| + |y|; the sum over B adds B of those.
+    s = _td_scale("q_values", "target")(case)
+    return float((np.shape(case["q_values"])[0] + 4) * min(case["delta"], s) * s)
+
+
+def _huber_loss_gradient(case: Case) -> Outputs:
+    """∂L/∂Q(s_i, a) = clip(Q(s_i, a_i) − y_i, −δ, δ) / B where a = a_i, zero elsewhere."""
+    q, a, y = case["q_values"], case["action"], case["target"]
+    B = q.shape[0]
+    grad = np.zeros_like(q, dtype=np.float64)
+    rows = np.arange(B)
+    grad[rows, a] = np.clip(q[rows, a] - y, -case["delta"], case["delta"]) / B
+    return [grad]
+
+
+def _clip_scale(case: Case) -> float:
+    # The norm sums n squares: its relative error, and the coefficient's, is at most about n ulps;
+    # the coefficient is at most 1, so each clipped entry is off by n ulps of the largest gradient.
+    entries = sum(np.size(g) for g in case["gradients"])
+    return (entries + 4) * scale_of(case["gradients"])
 
 
 # --- ε-greedy: a sampler, checked by its distribution --------------------------------------------
@@ -825,8 +851,87 @@ EQUATIONS: tuple[Equation, ...] = (
         ),
         bugs=bugs.LINEAR_SCHEDULE,
     ),
+    # --- beyond the handout: what the agents and the wider ecosystem use --------------------
+    Equation(
+        name="huber_td_loss",
+        title="Huber TD loss",
+        section=None,
+        formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_i h_\delta\bigl(Q(s_i, a_i; \theta) - y_i\bigr),"
+        r" \quad h_\delta(x) = \begin{cases} \tfrac12 x^2 & |x| \le \delta \\"
+        r" \delta\,(|x| - \tfrac12 \delta) & \text{otherwise} \end{cases}",
+        symbols=(
+            Symbol(r"Q(s, \cdot; \theta)", "q_values", "online-network values, [B, A]"),
+            Symbol("a", "action", "actions taken, integers [B]"),
+            Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
+            Symbol(r"\delta", "delta", "where the loss turns from quadratic to linear, > 0"),
+        ),
+        citation="Huber (1964), Robust estimation of a location parameter; the loss of "
+        "Stable-Baselines3's and Tianshou's DQN (Mnih et al. (2015) clip the error's derivative "
+        "to [−1, 1], which is its gradient at δ = 1)",
+        cases=cases.huber_loss_cases,
+        positional=("q_values", "action", "target"),
+        keyword=("delta",),
+        tolerance=UlpTolerance(
+            4,
+            _huber_scale,
+            "B terms summed, each at most min(δ, |x|)·|x| with a slope of at most δ: the rounding "
+            "grows with B times min(δ, s)·s, s = |Q| + |y|.",
+        ),
+        notes=(
+            "δ = 1 is torch's smooth_l1_loss; for another δ, smooth_l1_loss(beta=δ) is this loss "
+            "divided by δ.",
+            "Its gradient is the TD error clipped to [−δ, δ], divided by B: a large error pulls no "
+            "harder than δ.",
+        ),
+        related=("dqn_loss",),
+        contract=Contract(
+            no_gradient_into=("target",),
+            gradient=GradientCheck(
+                "q_values",
+                _huber_loss_gradient,
+                UlpTolerance(8, _td_scale("q_values", "target"), _LOSS_GRADIENT_WHY),
+            ),
+        ),
+        bugs=bugs.HUBER_TD_LOSS,
+    ),
+    Equation(
+        name="clip_grad_norm",
+        title="Gradient clipping by global norm",
+        section=None,
+        formula=r"g_k \leftarrow g_k \min\Bigl(1, \frac{c}{\lVert g \rVert_2 + \varepsilon}\Bigr),"
+        r" \quad \lVert g \rVert_2 = \sqrt{\textstyle\sum_k \lVert g_k \rVert_2^2}",
+        symbols=(
+            Symbol(
+                "g_k",
+                "gradients",
+                "the gradients, arrays of any shapes; torch scales them in place",
+            ),
+            Symbol("c", "max_norm", "the largest global norm let through, > 0 (inf: no clipping)"),
+            Symbol(r"\varepsilon", "(constant)", "10⁻⁶, torch's, keeps the coefficient finite"),
+        ),
+        citation="Pascanu, Mikolov & Bengio (2013), On the difficulty of training recurrent neural "
+        "networks, Algorithm 1; torch.nn.utils.clip_grad_norm_",
+        cases=cases.clip_grad_norm_cases,
+        positional=("gradients",),
+        keyword=("max_norm",),
+        in_place="gradients",
+        tolerance=UlpTolerance(
+            4,
+            _clip_scale,
+            "the norm sums the squares of every entry, so it and the coefficient round by up to "
+            "about n ulps for n entries; the coefficient is at most 1.",
+        ),
+        notes=(
+            "The reference returns new arrays; the torch implementation scales the tensors in place "
+            "and returns the total norm before clipping, as torch.nn.utils.clip_grad_norm_ does, "
+            "with the same gradients bit for bit.",
+            "One coefficient scales every gradient, so the direction of the whole gradient is kept; "
+            "gradients within the cap are left as they are.",
+        ),
+        bugs=bugs.CLIP_GRAD_NORM,
+    ),
 )
-"""Every equation, in the order of the handout."""
+"""Every equation: the handout's, in its order, then those added beyond it."""
 
 _BY_NAME = {equation.name: equation for equation in EQUATIONS}
 

@@ -53,6 +53,41 @@ def assert_cross_check(name: str, dtype: DType) -> None:
     assert result.examples > 0
 
 
+def taken_values(case: Case) -> NDArray[np.float64]:
+    """Q(s_i, a_i): each row's value of the action taken."""
+    q, a = case["q_values"], case["action"]
+    taken: NDArray[np.float64] = q[np.arange(len(a)), a]
+    return taken
+
+
+def assert_zero_exactly_on_target(name: str, backend: tuple[str, str], case: Case) -> None:
+    """A loss on the taken actions is 0 with y_i = Q(s_i, a_i), and positive on ``case`` unless
+    every TD error is 0 (or so small that its square underflows in float32)."""
+    (on_target,) = run(name, backend, {**case, "target": taken_values(case)})
+    assert on_target == 0.0
+    (loss,) = run(name, backend, case)
+    errors = np.abs(taken_values(case) - case["target"])
+    if np.all(errors == 0):
+        assert loss == 0.0
+    elif np.max(errors) > 1e-15:
+        assert loss > 0.0
+
+
+def assert_untaken_actions_do_not_matter(
+    name: str, backend: tuple[str, str], case: Case, value: float
+) -> None:
+    """A loss on the taken actions is the same after every untaken action's value is set to
+    ``value``."""
+    q = case["q_values"].copy()
+    B, A = q.shape
+    untaken = np.ones((B, A), dtype=bool)
+    untaken[np.arange(B), case["action"]] = False
+    q[untaken] = value
+    (loss,) = run(name, backend, case)
+    (changed,) = run(name, backend, {**case, "q_values": q})
+    assert loss == changed
+
+
 def close(a: Any, b: Any, dtype: str, scale: float = 1.0, ulps: float = 8.0) -> bool:
     """``a`` and ``b`` agree to ``ulps`` units of ``dtype``'s epsilon, scaled by ``scale``."""
     atol = ulps * EPS[dtype] * max(1.0, scale)

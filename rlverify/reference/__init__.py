@@ -10,8 +10,9 @@ from rlverify.reference.ddpg import (
     ddpg_critic_target,
     deterministic_policy_gradient,
 )
-from rlverify.reference.dqn import double_dqn_td_target, dqn_loss, dqn_td_target
+from rlverify.reference.dqn import double_dqn_td_target, dqn_loss, dqn_td_target, huber_td_loss
 from rlverify.reference.exploration import epsilon_greedy, linear_schedule
+from rlverify.reference.gradients import clip_grad_norm
 from rlverify.reference.networks import (
     MLP,
     DifferentiableActor,
@@ -29,6 +30,7 @@ __all__ = [
     "MLPActor",
     "MLPCritic",
     "actor_loss",
+    "clip_grad_norm",
     "critic_loss",
     "ddpg_critic_target",
     "deterministic_policy_gradient",
@@ -37,6 +39,7 @@ __all__ = [
     "dqn_td_target",
     "epsilon_greedy",
     "hard_update",
+    "huber_td_loss",
     "linear_schedule",
     "q_learning_update",
     "soft_update",

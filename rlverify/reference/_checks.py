@@ -40,6 +40,19 @@ def finite_real(name: str, value: object) -> float:
     return result
 
 
+def positive(name: str, value: object, *, allow_infinity: bool = False) -> float:
+    """Return ``value`` as a float after checking that it is a real number above 0 (finite unless
+    ``allow_infinity``)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a positive real number, got {value!r}")
+    result = float(value)
+    if not result > 0.0:  # also rejects NaN
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if not allow_infinity and not np.isfinite(result):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return result
+
+
 def floats(name: str, value: Any, ndim: int) -> FloatArray:
     """``value`` as a float64 array of rank ``ndim`` with only finite entries."""
     try:

@@ -115,13 +115,59 @@ def dqn_loss(q_values: Any, action: Any, target: Any) -> float:
     Returns:
         The loss, a float.
     """
+    q, a, y = _loss_inputs(q_values, action, target)
+    B = q.shape[0]
+    total = 0.0
+    for i in range(B):
+        total += float(q[i, a[i]] - y[i]) ** 2
+    return total / int(B)
+
+
+def huber_td_loss(q_values: Any, action: Any, target: Any, *, delta: float = 1.0) -> float:
+    r"""Mean Huber loss of the TD errors on the actions taken.
+
+    .. math::
+        \mathcal{L}(\theta) = \frac{1}{N} \sum_i h_\delta\bigl(Q(s_i, a_i; \theta) - y_i\bigr),
+        \qquad h_\delta(x) = \begin{cases} \tfrac12 x^2 & |x| \le \delta \\
+                                        \delta\,(|x| - \tfrac12 \delta) & \text{otherwise}
+                          \end{cases}
+
+    Huber (1964), Robust estimation of a location parameter; the loss of the DQN of Mnih et al.
+    (2015), who clip the error term's derivative to [−1, 1], and of Stable-Baselines3's and
+    Tianshou's DQN. Quadratic near zero and linear beyond ``δ``, so one large TD error cannot
+    dominate the gradient: its slope is ``clip(x, −δ, δ)``. With ``δ = 1`` it is torch's
+    ``smooth_l1_loss``; for another ``δ`` it is ``δ`` times ``smooth_l1_loss(beta=δ)``.
+
+    Args:
+        q_values: ``Q(s, ·; θ)``, shape ``[B, A]``.
+        action: the actions taken ``a``, integers in ``[0, A)``, shape ``[B]``.
+        target: ``y`` (for example from :func:`dqn_td_target`), shape ``[B]``.
+        delta: ``δ > 0``, where the loss turns from quadratic to linear.
+
+    Returns:
+        The loss, a float.
+    """
+    delta = _checks.positive("delta", delta)
+    q, a, y = _loss_inputs(q_values, action, target)
+    B = q.shape[0]
+    total = 0.0
+    for i in range(B):
+        x = float(q[i, a[i]] - y[i])
+        if abs(x) <= delta:
+            total += 0.5 * x * x
+        else:
+            total += delta * (abs(x) - 0.5 * delta)
+    return total / int(B)
+
+
+def _loss_inputs(
+    q_values: Any, action: Any, target: Any
+) -> tuple[FloatArray, _checks.IntArray, FloatArray]:
+    """The checked arguments of a loss on the taken actions' values."""
     q = _checks.floats("q_values", q_values, ndim=2)
     B, A = q.shape
     a = _checks.indices("action", action, ndim=1, upper=A, what="actions of q_values")
     y = _checks.floats("target", target, ndim=1)
     _checks.same_length(q_values=q, action=a, target=y)
     _checks.nonempty_batch("q_values", B)
-    total = 0.0
-    for i in range(B):
-        total += float(q[i, a[i]] - y[i]) ** 2
-    return total / int(B)
+    return q, a, y

@@ -32,6 +32,7 @@ Outputs = list[NDArray[np.float64]]
 
 __all__ = [
     "ACTOR_LOSS",
+    "CLIP_GRAD_NORM",
     "CONTRACT_BUGS",
     "CRITIC_LOSS",
     "DDPG_CRITIC_TARGET",
@@ -41,6 +42,7 @@ __all__ = [
     "DQN_TD_TARGET",
     "EPSILON_GREEDY",
     "HARD_UPDATE",
+    "HUBER_TD_LOSS",
     "LINEAR_SCHEDULE",
     "Q_LEARNING_UPDATE",
     "SOFT_UPDATE",
@@ -193,9 +195,10 @@ def _mse(case: Case, q: NDArray[np.float64]) -> NDArray[np.float64]:
     return q - target
 
 
-def _huber(delta: NDArray[np.float64]) -> NDArray[np.float64]:
-    a = np.abs(delta)
-    return np.where(a < 1.0, 0.5 * delta**2, a - 0.5)
+def _huber_of(x: NDArray[np.float64], delta: float) -> NDArray[np.float64]:
+    """h_δ(x), elementwise."""
+    a = np.abs(x)
+    return np.where(a <= delta, 0.5 * x**2, delta * (a - 0.5 * delta))
 
 
 def _taken(case: Case) -> NDArray[np.float64]:
@@ -242,7 +245,7 @@ def _loss_bugs(
             "huber_loss",
             "uses the Huber (smooth L1) loss; the handout's loss is the squared error",
             "use the mean squared error, or check against a Huber reference of your own",
-            lambda c: scalar(np.mean(_huber(_mse(c, q_of(c))))),
+            lambda c: scalar(np.mean(_huber_of(_mse(c, q_of(c)), 1.0))),
         ),
     ]
     if all_actions:
@@ -478,6 +481,151 @@ DOUBLE_DQN_TD_TARGET: tuple[BugHypothesis, ...] = (
 DQN_LOSS: tuple[BugHypothesis, ...] = tuple(_loss_bugs(_taken, all_actions=True))
 CRITIC_LOSS: tuple[BugHypothesis, ...] = tuple(
     _loss_bugs(lambda c: np.asarray(c["q_values"], dtype=np.float64), all_actions=False)
+)
+
+
+def _huber_mean(case: Case, *, delta: float | None = None, how: str = "huber") -> Outputs:
+    d = case["delta"] if delta is None else delta
+    x = _mse(case, _taken(case))
+    a = np.abs(x)
+    per_entry = {
+        "huber": _huber_of(x, d),
+        "smooth_l1": _huber_of(x, d) / d,  # torch's smooth_l1_loss(beta=δ): h_δ / δ
+        "full_square": np.where(a <= d, x**2, d * (a - 0.5 * d)),
+        "no_offset": np.where(a <= d, 0.5 * x**2, d * a),
+    }[how]
+    return [np.array(float(np.mean(per_entry)))]
+
+
+HUBER_TD_LOSS: tuple[BugHypothesis, ...] = (
+    BugHypothesis(
+        "squared_error",
+        "uses the squared TD error (the handout's loss) instead of the Huber loss",
+        "quadratic only for |x| ≤ δ, linear beyond: torch.nn.functional.huber_loss(q, y, delta=δ)",
+        lambda c: [np.array(float(np.mean(_mse(c, _taken(c)) ** 2)))],
+    ),
+    BugHypothesis(
+        "sum_instead_of_mean",
+        "sums the Huber losses over the batch instead of averaging them",
+        "use .mean(), not .sum()",
+        lambda c: [np.array(float(np.sum(_huber_of(_mse(c, _taken(c)), c["delta"]))))],
+    ),
+    BugHypothesis(
+        "ignored_delta",
+        "ignores δ: the loss turns linear at |x| = 1 whatever δ is",
+        "pass delta on: huber_loss(q, y, delta=delta)",
+        lambda c: _huber_mean(c, delta=1.0),
+    ),
+    BugHypothesis(
+        "smooth_l1_with_beta",
+        "uses smooth_l1_loss(beta=δ), which is the Huber loss divided by δ",
+        "use huber_loss(q, y, delta=δ), or multiply smooth_l1_loss(..., beta=δ) by δ",
+        lambda c: _huber_mean(c, how="smooth_l1"),
+    ),
+    BugHypothesis(
+        "quadratic_without_half",
+        "uses x² instead of ½x² on the quadratic branch (the loss jumps at |x| = δ)",
+        "h_δ(x) = ½x² for |x| ≤ δ",
+        lambda c: _huber_mean(c, how="full_square"),
+    ),
+    BugHypothesis(
+        "linear_without_offset",
+        "uses δ|x| instead of δ(|x| − ½δ) on the linear branch (the loss jumps at |x| = δ)",
+        "h_δ(x) = δ(|x| − ½δ) for |x| > δ",
+        lambda c: _huber_mean(c, how="no_offset"),
+    ),
+    BugHypothesis(
+        "broadcast",
+        "subtracts a [B] target from [B, 1] values: the mean runs over all B×B pairs",
+        "squeeze the [B, 1] values (.squeeze(1)) before subtracting the target",
+        lambda c: [
+            np.array(
+                float(
+                    np.mean(
+                        _huber_of(
+                            _taken(c)[:, None] - np.asarray(c["target"], dtype=np.float64)[None, :],
+                            c["delta"],
+                        )
+                    )
+                )
+            )
+        ],
+    ),
+    BugHypothesis(
+        "all_actions",
+        "regresses every action's value on the target, not only the taken action's",
+        "select Q(s, a) of the taken action first: q_values.gather(1, action[:, None])",
+        lambda c: [
+            np.array(
+                float(
+                    np.mean(
+                        _huber_of(
+                            np.asarray(c["q_values"], dtype=np.float64)
+                            - np.asarray(c["target"], dtype=np.float64)[:, None],
+                            c["delta"],
+                        )
+                    )
+                )
+            )
+        ],
+    ),
+)
+
+
+# --- gradient clipping --------------------------------------------------------------------------
+
+
+def _clip(case: Case, how: str) -> Outputs:
+    g = [np.asarray(g_k, dtype=np.float64) for g_k in case["gradients"]]
+    c = case["max_norm"]
+    norms = [float(np.sqrt(np.sum(g_k**2))) for g_k in g]
+    if how == "per_tensor":
+        return [g_k * min(1.0, c / (n + 1e-6)) for g_k, n in zip(g, norms, strict=True)]
+    if how == "by_value":
+        return [np.clip(g_k, -c, c) for g_k in g]
+    norm = {
+        "uncapped": float(np.sqrt(sum(n**2 for n in norms))),
+        "squared": float(sum(n**2 for n in norms)),
+        "sum_of_norms": float(sum(norms)),
+    }[how]
+    coefficient = c / (norm + 1e-6)
+    if how != "uncapped":
+        coefficient = min(1.0, coefficient)
+    return [g_k * coefficient for g_k in g]
+
+
+CLIP_GRAD_NORM: tuple[BugHypothesis, ...] = (
+    BugHypothesis(
+        "per_tensor_norm",
+        "clips each gradient by its own norm instead of by the norm of all of them together",
+        "compute one total norm sqrt(Σ_k ‖g_k‖²) and scale every gradient by the same coefficient",
+        lambda c: _clip(c, "per_tensor"),
+    ),
+    BugHypothesis(
+        "clip_by_value",
+        "clamps every entry to [−c, c] (clip_grad_value_) instead of scaling by the global norm",
+        "scale every gradient by min(1, c / (‖g‖ + 1e-6)): torch.nn.utils.clip_grad_norm_",
+        lambda c: _clip(c, "by_value"),
+    ),
+    BugHypothesis(
+        "scales_up",
+        "rescales the gradients to norm c also when they are smaller: the coefficient is not "
+        "capped at 1",
+        "use min(1, c / (‖g‖ + 1e-6))",
+        lambda c: _clip(c, "uncapped"),
+    ),
+    BugHypothesis(
+        "squared_norm",
+        "divides by the squared norm Σ_k ‖g_k‖² (a missing square root)",
+        "‖g‖ = sqrt(Σ_k ‖g_k‖²)",
+        lambda c: _clip(c, "squared"),
+    ),
+    BugHypothesis(
+        "sum_of_norms",
+        "adds up the per-gradient norms Σ_k ‖g_k‖ instead of sqrt(Σ_k ‖g_k‖²)",
+        "‖g‖ = sqrt(Σ_k ‖g_k‖²), the norm of all gradients as one vector",
+        lambda c: _clip(c, "sum_of_norms"),
+    ),
 )
 
 

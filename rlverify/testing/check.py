@@ -309,7 +309,8 @@ def _within(
     slack = 1.0 if isinstance(tolerance, BinomialTolerance) else max(slack, 1.0)
     bounds = tolerance.bound(case, dtype, expected)
     for e, g, b in zip(expected, got, bounds, strict=True):
-        error = np.abs(g - e)
+        with np.errstate(invalid="ignore"):  # inf − inf: equal infinities agree
+            error = np.where(g == e, 0.0, np.abs(g - e))
         if np.any(np.isnan(error)) or np.any(error > slack * b):
             return False
     return True

@@ -35,6 +35,7 @@ For example, a property of your own DQN target, ``y = r`` wherever ``terminated`
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -58,6 +59,7 @@ __all__ = [
     "actor_loss_cases",
     "batch_sizes",
     "bool_arrays",
+    "clip_grad_norm_cases",
     "critic_loss_cases",
     "ddpg_target_cases",
     "double_dqn_target_cases",
@@ -67,6 +69,8 @@ __all__ = [
     "epsilon_greedy_cases",
     "float_arrays",
     "floats",
+    "gradient_lists",
+    "huber_loss_cases",
     "index_arrays",
     "linear_schedule_cases",
     "mlp_params",
@@ -349,6 +353,34 @@ def dqn_loss_cases(draw: st.DrawFn) -> Case:
         "q_values": draw(float_arrays((B, A))),
         "action": draw(index_arrays(B, A)),
         "target": draw(float_arrays(B)),
+    }
+
+
+@st.composite
+def huber_loss_cases(draw: st.DrawFn) -> Case:
+    """A DQN loss case and a ``delta``: 1 (torch's ``smooth_l1_loss``) or any float32 value in
+    [0.01, 100], so TD errors (up to 200) fall on both sides of it."""
+    return {**draw(dqn_loss_cases()), "delta": draw(st.one_of(st.just(1.0), floats(0.01, 100.0)))}
+
+
+@st.composite
+def gradient_lists(draw: st.DrawFn, *, max_tensors: int = 4) -> list[NDArray[np.float64]]:
+    """1 to ``max_tensors`` arrays of rank 0 to 2, all of one magnitude drawn from 1e-6 (where the
+    clipping's ε shows) to 1000, so that total norms fall on both sides of a cap."""
+    shapes = draw(
+        st.lists(
+            hnp.array_shapes(min_dims=0, max_dims=2, max_side=5), min_size=1, max_size=max_tensors
+        )
+    )
+    magnitude = draw(st.sampled_from([1e-6, 1e-2, 1.0, 10.0, 1000.0]))
+    return [draw(float_arrays(shape, -magnitude, magnitude)) for shape in shapes]
+
+
+@st.composite
+def clip_grad_norm_cases(draw: st.DrawFn) -> Case:
+    return {
+        "gradients": draw(gradient_lists()),
+        "max_norm": draw(st.one_of(st.sampled_from([1.0, math.inf]), floats(1e-3, 100.0))),
     }
 
 

@@ -19,13 +19,15 @@ from rlverify.torch.ddpg import (
     ddpg_critic_target,
     deterministic_policy_gradient,
 )
-from rlverify.torch.dqn import double_dqn_td_target, dqn_loss, dqn_td_target
+from rlverify.torch.dqn import double_dqn_td_target, dqn_loss, dqn_td_target, huber_td_loss
 from rlverify.torch.exploration import epsilon_greedy, linear_schedule
+from rlverify.torch.gradients import clip_grad_norm
 from rlverify.torch.q_learning import q_learning_update
 from rlverify.torch.target_update import hard_update, soft_update
 
 __all__ = [
     "actor_loss",
+    "clip_grad_norm",
     "critic_loss",
     "ddpg_critic_target",
     "deterministic_policy_gradient",
@@ -34,6 +36,7 @@ __all__ = [
     "dqn_td_target",
     "epsilon_greedy",
     "hard_update",
+    "huber_td_loss",
     "linear_schedule",
     "q_learning_update",
     "soft_update",

@@ -64,6 +64,17 @@ def finite_real(name: str, value: object) -> float:
     return result
 
 
+def positive(name: str, value: object, *, allow_infinity: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a positive real number, got {value!r}")
+    result = float(value)
+    if not result > 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if not allow_infinity and not math.isfinite(result):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return result
+
+
 def batch(**tensors: Tensor) -> int:
     """Check that every tensor has the same leading dimension and return it."""
     sizes = {t.shape[0] for t in tensors.values()}

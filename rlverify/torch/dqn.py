@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor
+from torch.nn import functional
 
 from rlverify.torch import _checks
 
@@ -93,11 +94,41 @@ def dqn_loss(q_values: Tensor, action: Tensor, target: Tensor) -> Tensor:
     Returns:
         A 0-d tensor.
     """
+    q_taken = _taken(q_values, action, target)
+    return (q_taken - target.detach()).square().mean()
+
+
+def huber_td_loss(
+    q_values: Tensor, action: Tensor, target: Tensor, *, delta: float = 1.0
+) -> Tensor:
+    r"""Mean Huber loss of the TD errors on the actions taken,
+    :math:`\frac{1}{N}\sum_i h_\delta(Q(s_i, a_i; \theta) - y_i)`; see
+    :func:`rlverify.reference.huber_td_loss`.
+
+    :func:`torch.nn.functional.huber_loss` on the taken actions' values; with ``δ = 1`` the same
+    value and gradient as :func:`torch.nn.functional.smooth_l1_loss`, bit for bit. No gradient
+    flows into ``target``.
+
+    Args:
+        q_values: ``[B, A]``, from the online network.
+        action: ``[B]``, integer, in ``[0, A)``.
+        target: ``[B]``.
+        delta: ``δ > 0``.
+
+    Returns:
+        A 0-d tensor.
+    """
+    delta = _checks.positive("delta", delta)
+    q_taken = _taken(q_values, action, target)
+    return functional.huber_loss(q_taken, target.detach(), delta=delta)
+
+
+def _taken(q_values: Tensor, action: Tensor, target: Tensor) -> Tensor:
+    """``Q(s_i, a_i)``, ``[B]``, after checking the arguments of a loss on the taken actions."""
     _checks.tensor("q_values", q_values, 2)
     B, A = q_values.shape
     a = _checks.indices("action", action, 1, A, "actions of q_values")
     _checks.tensor("target", target, 1)
     _checks.batch(q_values=q_values, action=a, target=target)
     _checks.nonempty("q_values", B)
-    q_taken = q_values.gather(1, a.unsqueeze(1)).squeeze(1)
-    return (q_taken - target.detach()).square().mean()
+    return q_values.gather(1, a.unsqueeze(1)).squeeze(1)

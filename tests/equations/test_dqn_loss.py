@@ -14,19 +14,16 @@ from tests.helpers import (
     TORCH_DTYPES,
     assert_bad_arguments_are_named,
     assert_cross_check,
+    assert_untaken_actions_do_not_matter,
+    assert_zero_exactly_on_target,
     close,
     needs_torch,
     run,
+    taken_values,
 )
 
 NAME = "dqn_loss"
 verifies = pytest.mark.verifies(NAME)
-
-
-def _taken(case: Case) -> np.ndarray:
-    q, a = case["q_values"], case["action"]
-    taken: np.ndarray = q[np.arange(len(a)), a]
-    return taken
 
 
 @verifies
@@ -47,14 +44,7 @@ def test_zero_exactly_when_predictions_hit_the_targets(
 
     A mean of squares is zero iff every square is, i.e. iff every TD error is zero.
     """
-    (on_target,) = run(NAME, backend, {**case, "target": _taken(case)})
-    assert on_target == 0.0
-    (loss,) = run(NAME, backend, case)
-    errors = np.abs(_taken(case) - case["target"])
-    if np.all(errors == 0):
-        assert loss == 0.0
-    elif np.max(errors) > 1e-15:  # a smaller error's square underflows in float32
-        assert loss > 0.0
+    assert_zero_exactly_on_target(NAME, backend, case)
 
 
 @verifies
@@ -67,14 +57,7 @@ def test_actions_not_taken_do_not_matter(
 
     Only Q(s_i, a_i) enters the sum.
     """
-    q = case["q_values"].copy()
-    B, A = q.shape
-    untaken = np.ones((B, A), dtype=bool)
-    untaken[np.arange(B), case["action"]] = False
-    q[untaken] = data.draw(floats(-100.0, 100.0))
-    (loss,) = run(NAME, backend, case)
-    (changed,) = run(NAME, backend, {**case, "q_values": q})
-    assert loss == changed
+    assert_untaken_actions_do_not_matter(NAME, backend, case, data.draw(floats(-100.0, 100.0)))
 
 
 @verifies
@@ -123,7 +106,7 @@ def test_gradient_is_two_over_n_times_the_td_error_on_taken_actions(case: Case) 
     loss.backward()
     B = q.shape[0]
     expected = np.zeros_like(case["q_values"])
-    expected[np.arange(B), case["action"]] = 2.0 / B * (_taken(case) - case["target"])
+    expected[np.arange(B), case["action"]] = 2.0 / B * (taken_values(case) - case["target"])
     assert q.grad is not None
     np.testing.assert_allclose(q.grad.numpy(), expected, rtol=1e-12, atol=1e-12)
 
@@ -148,7 +131,7 @@ def test_reference_has_the_same_gradient_by_central_differences(
         - reference.dqn_loss(down, case["action"], case["target"])
     ) / (2 * h)
     # The loss values (up to about 200²) round at 1e-11; divided by 2h that is well under 1e-6.
-    assert abs(slope - 2.0 / B * (_taken(case)[i] - case["target"][i])) < 1e-6
+    assert abs(slope - 2.0 / B * (taken_values(case)[i] - case["target"][i])) < 1e-6
 
 
 @verifies

@@ -339,6 +339,58 @@ def dqn_loss_numpy_as_printed(q_values: Array, action: Array, target: Array) -> 
     return float(np.mean(q_taken - target**2))  # the handout's parenthesis, taken literally
 
 
+def huber_sum(q_values: Tensor, action: Tensor, target: Tensor, *, delta: float = 1.0) -> Tensor:
+    return F.huber_loss(_taken(q_values, action), target.detach(), delta=delta, reduction="sum")
+
+
+def huber_smooth_l1_beta(
+    q_values: Tensor, action: Tensor, target: Tensor, *, delta: float = 1.0
+) -> Tensor:
+    return F.smooth_l1_loss(_taken(q_values, action), target.detach(), beta=delta)
+
+
+def huber_no_detach(
+    q_values: Tensor, action: Tensor, target: Tensor, *, delta: float = 1.0
+) -> Tensor:
+    return F.huber_loss(_taken(q_values, action), target, delta=delta)
+
+
+def huber_default_delta(
+    q_values: Tensor, action: Tensor, target: Tensor, *, delta: float = 1.0
+) -> Tensor:
+    return F.smooth_l1_loss(_taken(q_values, action), target.detach())
+
+
+def huber_numpy_squared(q_values: Array, action: Array, target: Array, *, delta: float) -> float:
+    return float(np.mean((q_values[np.arange(len(action)), action] - target) ** 2))
+
+
+def clip_per_tensor(gradients: Sequence[Tensor], *, max_norm: float) -> None:
+    for g in gradients:
+        torch.nn.utils.clip_grad_norm_([_with_grad(g)], max_norm)
+
+
+def _with_grad(g: Tensor) -> Tensor:
+    holder = torch.zeros_like(g, requires_grad=True)
+    holder.grad = g
+    return holder
+
+
+def clip_by_value(gradients: Sequence[Tensor], *, max_norm: float) -> None:
+    torch.nn.utils.clip_grad_value_([_with_grad(g) for g in gradients], max_norm)
+
+
+def clip_always_rescales(gradients: Sequence[Tensor], *, max_norm: float) -> None:
+    total = torch.sqrt(sum((g**2).sum() for g in gradients))  # type: ignore[arg-type]
+    for g in gradients:
+        g.mul_(max_norm / (total + 1e-6))
+
+
+def clip_numpy_without_sqrt(gradients: list[Array], *, max_norm: float) -> list[Array]:
+    squared = sum(float(np.sum(g**2)) for g in gradients)
+    return [g * min(1.0, max_norm / (squared + 1e-6)) for g in gradients]
+
+
 def critic_loss_sum(q_values: Tensor, target: Tensor) -> Tensor:
     return ((q_values - target.detach()) ** 2).sum()
 
@@ -603,6 +655,15 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("dqn_loss", "all_actions", dqn_loss_all_actions),
     Bug("dqn_loss", "huber_loss", dqn_loss_huber),
     Bug("dqn_loss", "misplaced_square", dqn_loss_numpy_as_printed, "numpy"),
+    Bug("huber_td_loss", "sum_instead_of_mean", huber_sum),
+    Bug("huber_td_loss", "smooth_l1_with_beta", huber_smooth_l1_beta),
+    Bug("huber_td_loss", "gradient_into_target", huber_no_detach),
+    Bug("huber_td_loss", "ignored_delta", huber_default_delta),
+    Bug("huber_td_loss", "squared_error", huber_numpy_squared, "numpy"),
+    Bug("clip_grad_norm", "per_tensor_norm", clip_per_tensor),
+    Bug("clip_grad_norm", "clip_by_value", clip_by_value),
+    Bug("clip_grad_norm", "scales_up", clip_always_rescales),
+    Bug("clip_grad_norm", "squared_norm", clip_numpy_without_sqrt, "numpy"),
     Bug("critic_loss", "sum_instead_of_mean", critic_loss_sum),
     Bug("critic_loss", "half_scaled", critic_loss_half),
     Bug("critic_loss", "broadcast", critic_loss_column),

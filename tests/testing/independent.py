@@ -123,6 +123,24 @@ def linear_schedule(start: float, end: float, duration: int, step: int) -> float
     return start + fraction * (end - start)
 
 
+def huber_td_loss(
+    q_values: Tensor, action: Tensor, target: Tensor, *, delta: float = 1.0
+) -> Tensor:
+    error = q_values[torch.arange(len(action)), action] - target.detach()
+    small = error.abs() <= delta
+    losses = torch.where(small, 0.5 * error**2, delta * (error.abs() - 0.5 * delta))
+    return losses.mean()
+
+
+def clip_grad_norm(gradients: Sequence[Tensor], *, max_norm: float) -> Tensor:
+    total: Tensor = torch.cat([g.reshape(-1) for g in gradients]).norm()
+    scale = min(1.0, max_norm / (float(total) + 1e-6))
+    with torch.no_grad():
+        for g in gradients:
+            g.mul_(scale)
+    return total
+
+
 TORCH: dict[str, Callable[..., Any]] = {
     fn.__name__: fn
     for fn in (
@@ -138,6 +156,8 @@ TORCH: dict[str, Callable[..., Any]] = {
         hard_update,
         epsilon_greedy,
         linear_schedule,
+        huber_td_loss,
+        clip_grad_norm,
     )
 }
 """Every equation, torch backend."""
@@ -162,8 +182,21 @@ def numpy_epsilon_greedy(
     return np.where(explore, rng.integers(0, A, size=B), q_values.argmax(axis=1))
 
 
+def numpy_huber_td_loss(q_values: Array, action: Array, target: Array, *, delta: float) -> float:
+    error = np.abs(q_values[np.arange(len(action)), action] - target)
+    linear = np.minimum(error, delta)  # the part of the error on the quadratic branch
+    return float(np.mean(0.5 * linear**2 + delta * (error - linear)))
+
+
+def numpy_clip_grad_norm(gradients: list[Array], *, max_norm: float) -> list[Array]:
+    total = np.linalg.norm(np.concatenate([np.ravel(g) for g in gradients]))
+    return [g * min(1.0, max_norm / (total + 1e-6)) for g in gradients]
+
+
 NUMPY: dict[str, Callable[..., Any]] = {
     "dqn_td_target": numpy_dqn_td_target,
+    "huber_td_loss": numpy_huber_td_loss,
+    "clip_grad_norm": numpy_clip_grad_norm,
     "soft_update": numpy_soft_update_in_place,
     "epsilon_greedy": numpy_epsilon_greedy,
 }

@@ -130,6 +130,13 @@ class Page:
     equation: str | None = None
 
 
+def _section(equation: Equation) -> str:
+    """Where the handout gives the equation, or that it does not."""
+    if equation.section is None:
+        return "not in the handout (added beyond it)"
+    return f"§{escape(equation.section)}"
+
+
 def _strategy(equation: Equation) -> tuple[str, str]:
     """The strategy's function name and how it is called, e.g. ``("target_update_cases",
     "target_update_cases(with_tau=False)")``."""
@@ -203,7 +210,7 @@ def render_equation(
     lines += _heading(escape(equation.title), "=")
     lines += [
         f":Function: ``{name}`` in :mod:`rlverify.reference` (NumPy) and :mod:`rlverify.torch`",
-        f":Handout: §{escape(equation.section)}",
+        f":Handout: {_section(equation)}",
         f":Source: {escape(equation.citation)}",
     ]
     if equation.related:
@@ -215,11 +222,11 @@ def render_equation(
     lines += ["As implemented:", ""]
     lines += _math(equation.formula)
     if equation.handout_formula:
-        lines += [f"As the handout prints it (§{escape(equation.section)}):", ""]
+        lines += [f"As the handout prints it ({_section(equation)}):", ""]
         lines += _math(equation.handout_formula)
         lines += [".. admonition:: Where the handout differs", "   :class: warning", ""]
         lines += _indent([escape(equation.erratum or "The two formulas differ."), ""])
-    else:
+    elif equation.section is not None:
         lines += [
             f"The registry records no erratum for this equation (handout §{escape(equation.section)}).",
             "",
@@ -337,7 +344,7 @@ def render_index(equations: Sequence[Equation], tests: Sequence[ParsedTest]) -> 
     lines = [GENERATED_MARK, "", ".. _equations:", ""]
     lines += _heading("Equations", "=")
     lines += [
-        "Every equation of the handout has a page, generated from :data:`rlverify.EQUATIONS` and "
+        "Every equation has a page, generated from :data:`rlverify.EQUATIONS` and "
         "the tests marked ``@pytest.mark.verifies``: the formula as implemented and as printed, "
         "what each symbol is called in the code, both implementations, every property that follows "
         "from the formula with the test that checks it, and the cross-check against the reference.",
@@ -356,7 +363,7 @@ def render_index(equations: Sequence[Equation], tests: Sequence[ParsedTest]) -> 
         groups = group_tests(equation.name, tests)
         lines += [
             f"   * - :ref:`{escape(equation.title)} <{equation_label(equation.name)}>`",
-            f"     - §{escape(equation.section)}",
+            f"     - {_section(equation)}",
             f"     - {len(groups.properties)}",
             f"     - {len(groups.contracts)}",
             f"     - {'yes' if equation.handout_formula else '—'}",

@@ -1,0 +1,333 @@
+"""Tests of global-norm gradient clipping g_k ← g_k · min(1, c / (‖g‖₂ + ε))."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rlverify import reference
+from rlverify.testing.strategies import Case, clip_grad_norm_cases, floats
+from tests.helpers import BACKENDS, EPS, TORCH_DTYPES, assert_cross_check, needs_torch, run
+
+NAME = "clip_grad_norm"
+verifies = pytest.mark.verifies(NAME)
+
+
+def _norm(arrays: list[np.ndarray]) -> float:
+    return math.sqrt(sum(float(np.sum(np.square(a, dtype=np.float64))) for a in arrays))
+
+
+def _entries(case: Case) -> int:
+    return sum(np.size(g) for g in case["gradients"])
+
+
+def _rounding(case: Case, dtype: str) -> float:
+    """A bound on the relative rounding of the norm and the coefficient: about n ulps."""
+    return (_entries(case) + 8) * EPS[dtype]
+
+
+@verifies
+@pytest.mark.parametrize("dtype", TORCH_DTYPES)
+def test_torch_matches_reference(dtype: str) -> None:
+    """The in-place torch clipping agrees with the reference's new arrays, within n + 4 ulps of
+    the largest gradient for n entries."""
+    assert_cross_check(NAME, dtype)  # type: ignore[arg-type]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=clip_grad_norm_cases())
+def test_the_clipped_norm_is_at_most_the_cap(backend: tuple[str, str], case: Case) -> None:
+    """‖clip(g)‖₂ ≤ c.
+
+    The coefficient is at most c / (‖g‖ + ε), so the clipped norm is at most c‖g‖/(‖g‖ + ε) < c.
+    Clipping each gradient on its own, or each entry to [−c, c], lets the whole norm exceed c.
+    """
+    clipped = run(NAME, backend, case)
+    assert _norm(clipped) <= case["max_norm"] * (1 + _rounding(case, backend[1]))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=clip_grad_norm_cases())
+def test_gradients_within_the_cap_are_returned_unchanged(
+    backend: tuple[str, str], case: Case
+) -> None:
+    """If ‖g‖ + ε ≤ c, every gradient comes back exactly as it was.
+
+    The coefficient min(1, c / (‖g‖ + ε)) is then 1: clipping never scales a gradient up.
+    """
+    norm = _norm(case["gradients"])
+    cap = (norm + 1e-6) * (1 + _rounding(case, backend[1])) * 2
+    clipped = run(NAME, backend, {**case, "max_norm": cap})
+    for got, given_gradient in zip(clipped, case["gradients"], strict=True):
+        np.testing.assert_array_equal(got, given_gradient)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=clip_grad_norm_cases())
+def test_one_coefficient_scales_every_gradient(backend: tuple[str, str], case: Case) -> None:
+    """clip(g)_k = λ g_k for one λ in [0, 1] shared by every k: the direction of the whole gradient
+    is kept.
+
+    The formula multiplies every g_k by the same min(1, c / (‖g‖ + ε)).
+    """
+    clipped = run(NAME, backend, case)
+    flat = np.concatenate([np.ravel(g) for g in case["gradients"]])
+    got = np.concatenate([np.ravel(g) for g in clipped])
+    largest = int(np.argmax(np.abs(flat)))
+    if flat[largest] == 0:
+        assert np.all(got == 0)
+        return
+    coefficient = got[largest] / flat[largest]
+    assert 0.0 <= coefficient <= 1.0
+    bound = 4 * EPS[backend[1]] * np.abs(flat[largest])
+    np.testing.assert_allclose(got, coefficient * flat, rtol=0, atol=bound)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=clip_grad_norm_cases())
+def test_gradients_above_the_cap_come_out_with_norm_c(backend: tuple[str, str], case: Case) -> None:
+    """If ‖g‖ > c, the clipped norm is c‖g‖/(‖g‖ + ε): c up to the tiny ε.
+
+    Scaling by c / (‖g‖ + ε) multiplies the norm by that factor. A norm without its square root,
+    or the per-gradient norms added up, lands elsewhere.
+    """
+    norm = _norm(case["gradients"])
+    cap = case["max_norm"]
+    if not norm > cap:
+        return
+    clipped = run(NAME, backend, case)
+    expected = cap * norm / (norm + 1e-6)
+    assert math.isclose(_norm(clipped), expected, rel_tol=_rounding(case, backend[1]))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_worked_example(backend: tuple[str, str]) -> None:
+    """g = ([3], [[4, 0]]) has ‖g‖ = 5; with c = 1 every entry is multiplied by 1/(5 + 10⁻⁶), and
+    with c = 10 nothing changes."""
+    case: Case = {"gradients": [np.array([3.0]), np.array([[4.0, 0.0]])], "max_norm": 1.0}
+    first, second = run(NAME, backend, case)
+    coefficient = 1.0 / (5.0 + 1e-6)
+    dtype = np.float32 if backend[1] == "float32" else np.float64
+    np.testing.assert_allclose(first, [3.0 * coefficient], rtol=4 * np.finfo(dtype).eps)
+    np.testing.assert_allclose(second, [[4.0 * coefficient, 0.0]], rtol=4 * np.finfo(dtype).eps)
+    first, second = run(NAME, backend, {**case, "max_norm": 10.0})
+    assert first.tolist() == [3.0]
+    assert second.tolist() == [[4.0, 0.0]]
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_zero_gradients_stay_zero_and_the_epsilon_caps_tiny_ones(backend: tuple[str, str]) -> None:
+    """Zero gradients stay zero (ε keeps c / (0 + ε) finite); a norm far below ε is scaled by
+    c / (‖g‖ + ε) only if that is below 1, which it is for c < ε."""
+    zeros: Case = {"gradients": [np.zeros(3), np.zeros((2, 2))], "max_norm": 1.0}
+    for got in run(NAME, backend, zeros):
+        assert not got.any()
+    tiny: Case = {"gradients": [np.array([2.0**-30])], "max_norm": 1e-7}
+    (got,) = run(NAME, backend, tiny)
+    expected = 2.0**-30 * 1e-7 / (2.0**-30 + 1e-6)
+    assert math.isclose(float(got[0]), expected, rel_tol=8 * EPS[backend[1]])
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_no_gradients_give_no_gradients(backend: tuple[str, str]) -> None:
+    """An empty sequence of gradients is clipped to an empty one."""
+    assert run(NAME, backend, {"gradients": [], "max_norm": 1.0}) == []
+
+
+@verifies
+@given(case=clip_grad_norm_cases())
+def test_reference_returns_new_arrays_and_modifies_nothing(case: Case) -> None:
+    """The reference leaves its input as it was and returns fresh arrays."""
+    gradients = [g.copy() for g in case["gradients"]]
+    clipped = reference.clip_grad_norm(gradients, max_norm=case["max_norm"])
+    for g, g0, new in zip(gradients, case["gradients"], clipped, strict=True):
+        np.testing.assert_array_equal(g, g0)
+        assert new is not g
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@given(case=clip_grad_norm_cases())
+def test_torch_clips_in_place_and_returns_the_norm(dtype: str, case: Case) -> None:
+    """torch's clip_grad_norm scales the given tensors in their own storage and returns the total
+    norm before clipping, ‖g‖₂ = sqrt(Σ_k ‖g_k‖²)."""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    tensors = [torch.tensor(g, dtype=getattr(torch, dtype)) for g in case["gradients"]]
+    pointers = [t.data_ptr() for t in tensors]
+    total = clip_grad_norm(tensors, max_norm=case["max_norm"])
+    assert [t.data_ptr() for t in tensors] == pointers
+    assert total.shape == ()
+    assert total.dtype == tensors[0].dtype
+    norm = _norm(case["gradients"])
+    # Squares of entries below 1e-19 are subnormal in float32 and lose their precision.
+    floor = 1e-18 if dtype == "float32" else 1e-150
+    assert math.isclose(float(total), norm, rel_tol=_rounding(case, dtype), abs_tol=floor)
+
+
+def _twin_gradients(seed: int, dtype: str, scale: float) -> tuple[list[Any], list[Any]]:
+    """The gradients of two identical small networks' parameters, multiplied by ``scale``."""
+    import torch
+
+    torch.manual_seed(seed)
+    dims = [(16, 4), (16,), (16, 16), (16,), (2, 16), (2,)]
+    grads = [torch.randn(shape).mul(50).to(getattr(torch, dtype)) * scale for shape in dims]
+    ours = [g.clone() for g in grads]
+    theirs = [torch.nn.Parameter(torch.zeros_like(g)) for g in grads]
+    for parameter, g in zip(theirs, grads, strict=True):
+        parameter.grad = g.clone()
+    return ours, theirs
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float32", "float64", "bfloat16"])
+@pytest.mark.parametrize("max_norm", [1e-3, 0.5, 0.7, 3.0, 1e6, math.inf])
+@pytest.mark.parametrize("scale", [1.0, 37.0, 1e-30, math.inf, math.nan])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_torch_is_clip_grad_norm_bit_for_bit(
+    dtype: str, max_norm: float, scale: float, seed: int
+) -> None:
+    """The same gradients and total norm as torch.nn.utils.clip_grad_norm_, bit for bit: below and
+    above the cap, at an infinite cap, for tiny, infinite and NaN norms, in every float dtype
+    (the agents' training runs must not change by a bit)."""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    ours, theirs = _twin_gradients(seed, dtype, scale)
+    expected = torch.nn.utils.clip_grad_norm_(theirs, max_norm)
+    total = clip_grad_norm(ours, max_norm=max_norm)
+    torch.testing.assert_close(total, expected, rtol=0.0, atol=0.0, equal_nan=True)
+    for mine, parameter in zip(ours, theirs, strict=True):
+        torch.testing.assert_close(mine, parameter.grad, rtol=0.0, atol=0.0, equal_nan=True)
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("norm", [math.inf, math.nan])
+def test_torch_spreads_a_non_finite_norm_as_torch_does(norm: float) -> None:
+    """An infinite norm scales by 0 (finite entries become 0, infinite ones NaN); a NaN norm makes
+    every entry NaN: what clip_grad_norm_ does without error_if_nonfinite."""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    gradients = [torch.tensor([1.0, norm]), torch.tensor([2.0])]
+    total = clip_grad_norm(gradients, max_norm=1.0)
+    if math.isinf(norm):
+        assert math.isinf(float(total))
+        assert gradients[0][0] == 0.0 and gradients[0][1].isnan()
+        assert gradients[1].tolist() == [0.0]
+    else:
+        assert total.isnan()
+        assert all(bool(g.isnan().all()) for g in gradients)
+
+
+@verifies
+@needs_torch
+def test_torch_leaves_autograd_out_of_it() -> None:
+    """Gradients that themselves require grad (from create_graph) are clipped under no_grad, as
+    torch does, instead of failing on an in-place write into a leaf."""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    g = torch.tensor([3.0, 4.0], requires_grad=True)
+    total = clip_grad_norm([g], max_norm=1.0)
+    assert float(total) == 5.0
+    assert not total.requires_grad
+    torch.testing.assert_close(g.detach(), torch.tensor([0.6, 0.8]))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(
+    ("max_norm", "pattern"),
+    [
+        (0.0, r"^max_norm must be > 0, got 0\.0$"),
+        (-1.0, r"^max_norm must be > 0, got -1\.0$"),
+        (math.nan, r"^max_norm must be > 0, got nan$"),
+        (False, r"^max_norm must be a positive real number, got False$"),
+        (None, r"^max_norm must be a positive real number, got None$"),
+    ],
+)
+def test_rejects_a_cap_that_is_not_positive(
+    backend: tuple[str, str], max_norm: object, pattern: str
+) -> None:
+    """The cap must be a positive number (inf allowed); the error names ``max_norm`` and the
+    value."""
+    with pytest.raises(ValueError, match=pattern):
+        run(NAME, backend, {"gradients": [np.ones(2)], "max_norm": max_norm})
+
+
+@verifies
+def test_reference_rejects_gradients_that_are_not_finite_arrays() -> None:
+    """The reference names the offending gradient: not a sequence, not numbers, or not finite."""
+    with pytest.raises(TypeError, match=r"^gradients must be a sequence of arrays, got ndarray$"):
+        reference.clip_grad_norm(np.ones(3), max_norm=1.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^gradients\[1\] must be finite; it holds NaN or inf$"):
+        reference.clip_grad_norm([np.ones(2), np.array([np.inf])], max_norm=1.0)
+    with pytest.raises(ValueError, match=r"^gradients\[0\] must hold real numbers, got dtype <U1"):
+        reference.clip_grad_norm([np.array(["a"])], max_norm=1.0)
+
+
+@verifies
+@needs_torch
+def test_torch_rejects_gradients_that_are_not_float_tensors() -> None:
+    """The torch implementation names the offending gradient: not a sequence, not a tensor, or
+    not floating point."""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    with pytest.raises(TypeError, match=r"^gradients must be a sequence of tensors, got Tensor$"):
+        clip_grad_norm(torch.ones(3), max_norm=1.0)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match=r"^gradients\[1\] must be a torch.Tensor, got list$"):
+        clip_grad_norm([torch.ones(2), [1.0]], max_norm=1.0)  # type: ignore[list-item]
+    with pytest.raises(
+        ValueError, match=r"^gradients\[0\] must be a floating-point tensor, got dtype torch.int64$"
+    ):
+        clip_grad_norm([torch.ones(2, dtype=torch.int64)], max_norm=1.0)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=clip_grad_norm_cases(), factor=floats(1.5, 4.0))
+def test_a_larger_cap_never_clips_more(backend: tuple[str, str], case: Case, factor: float) -> None:
+    """Raising the cap never shrinks a clipped gradient: min(1, c/(‖g‖ + ε)) grows with c."""
+    low = run(NAME, backend, case)
+    high = run(NAME, backend, {**case, "max_norm": case["max_norm"] * factor})
+    assert _norm(high) >= _norm(low) * (1 - _rounding(case, backend[1]))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+@given(case=clip_grad_norm_cases(), data=st.data())
+def test_order_of_the_gradients_does_not_matter(
+    backend: tuple[str, str], case: Case, data: st.DataObject
+) -> None:
+    """Permuting the gradients permutes the result: the global norm is a sum over k."""
+    order = data.draw(st.permutations(range(len(case["gradients"]))))
+    clipped = run(NAME, backend, case)
+    permuted = run(NAME, backend, {**case, "gradients": [case["gradients"][k] for k in order]})
+    for k, got in zip(order, permuted, strict=True):
+        scale = float(np.abs(clipped[k]).max(initial=0.0))
+        np.testing.assert_allclose(
+            got, clipped[k], rtol=0, atol=2 * _rounding(case, backend[1]) * max(scale, 1e-30)
+        )
