@@ -1,7 +1,7 @@
 """Nox sessions for rlverify.
 
 ``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
-name: ``reference``, ``matrix``, ``regression``, ``docs``, ``bench``, ``mutation``.
+name: ``reference``, ``matrix``, ``sweep``, ``regression``, ``docs``, ``bench``, ``mutation``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
@@ -103,11 +103,21 @@ def matrix(session: nox.Session, numpy: str, gymnasium: str) -> None:
 
 @nox.session
 def regression(session: nox.Session) -> None:
-    """Train every preset on seeds 0, 1, 2 and check the reward thresholds (minutes)."""
-    _install_project(session, "test")
+    """The four presets on seeds 0-4 as one sweep on a local Ray (``rlverify sweep presets``):
+    fails naming every run below its threshold, and prints the sweep's report (minutes)."""
+    _install_project(session, "sweep")
     session.run(
-        "pytest", "-m", "regression", "tests/regression", *_pytest_workers(), *session.posargs
+        "pytest", "-m", "regression", "tests/regression", "-p", "no:xdist", "-s", *session.posargs
     )
+
+
+@nox.session
+def sweep(session: nox.Session) -> None:
+    """The tests that start Ray (``tests/sweep``, marked ``ray``): a local sweep, a two-node
+    cluster on this machine, a worker and a driver killed mid-sweep (minutes)."""
+    _install_project(session, "sweep")
+    session.run("python", "-c", "import ray.tune")  # the tests skip without Ray; here it must be
+    session.run("pytest", "-m", "ray", "tests/sweep", "-p", "no:xdist", *session.posargs)
 
 
 @nox.session

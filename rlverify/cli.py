@@ -1,4 +1,5 @@
-"""The ``rlverify`` command line: ``verify``, ``check``, ``train``, ``presets`` and ``evaluate``.
+"""The ``rlverify`` command line: ``verify``, ``check``, ``train``, ``presets``, ``sweep``, ``report``
+and ``evaluate``.
 
 Each subcommand lives with the code it drives; this module only parses arguments and turns the errors
 a user can cause into one line on stderr and a non-zero exit code.
@@ -136,6 +137,67 @@ def build_parser() -> argparse.ArgumentParser:
     presets.add_argument("algo", nargs="?", choices=("dqn", "ddpg"))
     presets.add_argument("env_id", nargs="?", metavar="ENV_ID")
 
+    sweep = commands.add_parser(
+        "sweep",
+        help="train many seeds (and environments) on Ray Tune and report with intervals",
+        description="One Ray Tune trial per (ENV_ID, seed), each the run 'rlverify train' makes, in "
+        "DIR/runs/ALGO-ENV_ID-seedK, one CPU each; then DIR/report.json, report.md and plots "
+        "(IQM with bootstrap intervals, success rates with exact intervals). ALGO 'presets' runs "
+        "the four tuned presets. A trial whose worker dies starts again from its last checkpoint; "
+        "a sweep whose driver stopped continues with --resume. Needs pip install 'rlverify[sweep]'.",
+    )
+    sweep.add_argument("algo", choices=("dqn", "ddpg", "presets"), metavar="ALGO")
+    sweep.add_argument("env_ids", nargs="*", metavar="ENV_ID")
+    sweep.add_argument(
+        "--seeds", required=True, metavar="SPEC", help="seeds like 0-9 or 0,3,7 (or 0-4,10)"
+    )
+    _add_run_options(sweep)
+    sweep.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="sweep folder (default: sweeps/ALGO-ENV_ID... in the current directory)",
+    )
+    sweep.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="join this Ray cluster (from 'ray start --head'); default: start a local Ray on "
+        "this machine's cores",
+    )
+    sweep.add_argument(
+        "--resume", action="store_true", help="continue the sweep in DIR: no finished run again"
+    )
+    sweep.add_argument(
+        "--max-concurrent", type=_positive_int, default=None, metavar="N",
+        help="at most N trials at once (default: one per free CPU)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--storage",
+        default=None,
+        metavar="URI",
+        help="Tune's storage path for checkpoints (default: DIR/tune); on a cluster whose nodes "
+        "share no disk, a path or URI every node reaches",
+    )
+    sweep.add_argument(
+        "--checkpoint-every", type=_positive_int, default=None, metavar="N",
+        help="steps between two checkpoints of a trial, each handed to Tune (default: 10000)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--require-threshold",
+        action="store_true",
+        help="exit 1, naming run and score, if any run misses its threshold",
+    )
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    report = commands.add_parser(
+        "report",
+        help="rebuild a sweep's report from its run folders (no Ray needed)",
+        description="Read DIR/runs/*/ and write DIR/report.json, report.md, curves.png, "
+        "returns.png and profile.png; print the table.",
+    )
+    report.add_argument("directory", metavar="DIR")
+
     evaluate = commands.add_parser(
         "evaluate",
         help="evaluate a trained checkpoint",
@@ -173,6 +235,29 @@ def _dispatch(args: argparse.Namespace) -> int:
             overrides=args.overrides,
             eval_every=args.eval_every,
         )
+    if args.command == "sweep":
+        from rlverify.sweep.engine import sweep_command
+
+        return sweep_command(
+            args.algo,
+            args.env_ids,
+            seeds=args.seeds,
+            steps=args.steps,
+            out=args.out,
+            address=args.address,
+            resume=args.resume,
+            overrides=args.overrides,
+            eval_every=args.eval_every,
+            max_concurrent=args.max_concurrent,
+            storage=args.storage,
+            require_threshold=args.require_threshold,
+            checkpoint_every=args.checkpoint_every,
+            progress=not args.no_progress,
+        )
+    if args.command == "report":
+        from rlverify.sweep.report import report_command
+
+        return report_command(args.directory)
     if args.command == "presets":
         from rlverify.agents.commands import presets_command
 

@@ -1,61 +1,44 @@
-"""Every preset reaches its DESIGN.md threshold on each named seed (``nox -s regression``).
+"""Every preset reaches its DESIGN.md threshold on each of seeds 0-4 (``nox -s regression``).
 
-Each run trains the preset for its full length, single-threaded, then scores the final policy by the
-mean return of 20 deterministic evaluation episodes. Nothing looks at an evaluation while training.
-Designed for ``pytest -m regression tests/regression -n 2``: the longest runs come first so two
-workers finish together.
+One sweep, ``rlverify sweep presets --seeds 0-4``, on a local Ray: 20 runs, each the preset trained
+for its full length on one thread and scored by the mean return of 20 deterministic evaluation
+episodes of the final policy (the periodic evaluations only time it; nothing looks at them while
+training). The report is printed, so CI keeps it in its log; ``RLVERIFY_REGRESSION_DIR`` keeps the
+sweep folder too.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
 
 import pytest
 
-pytest.importorskip("torch")
-pytest.importorskip("gymnasium")
-
-import torch
-
-from rlverify.agents import DDPG, DQN
-from rlverify.agents.presets import THRESHOLDS
+from rlverify.cli import main
+from rlverify.sweep.report import REPORT_JSON, REPORT_MD
 
 pytestmark = pytest.mark.regression
 
-SEEDS = (0, 1, 2)
-EVAL_EPISODES = 20
-EVAL_SEED = 10_000
-# Longest first, for xdist's load balancing.
-PRESETS = [
-    ("ddpg", "MountainCarContinuous-v0"),
-    ("dqn", "CartPole-v1"),
-    ("dqn", "Acrobot-v1"),
-    ("ddpg", "Pendulum-v1"),
-]
+SEEDS = "0-4"
+EVAL_EVERY = "10000"
 
 
-@pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize(("algo", "env_id"), PRESETS)
-def test_preset_reaches_its_threshold(algo: str, env_id: str, seed: int) -> None:
-    torch.set_num_threads(1)
-    cls = DQN if algo == "dqn" else DDPG
-    agent = cls.from_preset(env_id, seed=seed)
-    started = time.perf_counter()
-    agent.learn(agent.config.total_timesteps)
-    seconds = time.perf_counter() - started
-    mean, std = agent.evaluate(EVAL_EPISODES, seed=EVAL_SEED)
-    threshold = THRESHOLDS[(algo, env_id)]
-    record = {"algo": algo, "env_id": env_id, "seed": seed, "eval_mean_return": mean,
-              "eval_std_return": std, "train_seconds": round(seconds, 1), "threshold": threshold}  # fmt: skip
-    log = os.environ.get("RLVERIFY_REGRESSION_LOG")
-    if log:
-        with Path(log).open("a") as handle:
-            handle.write(json.dumps(record) + "\n")
-    assert mean >= threshold, (
-        f"{algo.upper()} {env_id} seed {seed}: mean return {mean:.1f} ± {std:.1f} over "
-        f"{EVAL_EPISODES} episodes after {agent.num_timesteps} steps ({seconds:.0f} s), "
-        f"below the threshold {threshold}"
-    )
+def test_every_preset_reaches_its_threshold_on_seeds_0_to_4(tmp_path: Path) -> None:
+    out = Path(os.environ.get("RLVERIFY_REGRESSION_DIR") or tmp_path / "regression")
+    argv = ["sweep", "presets", "--seeds", SEEDS, "--eval-every", EVAL_EVERY, "--out", str(out),
+            "--no-progress", "--require-threshold"]  # fmt: skip
+    if (out / "sweep.json").is_file():
+        argv.append("--resume")
+    code = main(argv)
+    report = json.loads((out / REPORT_JSON).read_text())
+    print("\n" + (out / REPORT_MD).read_text(), flush=True)
+    below = [
+        f"{run['run']} scored {run['eval_mean_return']:.2f} (threshold {run['threshold']:g})"
+        for run in report["runs"]
+        if not run["reached_threshold"]
+    ]
+    assert not below, "below the threshold: " + "; ".join(below)
+    assert report["unfinished"] == [], f"unfinished runs: {report['unfinished']}"
+    assert len(report["runs"]) == 20
+    assert code == 0

@@ -1,0 +1,454 @@
+"""Running a sweep on Ray Tune: one trial per (algo, env, seed), each ``rlverify train`` itself.
+
+Each trial trains into its run folder, ``DIR/runs/<algo>-<env>-seed<k>``, through
+:func:`rlverify.agents.commands.train_command`, and after every checkpoint it saves it hands the run
+folder's checkpoint to Tune (``tune.report(..., checkpoint=...)``), which keeps it in the storage
+path. A trial whose worker dies is started again by Tune (``FailureConfig(max_failures)``) from that
+checkpoint, and ``rlverify train``'s resume ends it bit for bit where an uninterrupted run ends. A
+sweep whose driver was killed continues with ``--resume``: finished trials (a ``summary.json``) are
+not run again, the others resume from their run folders' checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rlverify.agents import checkpoint
+from rlverify.agents.commands import (
+    CHECKPOINT,
+    CURVE,
+    EVALUATIONS,
+    METRICS,
+    SUMMARY,
+    train_command,
+)
+from rlverify.errors import ConfigError, RlverifyError
+from rlverify.sweep.plan import PRESETS, SWEEP_FILE, TRIAL_FILE, Plan, Trial, run_folder
+from rlverify.sweep.report import summary_table, write_report
+
+MAX_FAILURES = 3
+"""Times Tune starts a trial again after its worker died, each from its last checkpoint."""
+
+INSTALL_HINT = "rlverify sweep needs Ray Tune: pip install 'rlverify[sweep]'"
+
+
+def require_ray(*, local: bool = False) -> Any:
+    """Import Ray (and Tune) or fail with the one-line install hint.
+
+    ``local``: the sweep starts its own Ray on this machine, which serves this machine alone, so
+    Ray is kept on the loopback interface (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read when Ray is
+    first imported). Tune's console tables are turned off: the sweep prints its own lines.
+    """
+    if local and "ray" not in sys.modules:
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    try:
+        import ray
+        import ray.tune
+    except ImportError:
+        raise ConfigError(INSTALL_HINT) from None
+    return ray
+
+
+def _final_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+    keys = (
+        "eval_mean_return",
+        "eval_std_return",
+        "reached_threshold",
+        "time_to_threshold_steps",
+        "time_to_threshold_seconds",
+        "train_seconds",
+        "threshold",
+    )
+    return {"step": summary["total_timesteps"], "done": True, **{k: summary[k] for k in keys}}
+
+
+def _copy(names: Sequence[str], source: Path, target: Path) -> None:
+    target.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        if (source / name).is_file():
+            shutil.copy2(source / name, target / name)
+
+
+def _steps(folder: Path) -> int:
+    """Steps trained in ``folder``'s checkpoint; -1 without one."""
+    if not (folder / CHECKPOINT).is_file():
+        return -1
+    return int(checkpoint.read(folder / CHECKPOINT, algo=None)["counters"]["num_timesteps"])
+
+
+def _record_start(folder: Path) -> None:
+    import ray
+
+    info: dict[str, Any] = {}
+    if (folder / TRIAL_FILE).is_file():
+        info = json.loads((folder / TRIAL_FILE).read_text())
+    context = ray.get_runtime_context()
+    step = max(_steps(folder), 0)
+    info.update(
+        node_id=context.get_node_id(),
+        node_ip=ray.util.get_node_ip_address(),
+        pid=os.getpid(),
+        starts=int(info.get("starts", 0)) + 1,
+        started_at_steps=[*info.get("started_at_steps", []), step],
+    )
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / TRIAL_FILE).write_text(json.dumps(info, indent=2) + "\n")
+
+
+def run_trial(config: dict[str, Any]) -> None:
+    """The Tune trainable: train one (algo, env, seed) into its run folder, reporting checkpoints."""
+    from ray import tune
+
+    trial = Trial(config["algo"], config["env_id"], int(config["seed"]))
+    folder = run_folder(Path(config["out"]), trial)
+    steps = config["steps"]
+    if (folder / SUMMARY).is_file():  # finished in an earlier start of the sweep
+        summary = json.loads((folder / SUMMARY).read_text())
+        if steps is None or summary["total_timesteps"] == steps:
+            tune.report(_final_metrics(summary))
+            return
+    restored = tune.get_checkpoint()
+    if restored is not None:
+        # Tune's copy, from its storage: the run folder may be on a node that is gone, or hold a
+        # later checkpoint than the one Tune had registered when the worker died. The later wins.
+        with restored.as_directory() as source:
+            if _steps(Path(source)) > _steps(folder):
+                _copy((CHECKPOINT, EVALUATIONS), Path(source), folder)
+    _record_start(folder)
+
+    def on_checkpoint(agent: Any, directory: Path) -> None:
+        done = (directory / SUMMARY).is_file()
+        metrics: dict[str, Any] = {"step": agent.num_timesteps, "done": done, "pid": os.getpid()}
+        names = [CHECKPOINT, EVALUATIONS]
+        if done:
+            metrics.update(_final_metrics(json.loads((directory / SUMMARY).read_text())))
+            names += [SUMMARY, METRICS, CURVE, TRIAL_FILE]
+        with tempfile.TemporaryDirectory() as staging:
+            _copy(names, directory, Path(staging))
+            tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(staging))
+
+    try:
+        code = train_command(
+            trial.algo,
+            trial.env_id,
+            seed=trial.seed,
+            steps=steps,
+            out=str(folder),
+            resume=(folder / CHECKPOINT).is_file(),
+            progress=False,
+            overrides=tuple(config["overrides"]),
+            eval_every=config["eval_every"],
+            checkpoint_every=config["checkpoint_every"],
+            on_checkpoint=on_checkpoint,
+        )
+    except RlverifyError as error:
+        # A user error (a bad --set value, a diverged loss) happens again on every retry: the
+        # trial ends and says why, and the sweep reports it unfinished.
+        tune.report({"done": True, "error": str(error), "step": -1})
+        return
+    if code != 0:
+        tune.report({"done": True, "error": f"rlverify train exited {code}", "step": -1})
+
+
+def _progress_callback(total: int, finished: int, quiet: bool) -> Any:
+    from ray import tune
+    from tqdm import tqdm
+
+    class Progress(tune.Callback):  # type: ignore[misc]
+        """One line per finished trial on stdout, and a bar over all trials on stderr."""
+
+        def __init__(self) -> None:
+            self.done = finished
+            self.bar = tqdm(
+                total=total,
+                initial=finished,
+                unit="run",
+                desc="sweep",
+                file=sys.stderr,
+                disable=quiet,
+                dynamic_ncols=True,
+            )
+
+        def on_trial_complete(
+            self, iteration: int, trials: list[Any], trial: Any, **info: Any
+        ) -> None:
+            del iteration, trials, info
+            self.done += 1
+            result = trial.last_result
+            name = trial.config["trial"]["name"]
+            if result.get("error"):
+                self.bar.write(f"[{self.done}/{total}] {name}: failed: {result['error']}")
+                self.bar.update(1)
+                return
+            score = f"{result.get('eval_mean_return', float('nan')):.2f}"
+            reached = result.get("reached_threshold")
+            verdict = (
+                ""
+                if reached is None
+                else (" (threshold reached)" if reached else " (BELOW threshold)")
+            )
+            first = result.get("time_to_threshold_seconds")
+            when = "" if first is None else f"; first at the threshold after {first:.1f} s"
+            self.bar.write(
+                f"[{self.done}/{total}] {name}: {score}{verdict} in "
+                f"{result.get('train_seconds', 0.0):.1f} s of training{when}",
+                file=sys.stdout,
+            )
+            self.bar.update(1)
+
+        def on_trial_recover(
+            self, iteration: int, trials: list[Any], trial: Any, **info: Any
+        ) -> None:
+            del iteration, trials, info
+            self.bar.write(
+                f"{trial.config['trial']['name']}: its worker stopped; starting it again from its last "
+                f"checkpoint",
+                file=sys.stderr,
+            )
+
+        def on_trial_error(
+            self, iteration: int, trials: list[Any], trial: Any, **info: Any
+        ) -> None:
+            del iteration, trials, info
+            self.bar.write(
+                f"{trial.config['trial']['name']}: failed after {MAX_FAILURES} restarts; see {trial.path}",
+                file=sys.stderr,
+            )
+
+        def on_experiment_end(self, trials: list[Any], **info: Any) -> None:
+            del trials, info
+            self.bar.close()
+
+    return Progress()
+
+
+def _nodes(ray: Any) -> list[dict[str, Any]]:
+    return [
+        {
+            "node_id": node["NodeID"],
+            "node_ip": node["NodeManagerAddress"],
+            "cpus": node["Resources"].get("CPU", 0.0),
+        }
+        for node in ray.nodes()
+        if node["Alive"]
+    ]
+
+
+def run_sweep(
+    plan: Plan,
+    out: str | Path,
+    *,
+    address: str | None = None,
+    resume: bool = False,
+    max_concurrent: int | None = None,
+    cpus: int | None = None,
+    storage: str | None = None,
+    max_failures: int = MAX_FAILURES,
+    checkpoint_every: int | None = None,
+    progress: bool = True,
+    callbacks: Sequence[Any] = (),
+) -> dict[str, Any]:
+    """Run ``plan``'s trials on Ray Tune into ``out``; return the report (also written to ``out``).
+
+    ``address`` joins a running cluster (``ray start --head``); without one a new local Ray
+    instance starts on this machine (``cpus`` CPUs, default all). ``storage`` is Tune's storage
+    path (default ``out``): on a cluster whose nodes share no disk, a location every node reaches.
+    ``callbacks`` are extra ``ray.tune.Callback`` objects.
+    """
+    ray = require_ray(local=address is None)
+    from ray import tune
+
+    root = Path(out).resolve()
+    sweep_file = root / SWEEP_FILE
+    previous: dict[str, Any] = {}
+    if resume:
+        if not sweep_file.is_file():
+            raise ConfigError(f"nothing to resume: no {SWEEP_FILE} in {str(root)!r}")
+        previous = json.loads(sweep_file.read_text())
+        saved = Plan.from_dict(previous["plan"])
+        if saved != plan:
+            raise ConfigError(
+                f"{str(root)!r} holds a sweep of {saved.to_dict()}; --resume continues it with the "
+                f"same ALGO, ENV_IDs, --seeds, --steps, --eval-every and --set"
+            )
+    elif sweep_file.exists() or (root / "runs").exists():
+        raise ConfigError(
+            f"{str(root)!r} already holds a sweep; pass --resume to continue it or choose "
+            f"another --out"
+        )
+    root.mkdir(parents=True, exist_ok=True)
+    pending = [t for t in plan.trials if not (run_folder(root, t) / SUMMARY).is_file()]
+    starts = int(previous.get("starts", 0)) + 1
+
+    options: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "logging_level": logging.ERROR,
+    }
+    if address is None:
+        ray.init(address="local", num_cpus=cpus or os.cpu_count(), **options)
+    else:
+        ray.init(address=address, **options)
+    try:
+        nodes = {n["node_id"]: n for n in previous.get("engine", {}).get("nodes", [])}
+        nodes.update({n["node_id"]: n for n in _nodes(ray)})
+        record = {
+            "plan": plan.to_dict(),
+            "starts": starts,
+            "engine": {
+                "name": "ray",
+                "version": ray.__version__,
+                "address": address,
+                "nodes": list(nodes.values()),
+            },
+        }
+        sweep_file.write_text(json.dumps(record, indent=2) + "\n")
+        if pending:
+            space = {
+                "trial": tune.grid_search(
+                    [
+                        {"algo": t.algo, "env_id": t.env_id, "seed": t.seed, "name": t.name}
+                        for t in pending
+                    ]
+                ),
+            }
+            shared = {
+                "out": str(root),
+                "steps": plan.steps,
+                "eval_every": plan.eval_every,
+                "overrides": list(plan.overrides),
+                "checkpoint_every": checkpoint_every,
+            }
+
+            def trainable(config: dict[str, Any]) -> None:
+                run_trial({**config["trial"], **shared})
+
+            tuner = tune.Tuner(
+                tune.with_resources(trainable, {"cpu": 1}),
+                param_space=space,
+                tune_config=tune.TuneConfig(
+                    max_concurrent_trials=max_concurrent,
+                    trial_name_creator=lambda trial: trial.config["trial"]["name"],
+                    trial_dirname_creator=lambda trial: trial.config["trial"]["name"],
+                ),
+                run_config=tune.RunConfig(
+                    name=f"tune-{starts}",
+                    storage_path=storage or str(root / "tune"),
+                    failure_config=tune.FailureConfig(max_failures=max_failures),
+                    checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
+                    verbose=0,
+                    callbacks=[
+                        _progress_callback(
+                            len(plan.trials), len(plan.trials) - len(pending), not progress
+                        ),
+                        *callbacks,
+                    ],
+                ),
+            )
+            results = tuner.fit()
+            for index in range(len(results)):
+                result = results[index]
+                name = result.config["trial"]["name"] if result.config else None
+                folder = root / "runs" / name if name else None
+                # Nodes without a shared disk: the finished run folder comes from Tune's storage.
+                if (
+                    folder is not None
+                    and result.checkpoint is not None
+                    and not (folder / SUMMARY).is_file()
+                ):
+                    result.checkpoint.to_directory(str(folder))
+    finally:
+        ray.shutdown()
+    return write_report(root)
+
+
+def default_sweep_out(algo: str, pairs: Sequence[tuple[str, str]]) -> Path:
+    """``sweeps/<algo>-<env>[-<env>...]`` (``sweeps/presets``), relative to the working directory."""
+    if algo.lower() == PRESETS:
+        return Path("sweeps") / PRESETS
+    envs = "-".join("".join(c if c.isalnum() or c in "-_." else "_" for c in e) for _, e in pairs)
+    return Path("sweeps") / f"{algo.lower()}-{envs}"
+
+
+def sweep_command(
+    algo: str,
+    env_ids: Sequence[str],
+    *,
+    seeds: str,
+    steps: int | None,
+    out: str | None,
+    address: str | None,
+    resume: bool,
+    overrides: Sequence[str],
+    eval_every: int | None,
+    max_concurrent: int | None,
+    storage: str | None,
+    require_threshold: bool,
+    progress: bool,
+    checkpoint_every: int | None = None,
+) -> int:
+    """``rlverify sweep``: run the sweep, print the report's table; exit 1 if a trial failed (or,
+    with ``require_threshold``, if a run missed its threshold)."""
+    from rlverify.agents.base import check_steps
+    from rlverify.agents.commands import _agent_class
+    from rlverify.agents.overrides import parse_overrides
+    from rlverify.sweep.plan import pairs_for, parse_seeds
+
+    pairs = pairs_for(algo, list(env_ids))
+    for name in {a for a, _ in pairs}:
+        parse_overrides(_agent_class(name).config_class, overrides)
+    if steps is not None:
+        steps = check_steps("--steps", steps)
+    plan = Plan(
+        pairs=pairs,
+        seeds=tuple(parse_seeds(seeds)),
+        steps=steps,
+        eval_every=eval_every,
+        overrides=tuple(overrides),
+    )
+    directory = Path(out) if out is not None else default_sweep_out(algo, pairs)
+    require_ray(local=address is None)
+    report = run_sweep(
+        plan,
+        directory,
+        address=address,
+        resume=resume,
+        max_concurrent=max_concurrent,
+        storage=storage,
+        progress=progress,
+        checkpoint_every=checkpoint_every,
+    )
+    print(summary_table(report))
+    print(
+        f"report: {directory / 'report.md'} (and report.json, curves.png, returns.png, profile.png)"
+    )
+    code = 0
+    if report["unfinished"]:
+        print(
+            f"rlverify sweep: unfinished runs: {', '.join(report['unfinished'])}", file=sys.stderr
+        )
+        code = 1
+    missing = [t.name for t in plan.trials if not (run_folder(directory, t) / SUMMARY).is_file()]
+    if missing and not report["unfinished"]:
+        print(f"rlverify sweep: runs that never started: {', '.join(missing)}", file=sys.stderr)
+        code = 1
+    if require_threshold:
+        below = [r for r in report["runs"] if r["reached_threshold"] is False]
+        for run in below:
+            print(
+                f"rlverify sweep: {run['run']} scored {run['eval_mean_return']:.2f}, below its "
+                f"threshold {run['threshold']:g}",
+                file=sys.stderr,
+            )
+        if below:
+            code = 1
+    return code

@@ -1,0 +1,416 @@
+"""A sweep's report, built from its finished run folders alone (``rlverify report DIR``, no Ray).
+
+``DIR/report.json`` (the numbers), ``DIR/report.md`` (the same as tables) and three plots:
+``curves.png`` (IQM over seeds of the learning curve, with a 95 % bootstrap band, per environment),
+``returns.png`` (each run's final evaluation, with the threshold) and ``profile.png`` (the
+performance profile: the fraction of runs scoring at least x).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from rlverify._version import __version__
+from rlverify.agents.commands import EVALUATIONS, METRICS, SUMMARY, read_evaluations
+from rlverify.errors import ConfigError
+from rlverify.sweep import stats
+from rlverify.sweep.plan import SWEEP_FILE, TRIAL_FILE
+
+REPORT_JSON = "report.json"
+REPORT_MD = "report.md"
+CURVES = "curves.png"
+RETURNS = "returns.png"
+PROFILE = "profile.png"
+CURVE_POINTS = 40
+"""Points of an aggregated learning curve built from training episodes (no ``--eval-every``)."""
+WINDOW = 10
+"""Training episodes averaged into one point of such a curve (the learning_curve.png mean)."""
+CITATION = (
+    "Agarwal, Schwarzer, Castro, Courville, Bellemare: Deep Reinforcement Learning at the Edge of "
+    "the Statistical Precipice. NeurIPS 2021."
+)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"cannot read {str(path)!r}: {error}") from None
+    if not isinstance(value, dict):
+        raise ConfigError(f"{str(path)!r} does not hold a JSON object")
+    return value
+
+
+def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """The finished runs under ``directory/runs`` (one record each) and the unfinished ones' names."""
+    runs_dir = directory / "runs"
+    if not runs_dir.is_dir():
+        raise ConfigError(f"{str(directory)!r} holds no sweep: there is no {str(runs_dir)!r}")
+    runs: list[dict[str, Any]] = []
+    unfinished: list[str] = []
+    for folder in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
+        if not (folder / SUMMARY).is_file():
+            unfinished.append(folder.name)
+            continue
+        summary = _read_json(folder / SUMMARY)
+        trial = _read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
+        runs.append(
+            {
+                "run": folder.name,
+                "algo": summary["algo"],
+                "env_id": summary["env_id"],
+                "seed": summary["seed"],
+                "total_timesteps": summary["total_timesteps"],
+                "eval_mean_return": summary["eval_mean_return"],
+                "eval_std_return": summary["eval_std_return"],
+                "threshold": summary["threshold"],
+                "reached_threshold": summary["reached_threshold"],
+                "time_to_threshold_steps": summary.get("time_to_threshold_steps"),
+                "time_to_threshold_seconds": summary.get("time_to_threshold_seconds"),
+                "train_seconds": summary["train_seconds"],
+                "node_id": trial.get("node_id"),
+                "node_ip": trial.get("node_ip"),
+                "starts": trial.get("starts"),
+            }
+        )
+    runs.sort(key=lambda r: (r["algo"], r["env_id"], r["seed"]))
+    return runs, unfinished
+
+
+def _interval(values: tuple[float, float]) -> list[float]:
+    return [values[0], values[1]]
+
+
+def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One record per (algo, env_id): final-return statistics, success rate, time to threshold."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for run in runs:
+        groups.setdefault((run["algo"], run["env_id"]), []).append(run)
+    out = []
+    for (algo, env_id), members in groups.items():
+        scores = np.array([m["eval_mean_return"] for m in members], dtype=np.float64)
+        threshold = members[0]["threshold"]
+        record: dict[str, Any] = {
+            "algo": algo,
+            "env_id": env_id,
+            "n_runs": len(members),
+            "seeds": [m["seed"] for m in members],
+            "threshold": threshold,
+            "mean": float(np.mean(scores)),
+            "median": float(np.median(scores)),
+            "iqm": stats.iqm(scores),
+            "iqm_ci95": _interval(stats.iqm_ci(scores)),
+            "min": float(np.min(scores)),
+            "max": float(np.max(scores)),
+            "success_rate": None,
+            "success_ci95": None,
+            "time_to_threshold_seconds": None,
+            "train_seconds_median": float(np.median([m["train_seconds"] for m in members])),
+            "train_seconds_total": float(sum(m["train_seconds"] for m in members)),
+        }
+        if threshold is not None:
+            successes = sum(bool(m["reached_threshold"]) for m in members)
+            record["success_rate"] = successes / len(members)
+            record["success_ci95"] = _interval(stats.success_ci(successes, len(members)))
+            times = np.array(
+                [
+                    math.inf if m["time_to_threshold_seconds"] is None
+                    else m["time_to_threshold_seconds"]
+                    for m in members
+                ],
+                dtype=np.float64,
+            )  # fmt: skip
+            reached = int(np.isfinite(times).sum())
+            timing: dict[str, Any] = {
+                "reached": reached,
+                "median": stats.finite_or_none(float(np.median(times))),
+                "iqm": None,
+                "iqm_ci95": None,
+            }
+            if reached == len(members):
+                timing["iqm"] = stats.iqm(times)
+                timing["iqm_ci95"] = _interval(stats.iqm_ci(times))
+            record["time_to_threshold_seconds"] = timing
+        out.append(record)
+    return out
+
+
+def build_report(directory: str | Path) -> dict[str, Any]:
+    """The report of the sweep in ``directory``, from its run folders and ``sweep.json``."""
+    root = Path(directory)
+    if not root.is_dir():
+        raise ConfigError(f"{str(root)!r} does not exist or is not a folder")
+    runs, unfinished = collect_runs(root)
+    sweep = _read_json(root / SWEEP_FILE) if (root / SWEEP_FILE).is_file() else {}
+    engine = dict(sweep.get("engine") or {"name": None, "version": None, "address": None})
+    nodes = list(engine.get("nodes") or [])
+    known = {node.get("node_id") for node in nodes}
+    for run in runs:  # a node that joined after the sweep started still ran trials
+        if run["node_id"] is not None and run["node_id"] not in known:
+            nodes.append({"node_id": run["node_id"], "node_ip": run["node_ip"]})
+            known.add(run["node_id"])
+    for node in nodes:
+        node["runs"] = sum(run["node_id"] == node.get("node_id") for run in runs)
+    engine["nodes"] = nodes
+    return {
+        "rlverify_version": __version__,
+        "engine": engine,
+        "plan": sweep.get("plan"),
+        "statistics": {
+            "iqm": "scipy.stats.trim_mean(x, 0.25) over the runs of one (algo, env_id)",
+            "iqm_ci95": "percentile bootstrap over runs (scipy.stats.bootstrap)",
+            "bootstrap_resamples": stats.BOOTSTRAP_RESAMPLES,
+            "bootstrap_seed": stats.BOOTSTRAP_SEED,
+            "success_ci95": "Clopper-Pearson exact interval "
+            "(scipy.stats.binomtest(k, n).proportion_ci(method='exact'))",
+            "time_to_threshold": "training seconds at the first evaluation at or above the "
+            "threshold; the median counts runs that never got there as infinitely slow",
+            "reference": CITATION,
+        },
+        "runs": runs,
+        "unfinished": unfinished,
+        "aggregates": aggregate(runs),
+    }
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def _ci(values: list[float] | None, digits: int = 2) -> str:
+    return "—" if values is None else f"[{values[0]:.{digits}f}, {values[1]:.{digits}f}]"
+
+
+def summary_table(report: dict[str, Any]) -> str:
+    """The aggregates as a Markdown table: what ``rlverify sweep`` prints at the end."""
+    lines = [
+        "| agent | environment | runs | IQM [95% CI] | median | mean | success [95% CI] | "
+        "time to threshold (training s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for agg in report["aggregates"]:
+        success = "—"
+        timing = "—"
+        if agg["threshold"] is not None:
+            hits = round(agg["success_rate"] * agg["n_runs"])
+            success = f"{hits}/{agg['n_runs']} ≥ {agg['threshold']:g} {_ci(agg['success_ci95'])}"
+            t = agg["time_to_threshold_seconds"]
+            timing = f"{t['reached']}/{agg['n_runs']} reached"
+            if t["median"] is not None:
+                timing += f"; median {t['median']:.1f} s"
+            if t["iqm"] is not None:
+                timing += f", IQM {t['iqm']:.1f} s {_ci(t['iqm_ci95'], 1)}"
+        lines.append(
+            f"| {agg['algo'].upper()} | {agg['env_id']} | {agg['n_runs']} | "
+            f"{agg['iqm']:.2f} {_ci(agg['iqm_ci95'])} | {agg['median']:.2f} | {agg['mean']:.2f} | "
+            f"{success} | {timing} |"
+        )
+    return "\n".join(lines)
+
+
+def render_markdown(report: dict[str, Any]) -> str:
+    engine = report["engine"]
+    nodes = engine.get("nodes") or []
+    node_text = ", ".join(
+        f"{n.get('node_id', '?')[:12]} ({n.get('node_ip')}, {n.get('runs', 0)} runs)" for n in nodes
+    )
+    st = report["statistics"]
+    parts = [
+        "# Sweep report",
+        "",
+        f"Engine: {engine.get('name')} {engine.get('version')} at "
+        f"{engine.get('address') or 'a local instance'}; nodes: {node_text or 'unknown'}.",
+        "",
+        summary_table(report),
+        "",
+        f"Scores are the mean return of each run's final greedy evaluation (20 episodes). IQM: "
+        f"interquartile mean; intervals: 95 % percentile bootstrap over runs "
+        f"({st['bootstrap_resamples']} resamples, seed {st['bootstrap_seed']}); success: "
+        f"Clopper-Pearson exact interval. Time to threshold: training seconds (evaluation time "
+        f"excluded) at the first evaluation at or above the threshold. After {st['reference']}",
+        "",
+        "## Runs",
+        "",
+        "| run | score | threshold reached | at step | after s | train s | node |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for run in report["runs"]:
+        reached = {True: "yes", False: "no", None: "—"}[run["reached_threshold"]]
+        node = (run["node_id"] or "—")[:12]
+        parts.append(
+            f"| {run['run']} | {run['eval_mean_return']:.2f} ± {run['eval_std_return']:.2f} | "
+            f"{reached} | {run['time_to_threshold_steps'] or '—'} | "
+            f"{_fmt(run['time_to_threshold_seconds'], 1)} | {run['train_seconds']:.1f} | {node} |"
+        )
+    if report["unfinished"]:
+        parts += ["", f"Unfinished: {', '.join(report['unfinished'])}."]
+    parts += [
+        "",
+        f"![learning curves]({CURVES})",
+        "",
+        f"![final returns]({RETURNS})",
+        "",
+        f"![performance profile]({PROFILE})",
+        "",
+    ]
+    return "\n".join(parts)
+
+
+def _episode_curve(folder: Path, grid: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The mean of the last WINDOW training returns finished by each grid step (NaN before any)."""
+    with (folder / METRICS).open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    steps = np.array([float(r["step"]) for r in rows])
+    returns = np.array([float(r["return"]) for r in rows])
+    values = np.full(grid.shape, np.nan)
+    for index, point in enumerate(grid):
+        done = np.searchsorted(steps, point, side="right")
+        if done:
+            values[index] = returns[max(0, done - WINDOW) : done].mean()
+    return values
+
+
+def learning_curves(
+    directory: Path, runs: Sequence[dict[str, Any]]
+) -> dict[tuple[str, str], tuple[str, npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
+    """Per (algo, env): (what is plotted, steps, curves[run, point]).
+
+    The periodic greedy evaluations when every run has the same ones (``--eval-every``), else the
+    training episodes' returns (mean of the last 10) on a common grid of steps.
+    """
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for run in runs:
+        groups.setdefault((run["algo"], run["env_id"]), []).append(run)
+    curves = {}
+    for key, members in groups.items():
+        folders = [directory / "runs" / m["run"] for m in members]
+        evaluations = [read_evaluations(f / EVALUATIONS) for f in folders]
+        step_lists = [[row["step"] for row in rows] for rows in evaluations]
+        if len(step_lists[0]) >= 3 and all(s == step_lists[0] for s in step_lists):
+            steps = np.array(step_lists[0])
+            values = np.array([[row["mean_return"] for row in rows] for rows in evaluations])
+            curves[key] = ("greedy evaluation return", steps, values)
+        else:
+            last = max(m["total_timesteps"] for m in members)
+            grid = np.linspace(last / CURVE_POINTS, last, CURVE_POINTS)
+            values = np.array([_episode_curve(f, grid) for f in folders])
+            keep = ~np.isnan(values).any(axis=0)
+            curves[key] = (f"training return (mean of last {WINDOW})", grid[keep], values[:, keep])
+    return curves
+
+
+def _subplots(count: int) -> tuple[Any, list[Any]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = min(count, 2)
+    rows = math.ceil(count / columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(6.5 * columns, 3.8 * rows), dpi=100)
+    flat = list(np.atleast_1d(axes).ravel())
+    for extra in flat[count:]:
+        extra.set_visible(False)
+    return figure, flat[:count]
+
+
+def _save(figure: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
+def write_plots(directory: Path, report: dict[str, Any]) -> None:
+    """``curves.png``, ``returns.png`` and ``profile.png`` (nothing when no run has finished)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:  # pragma: no cover - the sweep extra installs it
+        raise ConfigError(
+            "the report's plots need matplotlib: pip install 'rlverify[sweep]'"
+        ) from None
+    aggregates = report["aggregates"]
+    if not aggregates:
+        return
+    curves = learning_curves(directory, report["runs"])
+    titles = {(a["algo"], a["env_id"]): f"{a['algo'].upper()} {a['env_id']}" for a in aggregates}
+
+    figure, axes = _subplots(len(aggregates))
+    for ax, agg in zip(axes, aggregates):
+        key = (agg["algo"], agg["env_id"])
+        label, steps, values = curves[key]
+        centre, low, high = stats.iqm_band(values)
+        ax.fill_between(steps, low, high, color="C0", alpha=0.25, label="95% bootstrap band")
+        ax.plot(steps, centre, color="C0", linewidth=1.6, label=f"IQM of {len(values)} runs")
+        if agg["threshold"] is not None:
+            ax.axhline(agg["threshold"], color="C3", linestyle="--", linewidth=1, label="threshold")
+        ax.set_title(titles[key])
+        ax.set_xlabel("environment step")
+        ax.set_ylabel(label)
+        ax.legend(loc="best", fontsize="small")
+    _save(figure, directory / CURVES)
+
+    figure, axes = _subplots(len(aggregates))
+    for ax, agg in zip(axes, aggregates):
+        key = (agg["algo"], agg["env_id"])
+        members = [r for r in report["runs"] if (r["algo"], r["env_id"]) == key]
+        scores = [r["eval_mean_return"] for r in members]
+        jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(scores))
+        ax.boxplot(scores, positions=[0], widths=0.5, showfliers=False)
+        ax.scatter(jitter, scores, color="C0", zorder=3, s=18, label="one run (seed)")
+        ax.axhline(agg["iqm"], color="C0", linewidth=1, label="IQM")
+        if agg["threshold"] is not None:
+            ax.axhline(agg["threshold"], color="C3", linestyle="--", linewidth=1, label="threshold")
+        ax.set_xticks([])
+        ax.set_title(f"{titles[key]}: final evaluation of {len(scores)} runs")
+        ax.set_ylabel("mean return of 20 greedy episodes")
+        ax.legend(loc="best", fontsize="small")
+    _save(figure, directory / RETURNS)
+
+    figure, axes = _subplots(len(aggregates))
+    for ax, agg in zip(axes, aggregates):
+        key = (agg["algo"], agg["env_id"])
+        ordered = np.sort(
+            [r["eval_mean_return"] for r in report["runs"] if (r["algo"], r["env_id"]) == key]
+        )
+        spread = max(float(ordered[-1] - ordered[0]), 1.0)
+        xs = np.linspace(ordered[0] - 0.1 * spread, ordered[-1] + 0.1 * spread, 200)
+        fraction = [(ordered >= x).mean() for x in xs]
+        ax.step(xs, fraction, where="post", color="C0")
+        if agg["threshold"] is not None:
+            ax.axvline(agg["threshold"], color="C3", linestyle="--", linewidth=1, label="threshold")
+            ax.legend(loc="best", fontsize="small")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(f"{titles[key]}: performance profile")
+        ax.set_xlabel("score x (final evaluation)")
+        ax.set_ylabel("fraction of runs scoring ≥ x")
+    _save(figure, directory / PROFILE)
+
+
+def write_report(directory: str | Path) -> dict[str, Any]:
+    """Build the report of ``directory`` and write report.json, report.md and the plots."""
+    root = Path(directory)
+    report = build_report(root)
+    (root / REPORT_JSON).write_text(json.dumps(report, indent=2) + "\n")
+    (root / REPORT_MD).write_text(render_markdown(report))
+    write_plots(root, report)
+    return report
+
+
+def report_command(directory: str) -> int:
+    """``rlverify report DIR``: rebuild the report from the finished run folders; print its table."""
+    report = write_report(directory)
+    print(summary_table(report))
+    if report["unfinished"]:
+        print(f"unfinished runs (not in the report): {', '.join(report['unfinished'])}")
+    print(f"wrote {Path(directory) / REPORT_JSON}, {REPORT_MD} and the plots")
+    return 0

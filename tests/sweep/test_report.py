@@ -1,0 +1,132 @@
+"""``rlverify report DIR``: the report follows from the run folders alone (no Ray)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rlverify.cli import main
+from rlverify.sweep import stats
+from rlverify.sweep.report import build_report, learning_curves
+
+SCORES = [10.0, 20.0, 30.0, 40.0, 1000.0]
+REACHED_AT = [None, None, (5000, 5.0), (3000, 3.0), (7000, 7.0)]
+THRESHOLD = 25.0
+
+
+def _write_run(root: Path, seed: int, score: float, reached: tuple[int, float] | None) -> None:
+    folder = root / "runs" / f"dqn-CartPole-v1-seed{seed}"
+    folder.mkdir(parents=True)
+    summary: dict[str, Any] = {
+        "algo": "dqn", "env_id": "CartPole-v1", "seed": seed, "total_timesteps": 10_000,
+        "eval_mean_return": score, "eval_std_return": 1.0, "threshold": THRESHOLD,
+        "reached_threshold": score >= THRESHOLD, "train_seconds": 10.0 + seed,
+        "time_to_threshold_steps": None if reached is None else reached[0],
+        "time_to_threshold_seconds": None if reached is None else reached[1],
+    }  # fmt: skip
+    (folder / "summary.json").write_text(json.dumps(summary))
+    (folder / "trial.json").write_text(
+        json.dumps({"node_id": f"node{seed % 2}", "node_ip": "127.0.0.1", "starts": 1})
+    )
+    with (folder / "metrics.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["step", "episode", "return", "length", "exploration", "loss", "time_s"])
+        for episode in range(1, 21):
+            writer.writerow([episode * 500, episode, score * episode / 20, 10, 0.1, 0.5, episode])
+    with (folder / "evaluations.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["step", "train_seconds", "mean_return", "std_return"])
+        for k in range(1, 6):
+            writer.writerow([k * 2000, k * 2.0, score * k / 5, 0.0])
+
+
+@pytest.fixture
+def sweep_dir(tmp_path: Path) -> Path:
+    for seed, (score, reached) in enumerate(zip(SCORES, REACHED_AT)):
+        _write_run(tmp_path, seed, score, reached)
+    (tmp_path / "runs" / "dqn-CartPole-v1-seed9").mkdir()  # started, never finished
+    engine = {"name": "ray", "version": "2.61.0", "address": None,
+              "nodes": [{"node_id": "node0", "node_ip": "127.0.0.1", "cpus": 1.0}]}  # fmt: skip
+    (tmp_path / "sweep.json").write_text(json.dumps({"engine": engine, "plan": {"seeds": [0]}}))
+    return tmp_path
+
+
+def test_aggregates_follow_from_the_run_folders(sweep_dir: Path) -> None:
+    report = build_report(sweep_dir)
+    assert [run["seed"] for run in report["runs"]] == [0, 1, 2, 3, 4]
+    assert [run["eval_mean_return"] for run in report["runs"]] == SCORES
+    assert report["unfinished"] == ["dqn-CartPole-v1-seed9"]
+    (agg,) = report["aggregates"]
+    assert agg["n_runs"] == 5
+    # One value cut at each end (int(0.25 * 5) = 1): (20 + 30 + 40) / 3.
+    assert agg["iqm"] == 30.0
+    assert agg["median"] == 30.0
+    assert agg["mean"] == 220.0
+    assert agg["iqm_ci95"] == list(stats.iqm_ci(SCORES))
+    assert agg["success_rate"] == 0.6
+    # 3 of 5, exact: P(X >= 3 | p) = 0.025 at 0.14663, P(X <= 3 | p) = 0.025 at 0.94726.
+    assert agg["success_ci95"] == pytest.approx([0.1466328, 0.9472550], abs=1e-7)
+    timing = agg["time_to_threshold_seconds"]
+    # Runs that never got there count as infinitely slow: the median of 3, 5, 7, inf, inf is 7.
+    assert timing == {"reached": 3, "median": 7.0, "iqm": None, "iqm_ci95": None}
+    assert agg["train_seconds_total"] == sum(10.0 + s for s in range(5))
+    assert report["statistics"]["bootstrap_resamples"] == stats.BOOTSTRAP_RESAMPLES
+
+
+def test_engine_names_every_node_that_ran_a_trial(sweep_dir: Path) -> None:
+    engine = build_report(sweep_dir)["engine"]
+    assert (engine["name"], engine["version"]) == ("ray", "2.61.0")
+    assert [(n["node_id"], n["runs"]) for n in engine["nodes"]] == [("node0", 3), ("node1", 2)]
+
+
+def test_learning_curves_use_the_periodic_evaluations(sweep_dir: Path) -> None:
+    report = build_report(sweep_dir)
+    ((label, steps, values),) = learning_curves(sweep_dir, report["runs"]).values()
+    assert label == "greedy evaluation return"
+    np.testing.assert_array_equal(steps, [2000, 4000, 6000, 8000, 10000])
+    np.testing.assert_array_equal(values[:, -1], SCORES)
+
+
+def test_learning_curves_fall_back_to_training_episodes(sweep_dir: Path) -> None:
+    for folder in (sweep_dir / "runs").iterdir():
+        (folder / "evaluations.csv").unlink(missing_ok=True)
+    report = build_report(sweep_dir)
+    ((label, steps, values),) = learning_curves(sweep_dir, report["runs"]).values()
+    assert label == "training return (mean of last 10)"
+    assert steps[-1] == 10_000
+    # At the last step the mean of episodes 11-20 of a return rising as score * e / 20.
+    np.testing.assert_allclose(values[:, -1], [s * 15.5 / 20 for s in SCORES])
+
+
+def test_report_command_writes_json_markdown_and_plots(
+    sweep_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["report", str(sweep_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "| DQN | CartPole-v1 | 5 | 30.00 [" in out
+    assert "3/5 ≥ 25" in out
+    assert "unfinished runs (not in the report): dqn-CartPole-v1-seed9" in out
+    first = json.loads((sweep_dir / "report.json").read_text())
+    assert first == json.loads(json.dumps(build_report(sweep_dir)))
+    markdown = (sweep_dir / "report.md").read_text()
+    assert "Agarwal" in markdown
+    assert (
+        "| dqn-CartPole-v1-seed4 | 1000.00 ± 1.00 | yes | 7000 | 7.0 | 14.0 | node0 |" in markdown
+    )
+    for name in ("curves.png", "returns.png", "profile.png"):
+        assert (sweep_dir / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_of_a_folder_without_runs_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["report", str(tmp_path / "nope")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds no sweep" in err
