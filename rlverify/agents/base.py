@@ -91,6 +91,8 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         self.num_episodes = 0
         self.num_updates = 0
         self.train_seconds = 0.0
+        self.train_cpu_seconds = 0.0
+        """CPU seconds of this process spent in :meth:`learn` (all its threads), summed over resumes."""
         self._schedule_total = config.total_timesteps
         self._stop_requested = False
         self._observation: npt.NDArray[np.float32] | None = None
@@ -209,6 +211,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         env = self.env
         buffer = self.buffer
         self._clock_start = time.perf_counter()
+        self._cpu_start = time.process_time()
         shown = self.num_timesteps
         # Adam's second-moment estimates decay into subnormal floats, which CPUs process tens of
         # times slower; flushing them to zero made the optimiser step ~10x faster here.
@@ -248,6 +251,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         finally:
             torch.set_flush_denormal(False)
             self.train_seconds = self.elapsed_seconds()
+            self.train_cpu_seconds = self.elapsed_cpu_seconds()
             self._clock_start = None
             if bar is not None:
                 bar.update(self.num_timesteps - shown)
@@ -301,11 +305,18 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
 
     _bar: Any = None
     _clock_start: float | None = None
+    _cpu_start: float = 0.0
 
     def elapsed_seconds(self) -> float:
         """Wall-clock seconds spent in :meth:`learn`, summed over resumes, the running call included."""
         running = 0.0 if self._clock_start is None else time.perf_counter() - self._clock_start
         return self.train_seconds + running
+
+    def elapsed_cpu_seconds(self) -> float:
+        """CPU seconds of this process in :meth:`learn`, summed over resumes, the running call
+        included (with :meth:`paused_clock` blocks left out, like :meth:`elapsed_seconds`)."""
+        running = 0.0 if self._clock_start is None else time.process_time() - self._cpu_start
+        return self.train_cpu_seconds + running
 
     @contextlib.contextmanager
     def paused_clock(self) -> Iterator[None]:
@@ -316,11 +327,13 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         count training alone.
         """
         paused = time.perf_counter()
+        paused_cpu = time.process_time()
         try:
             yield
         finally:
             if self._clock_start is not None:
                 self._clock_start += time.perf_counter() - paused
+                self._cpu_start += time.process_time() - paused_cpu
 
     def _progress_bar(self, total: int) -> Any:
         from tqdm import tqdm
@@ -428,6 +441,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                 "num_updates": self.num_updates,
                 "schedule_total": self._schedule_total,
                 "train_seconds": self.elapsed_seconds(),
+                "train_cpu_seconds": self.elapsed_cpu_seconds(),
             },
             "last_losses": list(self._last_losses),
             "modules": self._modules_state(),
@@ -491,6 +505,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         agent.num_updates = int(counters["num_updates"])
         agent._schedule_total = int(counters["schedule_total"])
         agent.train_seconds = float(counters["train_seconds"])
+        agent.train_cpu_seconds = float(counters.get("train_cpu_seconds", 0.0))
         agent._last_losses = tuple(float(v) for v in document["last_losses"])
         agent._load_modules_state(document["modules"])
         agent.buffer.load_state_dict(document["buffer"])

@@ -1,7 +1,8 @@
-"""``rlverify train`` and ``rlverify evaluate``: train a preset to a directory, evaluate it later.
+"""``rlverify train``, ``presets`` and ``evaluate``: train a preset to a directory, evaluate it later.
 
 A run directory holds ``checkpoint.pt`` (complete, resumable), ``metrics.csv`` (one row per
-episode), ``learning_curve.png`` and ``summary.json``. Ctrl-C or SIGTERM saves the checkpoint and
+episode), ``evaluations.csv`` (the greedy evaluations, ``--eval-every``), ``learning_curve.png`` and
+``summary.json``. Ctrl-C or SIGTERM saves the checkpoint and
 prints how to resume; ``--resume`` continues the run, ending exactly as if it had never stopped.
 """
 
@@ -40,7 +41,7 @@ METRICS = "metrics.csv"
 CURVE = "learning_curve.png"
 SUMMARY = "summary.json"
 EVALUATIONS = "evaluations.csv"
-EVALUATION_COLUMNS = ("step", "train_seconds", "mean_return", "std_return")
+EVALUATION_COLUMNS = ("step", "train_seconds", "train_cpu_seconds", "mean_return", "std_return")
 """Columns of ``evaluations.csv``: one row per greedy evaluation (``--eval-every``), the final one last."""
 EVAL_EPISODES = 20
 EVAL_SEED = 10_000
@@ -148,14 +149,15 @@ def _write_evaluations(path: Path, rows: list[dict[str, float]]) -> None:
 
 def time_to_threshold(
     evaluations: list[dict[str, float]], threshold: float | None
-) -> tuple[int | None, float | None]:
-    """Steps and training seconds at the first evaluation at or above ``threshold``, else None."""
+) -> tuple[int | None, float | None, float | None]:
+    """Steps, training seconds (wall clock) and training CPU seconds at the first evaluation at or
+    above ``threshold``; ``None`` for each if there is none."""
     if threshold is None:
-        return None, None
+        return None, None, None
     for row in evaluations:
         if row["mean_return"] >= threshold:
-            return int(row["step"]), row["train_seconds"]
-    return None, None
+            return int(row["step"]), row["train_seconds"], row["train_cpu_seconds"]
+    return None, None, None
 
 
 def _differences(config: DQNConfig | DDPGConfig, preset: DQNConfig | DDPGConfig) -> dict[str, Any]:
@@ -255,6 +257,7 @@ def train_command(
             {
                 "step": float(agent.num_timesteps),
                 "train_seconds": agent.elapsed_seconds(),
+                "train_cpu_seconds": agent.elapsed_cpu_seconds(),
                 "mean_return": mean,
                 "std_return": std,
             }
@@ -303,7 +306,7 @@ def train_command(
     threshold = THRESHOLDS.get((algo, env_id))
     write_curve(agent, directory / CURVE, threshold)
     mean, std = evaluate_now()
-    reached_steps, reached_seconds = time_to_threshold(evaluations, threshold)
+    reached_steps, reached_seconds, reached_cpu = time_to_threshold(evaluations, threshold)
     summary: dict[str, Any] = {
         "algo": algo,
         "env_id": env_id,
@@ -315,12 +318,14 @@ def train_command(
         "eval_seed": EVAL_SEED,
         "eval_every": eval_every,
         "train_seconds": agent.elapsed_seconds(),
+        "train_cpu_seconds": agent.elapsed_cpu_seconds(),
         "episodes": agent.num_episodes,
         "gradient_steps": agent.num_updates,
         "threshold": threshold,
         "reached_threshold": None if threshold is None else mean >= threshold,
         "time_to_threshold_steps": reached_steps,
         "time_to_threshold_seconds": reached_seconds,
+        "time_to_threshold_cpu_seconds": reached_cpu,
         "overrides": _differences(agent.config, cls.default_config(env_id)),
         "config": config_to_dict(agent.config),
         "rlverify_version": __version__,

@@ -65,7 +65,9 @@ def _final_metrics(summary: dict[str, Any]) -> dict[str, Any]:
         "reached_threshold",
         "time_to_threshold_steps",
         "time_to_threshold_seconds",
+        "time_to_threshold_cpu_seconds",
         "train_seconds",
+        "train_cpu_seconds",
         "threshold",
     )
     return {"step": summary["total_timesteps"], "done": True, **{k: summary[k] for k in keys}}

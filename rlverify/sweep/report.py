@@ -75,7 +75,9 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
                 "reached_threshold": summary["reached_threshold"],
                 "time_to_threshold_steps": summary.get("time_to_threshold_steps"),
                 "time_to_threshold_seconds": summary.get("time_to_threshold_seconds"),
+                "time_to_threshold_cpu_seconds": summary.get("time_to_threshold_cpu_seconds"),
                 "train_seconds": summary["train_seconds"],
+                "train_cpu_seconds": summary.get("train_cpu_seconds"),
                 "node_id": trial.get("node_id"),
                 "node_ip": trial.get("node_ip"),
                 "starts": trial.get("starts"),
@@ -87,6 +89,11 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
 
 def _interval(values: tuple[float, float]) -> list[float]:
     return [values[0], values[1]]
+
+
+def _median_or_none(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if len(known) == len(values) and known else None
 
 
 def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -115,6 +122,7 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "time_to_threshold_seconds": None,
             "train_seconds_median": float(np.median([m["train_seconds"] for m in members])),
             "train_seconds_total": float(sum(m["train_seconds"] for m in members)),
+            "train_cpu_seconds_median": _median_or_none([m["train_cpu_seconds"] for m in members]),
         }
         if threshold is not None:
             successes = sum(bool(m["reached_threshold"]) for m in members)
@@ -128,12 +136,21 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 ],
                 dtype=np.float64,
             )  # fmt: skip
+            cpu = np.array(
+                [
+                    math.inf if m.get("time_to_threshold_cpu_seconds") is None
+                    else m["time_to_threshold_cpu_seconds"]
+                    for m in members
+                ],
+                dtype=np.float64,
+            )  # fmt: skip
             reached = int(np.isfinite(times).sum())
             timing: dict[str, Any] = {
                 "reached": reached,
                 "median": stats.finite_or_none(float(np.median(times))),
                 "iqm": None,
                 "iqm_ci95": None,
+                "cpu_median": stats.finite_or_none(float(np.median(cpu))),
             }
             if reached == len(members):
                 timing["iqm"] = stats.iqm(times)
@@ -171,8 +188,9 @@ def build_report(directory: str | Path) -> dict[str, Any]:
             "bootstrap_seed": stats.BOOTSTRAP_SEED,
             "success_ci95": "Clopper-Pearson exact interval "
             "(scipy.stats.binomtest(k, n).proportion_ci(method='exact'))",
-            "time_to_threshold": "training seconds at the first evaluation at or above the "
-            "threshold; the median counts runs that never got there as infinitely slow",
+            "time_to_threshold": "training seconds (wall clock; cpu_median: CPU seconds of the "
+            "trial's process) at the first evaluation at or above the threshold; the median "
+            "counts runs that never got there as infinitely slow",
             "reference": CITATION,
         },
         "runs": runs,
@@ -206,6 +224,8 @@ def summary_table(report: dict[str, Any]) -> str:
             timing = f"{t['reached']}/{agg['n_runs']} reached"
             if t["median"] is not None:
                 timing += f"; median {t['median']:.1f} s"
+                if t["cpu_median"] is not None:
+                    timing += f" (CPU {t['cpu_median']:.1f} s)"
             if t["iqm"] is not None:
                 timing += f", IQM {t['iqm']:.1f} s {_ci(t['iqm_ci95'], 1)}"
         lines.append(
@@ -239,8 +259,8 @@ def render_markdown(report: dict[str, Any]) -> str:
         "",
         "## Runs",
         "",
-        "| run | score | threshold reached | at step | after s | train s | node |",
-        "|---|---|---|---|---|---|---|",
+        "| run | score | threshold reached | at step | after s | train s (wall) | train s (CPU) | node |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for run in report["runs"]:
         reached = {True: "yes", False: "no", None: "—"}[run["reached_threshold"]]
@@ -248,7 +268,8 @@ def render_markdown(report: dict[str, Any]) -> str:
         parts.append(
             f"| {run['run']} | {run['eval_mean_return']:.2f} ± {run['eval_std_return']:.2f} | "
             f"{reached} | {run['time_to_threshold_steps'] or '—'} | "
-            f"{_fmt(run['time_to_threshold_seconds'], 1)} | {run['train_seconds']:.1f} | {node} |"
+            f"{_fmt(run['time_to_threshold_seconds'], 1)} | {run['train_seconds']:.1f} | "
+            f"{_fmt(run['train_cpu_seconds'], 1)} | {node} |"
         )
     if report["unfinished"]:
         parts += ["", f"Unfinished: {', '.join(report['unfinished'])}."]

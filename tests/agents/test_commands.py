@@ -407,8 +407,9 @@ def test_eval_every_adds_evaluations_without_changing_the_run(
 def test_evaluation_time_is_not_training_time(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """With a clock that an evaluation moves by 1000 s, train_seconds and every time_s stay below
-    1000: the evaluations' time is left out, as --eval-every promises."""
+    """With clocks (wall and CPU) that an evaluation moves by 1000 s, train_seconds,
+    train_cpu_seconds and every time_s stay below 1000: the evaluations' time is left out, as
+    --eval-every promises."""
     import rlverify.agents.base as base
 
     clock = [0.0]
@@ -417,19 +418,32 @@ def test_evaluation_time_is_not_training_time(
         clock[0] += 1e-6
         return clock[0]
 
+    cpu = [0.0]
+
+    def process_time() -> float:
+        cpu[0] += 1e-6
+        return cpu[0]
+
     real_evaluate = base.OffPolicyAgent.evaluate
 
     def slow_evaluate(self: Any, n_episodes: int = 20, seed: int = 10_000) -> tuple[float, float]:
         clock[0] += 1000.0
+        cpu[0] += 1000.0
         return real_evaluate(self, n_episodes, seed)
 
-    monkeypatch.setattr(base, "time", SimpleNamespace(perf_counter=perf_counter))
+    monkeypatch.setattr(
+        base, "time", SimpleNamespace(perf_counter=perf_counter, process_time=process_time)
+    )
     monkeypatch.setattr(base.OffPolicyAgent, "evaluate", slow_evaluate)
     out = tmp_path / "run"
     code, _, _ = _short_run(capsys, out, "--eval-every", "300")
     assert code == 0
-    assert _summary(out)["train_seconds"] < 1.0
-    assert max(read_evaluations(out / EVALUATIONS), key=lambda r: r["step"])["train_seconds"] < 1.0
+    summary = _summary(out)
+    assert summary["train_seconds"] < 1.0
+    assert summary["train_cpu_seconds"] < 1.0
+    last = max(read_evaluations(out / EVALUATIONS), key=lambda r: r["step"])
+    assert last["train_seconds"] < 1.0
+    assert last["train_cpu_seconds"] < 1.0
     with (out / METRICS).open() as handle:
         assert max(float(row["time_s"]) for row in csv.DictReader(handle)) < 1.0
 
@@ -446,7 +460,7 @@ def test_resume_keeps_the_evaluations_up_to_the_checkpoint(
     code, _, _ = _short_run(capsys, part, "--eval-every", "300", "--steps", "600")
     assert code == 0
     with (part / EVALUATIONS).open("a") as handle:  # a row the killed run wrote after its save
-        handle.write("900.0,1.0,-5.0,0.0\n")
+        handle.write("900.0,1.0,1.0,-5.0,0.0\n")
     code, _, _ = _short_run(capsys, part, "--eval-every", "300", "--resume")
     assert code == 0
 
@@ -459,13 +473,13 @@ def test_resume_keeps_the_evaluations_up_to_the_checkpoint(
 
 def test_time_to_threshold_is_the_first_evaluation_at_or_above_it() -> None:
     rows = [
-        {"step": 100.0, "train_seconds": 1.0, "mean_return": 10.0, "std_return": 0.0},
-        {"step": 200.0, "train_seconds": 2.5, "mean_return": 475.0, "std_return": 0.0},
-        {"step": 300.0, "train_seconds": 4.0, "mean_return": 500.0, "std_return": 0.0},
+        {"step": 100.0, "train_seconds": 1.0, "train_cpu_seconds": 0.5, "mean_return": 10.0},
+        {"step": 200.0, "train_seconds": 2.5, "train_cpu_seconds": 2.0, "mean_return": 475.0},
+        {"step": 300.0, "train_seconds": 4.0, "train_cpu_seconds": 3.0, "mean_return": 500.0},
     ]
-    assert time_to_threshold(rows, 475.0) == (200, 2.5)
-    assert time_to_threshold(rows, 501.0) == (None, None)
-    assert time_to_threshold(rows, None) == (None, None)
+    assert time_to_threshold(rows, 475.0) == (200, 2.5, 2.0)
+    assert time_to_threshold(rows, 501.0) == (None, None, None)
+    assert time_to_threshold(rows, None) == (None, None, None)
 
 
 def test_presets_lists_the_four_presets(capsys: pytest.CaptureFixture[str]) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -120,11 +121,36 @@ def two_nodes() -> Iterator[Cluster]:
         cluster.shutdown()
 
 
+class _LoseRunFolder(tune.Callback):  # type: ignore[misc]
+    """Delete a finished trial's run folder, as if it were on a node whose disk the driver cannot
+    see: the sweep must bring it back from Tune's storage path."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.lost: list[str] = []
+
+    def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:
+        name = trial.config["trial"]["name"]
+        shutil.rmtree(self.root / "runs" / name)
+        self.lost.append(name)
+
+
 def test_trials_run_on_both_nodes_of_a_cluster(tmp_path: Path, two_nodes: Cluster) -> None:
     """Two nodes with one CPU each and two one-CPU trials: one trial on each node, and the report's
-    engine names both nodes."""
+    engine names both nodes. The run folders, deleted as each trial ends, come back from Tune's
+    storage path whole."""
     plan = Plan(pairs=(("dqn", "CartPole-v1"),), seeds=(0, 1), steps=600, overrides=FAST)
-    report = run_sweep(plan, tmp_path / "sweep", address=two_nodes.address, progress=False)
+    loser = _LoseRunFolder(tmp_path / "sweep")
+    report = run_sweep(
+        plan,
+        tmp_path / "sweep",
+        address=two_nodes.address,
+        storage=str(tmp_path / "storage"),
+        progress=False,
+        callbacks=[loser],
+    )
+    assert sorted(loser.lost) == ["dqn-CartPole-v1-seed0", "dqn-CartPole-v1-seed1"]
+    assert (tmp_path / "storage").is_dir()
     nodes = report["engine"]["nodes"]
     assert report["engine"]["address"] == two_nodes.address
     assert len(nodes) == 2

@@ -26,6 +26,7 @@ def _write_run(root: Path, seed: int, score: float, reached: tuple[int, float] |
         "algo": "dqn", "env_id": "CartPole-v1", "seed": seed, "total_timesteps": 10_000,
         "eval_mean_return": score, "eval_std_return": 1.0, "threshold": THRESHOLD,
         "reached_threshold": score >= THRESHOLD, "train_seconds": 10.0 + seed,
+        "train_cpu_seconds": 9.0 + seed,
         "time_to_threshold_steps": None if reached is None else reached[0],
         "time_to_threshold_seconds": None if reached is None else reached[1],
     }  # fmt: skip
@@ -40,9 +41,9 @@ def _write_run(root: Path, seed: int, score: float, reached: tuple[int, float] |
             writer.writerow([episode * 500, episode, score * episode / 20, 10, 0.1, 0.5, episode])
     with (folder / "evaluations.csv").open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["step", "train_seconds", "mean_return", "std_return"])
+        writer.writerow(["step", "train_seconds", "train_cpu_seconds", "mean_return", "std_return"])
         for k in range(1, 6):
-            writer.writerow([k * 2000, k * 2.0, score * k / 5, 0.0])
+            writer.writerow([k * 2000, k * 2.0, k * 1.5, score * k / 5, 0.0])
 
 
 @pytest.fixture
@@ -73,8 +74,15 @@ def test_aggregates_follow_from_the_run_folders(sweep_dir: Path) -> None:
     assert agg["success_ci95"] == pytest.approx([0.1466328, 0.9472550], abs=1e-7)
     timing = agg["time_to_threshold_seconds"]
     # Runs that never got there count as infinitely slow: the median of 3, 5, 7, inf, inf is 7.
-    assert timing == {"reached": 3, "median": 7.0, "iqm": None, "iqm_ci95": None}
+    assert timing == {
+        "reached": 3,
+        "median": 7.0,
+        "iqm": None,
+        "iqm_ci95": None,
+        "cpu_median": None,
+    }
     assert agg["train_seconds_total"] == sum(10.0 + s for s in range(5))
+    assert agg["train_cpu_seconds_median"] == 11.0
     assert report["statistics"]["bootstrap_resamples"] == stats.BOOTSTRAP_RESAMPLES
 
 
@@ -116,7 +124,8 @@ def test_report_command_writes_json_markdown_and_plots(
     markdown = (sweep_dir / "report.md").read_text()
     assert "Agarwal" in markdown
     assert (
-        "| dqn-CartPole-v1-seed4 | 1000.00 ± 1.00 | yes | 7000 | 7.0 | 14.0 | node0 |" in markdown
+        "| dqn-CartPole-v1-seed4 | 1000.00 ± 1.00 | yes | 7000 | 7.0 | 14.0 | 13.0 | node0 |"
+        in markdown
     )
     for name in ("curves.png", "returns.png", "profile.png"):
         assert (sweep_dir / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
