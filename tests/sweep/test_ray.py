@@ -26,7 +26,12 @@ from ray import tune  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
 from rlverify.agents import DQN  # noqa: E402
-from rlverify.agents.commands import CHECKPOINT, EVALUATIONS, train_command  # noqa: E402
+from rlverify.agents.commands import (  # noqa: E402
+    CHECKPOINT,
+    EVALUATIONS,
+    read_evaluations,
+    train_command,
+)
 from rlverify.cli import main  # noqa: E402
 from rlverify.sweep.engine import run_sweep  # noqa: E402
 from rlverify.sweep.plan import Plan  # noqa: E402
@@ -49,9 +54,10 @@ def _reference(tmp_path: Path, seed: int, steps: int, eval_every: int | None) ->
     return out
 
 
-def _evaluations(folder: Path) -> list[tuple[str, str, str]]:
-    rows = (folder / EVALUATIONS).read_text().splitlines()
-    return [(step, mean, std) for step, _, mean, std in (row.split(",") for row in rows[1:])]
+def _evaluations(folder: Path) -> list[tuple[float, float, float]]:
+    """The evaluations without their clocks."""
+    rows = read_evaluations(folder / EVALUATIONS)
+    return [(row["step"], row["mean_return"], row["std_return"]) for row in rows]
 
 
 def _assert_same_run(folder: Path, reference: Path) -> None:
