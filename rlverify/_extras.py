@@ -11,7 +11,7 @@ from rlverify.errors import RlverifyError
 
 __all__ = ["OPTIONAL_MODULES", "MissingDependency", "missing_dependency"]
 
-OPTIONAL_MODULES = frozenset({"torch", "gymnasium", "matplotlib", "tqdm"})
+OPTIONAL_MODULES = frozenset({"torch", "gymnasium", "matplotlib", "tqdm", "scipy", "ray"})
 """The top-level modules that only an extra installs."""
 
 _COMMAND_EXTRAS: dict[str, tuple[str, str]] = {
@@ -20,6 +20,8 @@ _COMMAND_EXTRAS: dict[str, tuple[str, str]] = {
     "evaluate": ("agents", ""),
     "presets": ("agents", ""),
     "train": ("train", ""),
+    "sweep": ("sweep", ""),
+    "report": ("sweep", ""),
 }
 
 

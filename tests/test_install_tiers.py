@@ -148,6 +148,8 @@ def _cli(*argv: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
         pytest.param(("train", "dqn", "CartPole-v1", "--steps", "10"), "train", id="train"),
         pytest.param(("evaluate", "runs/nowhere"), "agents", id="evaluate"),
         pytest.param(("presets", "dqn"), "agents", id="presets"),
+        pytest.param(("sweep", "dqn", "CartPole-v1", "--seeds", "0"), "sweep", id="sweep"),
+        pytest.param(("report", "sweeps/nowhere"), "sweep", id="report"),
     ],
 )
 def test_a_command_that_needs_an_extra_names_it_in_one_line(
