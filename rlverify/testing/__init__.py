@@ -6,6 +6,10 @@
 - :mod:`rlverify.testing.strategies` holds the public Hypothesis strategies of the equations' inputs
   (transitions, Q-value batches, MLP parameter sets, ...), for properties of your own.
 - :mod:`rlverify.testing.bugs` lists the known bugs the diagnosis can name.
+- :func:`check_update` checks a whole update step (DQN, Double DQN, DDPG) the same way: the gradient
+  each optimiser applied, the target networks after the step, what else the step wrote, and raises
+  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.testing.update.hypotheses`. Its
+  :class:`Batch` comes in other libraries' layouts by :class:`Conventions`.
 
 The checker loads lazily: :mod:`rlverify.equations` imports :mod:`rlverify.testing.strategies`, and the
 checker imports :mod:`rlverify.equations`.
@@ -26,8 +30,22 @@ if TYPE_CHECKING:
         Failure,
         check_equation,
     )
+    from rlverify.testing.update import (
+        Batch,
+        Conventions,
+        StepDiagnosis,
+        UpdateMismatch,
+        UpdateReport,
+        check_update,
+    )
 
 _LAZY = {
+    "Batch": "rlverify.testing.update",
+    "Conventions": "rlverify.testing.update",
+    "StepDiagnosis": "rlverify.testing.update",
+    "UpdateMismatch": "rlverify.testing.update",
+    "UpdateReport": "rlverify.testing.update",
+    "check_update": "rlverify.testing.update",
     "CheckReport": "rlverify.testing.check",
     "Diagnosis": "rlverify.testing.check",
     "EquationMismatch": "rlverify.testing.check",
@@ -36,11 +54,17 @@ _LAZY = {
 }
 
 __all__ = [
+    "Batch",
     "CheckReport",
+    "Conventions",
     "Diagnosis",
     "EquationMismatch",
     "Failure",
+    "StepDiagnosis",
+    "UpdateMismatch",
+    "UpdateReport",
     "check_equation",
+    "check_update",
     "strategies",
 ]
 

@@ -1,0 +1,196 @@
+"""Run a user's update step on a step case and record what it did.
+
+The kit builds the networks of the case as ordinary :class:`torch.nn.Module`\\ s (distinct online
+and target weights), one optimiser per online network, and a :class:`Batch` per call in the layout
+the user asked for. While the step runs, a global optimiser step hook
+(:func:`torch.optim.optimizer.register_optimizer_step_pre_hook`, public torch API) records each
+``step()``: which optimiser, the ``.grad`` of every parameter it owns, and all networks'
+parameters just before and just after. Nothing else about the step is assumed: it may use any
+optimiser, compute its loss any way, and call ``zero_grad`` where it likes.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import Tensor, nn
+from torch.optim.optimizer import (
+    register_optimizer_step_post_hook,
+    register_optimizer_step_pre_hook,
+)
+
+from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
+from rlverify.testing.update.batch import Conventions
+from rlverify.testing.update.cases import NETWORKS, OPTIMIZERS, TARGET_OF, Arrays, StepCase
+from rlverify.testing.update.model import CallRecord, StepEvent, Trajectory
+
+__all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
+
+OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
+"""Builds an optimiser over the parameters of one online network."""
+
+FOREIGN = "another optimiser"
+
+
+def default_optimizer(parameters: Iterable[nn.Parameter]) -> torch.optim.Optimizer:
+    """Plain SGD with lr = 0.1: large enough that a second call starts from visibly moved weights."""
+    return torch.optim.SGD(parameters, lr=0.1)
+
+
+@dataclass
+class Run:
+    """One run of a step on a case: what it did, and what it broke on the way."""
+
+    trajectory: Trajectory
+    crash: BaseException | None = None
+    crash_call: int = 0
+    warned: list[str] = field(default_factory=list)
+    modified_batch: list[tuple[int, str]] = field(default_factory=list)
+    """(call, field) of every batch tensor the step changed."""
+    settings_changed: list[tuple[int, str, str]] = field(default_factory=list)
+    """(call, optimiser, setting) of every optimiser setting (lr, momentum, ...) the step changed."""
+
+
+def _numpy(tensor: Tensor) -> NDArray[np.float64]:
+    array: NDArray[np.float64] = tensor.detach().cpu().to(torch.float64).numpy().copy()
+    return array
+
+
+def _parameters(module: nn.Module) -> Arrays:
+    return [_numpy(p) for p in module.parameters()]
+
+
+def _gradients(parameters: Iterable[Tensor]) -> tuple[Arrays, tuple[int, ...]]:
+    grads, missing = [], []
+    for index, p in enumerate(parameters):
+        if p.grad is None:
+            grads.append(np.zeros(tuple(p.shape)))
+            missing.append(index)
+        else:
+            grads.append(_numpy(p.grad))
+    return grads, tuple(missing)
+
+
+def build_networks(case: StepCase, dtype: torch.dtype = torch.float32) -> dict[str, nn.Module]:
+    modules: dict[str, nn.Module] = {}
+    for name in NETWORKS[case.algorithm]:
+        params = case.networks[name]
+        if params.is_critic:
+            modules[name] = torch_critic(params, dtype)
+        elif case.algorithm == "ddpg":
+            modules[name] = torch_actor(params, dtype)
+        else:
+            modules[name] = torch_mlp(params, dtype)
+    return modules
+
+
+def _settings(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
+    return [
+        {key: value for key, value in group.items() if key != "params"}
+        for group in optimizer.param_groups
+    ]
+
+
+def run_step(
+    case: StepCase,
+    step: Callable[..., Any],
+    *,
+    optimizer: OptimizerFactory = default_optimizer,
+    conventions: Conventions | None = None,
+) -> Run:
+    """Build the case's networks and optimisers, call ``step`` once per batch of the case, and
+    record every call (see the module docstring)."""
+    conventions = conventions or Conventions()
+    modules = build_networks(case)
+    optimizers = {
+        name: optimizer(modules[network].parameters())
+        for name, network in OPTIMIZERS[case.algorithm].items()
+    }
+    names = {id(opt): name for name, opt in optimizers.items()}
+    owned = {
+        name: list(modules[OPTIMIZERS[case.algorithm][name]].parameters())
+        for name in names.values()
+    }
+    run = Run(Trajectory())
+    current: list[CallRecord] = []
+
+    def snapshot() -> dict[str, Arrays]:
+        return {name: _parameters(module) for name, module in modules.items()}
+
+    def pre_hook(opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
+        name = names.get(id(opt), FOREIGN)
+        parameters = (
+            owned[name] if name != FOREIGN else [p for g in opt.param_groups for p in g["params"]]
+        )
+        gradient, missing = _gradients(parameters)
+        current[-1].events.append(StepEvent(name, gradient, missing, snapshot()))
+
+    def post_hook(_opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
+        current[-1].events[-1].after = snapshot()
+
+    keywords: dict[str, Any] = dict(modules) | optimizers | {"gamma": case.gamma}
+    if case.tau is not None:
+        keywords["tau"] = case.tau
+    for index, arrays in enumerate(case.batches):
+        batch = conventions.batch(arrays)
+        fields = {f: getattr(batch, f).clone() for f in _BATCH_FIELDS}
+        before_settings = {name: _settings(opt) for name, opt in optimizers.items()}
+        call = CallRecord(start=snapshot())
+        current.append(call)
+        pre = register_optimizer_step_pre_hook(pre_hook)
+        post = register_optimizer_step_post_hook(post_hook)
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                step(batch, **keywords)
+        except Exception as error:
+            run.crash, run.crash_call = error, index
+        finally:
+            pre.remove()
+            post.remove()
+        run.warned += [f"{w.category.__name__}: {w.message}" for w in caught]
+        call.end = snapshot()
+        for network in OPTIMIZERS[case.algorithm].values():
+            call.leftover[network] = _gradients(modules[network].parameters())[0]
+        call.target_grads = tuple(
+            target
+            for target in (TARGET_OF[n] for n in OPTIMIZERS[case.algorithm].values())
+            if any(p.grad is not None for p in modules[target].parameters())
+        )
+        run.trajectory.calls.append(call)
+        for name in _BATCH_FIELDS:
+            now = getattr(batch, name)
+            then = fields[name]
+            if now.shape != then.shape or not torch.equal(now, then):
+                run.modified_batch.append((index, name))
+        for name, opt in optimizers.items():
+            after = _settings(opt)
+            for group_before, group_after in zip(before_settings[name], after, strict=False):
+                for key, value in group_before.items():
+                    if not _same(value, group_after.get(key)):
+                        run.settings_changed.append((index, name, key))
+        if run.crash is not None:
+            break
+    return run
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, Tensor) or isinstance(b, Tensor):
+        return isinstance(a, Tensor) and isinstance(b, Tensor) and bool(torch.equal(a, b))
+    return a == b
+
+
+_BATCH_FIELDS = (
+    "observations",
+    "actions",
+    "rewards",
+    "next_observations",
+    "terminated",
+    "truncated",
+)

@@ -1,0 +1,212 @@
+"""Correct update steps, written the ways people write them: the kit must pass every one.
+
+- CleanRL-style: the update block of ``cleanrl/dqn.py`` and ``ddpg_continuous_action.py`` in the
+  contract's signature, on rlverify's ``[B]`` layout;
+- Stable-Baselines3-style: ``[B, 1]`` columns of float dones (``Conventions(columns=True,
+  flags="float")``), targets reshaped to ``(-1, 1)``, Huber loss and gradient clipping as its DQN;
+- variations that are right although they look different: Adam instead of SGD, the actor stepped at
+  the old critic with both losses summed (TorchRL's way, critic parameters detached in the actor
+  loss), ``zero_grad`` after the step, a target computed without ``no_grad`` from a target network no
+  optimiser owns.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F  # noqa: N812 (the name everyone writes)
+from torch import Tensor, nn
+from torch.func import functional_call
+
+from rlverify.testing.update import Batch
+
+Optimizer = torch.optim.Optimizer
+
+
+def dqn_step(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    """CleanRL's DQN update."""
+    with torch.no_grad():
+        target_max, _ = target_network(batch.next_observations).max(dim=1)
+        td_target = batch.rewards + gamma * target_max * (1 - batch.terminated.float())
+    old_val = q_network(batch.observations).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    loss = F.mse_loss(td_target, old_val)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+def double_dqn_target(
+    batch: Batch, q_network: nn.Module, target_network: nn.Module, gamma: float
+) -> Tensor:
+    with torch.no_grad():
+        best = q_network(batch.next_observations).argmax(dim=1, keepdim=True)
+        value = target_network(batch.next_observations).gather(1, best).squeeze(1)
+        return torch.where(batch.terminated, batch.rewards, batch.rewards + gamma * value)
+
+
+def double_dqn_step(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    y = double_dqn_target(batch, q_network, target_network, gamma)
+    q = q_network(batch.observations)[torch.arange(len(batch)), batch.actions]
+    loss = ((q - y) ** 2).mean()
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+def dqn_step_zero_grad_last(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    """``zero_grad`` after the step, with a target computed without ``no_grad``: the target
+    network gets a ``.grad`` (a warning), but no optimiser owns it, so the update is right."""
+    next_q = target_network(batch.next_observations).max(dim=1).values
+    y = batch.rewards + gamma * (~batch.terminated) * next_q
+    q = q_network(batch.observations).gather(1, batch.actions[:, None])[:, 0]
+    F.mse_loss(q, y).backward()
+    optimizer.step()
+    optimizer.zero_grad()
+
+
+def sb3_dqn_step(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    """Stable-Baselines3's DQN.train body, on its [B, 1] float columns; Huber loss, clipping at 10."""
+    with torch.no_grad():
+        next_q_values = target_network(batch.next_observations)
+        next_q_values, _ = next_q_values.max(dim=1)
+        next_q_values = next_q_values.reshape(-1, 1)
+        target_q_values = batch.rewards + (1 - batch.terminated) * gamma * next_q_values
+    current_q_values = q_network(batch.observations)
+    current_q_values = torch.gather(current_q_values, dim=1, index=batch.actions.long())
+    loss = F.smooth_l1_loss(current_q_values, target_q_values)
+    optimizer.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(q_network.parameters(), 10.0)
+    optimizer.step()
+
+
+def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    with torch.no_grad():
+        for t, p in zip(target.parameters(), online.parameters(), strict=True):
+            t.data.copy_(tau * p.data + (1 - tau) * t.data)
+
+
+def ddpg_step(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    """CleanRL's DDPG update (with the actor stepped every call)."""
+    with torch.no_grad():
+        next_state_actions = actor_target(batch.next_observations)
+        qf1_next_target = critic_target(batch.next_observations, next_state_actions)
+        next_q_value = batch.rewards + (
+            1 - batch.terminated.float()
+        ) * gamma * qf1_next_target.view(-1)
+    qf1_a_values = critic(batch.observations, batch.actions).view(-1)
+    qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
+    critic_optimizer.zero_grad()
+    qf1_loss.backward()
+    critic_optimizer.step()
+    actor_loss = -critic(batch.observations, actor(batch.observations)).mean()
+    actor_optimizer.zero_grad()
+    actor_loss.backward()
+    actor_optimizer.step()
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def sb3_ddpg_step(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    """Stable-Baselines3's TD3.train with one critic, no policy delay and no smoothing noise (its
+    DDPG), on [B, 1] float columns; polyak_update as SB3 writes it (mul_, then add_)."""
+    with torch.no_grad():
+        next_actions = actor_target(batch.next_observations).clamp(-1, 1)
+        next_q_values = critic_target(batch.next_observations, next_actions)
+        target_q_values = batch.rewards + (1 - batch.terminated) * gamma * next_q_values
+    current_q_values = critic(batch.observations, batch.actions)
+    critic_loss = F.mse_loss(current_q_values, target_q_values)
+    critic_optimizer.zero_grad()
+    critic_loss.backward()
+    critic_optimizer.step()
+    actor_loss = -critic(batch.observations, actor(batch.observations)).mean()
+    actor_optimizer.zero_grad()
+    actor_loss.backward()
+    actor_optimizer.step()
+    with torch.no_grad():
+        for online, target in ((critic, critic_target), (actor, actor_target)):
+            for param, target_param in zip(online.parameters(), target.parameters(), strict=True):
+                target_param.data.mul_(1 - tau)
+                torch.add(target_param.data, param.data, alpha=tau, out=target_param.data)
+
+
+def ddpg_step_summed_losses(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    """TorchRL's way: both losses summed, one backward, both optimisers stepped; the actor loss
+    reads the critic through detached parameters, so its gradient stays out of the critic's step
+    and the actor's gradient is the one at the old critic."""
+    with torch.no_grad():
+        next_q = critic_target(batch.next_observations, actor_target(batch.next_observations))
+        y = batch.rewards + gamma * (~batch.terminated) * next_q.squeeze(1)
+    q = critic(batch.observations, batch.actions).squeeze(1)
+    frozen = {name: p.detach() for name, p in critic.named_parameters()}
+    policy_q = functional_call(critic, frozen, (batch.observations, actor(batch.observations)))
+    loss = F.mse_loss(q, y) - policy_q.mean()
+    critic_optimizer.zero_grad()
+    actor_optimizer.zero_grad()
+    loss.backward()
+    critic_optimizer.step()
+    actor_optimizer.step()
+    with torch.no_grad():
+        for target, online in ((actor_target, actor), (critic_target, critic)):
+            for t, p in zip(target.parameters(), online.parameters(), strict=True):
+                t.lerp_(p, tau)

@@ -1,0 +1,1027 @@
+"""A catalogue of update steps with one wiring bug each, and the diagnosis the kit must give.
+
+Each entry is a step as people write them (CleanRL-style: the update block top to bottom) with one
+mistake of the kinds that shipped in public code (the docs page "Verify your own update step" cites
+where). The parts that carry no bug go through the small helpers at the top, so that each step shows
+its own mistake. ``python -m tests.testing.step_catalogue`` runs them all and prints the detection
+rate and the median time to the first counterexample.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+import torch.nn.functional as F  # noqa: N812 (the name everyone writes)
+from torch import Tensor, nn
+
+from rlverify.testing.update import Batch
+from tests.testing.correct_steps import double_dqn_target, dqn_step
+
+Optimizer = torch.optim.Optimizer
+
+
+@dataclass(frozen=True)
+class StepBug:
+    algorithm: str
+    bug: str
+    """The diagnosis the kit must give first."""
+    step: Callable[..., Any]
+    options: tuple[tuple[str, Any], ...] = ()
+    """Keyword arguments of check_update for this entry."""
+
+    @property
+    def id(self) -> str:
+        return f"{self.algorithm}-{self.step.__name__}"
+
+
+# --- the parts without a bug --------------------------------------------------------------------
+
+
+def fit(loss: Tensor, optimizer: Optimizer) -> None:
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+def taken(q_network: nn.Module, batch: Batch) -> Tensor:
+    q: Tensor = q_network(batch.observations)
+    return q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+
+
+def not_done(batch: Batch) -> Tensor:
+    return (~batch.terminated).float()
+
+
+def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    with torch.no_grad():
+        for t, p in zip(target.parameters(), online.parameters(), strict=True):
+            t.lerp_(p, tau)
+
+
+def dqn_target(batch: Batch, target_network: nn.Module, gamma: float) -> Tensor:
+    with torch.no_grad():
+        next_q: Tensor = target_network(batch.next_observations).max(dim=1).values
+        return batch.rewards + gamma * not_done(batch) * next_q
+
+
+def ddpg_target(
+    batch: Batch, actor_target: nn.Module, critic_target: nn.Module, gamma: float
+) -> Tensor:
+    with torch.no_grad():
+        next_actions = actor_target(batch.next_observations)
+        next_q: Tensor = critic_target(batch.next_observations, next_actions).squeeze(1)
+        return batch.rewards + gamma * not_done(batch) * next_q
+
+
+def critic_step(batch: Batch, critic: nn.Module, optimizer: Optimizer, y: Tensor) -> None:
+    fit(F.mse_loss(critic(batch.observations, batch.actions).squeeze(1), y), optimizer)
+
+
+def actor_step(batch: Batch, actor: nn.Module, critic: nn.Module, optimizer: Optimizer) -> None:
+    fit(-critic(batch.observations, actor(batch.observations)).mean(), optimizer)
+
+
+# --- DQN ----------------------------------------------------------------------------------------
+
+
+def dqn_done_is_terminated_or_truncated(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    done = (batch.terminated | batch.truncated).float()
+    with torch.no_grad():
+        y = (
+            batch.rewards
+            + gamma * (1 - done) * target_network(batch.next_observations).max(1).values
+        )
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_time_limit_overrides_terminal(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    # "ignore the done signal at the time limit", applied to every done at the limit
+    done = (batch.terminated & ~batch.truncated).float()
+    with torch.no_grad():
+        y = (
+            batch.rewards
+            + gamma * (1 - done) * target_network(batch.next_observations).max(1).values
+        )
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_masks_with_truncated(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        next_q = target_network(batch.next_observations).max(1).values
+        y = batch.rewards + gamma * (1 - batch.truncated.float()) * next_q
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_no_mask(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        y = batch.rewards + gamma * target_network(batch.next_observations).max(1).values
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_inverted_mask(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        next_q = target_network(batch.next_observations).max(1).values
+        y = batch.rewards + gamma * batch.terminated.float() * next_q
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_target_at_observations(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        next_q = target_network(batch.observations).max(1).values
+        y = batch.rewards + gamma * not_done(batch) * next_q
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_forgets_reward(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        y = gamma * not_done(batch) * target_network(batch.next_observations).max(1).values
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_gamma_from_default(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+    discount: float = 0.99,
+) -> None:
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, discount)), optimizer)
+
+
+def dqn_unsqueezed_prediction(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    q = q_network(batch.observations).gather(1, batch.actions.unsqueeze(1))  # [B, 1]
+    fit(F.mse_loss(q, dqn_target(batch, target_network, gamma)), optimizer)
+
+
+def dqn_smooth_l1(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    fit(
+        F.smooth_l1_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma)),
+        optimizer,
+    )
+
+
+def dqn_summed_loss(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    y = dqn_target(batch, target_network, gamma)
+    fit(((taken(q_network, batch) - y) ** 2).sum(), optimizer)
+
+
+def dqn_without_zero_grad(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    loss = F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma))
+    loss.backward()
+    optimizer.step()
+
+
+def dqn_target_from_q_network(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, q_network, gamma)), optimizer)
+
+
+def dqn_target_with_gradient(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    next_q = q_network(batch.next_observations).max(1).values  # no target network, no no_grad
+    y = batch.rewards + gamma * not_done(batch) * next_q
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_argmax_as_value(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        best = target_network(batch.next_observations).argmax(1).float()
+        y = batch.rewards + gamma * not_done(batch) * best
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_max_without_dim(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        y = batch.rewards + gamma * not_done(batch) * target_network(batch.next_observations).max()
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_max_as_prediction(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    q = q_network(batch.observations).max(1).values
+    fit(F.mse_loss(q, dqn_target(batch, target_network, gamma)), optimizer)
+
+
+def dqn_copies_target_each_step(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma)), optimizer)
+    target_network.load_state_dict(q_network.state_dict())
+
+
+def dqn_forgets_step(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    loss = F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma))
+    optimizer.zero_grad()
+    loss.backward()
+
+
+def dqn_steps_twice(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    loss = F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma))
+    fit(loss, optimizer)
+    optimizer.step()
+
+
+def dqn_optimizer_made_inside(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    optim = torch.optim.SGD(q_network.parameters(), lr=0.1)
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma)), optim)
+
+
+def dqn_adds_into_rewards(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        y = batch.rewards
+        y += gamma * not_done(batch) * target_network(batch.next_observations).max(1).values
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def dqn_decays_lr(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma)), optimizer)
+    for group in optimizer.param_groups:
+        group["lr"] *= 0.999
+
+
+def polyak(params: Iterable[Tensor], target_params: Iterable[Tensor], tau: float) -> None:
+    """Stable-Baselines3's argument order: the online parameters first."""
+    with torch.no_grad():
+        for p, t in zip(params, target_params, strict=True):
+            t.mul_(1 - tau).add_(p, alpha=tau)
+
+
+def dqn_polyak_in_our_order(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma)), optimizer)
+    polyak(target_network.parameters(), q_network.parameters(), 1.0)  # meant: copy into the target
+
+
+def double_selects_with_target(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        next_target = target_network(batch.next_observations)
+        best = next_target.argmax(1, keepdim=True)
+        y = batch.rewards + gamma * not_done(batch) * next_target.gather(1, best).squeeze(1)
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def double_selects_at_observations(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        best = q_network(batch.observations).argmax(1, keepdim=True)
+        value = target_network(batch.next_observations).gather(1, best).squeeze(1)
+        y = batch.rewards + gamma * not_done(batch) * value
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def double_evaluates_with_online(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():
+        next_online = q_network(batch.next_observations)
+        best = next_online.argmax(1, keepdim=True)
+        y = batch.rewards + gamma * not_done(batch) * next_online.gather(1, best).squeeze(1)
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def double_done_is_terminated_or_truncated(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    done = batch.terminated | batch.truncated
+    with torch.no_grad():
+        best = q_network(batch.next_observations).argmax(1, keepdim=True)
+        value = target_network(batch.next_observations).gather(1, best).squeeze(1)
+        y = batch.rewards + gamma * (1 - done.float()) * value
+    fit(F.mse_loss(taken(q_network, batch), y), optimizer)
+
+
+def double_unsqueezed_prediction(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    q = q_network(batch.observations).gather(1, batch.actions.unsqueeze(1))  # [B, 1]
+    y = double_dqn_target(batch, q_network, target_network, gamma)
+    fit(F.mse_loss(q, y), optimizer)
+
+
+def double_without_zero_grad(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    y = double_dqn_target(batch, q_network, target_network, gamma)
+    F.mse_loss(taken(q_network, batch), y).backward()
+    optimizer.step()
+
+
+# --- DDPG ---------------------------------------------------------------------------------------
+
+
+def ddpg_done_is_terminated_or_truncated(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    done = torch.logical_or(batch.terminated, batch.truncated).float()
+    with torch.no_grad():
+        next_q = critic_target(batch.next_observations, actor_target(batch.next_observations))
+        y = batch.rewards + gamma * (1 - done) * next_q.squeeze(1)
+    critic_step(batch, critic, critic_optimizer, y)
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_target_with_online_actor(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(batch, critic, critic_optimizer, ddpg_target(batch, actor, critic_target, gamma))
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_target_with_online_critic(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic, gamma))
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_without_target_networks(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(batch, critic, critic_optimizer, ddpg_target(batch, actor, critic, gamma))
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_one_loss_one_backward(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    y = ddpg_target(batch, actor_target, critic_target, gamma)
+    q = critic(batch.observations, batch.actions).squeeze(1)
+    loss = F.mse_loss(q, y) - critic(batch.observations, actor(batch.observations)).mean()
+    critic_optimizer.zero_grad()
+    actor_optimizer.zero_grad()
+    loss.backward()
+    critic_optimizer.step()
+    actor_optimizer.step()
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_actor_at_batch_actions(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    fit(-critic(batch.observations, batch.actions).mean(), actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_actor_minimises_q(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    fit(critic(batch.observations, actor(batch.observations)).mean(), actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_soft_update_first(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    y = ddpg_target(batch, actor_target, critic_target, gamma)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+    critic_step(batch, critic, critic_optimizer, y)
+    actor_step(batch, actor, critic, actor_optimizer)
+
+
+def ddpg_forgets_actor_target(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_forgets_critic_target(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+
+
+def ddpg_rebinds_targets(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    for target, online in ((actor_target, actor), (critic_target, critic)):
+        blended: list[Tensor] = list(target.parameters())
+        for i, p in enumerate(online.parameters()):
+            blended[i] = tau * p.detach() + (1 - tau) * blended[i].detach()  # a new list entry
+
+
+def ddpg_hard_copy(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    actor_target.load_state_dict(actor.state_dict())
+    critic_target.load_state_dict(critic.state_dict())
+
+
+def ddpg_tau_swapped(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, 1 - tau)
+    soft_update(critic_target, critic, 1 - tau)
+
+
+class _Agent:
+    tau = 0.005
+
+
+def ddpg_tau_from_attribute(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, _Agent.tau)
+    soft_update(critic_target, critic, _Agent.tau)
+
+
+def ddpg_polyak_in_our_order(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    polyak(actor_target.parameters(), actor.parameters(), tau)
+    polyak(critic_target.parameters(), critic.parameters(), tau)
+
+
+def ddpg_critic_without_zero_grad(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    y = ddpg_target(batch, actor_target, critic_target, gamma)
+    F.mse_loss(critic(batch.observations, batch.actions).squeeze(1), y).backward()
+    critic_optimizer.step()
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_actor_without_zero_grad(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    (-critic(batch.observations, actor(batch.observations)).mean()).backward()
+    actor_optimizer.step()
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_critic_column_against_target(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    y = ddpg_target(batch, actor_target, critic_target, gamma)  # [B]
+    fit(F.mse_loss(critic(batch.observations, batch.actions), y), critic_optimizer)  # [B, 1]
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_forgets_actor_step(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, gamma)
+    )
+    actor_optimizer.zero_grad()
+    (-critic(batch.observations, actor(batch.observations)).mean()).backward()
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_gamma_from_default(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    critic_step(
+        batch, critic, critic_optimizer, ddpg_target(batch, actor_target, critic_target, 0.99)
+    )
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+def ddpg_target_at_observations(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic: nn.Module,
+    actor_target: nn.Module,
+    critic_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+) -> None:
+    with torch.no_grad():
+        next_q = critic_target(batch.observations, actor_target(batch.observations)).squeeze(1)
+        y = batch.rewards + gamma * not_done(batch) * next_q
+    critic_step(batch, critic, critic_optimizer, y)
+    actor_step(batch, actor, critic, actor_optimizer)
+    soft_update(actor_target, actor, tau)
+    soft_update(critic_target, critic, tau)
+
+
+STEP_CATALOGUE: tuple[StepBug, ...] = (
+    *(
+        StepBug(algorithm, bug, step)
+        for algorithm in ("dqn", "double_dqn")
+        for bug, step in (
+            ("truncation_as_terminal", dqn_done_is_terminated_or_truncated),
+            ("terminal_at_limit_bootstraps", dqn_time_limit_overrides_terminal),
+            ("truncated_as_terminated", dqn_masks_with_truncated),
+            ("no_terminal_mask", dqn_no_mask),
+            ("inverted_terminal_mask", dqn_inverted_mask),
+            ("gamma_ignored", dqn_gamma_from_default),
+            ("broadcast", dqn_unsqueezed_prediction),
+            ("missing_zero_grad", dqn_without_zero_grad),
+        )
+        if algorithm == "dqn"
+    ),
+    StepBug("double_dqn", "truncation_as_terminal", double_done_is_terminated_or_truncated),
+    StepBug("double_dqn", "broadcast", double_unsqueezed_prediction),
+    StepBug("double_dqn", "missing_zero_grad", double_without_zero_grad),
+    StepBug("dqn", "next_state_is_current", dqn_target_at_observations),
+    StepBug("dqn", "reward_dropped", dqn_forgets_reward),
+    StepBug("dqn", "huber_undeclared", dqn_smooth_l1),
+    StepBug("dqn", "sum_instead_of_mean", dqn_summed_loss),
+    StepBug("dqn", "target_from_online_network", dqn_target_from_q_network),
+    StepBug("dqn", "target_with_gradient", dqn_target_with_gradient),
+    StepBug("dqn", "argmax_as_max", dqn_argmax_as_value),
+    StepBug("dqn", "global_max", dqn_max_without_dim),
+    StepBug("dqn", "max_instead_of_taken", dqn_max_as_prediction),
+    StepBug("dqn", "hard_copy_every_step", dqn_copies_target_each_step),
+    StepBug("dqn", "no_optimizer_step", dqn_forgets_step),
+    StepBug("dqn", "extra_optimizer_step", dqn_steps_twice),
+    StepBug("dqn", "another_optimizer", dqn_optimizer_made_inside),
+    StepBug("dqn", "modifies_batch", dqn_adds_into_rewards),
+    StepBug("dqn", "optimizer_settings_changed", dqn_decays_lr),
+    StepBug("dqn", "online_written_outside_step", dqn_polyak_in_our_order),
+    StepBug("dqn", "mse_where_huber_declared", dqn_step, (("loss", "huber"),)),
+    StepBug("double_dqn", "selects_with_target_network", double_selects_with_target),
+    StepBug("double_dqn", "selects_at_current_state", double_selects_at_observations),
+    StepBug("double_dqn", "evaluates_with_online_network", double_evaluates_with_online),
+    StepBug("ddpg", "truncation_as_terminal", ddpg_done_is_terminated_or_truncated),
+    StepBug("ddpg", "target_uses_online_actor", ddpg_target_with_online_actor),
+    StepBug("ddpg", "target_uses_online_critic", ddpg_target_with_online_critic),
+    StepBug("ddpg", "target_uses_online_networks", ddpg_without_target_networks),
+    StepBug("ddpg", "actor_loss_in_critic_step", ddpg_one_loss_one_backward),
+    StepBug("ddpg", "actor_at_buffer_actions", ddpg_actor_at_batch_actions),
+    StepBug("ddpg", "actor_loss_sign", ddpg_actor_minimises_q),
+    StepBug("ddpg", "soft_update_before_step", ddpg_soft_update_first),
+    StepBug("ddpg", "actor_target_not_updated", ddpg_forgets_actor_target),
+    StepBug("ddpg", "critic_target_not_updated", ddpg_forgets_critic_target),
+    StepBug("ddpg", "targets_not_updated", ddpg_rebinds_targets),
+    StepBug("ddpg", "hard_copy_instead_of_soft", ddpg_hard_copy),
+    StepBug("ddpg", "tau_swapped", ddpg_tau_swapped),
+    StepBug("ddpg", "tau_ignored", ddpg_tau_from_attribute),
+    StepBug("ddpg", "soft_update_into_online", ddpg_polyak_in_our_order),
+    StepBug("ddpg", "missing_zero_grad", ddpg_critic_without_zero_grad),
+    StepBug("ddpg", "missing_zero_grad", ddpg_actor_without_zero_grad),
+    StepBug("ddpg", "broadcast", ddpg_critic_column_against_target),
+    StepBug("ddpg", "no_optimizer_step", ddpg_forgets_actor_step),
+    StepBug("ddpg", "gamma_ignored", ddpg_gamma_from_default),
+    StepBug("ddpg", "next_state_is_current", ddpg_target_at_observations),
+)
+
+
+def first_diagnosis(entry: StepBug, examples: int) -> tuple[str | None, float]:
+    """The bug the kit names first for ``entry`` (None if it names none, "" if it passes) and the
+    time to its first counterexample."""
+    from rlverify.testing.update import UpdateMismatch, check_update
+
+    try:
+        check_update(entry.algorithm, entry.step, max_examples=examples, **dict(entry.options))
+    except UpdateMismatch as error:
+        return (error.bugs[0] if error.bugs else None), error.seconds_to_counterexample
+    return "", float("nan")
+
+
+def main(argv: list[str]) -> int:
+    examples = int(argv[0]) if argv else 100
+    caught = named = 0
+    seconds: list[float] = []
+    for entry in STEP_CATALOGUE:
+        bug, elapsed = first_diagnosis(entry, examples)
+        caught += bug != ""
+        named += bug == entry.bug
+        if bug != "":
+            seconds.append(elapsed)
+        print(f"{entry.id:55s} {entry.bug:30s} -> {bug!r} ({elapsed:.2f} s)")
+    total = len(STEP_CATALOGUE)
+    print(
+        f"caught {caught}/{total}, named first {named}/{total}, median time to the first "
+        f"counterexample {statistics.median(seconds):.2f} s"
+    )
+    return 0 if caught == named == total else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

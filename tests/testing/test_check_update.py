@@ -1,0 +1,300 @@
+"""check_update: whole update steps judged against the reference, wiring bugs caught and named."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("torch")
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import nn
+
+from rlverify.errors import ConfigError
+from rlverify.testing import (
+    Batch,
+    Conventions,
+    UpdateMismatch,
+    UpdateReport,
+    check_equation,
+    check_update,
+)
+from rlverify.testing.bugs import CONTRACT_BUGS
+from rlverify.testing.update.cases import BatchArrays, StepCase, step_cases
+from rlverify.testing.update.hypotheses import STEP_BUGS, STEP_CONTRACT_BUGS
+from tests.testing import correct_steps as cs
+from tests.testing.step_catalogue import STEP_CATALOGUE, StepBug
+
+pytestmark = pytest.mark.needs_torch
+
+FAST_EXAMPLES = 30
+"""Examples per check: every catalogued bug is found within the first few (median below 0.1 s)."""
+
+THOROUGH = settings.default is not None and settings.default.max_examples >= 200
+"""Shrinking is most of the time of a failing check (about ten seconds a bug on this machine) and the
+diagnosis does not depend on it: the fast tier shrinks once, in the report test below; the thorough
+profile shrinks every catalogued bug."""
+
+ISSUE_CLASSES = {
+    "truncation_as_terminal",  # SB3 #284's class
+    "target_uses_online_actor",  # TorchRL's DDPGLoss(delay_actor=False)
+    "selects_with_target_network",  # Double DQN's argmax with the wrong network
+    "missing_zero_grad",
+    "another_optimizer",  # an optimiser that steps the target (or anything else) behind the kit
+    "soft_update_before_step",
+    "actor_target_not_updated",  # the soft update of one target only
+    "critic_target_not_updated",
+}
+
+
+def _function_level_bugs() -> set[str]:
+    from rlverify.equations import EQUATIONS
+
+    return set(CONTRACT_BUGS) | {b.bug for eq in EQUATIONS for b in eq.bugs}
+
+
+def test_the_step_catalogue_names_at_least_15_new_step_bugs_and_the_issues_classes() -> None:
+    named = {entry.bug for entry in STEP_CATALOGUE}
+    new = named - _function_level_bugs()
+    assert len(new) >= 15, sorted(new)
+    assert named >= ISSUE_CLASSES
+    assert {entry.algorithm for entry in STEP_CATALOGUE} == {"dqn", "double_dqn", "ddpg"}
+    known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
+    assert named <= known, named - known
+
+
+@pytest.mark.parametrize("entry", STEP_CATALOGUE, ids=lambda entry: entry.id)
+def test_every_catalogued_step_bug_is_caught_and_named_first(entry: StepBug) -> None:
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update(
+            entry.algorithm,
+            entry.step,
+            max_examples=FAST_EXAMPLES,
+            shrink=THOROUGH,
+            **dict(entry.options),
+        )
+    error = caught.value
+    assert error.bugs[:1] == (entry.bug,), str(error)
+    assert error.seconds_to_counterexample >= 0.0
+    assert error.case is not None
+
+
+def _adam(parameters: Any) -> torch.optim.Optimizer:
+    return torch.optim.Adam(parameters, lr=0.01)
+
+
+SB3_LAYOUT = Conventions(columns=True, flags="float")
+
+CORRECT: list[tuple[str, Callable[..., Any], dict[str, Any]]] = [
+    ("dqn", cs.dqn_step, {}),
+    ("dqn", cs.dqn_step, {"optimizer": _adam}),
+    ("dqn", cs.dqn_step_zero_grad_last, {}),
+    ("dqn", cs.sb3_dqn_step, {"loss": "huber", "max_grad_norm": 10.0, "conventions": SB3_LAYOUT}),
+    ("double_dqn", cs.double_dqn_step, {}),
+    ("ddpg", cs.ddpg_step, {}),
+    ("ddpg", cs.ddpg_step, {"optimizer": _adam}),
+    ("ddpg", cs.sb3_ddpg_step, {"conventions": SB3_LAYOUT}),
+    ("ddpg", cs.ddpg_step_summed_losses, {}),
+]
+
+
+@pytest.mark.parametrize(
+    ("algorithm", "step", "options"),
+    CORRECT,
+    ids=[f"{a}-{s.__name__}-{'-'.join(o) or 'default'}" for a, s, o in CORRECT],
+)
+def test_correct_steps_written_several_ways_pass(
+    algorithm: str, step: Callable[..., Any], options: dict[str, Any]
+) -> None:
+    report = check_update(algorithm, step, max_examples=25, **options)
+    assert isinstance(report, UpdateReport)
+    assert report.examples == 25
+    assert "the gradient each optimiser applied" in str(report)
+
+
+def test_the_report_says_at_which_critic_the_actor_gradient_was_taken() -> None:
+    after = check_update("ddpg", cs.ddpg_step, max_examples=15)
+    summed = check_update("ddpg", cs.ddpg_step_summed_losses, max_examples=15)
+    assert after.actor_gradient_at == "the updated critic"
+    assert summed.actor_gradient_at == "the old critic"
+    assert after.order == "critic_optimizer, then actor_optimizer"
+    assert check_update("dqn", cs.dqn_step, max_examples=5).actor_gradient_at is None
+
+
+def test_a_target_computed_with_gradient_from_an_unowned_network_is_a_warning_not_a_failure() -> (
+    None
+):
+    quiet = check_update("dqn", cs.dqn_step, max_examples=10)
+    warned = check_update("dqn", cs.dqn_step_zero_grad_last, max_examples=10)
+    assert quiet.warnings == ()
+    assert len(warned.warnings) == 1
+    assert "target_network's parameters hold a .grad" in warned.warnings[0]
+
+
+def test_a_mismatch_reports_the_minimal_case_and_expected_against_got_per_parameter() -> None:
+    entry = next(e for e in STEP_CATALOGUE if e.bug == "truncation_as_terminal")
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update(entry.algorithm, entry.step, max_examples=FAST_EXAMPLES)
+    error = caught.value
+    assert isinstance(error, AssertionError)
+    assert error.kind == "value"
+    text = str(error)
+    assert "Minimal failing case:" in text
+    assert "Expected against got:" in text
+    assert "q_network." in text and "expected [" in text and "got      [" in text
+    assert "[truncation_as_terminal]" in text and "fix:" in text
+    # The minimal case keeps a row cut by the time limit: that is where the bug shows.
+    assert error.case is not None
+    assert any((b.truncated & ~b.terminated).any() for b in error.case.batches)
+
+
+def _positional_step(
+    batch: Batch, net: nn.Module, target_net: nn.Module, optim: torch.optim.Optimizer, gamma: float
+) -> None:
+    cs.dqn_step(batch, q_network=net, target_network=target_net, optimizer=optim, gamma=gamma)
+
+
+def test_a_step_with_another_signature_is_reported_as_such_with_an_adapter_before_any_example() -> (
+    None
+):
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("dqn", _positional_step)
+    error = caught.value
+    assert error.kind == "signature"
+    assert error.examples == 0
+    assert error.bugs == ("signature",)
+    text = str(error)
+    assert "your function takes (batch, net, target_net, optim, gamma)" in text
+    assert "(batch, *, q_network, target_network, optimizer, gamma)" in text
+    assert "return _positional_step(batch, q_network, target_network, optimizer, gamma)" in text
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"algorithm": "td4"}, "algorithm must be one of"),
+        ({"loss": "l1"}, "loss must be 'mse' or 'huber'"),
+        ({"max_grad_norm": 0.0}, "max_grad_norm must be positive"),
+        ({"max_examples": 0}, "max_examples must be at least 1"),
+        ({"step": 3}, "step must be callable"),
+    ],
+)
+def test_bad_options_are_named(options: dict[str, Any], message: str) -> None:
+    arguments: dict[str, Any] = {"algorithm": "dqn", "step": cs.dqn_step} | options
+    with pytest.raises(ConfigError, match=message):
+        check_update(arguments.pop("algorithm"), arguments.pop("step"), **arguments)
+
+
+def _arrays() -> BatchArrays:
+    return BatchArrays(
+        observations=np.array([[0.5], [1.0], [-1.0]]),
+        actions=np.array([0, 1, 1]),
+        rewards=np.array([1.0, 2.0, 3.0]),
+        next_observations=np.array([[0.0], [0.25], [2.0]]),
+        terminated=np.array([True, False, True]),
+        truncated=np.array([False, True, True]),
+    )
+
+
+def test_conventions_give_the_batch_in_the_layout_asked_for() -> None:
+    plain = Conventions().batch(_arrays())
+    assert plain.rewards.shape == (3,) and plain.terminated.dtype == torch.bool
+    assert plain.actions.dtype == torch.int64 and plain.observations.dtype == torch.float32
+    sb3 = Conventions(columns=True, flags="float").batch(_arrays())
+    assert sb3.rewards.shape == sb3.terminated.shape == sb3.actions.shape == (3, 1)
+    assert sb3.terminated.dtype == torch.float32
+    assert sb3.terminated[:, 0].tolist() == [1.0, 0.0, 1.0]
+    mask = Conventions(flags="int", done_mask=True).batch(_arrays())
+    assert mask.terminated.tolist() == [0, 1, 0]
+    assert mask.truncated.tolist() == [0, 1, 1]
+    assert len(plain) == 3
+    with pytest.raises(ValueError, match="flags must be"):
+        Conventions(flags="double")  # type: ignore[arg-type]
+
+
+def test_a_step_written_for_columns_fails_in_rlverifys_layout_and_passes_when_declared() -> None:
+    with pytest.raises(UpdateMismatch):
+        check_update("dqn", cs.sb3_dqn_step, max_examples=10, loss="huber", max_grad_norm=10.0)
+    check_update(
+        "dqn",
+        cs.sb3_dqn_step,
+        max_examples=10,
+        loss="huber",
+        max_grad_norm=10.0,
+        conventions=SB3_LAYOUT,
+    )
+
+
+def _done_mask_step(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    gamma: float,
+) -> None:
+    with torch.no_grad():  # batch.terminated holds the done mask 1 - d
+        y = (
+            batch.rewards
+            + gamma * batch.terminated * target_network(batch.next_observations).max(1)[0]
+        )
+    q = q_network(batch.observations).gather(1, batch.actions[:, None]).squeeze(1)
+    optimizer.zero_grad()
+    F.mse_loss(q, y).backward()
+    optimizer.step()
+
+
+def test_a_done_mask_step_passes_when_declared_and_is_an_inverted_mask_otherwise() -> None:
+    check_update(
+        "dqn",
+        _done_mask_step,
+        max_examples=15,
+        conventions=Conventions(flags="float", done_mask=True),
+    )
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update(
+            "dqn", _done_mask_step, max_examples=15, conventions=Conventions(flags="float")
+        )
+    assert caught.value.bugs[:1] == ("inverted_terminal_mask",)
+
+
+@settings(max_examples=40)
+@given(st.sampled_from(["dqn", "double_dqn", "ddpg"]), st.data())
+def test_step_cases_give_distinct_online_and_target_weights(
+    algorithm: str, data: st.DataObject
+) -> None:
+    case: StepCase = data.draw(step_cases(algorithm))  # type: ignore[arg-type]
+    pairs = (
+        [("q_network", "target_network")]
+        if algorithm != "ddpg"
+        else [("actor", "actor_target"), ("critic", "critic_target")]
+    )
+    for online, target in pairs:
+        a, b = case.networks[online], case.networks[target]
+        assert [w.shape for w in a.weights] == [w.shape for w in b.weights]
+        assert any(not np.array_equal(x, y) for x, y in zip(a.parameters(), b.parameters()))
+    assert len(case.batches) == 2
+    assert (case.tau is None) == (algorithm != "ddpg")
+
+
+def test_step_cases_draw_every_combination_of_the_two_flags() -> None:
+    seen: set[tuple[bool, bool]] = set()
+
+    @settings(max_examples=30, database=None)
+    @given(step_cases("dqn"))
+    def collect(case: StepCase) -> None:
+        for batch in case.batches:
+            seen.update(zip(batch.terminated.tolist(), batch.truncated.tolist()))
+
+    collect()
+    assert seen == {(False, False), (True, False), (False, True), (True, True)}
+
+
+def test_check_equation_is_still_exported_beside_check_update() -> None:
+    assert callable(check_equation)
