@@ -45,10 +45,15 @@ def require_ray(*, local: bool = False) -> Any:
 
     ``local``: the sweep starts its own Ray on this machine, which serves this machine alone, so
     Ray is kept on the loopback interface (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read when Ray is
-    first imported). Tune's console tables are turned off: the sweep prints its own lines.
+    first imported) and its workers at the normal priority. Tune's console tables are turned off: the sweep prints its own lines.
     """
     if local and "ray" not in sys.modules:
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    if local:
+        # Ray starts workers at niceness 15; a trial is the work itself, and at 15 it gets a
+        # fraction of a core on a machine that does anything else (measured: wall-clock time 14x
+        # the CPU time with other jobs running). The local instance's workers run at 0.
+        os.environ.setdefault("RAY_worker_niceness", "0")
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     try:
         import ray
@@ -296,6 +301,8 @@ def run_sweep(
         "log_to_driver": False,
         "logging_level": logging.ERROR,
     }
+    if not pending:  # resumed after the last trial finished: only the report is left
+        return write_report(root)
     if address is None:
         ray.init(address="local", num_cpus=cpus or os.cpu_count(), **options)
     else:
