@@ -1,10 +1,10 @@
 """Tuned hyperparameters for the four handout environments, and defaults for any other.
 
 Every preset trains for a fixed number of steps; none stops early or looks at an evaluation while
-training. The regression tier (``tests/regression``) checks seeds 0, 1 and 2 against
-:data:`THRESHOLDS`; the presets were also run on seeds 3-7 (MountainCarContinuous-v0 on 3-11), and
-the returns measured on every seed are listed in the agents' closing report (mean of 20 deterministic
-episodes, reset seeds 10000-10019).
+training. The regression tier (``tests/regression``: one ``rlverify sweep presets --seeds 0-4``)
+checks seeds 0-4 against :data:`THRESHOLDS` (mean of 20 deterministic episodes, reset seeds
+10000-10019); the presets were also run on seeds 3-7 (MountainCarContinuous-v0 on 3-11), with the
+returns listed in the agents' closing report.
 """
 
 from __future__ import annotations
