@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -30,6 +31,30 @@ CONFIDENCE = 0.95
 def _iqm_axis(sample: npt.NDArray[np.float64], axis: int = -1) -> npt.NDArray[np.float64]:
     result: npt.NDArray[np.float64] = stats.trim_mean(sample, 0.25, axis=axis)
     return result
+
+
+def _bootstrap_iqm(
+    sample: npt.NDArray[np.float64], *, resamples: int, seed: int
+) -> tuple[Any, Any]:
+    """The percentile-bootstrap interval of the IQM over the first axis (runs)."""
+    with warnings.catch_warnings():
+        # Resamples that are all equal make scipy warn about a degenerate distribution (and a
+        # point where every run scored the same, about a division); the percentile interval is
+        # still the right one.
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = stats.bootstrap(
+            (sample,),
+            _iqm_axis,
+            axis=0,
+            vectorized=True,
+            confidence_level=CONFIDENCE,
+            n_resamples=resamples,
+            method="percentile",
+            rng=np.random.default_rng(seed),
+        )
+    low, high = result.confidence_interval
+    return low, high
 
 
 def iqm(values: Sequence[float] | npt.NDArray[np.float64]) -> float:
@@ -58,20 +83,7 @@ def iqm_ci(
         raise ValueError("iqm_ci needs at least one value, got none")
     if array.size == 1 or np.all(array == array[0]):
         return float(array[0]), float(array[0])
-    with warnings.catch_warnings():
-        # A sample whose resamples are sometimes all equal makes scipy warn about a degenerate
-        # distribution; the percentile interval is still the right one.
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        result = stats.bootstrap(
-            (array,),
-            _iqm_axis,
-            vectorized=True,
-            confidence_level=CONFIDENCE,
-            n_resamples=resamples,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
-    low, high = result.confidence_interval
+    low, high = _bootstrap_iqm(array, resamples=resamples, seed=seed)
     return float(low), float(high)
 
 
@@ -89,20 +101,7 @@ def iqm_band(
     centre = _iqm_axis(runs, axis=0)
     if runs.shape[0] == 1:
         return centre, centre.copy(), centre.copy()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        warnings.simplefilter("ignore", RuntimeWarning)  # points where every run scored the same
-        result = stats.bootstrap(
-            (runs,),
-            _iqm_axis,
-            axis=0,
-            vectorized=True,
-            confidence_level=CONFIDENCE,
-            n_resamples=resamples,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
-    low, high = result.confidence_interval
+    low, high = _bootstrap_iqm(runs, resamples=resamples, seed=seed)
     same = np.all(runs == runs[0], axis=0)
     return centre, np.where(same, centre, low), np.where(same, centre, high)
 
