@@ -68,10 +68,14 @@ def typecheck(session: nox.Session) -> None:
 
 @nox.session
 def lint(session: nox.Session) -> None:
-    """ruff check and ruff format --check."""
+    """ruff check, ruff format --check, and the import contracts of pyproject.toml (lint-imports:
+    the layers, and the independence of the two implementations)."""
     session.install(*_groups("lint"))
     session.run("ruff", "check", ".", *session.posargs)
     session.run("ruff", "format", "--check", ".")
+    # lint-imports reads the package's imports from its source; it must be importable, not run.
+    session.install("--no-deps", "-e", ".")
+    session.run("lint-imports")
 
 
 @nox.session(python=REFERENCE_PYTHONS)

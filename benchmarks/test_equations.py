@@ -1,140 +1,57 @@
-"""Each torch function against its NumPy reference, at batch sizes 1, 64 and 1024 (float32 torch,
-float64 reference; same inputs), and ``soft_update`` against Stable-Baselines3's ``polyak_update``.
+"""Each torch function against its NumPy reference, at the sizes its registry record names (float32
+torch, float64 reference; the same inputs, from the record's benchmark case), ``soft_update`` against
+Stable-Baselines3's ``polyak_update`` and ``clip_grad_norm`` against torch's ``clip_grad_norm_``.
 
 Run with ``nox -s bench``; the summary at the end prints the ratios.
 """
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
 import pytest
 
-from rlverify.equations import EQUATIONS, Backend, get_equation
-from rlverify.testing.strategies import Case, MLPParams
-
-BATCHES = [1, 64, 1024]
+from rlverify.registry import EQUATIONS, Backend, Equation
 
 
-def _mlp(
-    rng: np.random.Generator,
-    sizes: list[int],
-    *,
-    critic_state: int | None = None,
-    tanh_out: bool = False,
-) -> MLPParams:
-    weights = tuple(rng.uniform(-1, 1, (o, i)) / np.sqrt(i) for i, o in itertools.pairwise(sizes))
-    biases = tuple(rng.uniform(-0.1, 0.1, o) for o in sizes[1:])
-    return MLPParams(weights, biases, "tanh", "tanh" if tanh_out else "identity", critic_state)
+def benchmark_cases(equations: Sequence[Equation]) -> list[Any]:
+    """Every equation at every size its record names, as pytest parameters."""
+    return [
+        pytest.param(equation, B, id=f"{equation.name}-{B}")
+        for equation in equations
+        for B in equation.benchmark.sizes
+    ]
 
 
-def _case(name: str, B: int) -> Case:
-    """A fixed input of batch size B for each equation (F = 3 state features, A = 4 actions or one
-    continuous action, 32-unit hidden layers)."""
-    rng = np.random.default_rng(0)
-    F, A, S = 3, 4, 16
+CASES = benchmark_cases(EQUATIONS)
 
-    def f32(shape: int | tuple[int, ...]) -> np.ndarray:
-        """Standard normal values, rounded to float32 so both backends see the same numbers."""
-        return rng.standard_normal(shape).astype(np.float32).astype(np.float64)
-
-    done = rng.random(B) < 0.1
-    if name == "q_learning_update":
-        return {
-            "q_table": f32((S, A)),
-            "state": rng.integers(0, S, B),
-            "action": rng.integers(0, A, B),
-            "reward": f32(B),
-            "next_state": rng.integers(0, S, B),
-            "terminated": done,
-            "alpha": 0.1,
-            "gamma": 0.99,
-        }
-    if name == "dqn_td_target":
-        return {"reward": f32(B), "next_q_values": f32((B, A)), "terminated": done, "gamma": 0.99}
-    if name == "double_dqn_td_target":
-        return {
-            "reward": f32(B),
-            "next_q_online": f32((B, A)),
-            "next_q_target": f32((B, A)),
-            "terminated": done,
-            "gamma": 0.99,
-        }
-    if name == "dqn_loss":
-        return {"q_values": f32((B, A)), "action": rng.integers(0, A, B), "target": f32(B)}
-    if name == "huber_td_loss":
-        return {
-            "q_values": f32((B, A)),
-            "action": rng.integers(0, A, B),
-            "target": f32(B),
-            "delta": 1.0,
-        }
-    if name == "clip_grad_norm":
-        # B plays the part of the layer width, as for the target updates; a norm above the cap.
-        return {"gradients": [f32((B, B)), f32(B)], "max_norm": 0.5}
-    if name == "critic_loss":
-        return {"q_values": f32(B), "target": f32(B)}
-    actor = _mlp(rng, [F, 32, 32, 1], tanh_out=True)
-    critic = _mlp(rng, [F + 1, 32, 32, 1], critic_state=F)
-    if name == "ddpg_critic_target":
-        return {
-            "reward": f32(B),
-            "next_state": f32((B, F)),
-            "terminated": done,
-            "target_actor": actor,
-            "target_critic": critic,
-            "gamma": 0.99,
-        }
-    if name in ("actor_loss", "deterministic_policy_gradient"):
-        return {"states": f32((B, F)), "actor": actor, "critic": critic}
-    if name in ("soft_update", "hard_update"):
-        # B plays the part of the layer width: a [B, B] weight and a [B] bias.
-        case: Case = {"target": [f32((B, B)), f32(B)], "online": [f32((B, B)), f32(B)]}
-        if name == "soft_update":
-            case["tau"] = 0.005
-        return case
-    if name == "epsilon_greedy":
-        return {"q_values": f32((B, A)), "epsilon": 0.1}
-    raise KeyError(name)
+SLOW_CALL = 0.2
+"""Seconds: a call slower than this is timed over three rounds instead of calibrated ones."""
 
 
-def _call(name: str, impl: str, B: int) -> Callable[[], Any]:
-    """A zero-argument call of ``name``'s ``impl`` implementation on the fixed case."""
-    equation = get_equation(name)
-    case = _case(name, B)
-    if name == "epsilon_greedy":
-        if impl == "reference":
-            rng = np.random.default_rng(0)
-            q = case["q_values"]
-            return lambda: equation.reference(q, epsilon=0.1, rng=rng)
-        import torch
-
-        generator = torch.Generator().manual_seed(0)
-        q_t = torch.tensor(case["q_values"], dtype=torch.float32)
-        return lambda: equation.torch(q_t, epsilon=0.1, rng=generator)
+def _call(equation: Equation, impl: str, B: int) -> Callable[[], Any]:
+    """A zero-argument call of ``equation``'s ``impl`` implementation on its benchmark case."""
     backend: Backend = "numpy" if impl == "reference" else "torch"
-    args, kwargs = equation.arguments(case, backend, "float32")
+    args, kwargs = equation.arguments(equation.benchmark.case(B), backend, "float32")
     fn = equation.implementation(backend)
     return lambda: fn(*args, **kwargs)
 
 
-TIMED = [e.name for e in EQUATIONS if e.name != "linear_schedule"]
-
-
-@pytest.mark.parametrize("B", BATCHES)
 @pytest.mark.parametrize("impl", ["reference", "torch"])
-@pytest.mark.parametrize("name", TIMED)
-def test_equation_speed(benchmark: Any, name: str, impl: str, B: int) -> None:
+@pytest.mark.parametrize(("equation", "B"), CASES)
+def test_equation_speed(benchmark: Any, equation: Equation, B: int, impl: str) -> None:
     """Median time of one call; the summary prints reference median / torch median per group."""
-    benchmark.group = f"{name} B={B}"
+    benchmark.group = f"{equation.name} B={B}"
     benchmark.extra_info.update(impl=impl, baseline="reference")
-    if impl == "reference" and B == 1024 and name in ("deterministic_policy_gradient",):
-        benchmark.pedantic(_call(name, impl, B), rounds=3, iterations=1)
+    call = _call(equation, impl, B)
+    started = time.perf_counter()
+    call()
+    if time.perf_counter() - started > SLOW_CALL:
+        benchmark.pedantic(call, rounds=3, iterations=1)
     else:
-        benchmark(_call(name, impl, B))
+        benchmark(call)
 
 
 def _mlp_pair() -> tuple[Any, Any]:

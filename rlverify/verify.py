@@ -16,7 +16,8 @@ from typing import Any
 
 from hypothesis import HealthCheck, Phase, given, settings
 
-from rlverify.equations import (
+from rlverify.errors import ConfigError
+from rlverify.registry import (
     EQUATIONS,
     Backend,
     BinomialTolerance,
@@ -25,8 +26,7 @@ from rlverify.equations import (
     Equation,
     get_equation,
 )
-from rlverify.errors import ConfigError
-from rlverify.testing.strategies import Case
+from rlverify.registry.cases import Case
 
 
 @dataclass

@@ -12,6 +12,8 @@ from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 from rlverify.reference.networks import DifferentiableActor, DifferentiableCritic
 
+__all__ = ["actor_loss", "critic_loss", "ddpg_critic_target", "deterministic_policy_gradient"]
+
 ActorFn = Callable[[FloatArray], Any]
 CriticFn = Callable[[FloatArray, FloatArray], Any]
 

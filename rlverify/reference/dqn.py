@@ -9,6 +9,8 @@ import numpy as np
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 
+__all__ = ["double_dqn_td_target", "dqn_loss", "dqn_td_target", "huber_td_loss"]
+
 
 def _transitions(
     reward: Any, terminated: Any, **q_values: Any

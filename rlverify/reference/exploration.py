@@ -10,6 +10,8 @@ import numpy as np
 from rlverify.reference import _checks
 from rlverify.reference._checks import IntArray
 
+__all__ = ["epsilon_greedy", "linear_schedule"]
+
 
 def epsilon_greedy(q_values: Any, *, epsilon: float, rng: np.random.Generator) -> IntArray:
     r"""Pick the greedy action with probability ``1 − ε`` and a uniform one with probability ``ε``.

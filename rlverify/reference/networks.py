@@ -16,6 +16,8 @@ import numpy as np
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 
+__all__ = ["MLP", "DifferentiableActor", "DifferentiableCritic", "MLPActor", "MLPCritic"]
+
 Activation = Literal["tanh", "relu", "identity"]
 
 

@@ -9,6 +9,8 @@ import numpy as np
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 
+__all__ = ["q_learning_update"]
+
 
 def q_learning_update(
     q_table: Any,

@@ -8,6 +8,8 @@ from typing import Any
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 
+__all__ = ["hard_update", "soft_update"]
+
 
 def soft_update(target: Sequence[Any], online: Sequence[Any], *, tau: float) -> list[FloatArray]:
     r"""Polyak averaging of the target parameters toward the online ones.

@@ -1,4 +1,4 @@
-"""The conformance kit: check your own implementation of a handout equation against the reference.
+"""The conformance kit: check your own implementation of an equation against the reference.
 
 - :func:`check_equation` drives an implementation with the registry's Hypothesis strategies, checks
   its values and its contract (shapes, gradients, in-place updates) and raises
@@ -11,8 +11,10 @@
   :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.testing.update.hypotheses`. Its
   :class:`Batch` comes in other libraries' layouts by :class:`Conventions`.
 
-The checker loads lazily: :mod:`rlverify.equations` imports :mod:`rlverify.testing.strategies`, and the
-checker imports :mod:`rlverify.equations`.
+The kit sits on the registry (:mod:`rlverify.registry`), which knows nothing of it, and imports in
+any order. Importing it loads no torch: the function-level checker imports torch when a check runs
+on the torch backend, and the step checker (``rlverify.testing.update``, torch throughout) loads on
+first use of one of its names.
 """
 
 from __future__ import annotations
@@ -20,16 +22,16 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from rlverify.testing import strategies
+from rlverify.testing import bugs, strategies
+from rlverify.testing.check import (
+    CheckReport,
+    Diagnosis,
+    EquationMismatch,
+    Failure,
+    check_equation,
+)
 
 if TYPE_CHECKING:
-    from rlverify.testing.check import (
-        CheckReport,
-        Diagnosis,
-        EquationMismatch,
-        Failure,
-        check_equation,
-    )
     from rlverify.testing.update import (
         Batch,
         Conventions,
@@ -39,19 +41,15 @@ if TYPE_CHECKING:
         check_update,
     )
 
-_LAZY = {
+_NEEDS_TORCH = {
     "Batch": "rlverify.testing.update",
     "Conventions": "rlverify.testing.update",
     "StepDiagnosis": "rlverify.testing.update",
     "UpdateMismatch": "rlverify.testing.update",
     "UpdateReport": "rlverify.testing.update",
     "check_update": "rlverify.testing.update",
-    "CheckReport": "rlverify.testing.check",
-    "Diagnosis": "rlverify.testing.check",
-    "EquationMismatch": "rlverify.testing.check",
-    "Failure": "rlverify.testing.check",
-    "check_equation": "rlverify.testing.check",
 }
+"""The step checker's names, loaded with torch on first use."""
 
 __all__ = [
     "Batch",
@@ -63,6 +61,7 @@ __all__ = [
     "StepDiagnosis",
     "UpdateMismatch",
     "UpdateReport",
+    "bugs",
     "check_equation",
     "check_update",
     "strategies",
@@ -70,7 +69,7 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
+    module = _NEEDS_TORCH.get(name)
     if module is None:
         raise AttributeError(f"module 'rlverify.testing' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)

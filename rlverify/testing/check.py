@@ -28,7 +28,9 @@ from hypothesis import strategies as st
 from hypothesis.errors import Flaky
 from numpy.typing import NDArray
 
-from rlverify.equations import (
+from rlverify.errors import ConfigError
+from rlverify.reference.networks import MLPActor, MLPCritic
+from rlverify.registry import (
     Backend,
     BinomialTolerance,
     DType,
@@ -37,10 +39,8 @@ from rlverify.equations import (
     Tolerance,
     get_equation,
 )
-from rlverify.errors import ConfigError
-from rlverify.reference.networks import MLPActor, MLPCritic
-from rlverify.testing.bugs import CONTRACT_BUGS, BugHypothesis
-from rlverify.testing.strategies import Case, MLPParams
+from rlverify.registry.bugs import CONTRACT_BUGS, BugHypothesis
+from rlverify.registry.cases import Case, MLPParams
 
 __all__ = ["CheckReport", "Diagnosis", "EquationMismatch", "Failure", "check_equation"]
 
@@ -309,8 +309,8 @@ def _within(
     slack = 1.0 if isinstance(tolerance, BinomialTolerance) else max(slack, 1.0)
     bounds = tolerance.bound(case, dtype, expected)
     for e, g, b in zip(expected, got, bounds, strict=True):
-        with np.errstate(invalid="ignore"):  # inf − inf: equal infinities agree
-            error = np.where(g == e, 0.0, np.abs(g - e))
+        with np.errstate(invalid="ignore"):  # equal infinities agree, and so do NaNs
+            error = np.where((g == e) | (np.isnan(g) & np.isnan(e)), 0.0, np.abs(g - e))
         if np.any(np.isnan(error)) or np.any(error > slack * b):
             return False
     return True
@@ -364,7 +364,7 @@ class _Runner:
 
     @staticmethod
     def _wrap_critic_torch(critic: Any, layout: Layout | None) -> Any:
-        from rlverify.testing.torch_networks import RecordingCritic
+        from rlverify.registry.torch_networks import RecordingCritic
 
         return RecordingCritic(critic, squeeze=layout == "[B]")
 

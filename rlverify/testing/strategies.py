@@ -1,4 +1,4 @@
-"""Hypothesis strategies for the inputs of the handout's equations.
+"""Hypothesis strategies for the inputs of the equations, for properties of your own.
 
 Every float is drawn from float32 values (``width=32``) and handed over as float64, so a float32 run and
 a float64 run of the same case see exactly the same numbers, and the reference sees them without
@@ -6,19 +6,19 @@ rounding. Floats are bounded, finite and never subnormal. Batch sizes start at 1
 hide, and Hypothesis shrinks toward it.
 
 A *case* is a plain ``dict`` from argument name to value: float64 arrays, boolean arrays, int64 arrays,
-Python floats and ints, or :class:`MLPParams` for a network. :mod:`rlverify.equations` turns a case into
-the arguments of each backend.
+Python floats and ints, or :class:`~rlverify.registry.MLPParams` for a network. The registry turns a case into the
+arguments of each backend (:meth:`rlverify.registry.Equation.arguments`).
 
-The public strategies, for properties of your own:
+This module gathers, in one place,
 
-- numbers: :func:`floats`, :func:`unit_interval` (γ, α, τ, ε), :func:`batch_sizes`,
-  :func:`action_counts`;
-- arrays: :func:`float_arrays`, :func:`bool_arrays`, :func:`index_arrays`, :func:`q_value_batches`;
-- RL data: :func:`transitions` (a replay-buffer batch, discrete or continuous actions);
-- networks: :func:`mlp_params`, :func:`actor_critic_params` (an actor and a critic that fit each
-  other), :func:`parameter_lists` (target and online parameters of matching shapes);
-- one strategy of cases per equation: :func:`dqn_target_cases`, :func:`q_learning_cases`, ...
-  (:attr:`rlverify.equations.Equation.cases` names the one of each equation).
+- the building blocks (``rlverify.registry.strategies``): numbers (:func:`floats`,
+  :func:`unit_interval` for γ, α, τ, ε, :func:`batch_sizes`, :func:`action_counts`), arrays
+  (:func:`float_arrays`, :func:`bool_arrays`, :func:`index_arrays`, :func:`q_value_batches`,
+  :func:`gradient_lists`), RL data (:func:`transitions`, a replay-buffer batch), networks
+  (:func:`mlp_params`, :func:`actor_critic_params`, :func:`parameter_lists`);
+- the strategy of each equation's cases, from its record's topic module
+  (:attr:`rlverify.registry.Equation.cases` names the one of each equation): :func:`dqn_target_cases`,
+  :func:`q_learning_cases`, ...
 
 For example, a property of your own DQN target, ``y = r`` wherever ``terminated``::
 
@@ -34,427 +34,29 @@ For example, a property of your own DQN target, ``y = r`` wherever ``terminated`
 
 from __future__ import annotations
 
-import itertools
-import math
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any, Literal
+from rlverify.registry import strategies as _blocks
+from rlverify.registry.equations import ddpg as _ddpg
+from rlverify.registry.equations import dqn as _dqn
+from rlverify.registry.equations import exploration as _exploration
+from rlverify.registry.equations import gradients as _gradients
+from rlverify.registry.equations import q_learning as _q_learning
+from rlverify.registry.equations import target_update as _target_update
+from rlverify.registry.equations.ddpg import *  # noqa: F403
+from rlverify.registry.equations.dqn import *  # noqa: F403
+from rlverify.registry.equations.exploration import *  # noqa: F403
+from rlverify.registry.equations.gradients import *  # noqa: F403
+from rlverify.registry.equations.q_learning import *  # noqa: F403
+from rlverify.registry.equations.target_update import *  # noqa: F403
+from rlverify.registry.strategies import *  # noqa: F403
 
-import numpy as np
-from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
-from numpy.typing import NDArray
-
-from rlverify.reference.networks import MLP, Activation, MLPActor, MLPCritic
-
-Case = dict[str, Any]
-"""One input of an equation: argument name → value (float64, boolean or int64 arrays, Python numbers,
-or :class:`MLPParams` for a network)."""
-
-__all__ = [
-    "Case",
-    "MLPParams",
-    "action_counts",
-    "actor_critic_params",
-    "actor_loss_cases",
-    "batch_sizes",
-    "bool_arrays",
-    "clip_grad_norm_cases",
-    "critic_loss_cases",
-    "ddpg_target_cases",
-    "double_dqn_target_cases",
-    "dpg_cases",
-    "dqn_loss_cases",
-    "dqn_target_cases",
-    "epsilon_greedy_cases",
-    "float_arrays",
-    "floats",
-    "gradient_lists",
-    "huber_loss_cases",
-    "index_arrays",
-    "linear_schedule_cases",
-    "mlp_params",
-    "parameter_lists",
-    "q_learning_cases",
-    "q_value_batches",
-    "target_update_cases",
-    "transitions",
-    "unit_interval",
-]
-
-
-def _float32_inside(bound: float, toward: float) -> float:
-    """The float32 value nearest ``bound`` that lies on the side of ``toward`` (or on it)."""
-    rounded = np.float32(bound)
-    if (toward > bound and rounded < bound) or (toward < bound and rounded > bound):
-        rounded = np.nextafter(rounded, np.float32(toward))
-    return float(rounded)
-
-
-def floats(low: float, high: float) -> st.SearchStrategy[float]:
-    """Finite float32 values in ``[low, high]`` (bounds rounded inward to float32), without
-    subnormals."""
-    return st.floats(
-        _float32_inside(low, high),
-        _float32_inside(high, low),
-        width=32,
-        allow_nan=False,
-        allow_infinity=False,
-        allow_subnormal=False,
-    )
-
-
-def unit_interval() -> st.SearchStrategy[float]:
-    """γ, α, τ or ε: any float32 value in [0, 1], the end points included and often drawn."""
-    return st.one_of(st.sampled_from([0.0, 1.0]), floats(0.0, 1.0))
-
-
-def batch_sizes(max_size: int = 32) -> st.SearchStrategy[int]:
-    """Batch sizes from 1 to ``max_size``; 1 is drawn often."""
-    return st.one_of(st.just(1), st.integers(1, max_size))
-
-
-def action_counts(max_actions: int = 6) -> st.SearchStrategy[int]:
-    """Numbers of discrete actions from 1 to ``max_actions``."""
-    return st.integers(1, max_actions)
-
-
-def float_arrays(
-    shape: int | tuple[int, ...], low: float = -100.0, high: float = 100.0, *, ties: bool = False
-) -> st.SearchStrategy[NDArray[np.float64]]:
-    """float64 arrays of float32 values in ``[low, high]``. With ``ties``, values are often drawn from
-    a handful of round numbers, so that equal entries (ties in an argmax) are common."""
-    elements = floats(low, high)
-    if ties:
-        elements = st.one_of(st.sampled_from([0.0, 1.0, -1.0, high]), elements)
-    return hnp.arrays(np.float64, shape, elements=elements)
-
-
-def bool_arrays(shape: int | tuple[int, ...]) -> st.SearchStrategy[NDArray[np.bool_]]:
-    """Boolean arrays of the given shape, such as ``terminated`` flags."""
-    return hnp.arrays(np.bool_, shape, elements=st.booleans())
-
-
-def index_arrays(shape: int | tuple[int, ...], upper: int) -> st.SearchStrategy[NDArray[np.int64]]:
-    """int64 arrays of indices in ``[0, upper)``: actions, or states of a table."""
-    return hnp.arrays(np.int64, shape, elements=st.integers(0, upper - 1))
-
-
-@dataclass(frozen=True)
-class MLPParams:
-    """The parameters of a small MLP, ``[W_1, b_1, W_2, b_2, …]`` in :class:`torch.nn.Linear` layout
-    (``W`` is ``[out, in]``), with its activations. The same parameters build a NumPy network for the
-    reference (:meth:`numpy_actor`, :meth:`numpy_critic`) and a torch module for the torch backend
-    (:func:`rlverify.testing.torch_networks.torch_actor`, ``torch_critic``)."""
-
-    weights: tuple[NDArray[np.float64], ...]
-    biases: tuple[NDArray[np.float64], ...]
-    hidden_activation: Activation = "tanh"
-    output_activation: Activation = "identity"
-    state_features: int | None = None
-    """Set for a critic ``Q(s, a)``: how many leading inputs are the state (the rest is the action)."""
-
-    @property
-    def is_critic(self) -> bool:
-        return self.state_features is not None
-
-    @property
-    def in_features(self) -> int:
-        return int(self.weights[0].shape[1])
-
-    @property
-    def out_features(self) -> int:
-        return int(self.weights[-1].shape[0])
-
-    def parameters(self) -> list[NDArray[np.float64]]:
-        return [p for layer in zip(self.weights, self.biases) for p in layer]
-
-    def numpy_network(self) -> MLP:
-        return MLP(
-            self.weights,
-            self.biases,
-            hidden_activation=self.hidden_activation,
-            output_activation=self.output_activation,
-        )
-
-    def numpy_actor(self) -> MLPActor:
-        return MLPActor(self.numpy_network())
-
-    def numpy_critic(self) -> MLPCritic:
-        if self.state_features is None:
-            raise ValueError("these parameters describe an actor, not a critic (no state_features)")
-        return MLPCritic(self.numpy_network(), self.state_features)
-
-    def magnitude(self) -> float:
-        """A bound on how much the network can amplify its inputs and rounding errors: the product
-        over layers of (1 + the largest absolute row sum of W + the largest absolute bias)."""
-        bound = 1.0
-        for w, b in zip(self.weights, self.biases):
-            row_sum = float(np.max(np.sum(np.abs(w), axis=1))) if w.size else 0.0
-            bias = float(np.max(np.abs(b))) if b.size else 0.0
-            bound *= 1.0 + row_sum + bias
-        return bound
-
-
-@st.composite
-def mlp_params(
-    draw: st.DrawFn,
-    in_features: int,
-    out_features: int,
-    *,
-    max_hidden_layers: int = 2,
-    max_width: int = 8,
-    output_activation: Literal["tanh", "identity"] = "identity",
-    state_features: int | None = None,
-) -> MLPParams:
-    """An MLP ``in_features → … → out_features`` with tanh hidden layers and weights in [-1, 1].
-
-    tanh, not ReLU: at a ReLU kink a float32 and a float64 pre-activation can fall on either side of 0
-    and take different derivatives, which would make the cross-check flaky for no bug at all.
-    """
-    hidden = draw(st.lists(st.integers(1, max_width), min_size=0, max_size=max_hidden_layers))
-    sizes = [in_features, *hidden, out_features]
-    weights, biases = [], []
-    for fan_in, fan_out in itertools.pairwise(sizes):
-        weights.append(draw(float_arrays((fan_out, fan_in), -1.0, 1.0)))
-        biases.append(draw(float_arrays(fan_out, -1.0, 1.0)))
-    return MLPParams(tuple(weights), tuple(biases), "tanh", output_activation, state_features)
-
-
-@st.composite
-def parameter_lists(
-    draw: st.DrawFn, *, max_tensors: int = 4, low: float = -10.0, high: float = 10.0
-) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
-    """Two parameter lists (target, online) of matching shapes: 1 to ``max_tensors`` arrays of rank
-    0 to 2."""
-    shapes = draw(
-        st.lists(
-            hnp.array_shapes(min_dims=0, max_dims=2, max_side=5), min_size=1, max_size=max_tensors
-        )
-    )
-    target = [draw(float_arrays(shape, low, high)) for shape in shapes]
-    online = [draw(float_arrays(shape, low, high)) for shape in shapes]
-    return target, online
-
-
-@st.composite
-def q_value_batches(
-    draw: st.DrawFn,
-    batch_size: int | None = None,
-    actions: int | None = None,
-    *,
-    low: float = -100.0,
-    high: float = 100.0,
-    ties: bool = True,
-) -> NDArray[np.float64]:
-    """Q-values ``[B, A]`` of a batch of states: ``B`` and ``A`` drawn unless given; with ``ties``,
-    equal maxima (where an argmax must pick the lowest index) are common."""
-    B = batch_size if batch_size is not None else draw(batch_sizes())
-    A = actions if actions is not None else draw(action_counts())
-    return draw(float_arrays((B, A), low, high, ties=ties))
-
-
-@st.composite
-def transitions(
-    draw: st.DrawFn,
-    *,
-    batch_size: int | None = None,
-    state_features: int | None = None,
-    actions: int | None = None,
-    action_dim: int | None = None,
-    max_batch: int = 32,
-) -> Case:
-    """A batch of transitions as a replay buffer returns it.
-
-    Keys: ``state`` and ``next_state`` ``[B, F]`` in [-10, 10]; ``action``, ``[B]`` integers in
-    ``[0, actions)`` (discrete, the default) or ``[B, action_dim]`` floats in [-1, 1] (continuous, when
-    ``action_dim`` is given); ``reward`` ``[B]`` in [-10, 10]; ``terminated`` and ``truncated``, ``[B]``
-    booleans, drawn independently (Gymnasium allows both). Sizes are drawn unless given.
-    """
-    if actions is not None and action_dim is not None:
-        raise ValueError("give actions (discrete) or action_dim (continuous), not both")
-    B = batch_size if batch_size is not None else draw(batch_sizes(max_batch))
-    F = state_features if state_features is not None else draw(st.integers(1, 4))
-    action: NDArray[np.float64] | NDArray[np.int64]
-    if action_dim is not None:
-        action = draw(float_arrays((B, action_dim), -1.0, 1.0))
-    else:
-        action = draw(index_arrays(B, actions if actions is not None else draw(action_counts())))
-    return {
-        "state": draw(float_arrays((B, F), -10.0, 10.0)),
-        "action": action,
-        "reward": draw(float_arrays(B, -10.0, 10.0)),
-        "next_state": draw(float_arrays((B, F), -10.0, 10.0)),
-        "terminated": draw(bool_arrays(B)),
-        "truncated": draw(bool_arrays(B)),
+__all__ = sorted(
+    {
+        *_blocks.__all__,
+        *_q_learning.__all__,
+        *_dqn.__all__,
+        *_ddpg.__all__,
+        *_target_update.__all__,
+        *_exploration.__all__,
+        *_gradients.__all__,
     }
-
-
-@st.composite
-def actor_critic_params(
-    draw: st.DrawFn, /, state_features: int, action_dim: int, **mlp: Any
-) -> tuple[MLPParams, MLPParams]:
-    """An actor ``F → A`` with a tanh output and a critic ``[s, a] → 1`` that fits it, as DDPG's
-    (target) networks; ``mlp`` goes to :func:`mlp_params` for both (``max_width``, ...)."""
-    actor = draw(mlp_params(state_features, action_dim, output_activation="tanh", **mlp))
-    critic = draw(mlp_params(state_features + action_dim, 1, state_features=state_features, **mlp))
-    return actor, critic
-
-
-# --- one strategy of cases per equation ---------------------------------------------------------
-
-
-@st.composite
-def q_learning_cases(draw: st.DrawFn, max_states: int = 6, max_transitions: int = 16) -> Case:
-    S = draw(st.integers(1, max_states))
-    A = draw(action_counts(4))
-    scalar = draw(st.booleans())
-    N = 1 if scalar else draw(st.integers(1, max_transitions))
-    shape: tuple[int, ...] = () if scalar else (N,)
-    return {
-        "q_table": draw(float_arrays((S, A), -10.0, 10.0, ties=True)),
-        "state": draw(index_arrays(shape, S)),
-        "action": draw(index_arrays(shape, A)),
-        "reward": draw(float_arrays(shape, -5.0, 5.0)),
-        "next_state": draw(index_arrays(shape, S)),
-        "terminated": draw(bool_arrays(shape)),
-        "alpha": draw(unit_interval()),
-        "gamma": draw(unit_interval()),
-    }
-
-
-@st.composite
-def dqn_target_cases(draw: st.DrawFn) -> Case:
-    B, A = draw(batch_sizes()), draw(action_counts())
-    return {
-        "reward": draw(float_arrays(B, -10.0, 10.0)),
-        "next_q_values": draw(float_arrays((B, A), ties=True)),
-        "terminated": draw(bool_arrays(B)),
-        "gamma": draw(unit_interval()),
-    }
-
-
-@st.composite
-def double_dqn_target_cases(draw: st.DrawFn) -> Case:
-    B, A = draw(batch_sizes()), draw(action_counts())
-    return {
-        "reward": draw(float_arrays(B, -10.0, 10.0)),
-        "next_q_online": draw(float_arrays((B, A), ties=True)),
-        "next_q_target": draw(float_arrays((B, A))),
-        "terminated": draw(bool_arrays(B)),
-        "gamma": draw(unit_interval()),
-    }
-
-
-@st.composite
-def dqn_loss_cases(draw: st.DrawFn) -> Case:
-    B, A = draw(batch_sizes()), draw(action_counts())
-    return {
-        "q_values": draw(float_arrays((B, A))),
-        "action": draw(index_arrays(B, A)),
-        "target": draw(float_arrays(B)),
-    }
-
-
-@st.composite
-def huber_loss_cases(draw: st.DrawFn) -> Case:
-    """A DQN loss case and a ``delta``: 1 (torch's ``smooth_l1_loss``) or any float32 value in
-    [0.01, 100], so TD errors (up to 200) fall on both sides of it."""
-    return {**draw(dqn_loss_cases()), "delta": draw(st.one_of(st.just(1.0), floats(0.01, 100.0)))}
-
-
-@st.composite
-def gradient_lists(draw: st.DrawFn, *, max_tensors: int = 4) -> list[NDArray[np.float64]]:
-    """1 to ``max_tensors`` arrays of rank 0 to 2, all of one magnitude drawn from 1e-6 (where the
-    clipping's ε shows) to 1000, so that total norms fall on both sides of a cap."""
-    shapes = draw(
-        st.lists(
-            hnp.array_shapes(min_dims=0, max_dims=2, max_side=5), min_size=1, max_size=max_tensors
-        )
-    )
-    magnitude = draw(st.sampled_from([1e-6, 1e-2, 1.0, 10.0, 1000.0]))
-    return [draw(float_arrays(shape, -magnitude, magnitude)) for shape in shapes]
-
-
-@st.composite
-def clip_grad_norm_cases(draw: st.DrawFn) -> Case:
-    return {
-        "gradients": draw(gradient_lists()),
-        "max_norm": draw(st.one_of(st.sampled_from([1.0, math.inf]), floats(1e-3, 100.0))),
-    }
-
-
-def _state_action_sizes() -> st.SearchStrategy[tuple[int, int, int]]:
-    return st.tuples(batch_sizes(16), st.integers(1, 4), st.integers(1, 3))
-
-
-@st.composite
-def ddpg_target_cases(draw: st.DrawFn) -> Case:
-    B, F, A = draw(_state_action_sizes())
-    return {
-        "reward": draw(float_arrays(B, -10.0, 10.0)),
-        "next_state": draw(float_arrays((B, F), -2.0, 2.0)),
-        "terminated": draw(bool_arrays(B)),
-        "target_actor": draw(mlp_params(F, A, output_activation="tanh")),
-        "target_critic": draw(mlp_params(F + A, 1, state_features=F)),
-        "gamma": draw(unit_interval()),
-    }
-
-
-@st.composite
-def critic_loss_cases(draw: st.DrawFn) -> Case:
-    B = draw(batch_sizes())
-    return {"q_values": draw(float_arrays(B)), "target": draw(float_arrays(B))}
-
-
-@st.composite
-def actor_loss_cases(draw: st.DrawFn) -> Case:
-    B, F, A = draw(_state_action_sizes())
-    return {
-        "states": draw(float_arrays((B, F), -2.0, 2.0)),
-        "actor": draw(mlp_params(F, A, output_activation="tanh")),
-        "critic": draw(mlp_params(F + A, 1, state_features=F)),
-    }
-
-
-dpg_cases = actor_loss_cases
-"""The deterministic policy gradient takes the same inputs as the actor loss."""
-
-
-@st.composite
-def target_update_cases(draw: st.DrawFn, *, with_tau: bool = True) -> Case:
-    target, online = draw(parameter_lists())
-    case: Case = {"target": target, "online": online}
-    if with_tau:
-        case["tau"] = draw(unit_interval())
-    return case
-
-
-@st.composite
-def epsilon_greedy_cases(draw: st.DrawFn) -> Case:
-    B, A = draw(batch_sizes(4)), draw(action_counts(5))
-    return {
-        "q_values": draw(float_arrays((B, A), ties=True)),
-        "epsilon": draw(unit_interval()),
-        "seed": draw(st.integers(0, 2**32 - 1)),
-    }
-
-
-@st.composite
-def linear_schedule_cases(draw: st.DrawFn) -> Case:
-    return {
-        "start": draw(floats(-10.0, 10.0)),
-        "end": draw(floats(-10.0, 10.0)),
-        "duration": draw(st.integers(1, 10_000)),
-        "step": draw(st.integers(0, 20_000)),
-    }
-
-
-def scale_of(values: Sequence[Any]) -> float:
-    """The largest magnitude among the given arrays and numbers, at least 1."""
-    largest = 1.0
-    for value in values:
-        array = np.asarray(value, dtype=np.float64)
-        if array.size:
-            largest = max(largest, float(np.max(np.abs(array))))
-    return largest
+)

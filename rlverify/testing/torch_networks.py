@@ -1,75 +1,14 @@
-"""Torch modules built from :class:`~rlverify.testing.strategies.MLPParams`: the same network as the
-NumPy reference's, in a given dtype."""
+"""Torch modules built from :class:`~rlverify.registry.MLPParams`: the same network as the
+NumPy reference's, in a given dtype (defined in ``rlverify.registry.torch_networks``)."""
 
 from __future__ import annotations
 
-from typing import Any
+from rlverify.registry.torch_networks import (
+    ConcatCritic,
+    RecordingCritic,
+    torch_actor,
+    torch_critic,
+    torch_mlp,
+)
 
-import torch
-from torch import Tensor, nn
-
-from rlverify.testing.strategies import MLPParams
-
-_ACTIVATIONS: dict[str, type[nn.Module]] = {
-    "tanh": nn.Tanh,
-    "relu": nn.ReLU,
-    "identity": nn.Identity,
-}
-
-
-def torch_mlp(params: MLPParams, dtype: torch.dtype = torch.float32) -> nn.Sequential:
-    """An :class:`torch.nn.Sequential` of Linear layers holding ``params``' weights."""
-    layers: list[nn.Module] = []
-    last = len(params.weights) - 1
-    for index, (w, b) in enumerate(zip(params.weights, params.biases)):
-        linear = nn.Linear(w.shape[1], w.shape[0], dtype=dtype)
-        with torch.no_grad():
-            linear.weight.copy_(torch.as_tensor(w, dtype=dtype))
-            linear.bias.copy_(torch.as_tensor(b, dtype=dtype))
-        layers.append(linear)
-        kind = params.output_activation if index == last else params.hidden_activation
-        layers.append(_ACTIVATIONS[kind]())
-    return nn.Sequential(*layers)
-
-
-class ConcatCritic(nn.Module):
-    """``Q(s, a) = MLP([s, a])`` with a ``[B, 1]`` output, the usual DDPG critic layout."""
-
-    def __init__(self, network: nn.Module) -> None:
-        super().__init__()
-        self.network = network
-
-    def forward(self, states: Tensor, actions: Tensor) -> Tensor:
-        out: Tensor = self.network(torch.cat([states, actions], dim=1))
-        return out
-
-
-def torch_actor(params: MLPParams, dtype: torch.dtype = torch.float32) -> nn.Sequential:
-    return torch_mlp(params, dtype)
-
-
-def torch_critic(params: MLPParams, dtype: torch.dtype = torch.float32) -> ConcatCritic:
-    return ConcatCritic(torch_mlp(params, dtype))
-
-
-class RecordingCritic(nn.Module):
-    """A critic wrapper for the conformance kit: it records the ``(states, actions)`` of every call
-    (as float64 NumPy copies), and returns the wrapped critic's ``[B, 1]`` values, or ``[B]`` ones
-    with ``squeeze``, so that an implementation meets both layouts the contract allows."""
-
-    def __init__(self, critic: nn.Module, *, squeeze: bool = False) -> None:
-        super().__init__()
-        self.critic = critic
-        self.squeeze = squeeze
-        self.calls: list[tuple[Any, Any]] = []
-
-    def forward(self, states: Tensor, actions: Tensor) -> Tensor:
-        self.calls.append((_record(states), _record(actions)))
-        out: Tensor = self.critic(states, actions)
-        return out.squeeze(1) if self.squeeze else out
-
-
-def _record(value: object) -> Any:
-    if isinstance(value, Tensor):
-        return value.detach().cpu().double().numpy().copy()
-    return None
+__all__ = ["ConcatCritic", "RecordingCritic", "torch_actor", "torch_critic", "torch_mlp"]

@@ -2,7 +2,9 @@
 arguments, vectorised on tensors of any floating dtype and device.
 
 Targets are computed without gradient, shapes are checked without waiting for the device, and the
-target-network updates work in place on a module or a sequence of tensors.
+in-place updates (target networks, gradient clipping) work on the caller's tensors.
+
+The package exports what its topic modules export (each module's ``__all__``).
 """
 
 try:
@@ -13,31 +15,15 @@ except ModuleNotFoundError as _error:  # `pip install rlverify` alone is the tor
         name=_error.name,
     ) from None
 
-from rlverify.torch.ddpg import (
-    actor_loss,
-    critic_loss,
-    ddpg_critic_target,
-    deterministic_policy_gradient,
-)
-from rlverify.torch.dqn import double_dqn_td_target, dqn_loss, dqn_td_target, huber_td_loss
-from rlverify.torch.exploration import epsilon_greedy, linear_schedule
-from rlverify.torch.gradients import clip_grad_norm
-from rlverify.torch.q_learning import q_learning_update
-from rlverify.torch.target_update import hard_update, soft_update
+from rlverify.torch import ddpg, dqn, exploration, gradients, q_learning, target_update
+from rlverify.torch.ddpg import *  # noqa: F403
+from rlverify.torch.dqn import *  # noqa: F403
+from rlverify.torch.exploration import *  # noqa: F403
+from rlverify.torch.gradients import *  # noqa: F403
+from rlverify.torch.q_learning import *  # noqa: F403
+from rlverify.torch.target_update import *  # noqa: F403
 
-__all__ = [
-    "actor_loss",
-    "clip_grad_norm",
-    "critic_loss",
-    "ddpg_critic_target",
-    "deterministic_policy_gradient",
-    "double_dqn_td_target",
-    "dqn_loss",
-    "dqn_td_target",
-    "epsilon_greedy",
-    "hard_update",
-    "huber_td_loss",
-    "linear_schedule",
-    "q_learning_update",
-    "soft_update",
-]
+TOPICS = (q_learning, dqn, ddpg, target_update, exploration, gradients)
+"""The modules whose ``__all__`` this package exports."""
+
+__all__ = sorted(name for topic in TOPICS for name in topic.__all__)

@@ -10,6 +10,8 @@ from torch import Tensor, nn
 
 from rlverify.torch import _checks
 
+__all__ = ["actor_loss", "critic_loss", "ddpg_critic_target", "deterministic_policy_gradient"]
+
 ActorFn = Callable[[Tensor], Tensor]
 CriticFn = Callable[[Tensor, Tensor], Tensor]
 

@@ -8,6 +8,8 @@ from torch.nn import functional
 
 from rlverify.torch import _checks
 
+__all__ = ["double_dqn_td_target", "dqn_loss", "dqn_td_target", "huber_td_loss"]
+
 
 def _check_targets(reward: Tensor, terminated: Tensor, **q_values: Tensor) -> None:
     _checks.tensor("reward", reward, 1)

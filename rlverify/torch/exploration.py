@@ -9,6 +9,8 @@ from torch import Tensor
 
 from rlverify.torch import _checks
 
+__all__ = ["epsilon_greedy", "linear_schedule"]
+
 
 def epsilon_greedy(q_values: Tensor, *, epsilon: float, rng: torch.Generator | None) -> Tensor:
     r"""Greedy with probability ``1 − ε``, uniform with probability ``ε``; see

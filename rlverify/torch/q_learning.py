@@ -7,6 +7,8 @@ from torch import Tensor
 
 from rlverify.torch import _checks
 
+__all__ = ["q_learning_update"]
+
 
 def q_learning_update(
     q_table: Tensor,

@@ -12,6 +12,8 @@ from torch import Tensor, nn
 
 from rlverify.torch import _checks
 
+__all__ = ["hard_update", "soft_update"]
+
 Parameters = nn.Module | Sequence[Tensor]
 
 

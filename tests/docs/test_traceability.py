@@ -48,16 +48,14 @@ def test_the_check_runs_without_sphinx() -> None:
 
 def _copy(tmp_path: Path) -> trace.Repository:
     """The parts of the repository the check reads: the tests, the hand-written docs pages and the
-    packages' ``__all__``."""
+    implementation packages (their ``__all__``)."""
     caches = shutil.ignore_patterns("__pycache__", ".hypothesis")
     shutil.copytree(ROOT / "tests", tmp_path / "tests", ignore=caches)
     # The docs without what the build writes (the equation pages, the HTML) and the extension.
     generated = shutil.ignore_patterns("__pycache__", "_build", "_ext", pages.EQUATIONS_DIR)
     shutil.copytree(ROOT / "docs", tmp_path / "docs", ignore=generated)
     for package in ("reference", "torch"):
-        target = tmp_path / "rlverify" / package
-        target.mkdir(parents=True)
-        shutil.copy(ROOT / "rlverify" / package / "__init__.py", target / "__init__.py")
+        shutil.copytree(ROOT / "rlverify" / package, tmp_path / "rlverify" / package, ignore=caches)
     return trace.Repository(tmp_path)
 
 

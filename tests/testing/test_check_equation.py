@@ -307,14 +307,33 @@ def test_a_non_callable_is_a_config_error() -> None:
         check_equation("dqn_td_target", 3)  # type: ignore[arg-type]
 
 
-def test_importing_the_kit_package_stays_light() -> None:
-    """``import rlverify.testing`` loads neither the checker nor torch (rlverify.equations imports
-    rlverify.testing.strategies, so the package must not import the checker eagerly)."""
+@pytest.mark.parametrize(
+    "first",
+    [
+        "rlverify.testing",
+        "rlverify.testing.check",
+        "rlverify.equations",
+        "rlverify.registry",
+        "rlverify.registry.equations.dqn",
+        "rlverify.registry.record",
+        "rlverify.testing.strategies",
+        "rlverify.testing.bugs",
+        "rlverify.verify",
+    ],
+)
+def test_any_module_can_be_imported_first(first: str) -> None:
+    """Each module of the registry and the kit imports cleanly on its own, before any other, and
+    then the rest import too: the layers run one way, so no order meets a partly initialised
+    module. None of them imports torch."""
     code = (
-        "import sys, rlverify.testing, rlverify.equations\n"
-        "assert 'rlverify.testing.check' not in sys.modules\n"
+        "import importlib, sys\n"
+        f"importlib.import_module({first!r})\n"
+        "from rlverify.testing.check import check_equation\n"
+        "from rlverify.testing import EquationMismatch, check_equation as again\n"
+        "from rlverify.equations import EQUATIONS, get_equation\n"
+        "import rlverify.registry, rlverify.testing.strategies\n"
+        "assert check_equation is again and issubclass(EquationMismatch, AssertionError)\n"
+        "assert get_equation('dqn_loss') in EQUATIONS\n"
         "assert 'torch' not in sys.modules, 'torch imported'\n"
-        "from rlverify.testing import check_equation, EquationMismatch\n"
-        "assert issubclass(EquationMismatch, AssertionError)\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

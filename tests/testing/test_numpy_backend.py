@@ -14,14 +14,19 @@ from rlverify.testing import EquationMismatch, check_equation
 
 
 def test_numpy_checks_never_import_torch() -> None:
+    """``import rlverify.testing`` and a NumPy check of every registered equation load no torch
+    module: the base tier (``pip install rlverify``) has the kit's NumPy backend."""
     code = (
         "import sys\n"
+        "import rlverify.testing\n"
         "import rlverify.reference as r\n"
+        "from rlverify.registry import equation_names\n"
         "from rlverify.testing import check_equation\n"
-        "for name in ('dqn_td_target', 'ddpg_critic_target', 'soft_update', 'epsilon_greedy',\n"
-        "             'deterministic_policy_gradient'):\n"
+        "assert 'torch' not in sys.modules, 'importing the kit imported torch'\n"
+        "for name in equation_names():\n"
         "    check_equation(name, getattr(r, name), backend='numpy', max_examples=5)\n"
-        "assert 'torch' not in sys.modules, 'the NumPy backend imported torch'\n"
+        "loaded = sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.'))\n"
+        "assert not loaded, f'the NumPy backend imported {loaded}'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 

@@ -39,6 +39,7 @@ logger = logging.getLogger(__name__)
 PUBLIC_MODULES = (
     "rlverify",
     "rlverify.errors",
+    "rlverify.registry",
     "rlverify.equations",
     "rlverify.reference",
     "rlverify.torch",
@@ -128,12 +129,35 @@ def public_symbols() -> Iterator[PublicSymbol]:
             yield PublicSymbol(module_name, name, getattr(module, name))
 
 
+FACADES = {
+    "rlverify.equations": "rlverify.registry",
+    "rlverify.testing.strategies": "rlverify.registry",
+    "rlverify.testing.bugs": "rlverify.registry",
+}
+"""Modules that re-export names of another public module (under an older name, or to gather them in
+one place): where that module exports the same object, its page documents it."""
+
+
 def _reexport_of(symbol: PublicSymbol) -> str | None:
-    """The full name of the same object in a deeper public module, if this is a re-export."""
+    """The full name of the same object where it is documented, if this is a re-export: in a deeper
+    public module, or in the module a façade (:data:`FACADES`) re-exports, following re-exports of
+    re-exports to the end."""
+    first = _reexport_once(symbol)
+    target = first
+    while target is not None:
+        module, _, name = target.rpartition(".")
+        deeper = _reexport_once(PublicSymbol(module, name, symbol.value))
+        if deeper is None:
+            return target
+        target = deeper
+    return first
+
+
+def _reexport_once(symbol: PublicSymbol) -> str | None:
     if isinstance(symbol.value, (str, bytes, int, float, bool, type(None))):
         return None  # equal scalars may or may not be the same object: say nothing
     for other in public_modules():
-        if not other.startswith(f"{symbol.module}."):
+        if not other.startswith(f"{symbol.module}.") and other != FACADES.get(symbol.module):
             continue
         module = import_public(other)
         if module is None or symbol.name not in public_names(module):

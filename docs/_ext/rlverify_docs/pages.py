@@ -307,7 +307,7 @@ def render_equation(
         f":Examples: {_examples_sentence(facts)}",
         f":Expected: {expected}",
         f":Tolerance: ``{tolerance.describe()}``"
-        f" (:class:`~rlverify.equations.{type(tolerance).__name__}`)",
+        f" (:class:`~rlverify.registry.{type(tolerance).__name__}`)",
         f":Why: {escape(tolerance.why)}",
         "",
     ]

@@ -44,18 +44,33 @@ class Repository:
         return self.root / self.docs_dir
 
 
-def _exported(init: Path) -> set[str]:
-    """The names in a package's ``__all__``, read from its ``__init__.py`` without importing it."""
-    if not init.exists():
+def _literal_all(path: Path) -> set[str]:
+    """The names of a literal ``__all__`` in ``path``, read without importing it."""
+    if not path.exists():
         return set()
-    tree = ast.parse(init.read_text(encoding="utf-8"))
-    for node in tree.body:
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
         if isinstance(node, ast.Assign) and any(
             isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets
         ):
-            value = ast.literal_eval(node.value)
-            return {str(item) for item in value}
+            try:
+                return {str(item) for item in ast.literal_eval(node.value)}
+            except ValueError:  # computed from the topic modules: see _exported
+                return set()
     return set()
+
+
+def _exported(init: Path) -> set[str]:
+    """The names a package exports, read from its ``__init__.py`` without importing it: a literal
+    ``__all__``, and the ``__all__`` of every sibling module it star-imports (``from
+    rlverify.torch.dqn import *``)."""
+    if not init.exists():
+        return set()
+    names = _literal_all(init)
+    for node in ast.parse(init.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.ImportFrom) and any(alias.name == "*" for alias in node.names):
+            module = (node.module or "").rpartition(".")[2]
+            names |= _literal_all(init.parent / f"{module}.py")
+    return names
 
 
 def _defined(path: Path, qualname: str) -> bool:

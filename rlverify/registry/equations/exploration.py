@@ -1,0 +1,289 @@
+"""ε-greedy and its linear schedule (handout §2.1.7): records, input strategies and bugs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+
+from rlverify.registry.bugs import (
+    BugHypothesis,
+)
+from rlverify.registry.cases import Case, as_outputs, bench_normal
+from rlverify.registry.record import (
+    Backend,
+    Benchmark,
+    Equation,
+    Symbol,
+)
+from rlverify.registry.strategies import (
+    action_counts,
+    batch_sizes,
+    float_arrays,
+    floats,
+    unit_interval,
+)
+from rlverify.registry.tolerance import (
+    BinomialTolerance,
+    Outputs,
+    UlpTolerance,
+    scale_of,
+)
+
+__all__ = ["epsilon_greedy_cases", "linear_schedule_cases"]
+
+# --- inputs -------------------------------------------------------------------------------
+
+
+@st.composite
+def epsilon_greedy_cases(draw: st.DrawFn) -> Case:
+    B, A = draw(batch_sizes(4)), draw(action_counts(5))
+    return {
+        "q_values": draw(float_arrays((B, A), ties=True)),
+        "epsilon": draw(unit_interval()),
+        "seed": draw(st.integers(0, 2**32 - 1)),
+    }
+
+
+@st.composite
+def linear_schedule_cases(draw: st.DrawFn) -> Case:
+    return {
+        "start": draw(floats(-10.0, 10.0)),
+        "end": draw(floats(-10.0, 10.0)),
+        "duration": draw(st.integers(1, 10_000)),
+        "step": draw(st.integers(0, 20_000)),
+    }
+
+
+# --- bugs ---------------------------------------------------------------------------------
+
+
+def _greedy_mix(case: Case, *, explore: float, greedy: NDArray[np.float64]) -> Outputs:
+    """With probability ``explore`` a uniform action, otherwise one drawn from ``greedy`` [B, A]."""
+    A = np.shape(case["q_values"])[1]
+    return [explore / A + (1.0 - explore) * greedy]
+
+
+def _onehot(index: NDArray[np.int64], A: int) -> NDArray[np.float64]:
+    out = np.zeros((len(index), A))
+    out[np.arange(len(index)), index] = 1.0
+    return out
+
+
+def _argmax(case: Case) -> NDArray[np.float64]:
+    q = np.asarray(case["q_values"])
+    return _onehot(q.argmax(axis=1), q.shape[1])
+
+
+def _exclusive(case: Case) -> Outputs:
+    q = np.asarray(case["q_values"])
+    A = q.shape[1]
+    eps = case["epsilon"]
+    greedy = _onehot(q.argmax(axis=1), A)
+    if A == 1:
+        return [greedy]
+    return [(1.0 - eps) * greedy + eps * (1.0 - greedy) / (A - 1)]
+
+
+def _random_ties(case: Case) -> NDArray[np.float64]:
+    q = np.asarray(case["q_values"])
+    best = (q == q.max(axis=1, keepdims=True)).astype(np.float64)
+    return np.asarray(best / best.sum(axis=1, keepdims=True), dtype=np.float64)
+
+
+EPSILON_GREEDY: tuple[BugHypothesis, ...] = (
+    BugHypothesis(
+        "inverted_epsilon",
+        "explores with probability 1 − ε and exploits with probability ε",
+        "explore when rand() < epsilon",
+        lambda c: _greedy_mix(c, explore=1.0 - c["epsilon"], greedy=_argmax(c)),
+    ),
+    BugHypothesis(
+        "argmin",
+        "exploits the action of lowest value (argmin) instead of the highest",
+        "argmax over the actions",
+        lambda c: _greedy_mix(
+            c,
+            explore=c["epsilon"],
+            greedy=_onehot(np.asarray(c["q_values"]).argmin(axis=1), np.shape(c["q_values"])[1]),
+        ),
+    ),
+    BugHypothesis(
+        "ignored_epsilon",
+        "never explores: always greedy",
+        "draw a uniform action with probability ε",
+        lambda c: [_argmax(c)],
+    ),
+    BugHypothesis(
+        "always_explores",
+        "always picks a uniform random action",
+        "take the greedy action with probability 1 − ε",
+        lambda c: _greedy_mix(c, explore=1.0, greedy=_argmax(c)),
+    ),
+    BugHypothesis(
+        "excludes_greedy_when_exploring",
+        "explores among the non-greedy actions only; the contract draws uniformly over all actions",
+        "draw the random action from all A actions",
+        _exclusive,
+    ),
+    BugHypothesis(
+        "random_tie_break",
+        "breaks ties between maximal actions at random; the contract takes the lowest index",
+        "argmax (the first maximal index), or document the different convention",
+        lambda c: _greedy_mix(c, explore=c["epsilon"], greedy=_random_ties(c)),
+    ),
+)
+
+
+def _schedule(case: Case, how: str) -> Outputs:
+    start, end, T, t = case["start"], case["end"], case["duration"], case["step"]
+    if how == "no_clip":
+        return [np.array(start + (end - start) * t / T)]
+    if how == "integer_division":
+        return [np.array(start + (end - start) * min(t // T, 1))]
+    return [np.array(end + (start - end) * min(t / T, 1.0))]  # swapped ends
+
+
+LINEAR_SCHEDULE: tuple[BugHypothesis, ...] = (
+    BugHypothesis(
+        "no_clip",
+        "keeps going past the end of the ramp: the fraction t/T is not clipped at 1",
+        "fraction = min(step / duration, 1)",
+        lambda c: _schedule(c, "no_clip"),
+    ),
+    BugHypothesis(
+        "integer_division",
+        "divides with // : the fraction is 0 until the end of the ramp, then 1",
+        "use true division, step / duration",
+        lambda c: _schedule(c, "integer_division"),
+    ),
+    BugHypothesis(
+        "start_end_swapped",
+        "runs from end to start: the two ends are swapped",
+        "start + fraction · (end − start)",
+        lambda c: _schedule(c, "swapped"),
+    ),
+)
+
+
+# --- tolerances, expected gradients, benchmark inputs -------------------------------------
+
+
+def _bench_epsilon_greedy(B: int) -> Case:
+    # One draw per row (the cross-check draws EPSILON_GREEDY_DRAWS of each).
+    rng = np.random.default_rng(0)
+    return {"q_values": bench_normal(rng, (B, 4)), "epsilon": 0.1, "seed": 0, "draws": 1}
+
+
+def _bench_linear_schedule(B: int) -> Case:
+    return {"start": 1.0, "end": 0.05, "duration": 10_000, "step": B}
+
+
+EPSILON_GREEDY_DRAWS = 2000
+"""How many times the ε-greedy cross-check samples each row."""
+
+
+def _draws(case: Case) -> int:
+    """How many times each row is sampled: :data:`EPSILON_GREEDY_DRAWS`, unless the case says."""
+    return int(case.get("draws", EPSILON_GREEDY_DRAWS))
+
+
+def _epsilon_greedy_prepare(case: Case, backend: Backend, dtype: Any) -> Case:  # noqa: ARG001
+    tiled = dict(case)
+    tiled["q_values"] = np.repeat(case["q_values"], _draws(case), axis=0)
+    if backend == "torch":
+        import torch
+
+        tiled["rng"] = torch.Generator().manual_seed(int(case["seed"]))
+    else:
+        tiled["rng"] = np.random.default_rng(int(case["seed"]))
+    return tiled
+
+
+def _epsilon_greedy_collect(case: Case, result: Any) -> Outputs:
+    (actions,) = as_outputs(result)
+    B, A = np.shape(case["q_values"])
+    draws = _draws(case)
+    if actions.shape != (B * draws,):
+        raise ValueError(f"epsilon_greedy returned shape {actions.shape} for {B * draws} rows")
+    if not np.all((actions >= 0) & (actions < A) & (actions == np.round(actions))):
+        raise ValueError(f"epsilon_greedy returned actions outside 0..{A - 1}")
+    counts = np.zeros((B, A))
+    for row, chosen in enumerate(actions.astype(np.int64).reshape(B, draws)):
+        counts[row] = np.bincount(chosen, minlength=A)
+    return [counts / draws]
+
+
+def _epsilon_greedy_distribution(case: Case) -> Outputs:
+    """The exact action distribution: ε/A everywhere, plus 1 − ε on the first maximal action."""
+    q = case["q_values"]
+    B, A = q.shape
+    p = np.full((B, A), case["epsilon"] / A)
+    p[np.arange(B), np.argmax(q, axis=1)] += 1.0 - case["epsilon"]
+    return [p]
+
+
+# --- the records -------------------------------------------------------------------------
+
+EQUATIONS: tuple[Equation, ...] = (
+    Equation(
+        name="epsilon_greedy",
+        title="ε-greedy action selection",
+        section="2.1.7",
+        formula=r"a = \begin{cases} \arg\max_{a'} Q(s, a') & \text{w.p. } 1 - \epsilon \\"
+        r" \mathrm{Uniform}\{0, \dots, A - 1\} & \text{w.p. } \epsilon \end{cases}",
+        symbols=(
+            Symbol("Q(s, ·)", "q_values", "action values, [B, A]"),
+            Symbol(r"\epsilon", "epsilon", "exploration rate, in [0, 1]"),
+            Symbol("—", "rng", "NumPy Generator (reference) or torch.Generator (torch)"),
+        ),
+        citation="Sutton & Barto (2018), §2.2; Mnih et al. (2015)",
+        cases=epsilon_greedy_cases,
+        positional=("q_values",),
+        keyword=("epsilon", "rng"),
+        tolerance=BinomialTolerance(
+            EPSILON_GREEDY_DRAWS,
+            6.0,
+            "a sampler cannot match another sampler draw for draw; each row is sampled 2000 times "
+            "and every action's frequency must lie within 6 standard errors of its exact probability "
+            "(a false alarm about once in 10⁹ frequencies).",
+        ),
+        oracle=_epsilon_greedy_distribution,
+        prepare=_epsilon_greedy_prepare,
+        collect=_epsilon_greedy_collect,
+        notes=(
+            "The greedy action is taken with probability 1 − ε + ε/A; ties go to the lowest index.",
+        ),
+        bugs=EPSILON_GREEDY,
+        benchmark=Benchmark(_bench_epsilon_greedy),
+    ),
+    Equation(
+        name="linear_schedule",
+        title="Linear ε schedule",
+        section="2.1.7",
+        formula=r"\epsilon_t = \epsilon_0 + \min\!\left(\tfrac{t}{T}, 1\right) (\epsilon_{end} -"
+        r" \epsilon_0)",
+        symbols=(
+            Symbol(r"\epsilon_0", "start", "value at step 0"),
+            Symbol(r"\epsilon_{end}", "end", "value from step T on"),
+            Symbol("T", "duration", "steps of the ramp, ≥ 1"),
+            Symbol("t", "step", "current step, ≥ 0"),
+        ),
+        citation="Mnih et al. (2015), Methods: ε annealed linearly from 1 to 0.1",
+        cases=linear_schedule_cases,
+        positional=("start", "end", "duration", "step"),
+        keyword=(),
+        dtypes=("float64",),
+        tolerance=UlpTolerance(
+            4, lambda case: scale_of([case["start"], case["end"]]), "Python floats: a few ulps."
+        ),
+        notes=(
+            "For a decaying schedule this is max(ε_end, ε_0 + t(ε_end − ε_0)/T); the clipped "
+            "fraction also serves a rising one.",
+        ),
+        bugs=LINEAR_SCHEDULE,
+        benchmark=Benchmark(_bench_linear_schedule),
+    ),
+)
