@@ -2,7 +2,8 @@
 
 1. Throughput at identical hyperparameters: SB3 zoo's CartPole-v1 DQN config and its Pendulum-v1
    DDPG config, run by SB3 and by rlverify (same networks, batch, schedules, loss, clipping).
-   Reported: environment steps per second and the wall-clock ratio.
+   Reported: environment steps per second, the wall-clock ratio, and the process's CPU time with
+   the load average at the end (on a shared machine compare CPU times, which the load moves less).
 2. Time to 475 on CartPole-v1 over seeds 0-4: rlverify's preset against SB3 zoo's config. Every
    5,000 steps the policy is scored by 20 deterministic episodes (reset seeds 10000-10019); that
    scoring is not counted as training time. Reported: training seconds until the score first reached
@@ -147,13 +148,16 @@ def _sb3_ddpg(seed: int) -> Any:
 @dataclass
 class _Timed:
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    """The process's CPU time: on a shared machine it moves less with the load than wall time."""
 
 
 def _timed(fn: Callable[[], Any], into: _Timed) -> Callable[[], None]:
     def run() -> None:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         fn()
         into.seconds = time.perf_counter() - started
+        into.cpu_seconds = time.process_time() - cpu_started
 
     return run
 
@@ -193,8 +197,11 @@ def _throughput(
     )
     benchmark.pedantic(_timed(lambda: model.learn(steps), timed), rounds=1, iterations=1)
     benchmark.extra_info["steps_per_second"] = steps / timed.seconds
+    benchmark.extra_info["cpu_seconds"] = timed.cpu_seconds
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     _report(capsys, f"{group} [{impl}]: {steps} steps in {timed.seconds:.1f} s "
-            f"= {steps / timed.seconds:,.0f} env steps/s")  # fmt: skip
+            f"= {steps / timed.seconds:,.0f} env steps/s; CPU {timed.cpu_seconds:.1f} s; "
+            f"load {load:.2f}")  # fmt: skip
 
 
 # Thread count outermost, so each library's runs under one setting follow each other.

@@ -14,14 +14,7 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DDPGConfig
-from rlverify.agents.networks import (
-    Actor,
-    AdamStep,
-    Critic,
-    clear_gradients,
-    clip_gradients,
-    precision_dtype,
-)
+from rlverify.agents.networks import Actor, Critic, gradients, precision_dtype
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
 from rlverify.agents.presets import ddpg_config
 from rlverify.errors import ConfigError
@@ -31,8 +24,10 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
     """DDPG with target actor and critic, experience replay, noise and a random warm-up.
 
     Each gradient step trains the critic on :func:`rlverify.torch.ddpg_critic_target` with
-    :func:`rlverify.torch.critic_loss`, then the actor on :func:`rlverify.torch.actor_loss`, then
-    moves both targets by :func:`rlverify.torch.soft_update`. The actor acts in ``[-1, 1]`` per
+    :func:`rlverify.torch.critic_loss`, then the actor on :func:`rlverify.torch.actor_loss` (each by
+    one ``optimizer.step()`` of its Adam, the gradients clipped by
+    :func:`~rlverify.torch.clip_grad_norm` when ``max_grad_norm`` is set), then moves both targets
+    by :func:`rlverify.torch.soft_update`. The actor acts in ``[-1, 1]`` per
     dimension; actions are scaled affinely to the env's Box bounds (and the buffer stores the
     normalised ones).
 
@@ -89,8 +84,6 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         self.critic_optimizer = torch.optim.Adam(
             self.critic.parameters(), lr=config.critic_learning_rate, fused=True
         )
-        self._actor_step = AdamStep(self.actor_optimizer)
-        self._critic_step = AdamStep(self.critic_optimizer)
         self._critic_parameters = list(self.critic.parameters())
         self._actor_parameters = list(self.actor.parameters())
         # Tensor lists for soft_update, gathered once instead of walking the modules every step.
@@ -200,29 +193,23 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         value = float(critic_value.item())
         if not math.isfinite(value):
             raise self._diverged("critic loss", value, step)
-        clear_gradients(self._critic_parameters)
+        self.critic_optimizer.zero_grad()
         critic_value.backward()
         if config.max_grad_norm is not None:
-            clip_gradients(self._critic_parameters, config.max_grad_norm)
-        self._critic_step()
+            rlt.clip_grad_norm(gradients(self._critic_parameters), max_norm=config.max_grad_norm)
+        self.critic_optimizer.step()
 
-        # The critic is only differentiated through here, not trained: skipping its weight gradients
-        # saves a third of its backward pass.
-        for parameter in self._critic_parameters:
-            parameter.requires_grad_(False)
-        try:
-            policy_value = rlt.actor_loss(observations, actor=self.actor, critic=self.critic)
-            actor_value = float(policy_value.item())
-            if not math.isfinite(actor_value):
-                raise self._diverged("actor loss", actor_value, step)
-            clear_gradients(self._actor_parameters)
-            policy_value.backward()
-        finally:
-            for parameter in self._critic_parameters:
-                parameter.requires_grad_(True)
+        policy_value = rlt.actor_loss(observations, actor=self.actor, critic=self.critic)
+        actor_value = float(policy_value.item())
+        if not math.isfinite(actor_value):
+            raise self._diverged("actor loss", actor_value, step)
+        self.actor_optimizer.zero_grad()
+        # Into the actor's parameters only: the critic is differentiated through, not trained here,
+        # so autograd skips its weight gradients (a third of its backward pass).
+        policy_value.backward(inputs=self._actor_parameters)
         if config.max_grad_norm is not None:
-            clip_gradients(self._actor_parameters, config.max_grad_norm)
-        self._actor_step()
+            rlt.clip_grad_norm(gradients(self._actor_parameters), max_norm=config.max_grad_norm)
+        self.actor_optimizer.step()
 
         for target_tensors, online_tensors in self._target_pairs:
             rlt.soft_update(target_tensors, online_tensors, tau=config.tau)

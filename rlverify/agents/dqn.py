@@ -9,19 +9,12 @@ import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 import torch
-from torch.nn import functional
 
 from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DQNConfig
-from rlverify.agents.networks import (
-    AdamStep,
-    QNetwork,
-    clear_gradients,
-    clip_gradients,
-    precision_dtype,
-)
+from rlverify.agents.networks import QNetwork, gradients, precision_dtype
 from rlverify.agents.presets import dqn_config
 from rlverify.errors import ConfigError
 
@@ -31,9 +24,11 @@ class DQN(OffPolicyAgent[DQNConfig]):
 
     Each gradient step samples a batch, computes the target with
     :func:`rlverify.torch.dqn_td_target` (or :func:`~rlverify.torch.double_dqn_td_target`) from the
-    target network, and minimises :func:`rlverify.torch.dqn_loss` (or a Huber loss on the same TD
-    error); the target network follows by :func:`~rlverify.torch.hard_update` every
-    ``target_update_interval`` steps (or :func:`~rlverify.torch.soft_update` when ``tau < 1``).
+    target network, and minimises :func:`rlverify.torch.dqn_loss` (or
+    :func:`~rlverify.torch.huber_td_loss`) by one ``optimizer.step()`` of Adam, the gradients
+    clipped by :func:`~rlverify.torch.clip_grad_norm` when ``max_grad_norm`` is set; the target
+    network follows by :func:`~rlverify.torch.hard_update` every ``target_update_interval`` steps
+    (or :func:`~rlverify.torch.soft_update` when ``tau < 1``).
     Actions come from :func:`rlverify.torch.epsilon_greedy` with ``ε`` from
     :func:`rlverify.torch.linear_schedule`.
 
@@ -83,7 +78,6 @@ class DQN(OffPolicyAgent[DQNConfig]):
         self.optimizer = torch.optim.Adam(
             self.q_network.parameters(), lr=config.learning_rate, fused=True
         )
-        self._optimizer_step = AdamStep(self.optimizer)
 
     # -- acting
 
@@ -164,19 +158,18 @@ class DQN(OffPolicyAgent[DQNConfig]):
         if config.loss == "mse":
             loss = rlt.dqn_loss(q_values, actions, target)
         else:
-            taken = q_values.gather(1, actions.unsqueeze(1)).squeeze(1)
-            loss = functional.smooth_l1_loss(taken, target)
+            loss = rlt.huber_td_loss(q_values, actions, target)
         value = float(loss.item())
         if not math.isfinite(value):
             raise self._diverged("loss", value, step)
 
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate_at(step)
-        clear_gradients(self._parameters)
+        self.optimizer.zero_grad()
         loss.backward()
         if config.max_grad_norm is not None:
-            clip_gradients(self._parameters, config.max_grad_norm)
-        self._optimizer_step()
+            rlt.clip_grad_norm(gradients(self._parameters), max_norm=config.max_grad_norm)
+        self.optimizer.step()
         return (value,)
 
     # -- checkpoints

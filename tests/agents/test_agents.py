@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import math
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -197,19 +195,35 @@ def spy(monkeypatch: pytest.MonkeyPatch) -> Callable[..., Counter[str]]:
 def test_dqn_update_calls_the_verified_functions(
     spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig
 ) -> None:
-    names = ("dqn_td_target", "double_dqn_td_target", "dqn_loss", "hard_update", "soft_update",
-             "epsilon_greedy", "linear_schedule")  # fmt: skip
+    names = ("dqn_td_target", "double_dqn_td_target", "dqn_loss", "huber_td_loss",
+             "clip_grad_norm", "hard_update", "soft_update", "epsilon_greedy",
+             "linear_schedule")  # fmt: skip
     calls = spy(*names)
     config = DQNConfig(**{**tiny_dqn.__dict__, "double_q": False})
+    assert config.max_grad_norm is not None
     agent = DQN("CartPole-v1", config, seed=0).learn(600)
     updates = agent.num_updates
     assert updates == (600 - 100) // 2
     assert calls["dqn_td_target"] == updates
     assert calls["double_dqn_td_target"] == 0
     assert calls["dqn_loss"] == updates
+    assert calls["huber_td_loss"] == 0
+    assert calls["clip_grad_norm"] == updates
     assert calls["hard_update"] == 1 + 600 // 50  # the initial copy, then every 50 steps
     assert calls["epsilon_greedy"] == 500
     assert calls["linear_schedule"] >= 500
+
+
+def test_dqn_huber_option_and_no_clipping(
+    spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig
+) -> None:
+    """loss="huber" trains on huber_td_loss alone; max_grad_norm=None clips nothing."""
+    calls = spy("dqn_loss", "huber_td_loss", "clip_grad_norm")
+    config = DQNConfig(**{**tiny_dqn.__dict__, "loss": "huber", "max_grad_norm": None})
+    agent = DQN("CartPole-v1", config, seed=0).learn(300)
+    assert calls["huber_td_loss"] == agent.num_updates > 0
+    assert calls["dqn_loss"] == 0
+    assert calls["clip_grad_norm"] == 0
 
 
 def test_double_and_soft_variants(spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig) -> None:
@@ -222,26 +236,57 @@ def test_double_and_soft_variants(spy: Callable[..., Counter[str]], tiny_dqn: DQ
     assert calls["hard_update"] == 1
 
 
-def test_dqn_trains_on_the_loss_dqn_loss_returns(
-    spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig
+@pytest.mark.parametrize("loss", ["mse", "huber"])
+def test_dqn_trains_on_the_loss_the_verified_function_returns(
+    spy: Callable[..., Counter[str]], tiny_dqn: DQNConfig, loss: str
 ) -> None:
-    """With dqn_loss's value multiplied by zero the Q-network cannot move: the gradient that trains
-    it is the gradient of what dqn_loss returns, nothing computed beside it."""
-    spy("dqn_loss", transform={"dqn_loss": lambda loss: loss * 0.0})
-    agent = DQN("CartPole-v1", tiny_dqn, seed=0)
+    """With the loss function's value multiplied by zero the Q-network cannot move: the gradient
+    that trains it is the gradient of what dqn_loss (or huber_td_loss) returns, nothing computed
+    beside it."""
+    name = {"mse": "dqn_loss", "huber": "huber_td_loss"}[loss]
+    spy(name, transform={name: lambda value: value * 0.0})
+    agent = DQN("CartPole-v1", DQNConfig(**{**tiny_dqn.__dict__, "loss": loss}), seed=0)
     before = {k: v.clone() for k, v in agent.q_network.state_dict().items()}
     agent.learn(400)
     assert agent.num_updates > 0
     assert state_equal(before, agent.q_network.state_dict())
 
 
+def _zeroing_clip(gradients: Any, *, max_norm: float) -> Any:
+    """A stand-in for clip_grad_norm that scales every gradient it is handed to zero, in place."""
+    for gradient in gradients:
+        gradient.zero_()
+    return torch.tensor(0.0)
+
+
+def test_optimisers_step_on_the_gradients_clip_grad_norm_scales(
+    monkeypatch: pytest.MonkeyPatch, tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig
+) -> None:
+    """clip_grad_norm is handed the very gradient tensors each optimiser then reads: when it scales
+    them to zero, no network moves (Adam with zero gradients leaves the weights as they are)."""
+    monkeypatch.setattr(rlt, "clip_grad_norm", _zeroing_clip)
+    dqn = DQN("CartPole-v1", tiny_dqn, seed=0)
+    ddpg = DDPG("Pendulum-v1", dataclasses.replace(tiny_ddpg, max_grad_norm=1.0), seed=0)
+    networks = [dqn.q_network, ddpg.actor, ddpg.critic]
+    before = [{k: v.clone() for k, v in net.state_dict().items()} for net in networks]
+    dqn.learn(300)
+    ddpg.learn(150)
+    assert dqn.num_updates > 0
+    assert ddpg.num_updates > 0
+    for old, net in zip(before, networks, strict=True):
+        assert state_equal(old, net.state_dict())
+
+
 def test_ddpg_update_calls_the_verified_functions(
     spy: Callable[..., Counter[str]], tiny_ddpg: DDPGConfig
 ) -> None:
-    calls = spy("ddpg_critic_target", "critic_loss", "actor_loss", "soft_update", "hard_update")
-    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0).learn(300)
+    calls = spy("ddpg_critic_target", "critic_loss", "actor_loss", "soft_update", "hard_update",
+                "clip_grad_norm")  # fmt: skip
+    config = dataclasses.replace(tiny_ddpg, max_grad_norm=1.0)
+    agent = DDPG("Pendulum-v1", config, seed=0).learn(300)
     updates = agent.num_updates
     assert updates == 300 - 100
+    assert calls["clip_grad_norm"] == 2 * updates  # the critic's gradients, then the actor's
     assert calls["ddpg_critic_target"] == updates
     assert calls["critic_loss"] == updates
     assert calls["actor_loss"] == updates
@@ -327,41 +372,6 @@ def test_exploratory_predict(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None
     assert all(-2.0 <= a <= 2.0 for a in noisy)
 
 
-def _twin_qnetworks(seed: int) -> tuple[Any, Any]:
-    """Two small Q-networks with the same weights; torch's global generator seeded with ``seed``."""
-    from rlverify.agents.networks import QNetwork
-
-    torch.manual_seed(seed)
-    first, second = QNetwork(4, 2, (16, 16)), QNetwork(4, 2, (16, 16))
-    second.load_state_dict(first.state_dict())
-    return first, second
-
-
-@pytest.mark.parametrize("max_norm", [1e-3, 0.5, 0.7, 3.0, 1e6, math.inf])
-@pytest.mark.parametrize("scale", [1.0, 37.0, 1e-30, math.inf, math.nan])
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_clip_gradients_matches_torch(max_norm: float, scale: float, seed: int) -> None:
-    """The lean clipping is torch.nn.utils.clip_grad_norm_, bit for bit: below and above the cap,
-    at an infinite cap, for tiny, infinite and NaN norms."""
-    from rlverify.agents.networks import clip_gradients
-
-    ours, theirs = _twin_qnetworks(seed)
-    x = torch.randn(8, 4)
-    for net in (ours, theirs):
-        net(x).square().mean().mul(50).backward()
-        for p in net.parameters():
-            assert p.grad is not None
-            p.grad.mul_(scale)
-    torch.nn.utils.clip_grad_norm_(theirs.parameters(), max_norm)
-    clip_gradients(list(ours.parameters()), max_norm)
-    for mine, reference in zip(ours.parameters(), theirs.parameters(), strict=True):
-        assert mine.grad is not None
-        assert reference.grad is not None
-        assert torch.equal(mine.grad, reference.grad) or (
-            mine.grad.isnan().all() and reference.grad.isnan().all()
-        )
-
-
 def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None:
     """ε, the DQN learning rate, the DDPG noise scale and learning rates follow their linear
     schedules over the run length given to learn."""
@@ -381,106 +391,46 @@ def test_schedules_anneal_over_the_run(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfi
     assert ddpg.actor_optimizer.param_groups[0]["lr"] == pytest.approx(0.2e-3, rel=1e-2)
 
 
-def _adam_pair(**options: Any) -> tuple[list[Any], list[torch.optim.Adam]]:
-    nets = list(_twin_qnetworks(0))
-    optimizers = [
-        torch.optim.Adam(net.parameters(), lr=1e-2, fused=True, **options) for net in nets
-    ]
-    return nets, optimizers
-
-
-def _train_step(
-    net: torch.nn.Module, optimizer: torch.optim.Adam, x: torch.Tensor, lr: float
+def test_optimiser_steps_run_the_optimisers_hooks(
+    tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig
 ) -> None:
-    for group in optimizer.param_groups:
-        group["lr"] = lr
-    optimizer.zero_grad()
-    net(x).square().mean().backward()
-
-
-@pytest.mark.parametrize(
-    "options",
-    [
-        {},
-        {"weight_decay": 0.1, "betas": (0.5, 0.9), "eps": 1e-3},
-        {"maximize": True},
-        {"amsgrad": True},  # not on the lean path: it must fall back, not drop the maximum
-    ],
-)
-def test_adam_step_is_optimizer_step_bit_for_bit(options: dict[str, Any]) -> None:
-    """AdamStep gives the parameters and optimiser state of optimizer.step(), bit for bit, over many
-    steps with a changing learning rate and across a state_dict reload (which it must pick up)."""
-    from rlverify.agents.networks import AdamStep
-
-    (ours, theirs), (our_opt, their_opt) = _adam_pair(**options)
-    step = AdamStep(our_opt)
-    generator = torch.Generator().manual_seed(1)
-    for index in range(12):
-        x = torch.randn(8, 4, generator=generator)
-        lr = 1e-2 / (1 + index)
-        _train_step(ours, our_opt, x, lr)
-        _train_step(theirs, their_opt, x, lr)
-        step()
-        their_opt.step()
-        if index == 5:  # a reload replaces the state tensors: the cached lists must not be used
-            # (a copy: load_state_dict may keep the very tensors it is given, step counters included)
-            our_opt.load_state_dict(copy.deepcopy(their_opt.state_dict()))
-    for mine, reference in zip(ours.parameters(), theirs.parameters(), strict=True):
-        assert torch.equal(mine, reference)
-        for key in ("exp_avg", "exp_avg_sq", "step"):
-            assert torch.equal(our_opt.state[mine][key], their_opt.state[reference][key])
-
-
-def test_adam_step_falls_back_where_it_cannot_take_the_lean_path() -> None:
-    """A missing gradient or a step hook goes through optimizer.step() (which skips the parameter
-    without a gradient and runs the hook)."""
+    """Every gradient step goes through ``optimizer.step()``: a step hook registered on each
+    optimiser (the public way to watch one) runs once per update, and a global one for each."""
     from torch.optim.optimizer import register_optimizer_step_post_hook
 
-    from rlverify.agents.networks import AdamStep
-
-    (net, _), (optimizer, _) = _adam_pair()
-    step = AdamStep(optimizer)
-    _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
-    step()
-    first = next(iter(net.parameters()))
-    first.grad = None  # optimizer.step() skips it; the lean path would crash on None
-    step()
-    assert int(optimizer.state[first]["step"]) == 1
-    calls: list[str] = []
-    handle = register_optimizer_step_post_hook(lambda *_: calls.append("global"))
+    calls: Counter[str] = Counter()
+    handle = register_optimizer_step_post_hook(lambda *_: calls.update(["global"]))
     try:
-        _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
-        step()
+        dqn = DQN("CartPole-v1", tiny_dqn, seed=0)
+        dqn.optimizer.register_step_post_hook(lambda *_: calls.update(["dqn"]))
+        dqn.learn(300)
+        ddpg = DDPG("Pendulum-v1", tiny_ddpg, seed=0)
+        ddpg.critic_optimizer.register_step_post_hook(lambda *_: calls.update(["critic"]))
+        ddpg.actor_optimizer.register_step_post_hook(lambda *_: calls.update(["actor"]))
+        ddpg.learn(150)
     finally:
         handle.remove()
-    optimizer.register_step_post_hook(lambda *_: calls.append("own"))
-    _train_step(net, optimizer, torch.ones(2, 4), 1e-2)
-    step()
-    assert calls == ["global", "own"]
+    assert calls["dqn"] == dqn.num_updates > 0
+    assert calls["critic"] == calls["actor"] == ddpg.num_updates > 0
+    assert calls["global"] == dqn.num_updates + 2 * ddpg.num_updates
 
 
-def test_adam_step_with_mixed_dtypes_matches_optimizer_step() -> None:
-    """Parameters of two dtypes in one group (optimizer.step() splits them by dtype, AdamStep
-    passes them in one call) give the same result, bit for bit."""
-    from rlverify.agents.networks import AdamStep
-
-    def make() -> tuple[list[torch.Tensor], torch.optim.Adam]:
-        params = [
-            torch.linspace(-1, 1, 6, dtype=dtype).requires_grad_()
-            for dtype in (torch.float32, torch.float64)
-        ]
-        return params, torch.optim.Adam(params, lr=1e-2, fused=True)
-
-    (ours, our_opt), (theirs, their_opt) = make(), make()
-    step = AdamStep(our_opt)
-    for index in range(4):
-        for params in (ours, theirs):
-            for p in params:
-                p.grad = torch.full_like(p, 0.3 * index - 0.5)
-        step()
-        their_opt.step()
-    for mine, reference in zip(ours, theirs, strict=True):
-        assert torch.equal(mine, reference)
+def test_ddpg_actor_step_computes_no_critic_gradient(tiny_ddpg: DDPGConfig) -> None:
+    """The actor step differentiates through the critic into the actor's parameters only: each
+    critic parameter receives one gradient per update (its own step's), each actor parameter one.
+    A backward pass into every parameter would give the critic two and cost a third more."""
+    agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0)
+    received: Counter[str] = Counter()
+    for name, network in (("critic", agent.critic), ("actor", agent.actor)):
+        for parameter in network.parameters():
+            parameter.register_post_accumulate_grad_hook(
+                lambda _, name=name: received.update([name])
+            )
+    agent.learn(150)
+    critic_size = len(list(agent.critic.parameters()))
+    actor_size = len(list(agent.actor.parameters()))
+    assert received["critic"] == critic_size * agent.num_updates > 0
+    assert received["actor"] == actor_size * agent.num_updates
 
 
 # -- bfloat16 hidden layers ------------------------------------------------------------------------
