@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import numbers
+from typing import Any, Literal
+
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -12,11 +16,11 @@ __all__ = ["q_learning_update"]
 
 def q_learning_update(
     q_table: Tensor,
-    state: Tensor,
-    action: Tensor,
-    reward: Tensor,
-    next_state: Tensor,
-    terminated: Tensor,
+    state: Tensor | int,
+    action: Tensor | int,
+    reward: Tensor | float,
+    next_state: Tensor | int,
+    terminated: Tensor | bool,
     *,
     alpha: float,
     gamma: float,
@@ -32,9 +36,10 @@ def q_learning_update(
 
     Args:
         q_table: ``[S, A]``, floating point. Not modified.
-        state, action, next_state: integer tensors, 0-d or ``[N]``.
-        reward: floating tensor, same shape as ``state``.
-        terminated: boolean tensor, same shape as ``state``.
+        state, action, next_state: integer tensors, 0-d or ``[N]``, or Python (or NumPy) integers
+            for one transition.
+        reward: floating tensor, same shape as ``state``, or a Python number.
+        terminated: boolean tensor, same shape as ``state``, or a Python bool.
         alpha: ``α`` in [0, 1].
         gamma: ``γ`` in [0, 1].
 
@@ -49,6 +54,11 @@ def q_learning_update(
         raise ValueError(
             f"q_table must have at least one state and one action, got shape {tuple(table.shape)}"
         )
+    state = _scalar("state", state, "index", table)
+    action = _scalar("action", action, "index", table)
+    reward = _scalar("reward", reward, "real", table)
+    next_state = _scalar("next_state", next_state, "index", table)
+    terminated = _scalar("terminated", terminated, "flag", table)
     if not isinstance(state, Tensor):
         raise TypeError(f"state must be a torch.Tensor, got {type(state).__name__}")
     if state.dim() > 1:
@@ -70,6 +80,25 @@ def q_learning_update(
         else:
             _recurrence_with_tensors(Q, s, a, s_next, rewards, bootstrap_weight, alpha)
     return Q
+
+
+def _scalar(name: str, value: object, kind: Literal["index", "real", "flag"], table: Tensor) -> Any:
+    """A Python or NumPy scalar as a 0-d tensor on the table's device, as the reference takes one
+    transition in plain numbers; anything else is returned as it is, for the checks to judge."""
+    if isinstance(value, Tensor) or not isinstance(value, (numbers.Number, np.bool_)):
+        return value
+    is_bool = isinstance(value, (bool, np.bool_))
+    if kind == "flag":
+        if not is_bool:
+            raise ValueError(f"{name} must be a bool, got {value!r}")
+        return torch.tensor(bool(value), device=table.device)
+    if kind == "index":
+        if is_bool or not isinstance(value, numbers.Integral):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        return torch.tensor(int(value), device=table.device)
+    if is_bool or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    return torch.tensor(float(value), dtype=table.dtype, device=table.device)
 
 
 def _recurrence_with_tensors(

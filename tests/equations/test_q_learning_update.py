@@ -350,3 +350,69 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
     assert_bad_arguments_are_named(
         NAME, backend, case, batch=("state", "action", "reward", "next_state", "terminated")
     )
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("terminated", [False, True])
+@given(alpha=unit_interval(), gamma=unit_interval())
+def test_torch_accepts_python_scalars_like_the_reference(
+    dtype: str, terminated: bool, alpha: float, gamma: float
+) -> None:
+    """One transition given as plain Python numbers (and as NumPy scalars) updates the table as
+    0-d tensors do, and as the reference does on the same numbers: the contract takes scalars."""
+    import torch
+
+    from rlverify.torch import q_learning_update
+
+    table = np.array([[0.5, -1.0], [2.0, 0.25], [1.0, 3.0]])
+    q_table = torch.tensor(table, dtype=getattr(torch, dtype))
+    scalars = (0, 1, 1.5, 2, terminated)
+    got = q_learning_update(q_table, *scalars, alpha=alpha, gamma=gamma)
+    as_tensors = q_learning_update(
+        q_table,
+        torch.tensor(0),
+        torch.tensor(1),
+        torch.tensor(1.5, dtype=q_table.dtype),
+        torch.tensor(2),
+        torch.tensor(terminated),
+        alpha=alpha,
+        gamma=gamma,
+    )
+    torch.testing.assert_close(got, as_tensors, rtol=0, atol=0)
+    numpy_scalars = (np.int64(0), np.int32(1), np.float64(1.5), np.int64(2), np.bool_(terminated))
+    from_numpy = q_learning_update(q_table, *numpy_scalars, alpha=alpha, gamma=gamma)  # type: ignore[arg-type]
+    torch.testing.assert_close(from_numpy, got, rtol=0, atol=0)
+    assert got.dtype == q_table.dtype
+    expected = reference.q_learning_update(table, *scalars, alpha=alpha, gamma=gamma)
+    tolerance = 0 if dtype == "float64" else 1e-5
+    np.testing.assert_allclose(got.double().numpy(), expected, rtol=tolerance, atol=tolerance)
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize(
+    ("changes", "error", "pattern"),
+    [
+        ({"state": 0.5}, ValueError, r"^state must be an integer, got 0\.5$"),
+        ({"action": True}, ValueError, r"^action must be an integer, got True$"),
+        ({"reward": False}, ValueError, r"^reward must be a real number, got False$"),
+        ({"terminated": 1}, ValueError, r"^terminated must be a bool, got 1$"),
+        ({"next_state": "2"}, TypeError, r"^next_state must be a torch.Tensor, got str$"),
+        ({"state": 3}, IndexError, r"^state holds 3, outside the 3 states of q_table"),
+    ],
+)
+def test_torch_scalars_of_the_wrong_kind_are_named(
+    changes: dict[str, object], error: type[Exception], pattern: str
+) -> None:
+    """A scalar that is not of its argument's kind (an index, a reward, a flag) is refused by name."""
+    import torch
+
+    from rlverify.torch import q_learning_update
+
+    arguments: dict[str, object] = {
+        "state": 0, "action": 1, "reward": 1.0, "next_state": 2, "terminated": False, **changes
+    }  # fmt: skip
+    with pytest.raises(error, match=pattern):
+        q_learning_update(torch.zeros(3, 2), **arguments, alpha=0.5, gamma=0.9)  # type: ignore[arg-type]
