@@ -3,6 +3,8 @@
 For each equation and dtype, Hypothesis draws cases from the registry's strategy; the torch
 implementation runs on them in that dtype and is compared with the expected outputs (the reference's,
 in float64) under the equation's tolerance. On a failure Hypothesis shrinks the case to a minimal one.
+The search is the conformance kit's driver (:mod:`rlverify.testing.search`), so both shrink and report
+failures the same way.
 """
 
 from __future__ import annotations
@@ -13,8 +15,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
-
-from hypothesis import HealthCheck, Phase, given, settings
 
 from rlverify.errors import ConfigError
 from rlverify.registry import (
@@ -27,6 +27,7 @@ from rlverify.registry import (
     get_equation,
 )
 from rlverify.registry.cases import Case
+from rlverify.testing.search import drive
 
 
 @dataclass
@@ -45,10 +46,6 @@ class CrossCheckResult:
     minimal_case: Case | None = None
 
 
-class _Mismatch(AssertionError):
-    pass
-
-
 def cross_check(
     equation: Equation,
     dtype: DType,
@@ -61,57 +58,43 @@ def cross_check(
     """Run ``implementation`` (default: the torch one) against the expected outputs on
     ``max_examples`` Hypothesis cases and summarise the worst errors.
 
-    On a mismatch (or an exception), Hypothesis shrinks to a minimal case, which the result holds.
+    The search is the conformance kit's (:func:`rlverify.testing.search.drive`): on a mismatch or an
+    exception, Hypothesis shrinks to a minimal case, which the result holds.
     """
     impl = implementation if implementation is not None else equation.implementation(backend)
-    worst = {"abs": 0.0, "rel": 0.0, "examples": 0}
-    last: dict[str, Any] = {}
+    worst = {"abs": 0.0, "rel": 0.0}
 
-    @settings(
-        max_examples=max_examples,
-        deadline=None,
-        database=None,
-        derandomize=derandomize,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-        phases=[Phase.explicit, Phase.reuse, Phase.generate, Phase.shrink],
-        print_blob=False,
-    )
-    @given(equation.cases())
-    def check(case: Case) -> None:
-        last["case"] = case
-        expected = equation.expected(case)
-        got = equation.run(impl, case, backend, dtype)
-        comparison: Comparison = equation.compare(case, dtype, expected, got)
-        worst["examples"] += 1
+    def examine(case: Case) -> tuple[str, str] | None:
+        try:
+            expected = equation.expected(case)
+            got = equation.run(impl, case, backend, dtype)
+            comparison: Comparison = equation.compare(case, dtype, expected, got)
+        except Exception as error:  # the implementation crashed on a valid input
+            return "crash", f"{type(error).__name__}: {error}"
         if comparison.within_tolerance:
             worst["abs"] = max(worst["abs"], comparison.max_abs_error)
             worst["rel"] = max(worst["rel"], comparison.max_rel_error)
-            return
-        raise _Mismatch(
+            return None
+        return "value", (
             f"max abs error {comparison.max_abs_error:.3g} exceeds the tolerance "
             f"({equation.tolerance.describe()}) by {comparison.worst_excess:.3g}; "
             f"expected {[e.tolist() for e in expected]}, got {[g.tolist() for g in got]}"
         )
 
     start = time.perf_counter()
-    failure: str | None = None
-    try:
-        check()
-    except _Mismatch as error:
-        failure = str(error)
-    except Exception as error:  # the implementation crashed on a valid input
-        failure = f"{type(error).__name__}: {error}"
+    search = drive(equation.cases(), examine, max_examples=max_examples, derandomize=derandomize)
     seconds = time.perf_counter() - start
+    first = search.minimal[0] if search.minimal else None
     return CrossCheckResult(
         equation=equation.name,
         dtype=dtype,
-        examples=int(worst["examples"]),
+        examples=search.examples,
         max_abs_error=worst["abs"],
         max_rel_error=worst["rel"],
-        passed=failure is None,
+        passed=first is None,
         seconds=seconds,
-        failure=failure,
-        minimal_case=last.get("case") if failure else None,
+        failure=None if first is None else str(first.detail),
+        minimal_case=None if first is None else first.drawn,
     )
 
 

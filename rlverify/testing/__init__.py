@@ -23,13 +23,8 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from rlverify.testing import bugs, strategies
-from rlverify.testing.check import (
-    CheckReport,
-    Diagnosis,
-    EquationMismatch,
-    Failure,
-    check_equation,
-)
+from rlverify.testing.check import check_equation
+from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure
 
 if TYPE_CHECKING:
     from rlverify.testing.update import (

@@ -84,7 +84,7 @@ def load_target(target: str) -> Callable[..., Any]:
 def check_command(target: str, *, equation: str, backend: str, examples: int) -> int:
     """Check ``target`` against ``equation``, print the report, return 0 (agrees) or 1 (mismatch)."""
     from rlverify.equations import get_equation
-    from rlverify.testing.check import EquationMismatch, check_equation
+    from rlverify.testing import EquationMismatch, check_equation
 
     try:
         get_equation(equation)

@@ -140,6 +140,31 @@ def test_a_wrong_value_is_reported_before_a_broken_contract() -> None:
     assert "run the check again after fixing the values" in str(caught.value)
 
 
+def test_each_distinct_failure_is_reported_on_its_own_minimal_input() -> None:
+    """Code wrong in shape at B = 1 and in value at B ≥ 3 is reported both ways, each failure shrunk
+    on its own: the wrong value at a batch of three, the lost batch dimension at a batch of one."""
+
+    def two_bugs(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        y = rlverify.torch.dqn_td_target(reward, next_q_values, terminated, gamma=gamma)
+        if y.shape[0] == 1:
+            return y.squeeze()
+        return y + 1 if y.shape[0] >= 3 else y
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", two_bugs, max_examples=100)
+    mismatch = caught.value
+    assert [failure.kind for failure in mismatch.failures] == ["value", "shape"]
+    value, shape = mismatch.failures
+    assert value.case["reward"].shape == (3,)
+    assert shape.case["reward"].shape == (1,)
+    assert "batch_of_one" in {d.bug for d in shape.diagnosis}
+    report = str(mismatch)
+    assert "Failure 1 of 2: max abs error" in report
+    assert "Failure 2 of 2: the result has shape [], the contract's is [1]" in report
+
+
 def test_an_unexplained_failure_says_so() -> None:
     def off_by_one(
         reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float

@@ -1,0 +1,93 @@
+"""How the kit writes inputs and outputs: one line per argument, arrays on one line."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from rlverify.registry import (
+    Equation,
+    Outputs,
+)
+from rlverify.registry.cases import Case, MLPParams
+
+if TYPE_CHECKING:
+    from rlverify.testing.results import Failure, Layout
+
+
+def format_failure(equation: Equation, failure: Failure) -> list[str]:
+    lines = ["Minimal failing input:"]
+    lines += format_case(equation, failure.case, failure.layout)
+    listed = equation.in_place is not None
+    if failure.expected is not None:
+        lines.append(f"expected: {format_outputs(failure.expected, listed)}")
+    if failure.got is not None:
+        lines.append(f"got:      {format_outputs(failure.got, listed)}")
+    bugs = dict.fromkeys(d.bug for d in failure.diagnosis)
+    if not failure.diagnosis:
+        lines.append("Diagnosis: no known bug of this equation explains these outputs.")
+    else:
+        lines.append("Diagnosis:" if len(bugs) == 1 else f"Diagnosis ({len(bugs)} known bugs fit):")
+        for d in failure.diagnosis:
+            lines += [f"  [{d.bug}] {d.title}", f"    evidence: {d.evidence}", f"    fix: {d.fix}"]
+    return lines
+
+
+def array_text(value: Any) -> str:
+    array = np.asarray(value)
+    if array.ndim >= 2:  # one line, not one line per row
+        return "[" + ", ".join(array_text(row) for row in array) + "]"
+    return np.array2string(array, precision=6, separator=", ", threshold=64, max_line_width=10_000)
+
+
+def format_value(value: Any) -> str:
+    if isinstance(value, MLPParams):
+        sizes = [value.in_features, *[w.shape[0] for w in value.weights]]
+        layers = ", ".join(
+            f"W{i + 1}={array_text(w)} b{i + 1}={array_text(b)}"
+            for i, (w, b) in enumerate(zip(value.weights, value.biases, strict=True))
+        )
+        kind = "critic Q([s, a])" if value.is_critic else "actor"
+        return (
+            f"{kind} MLP {'→'.join(map(str, sizes))} ({value.hidden_activation} hidden, "
+            f"{value.output_activation} output): {layers}"
+        )
+    if isinstance(value, list):
+        if any(isinstance(item, MLPParams) for item in value):
+            return "[" + "; ".join(format_value(item) for item in value) + "]"
+        return "[" + ", ".join(array_text(item) for item in value) + "]"
+    if isinstance(value, np.ndarray):
+        return array_text(value)
+    return repr(value)
+
+
+def format_case(equation: Equation, case: Case, layout: Layout | None) -> list[str]:
+    names = [name for name in (*equation.positional, *equation.keyword) if name in case]
+    names += [name for name in case if name not in names]
+    width = max(len(name) for name in names)
+    lines = [f"  {name.ljust(width)} = {format_value(case[name])}" for name in names]
+    contract = equation.contract
+    critics = contract.critics or ((contract.critic_at[0],) if contract.critic_at else ())
+    if layout is not None and critics:
+        lines.append(f"  ({', '.join(critics)} returned values of shape {layout})")
+    return lines
+
+
+def format_outputs(outputs: Outputs, listed: bool = False) -> str:
+    if len(outputs) == 1 and not listed:
+        return array_text(outputs[0])
+    return "[" + ", ".join(array_text(o) for o in outputs) + "]"
+
+
+def warned(caught: Sequence[warnings.WarningMessage]) -> str:
+    if not caught:
+        return ""
+    first = caught[0]
+    return f" (it warned: {first.category.__name__}: {first.message})"
+
+
+def shape_list(shapes: list[tuple[int, ...]]) -> str:
+    return ", ".join(str(list(s)) for s in shapes) if len(shapes) != 1 else str(list(shapes[0]))
