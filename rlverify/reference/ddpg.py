@@ -3,7 +3,7 @@ the NumPy reference."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -12,7 +12,13 @@ from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 from rlverify.reference.networks import DifferentiableActor, DifferentiableCritic
 
-__all__ = ["actor_loss", "critic_loss", "ddpg_critic_target", "deterministic_policy_gradient"]
+__all__ = [
+    "actor_loss",
+    "critic_loss",
+    "ddpg_critic_target",
+    "deterministic_policy_gradient",
+    "td3_critic_target",
+]
 
 ActorFn = Callable[[FloatArray], Any]
 CriticFn = Callable[[FloatArray, FloatArray], Any]
@@ -80,6 +86,86 @@ def ddpg_critic_target(
     for i in range(B):
         y[i] = r[i] + gamma * (1.0 - d[i]) * q_next[i]
     return y
+
+
+def td3_critic_target(
+    reward: Any,
+    next_state: Any,
+    terminated: Any,
+    noise: Any,
+    *,
+    target_actor: ActorFn,
+    target_critics: Sequence[CriticFn],
+    gamma: float,
+    noise_clip: float,
+) -> FloatArray:
+    r"""The TD3 critic target: clipped double-Q learning with target policy smoothing.
+
+    .. math::
+        y_i = r_i + \gamma (1 - d_i) \min_k Q'_k\bigl(s'_i, \tilde a_i\bigr), \qquad
+        \tilde a_i = \operatorname{clip}\bigl(\pi'(s'_i) + \operatorname{clip}(\varepsilon_i, -c, c),
+        -1, 1\bigr)
+
+    Fujimoto, van Hoof & Meger (2018), Addressing function approximation error in actor-critic
+    methods, Algorithm 1. The smallest of the target critics curbs the overestimation of
+    a single critic; the clipped noise smooths the target over nearby actions. Actions live in the
+    normalised space [−1, 1], as in Stable-Baselines3's TD3. ``noise`` is given, unclipped, so the
+    target is a deterministic function of its arguments (draw it as ``σ · N(0, 1)``).
+
+    Args:
+        reward: ``r``, shape ``[B]``.
+        next_state: ``s'``, shape ``[B, F]``.
+        terminated: ``d``, boolean, shape ``[B]``.
+        noise: ``ε``, the target policy noise before clipping, shape ``[B, A]``.
+        target_actor: ``π'``, maps states ``[B, F]`` to actions ``[B, A]``.
+        target_critics: ``Q'_1, …, Q'_K``, one or more critics, each mapping ``(states [B, F],
+            actions [B, A])`` to values ``[B]`` or ``[B, 1]``.
+        gamma: discount ``γ`` in [0, 1].
+        noise_clip: ``c ≥ 0``, the bound of the noise.
+
+    Returns:
+        ``y``, shape ``[B]``, float64.
+    """
+    gamma = _checks.unit_interval("gamma", gamma)
+    c = _checks.finite_real("noise_clip", noise_clip)
+    if c < 0:
+        raise ValueError(f"noise_clip must be >= 0, got {noise_clip!r}")
+    r = _checks.floats("reward", reward, 1)
+    s_next = _checks.floats("next_state", next_state, 2)
+    d = _checks.flags("terminated", terminated, 1)
+    eps = _checks.floats("noise", noise, 2)
+    B = _checks.same_length(reward=r, next_state=s_next, terminated=d, noise=eps)
+    critics = _critic_list(target_critics)
+    a_next = _actions(target_actor, s_next, "target_actor")
+    if eps.shape != a_next.shape:
+        raise ValueError(
+            f"noise has shape {eps.shape} but target_actor returns actions of shape {a_next.shape}"
+        )
+    smoothed = np.empty_like(a_next)
+    for i in range(B):
+        for j in range(a_next.shape[1]):
+            clipped_noise = min(max(eps[i, j], -c), c)
+            smoothed[i, j] = min(max(a_next[i, j] + clipped_noise, -1.0), 1.0)
+    q = [
+        _values(critic, s_next, smoothed, f"target_critics[{k}]")
+        for k, critic in enumerate(critics)
+    ]
+    y = np.empty(B)
+    for i in range(B):
+        smallest = min(q_k[i] for q_k in q)
+        y[i] = r[i] + gamma * (1.0 - d[i]) * smallest
+    return y
+
+
+def _critic_list(critics: Any) -> list[CriticFn]:
+    """``target_critics`` as a non-empty list."""
+    if callable(critics) or not isinstance(critics, Sequence):
+        raise TypeError(
+            f"target_critics must be a sequence of critics, got {type(critics).__name__}"
+        )
+    if not critics:
+        raise ValueError("target_critics is empty; give one critic or more")
+    return list(critics)
 
 
 def critic_loss(q_values: Any, target: Any) -> float:

@@ -3,14 +3,20 @@ torch implementation."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
 
 from rlverify.torch import _checks
 
-__all__ = ["actor_loss", "critic_loss", "ddpg_critic_target", "deterministic_policy_gradient"]
+__all__ = [
+    "actor_loss",
+    "critic_loss",
+    "ddpg_critic_target",
+    "deterministic_policy_gradient",
+    "td3_critic_target",
+]
 
 ActorFn = Callable[[Tensor], Tensor]
 CriticFn = Callable[[Tensor, Tensor], Tensor]
@@ -51,6 +57,71 @@ def ddpg_critic_target(
         next_action = _checks.actions_of("target_actor", target_actor(next_state), B)
         next_value = _checks.values_of("target_critic", target_critic(next_state, next_action), B)
         return reward + gamma * torch.where(terminated, 0.0, next_value)
+
+
+def td3_critic_target(
+    reward: Tensor,
+    next_state: Tensor,
+    terminated: Tensor,
+    noise: Tensor,
+    *,
+    target_actor: ActorFn,
+    target_critics: Sequence[CriticFn],
+    gamma: float,
+    noise_clip: float,
+) -> Tensor:
+    r"""The TD3 critic target
+    :math:`y = r + \gamma (1 - d) \min_k Q'_k(s', \operatorname{clip}(\pi'(s') +
+    \operatorname{clip}(\varepsilon, -c, c), -1, 1))`; see
+    :func:`rlverify.reference.td3_critic_target`.
+
+    Runs every target network without gradient; each critic's ``[B, 1]`` output is squeezed to
+    ``[B]`` explicitly, never broadcast.
+
+    Args:
+        reward: ``[B]``.
+        next_state: ``[B, F]``.
+        terminated: ``[B]``, boolean.
+        noise: ``[B, A]``, the target policy noise before clipping.
+        target_actor: ``π'``, ``[B, F] -> [B, A]``.
+        target_critics: one or more critics ``Q'_k``, each ``([B, F], [B, A]) -> [B]`` or ``[B, 1]``.
+        gamma: ``γ`` in [0, 1].
+        noise_clip: ``c ≥ 0``.
+
+    Returns:
+        ``[B]``.
+    """
+    gamma = _checks.unit_interval("gamma", gamma)
+    c = _checks.finite_real("noise_clip", noise_clip)
+    if c < 0:
+        raise ValueError(f"noise_clip must be >= 0, got {noise_clip!r}")
+    _checks.tensor("reward", reward, 1)
+    _checks.tensor("next_state", next_state, 2)
+    _checks.flags("terminated", terminated, 1)
+    _checks.tensor("noise", noise, 2)
+    B = _checks.batch(reward=reward, next_state=next_state, terminated=terminated, noise=noise)
+    if callable(target_critics) or not isinstance(target_critics, Sequence):
+        raise TypeError(
+            f"target_critics must be a sequence of critics, got {type(target_critics).__name__}"
+        )
+    if not target_critics:
+        raise ValueError("target_critics is empty; give one critic or more")
+    with torch.no_grad():
+        next_action = _checks.actions_of("target_actor", target_actor(next_state), B)
+        if noise.shape != next_action.shape:
+            raise ValueError(
+                f"noise has shape {tuple(noise.shape)} but target_actor returns actions of shape "
+                f"{tuple(next_action.shape)}"
+            )
+        smoothed = (next_action + noise.clamp(-c, c)).clamp(-1.0, 1.0)
+        values = [
+            _checks.values_of(f"target_critics[{k}]", critic(next_state, smoothed), B)
+            for k, critic in enumerate(target_critics)
+        ]
+        smallest = values[0]
+        for value in values[1:]:
+            smallest = torch.minimum(smallest, value)
+        return reward + gamma * torch.where(terminated, 0.0, smallest)
 
 
 def critic_loss(q_values: Tensor, target: Tensor) -> Tensor:

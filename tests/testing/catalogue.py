@@ -391,6 +391,73 @@ def clip_numpy_without_sqrt(gradients: list[Array], *, max_norm: float) -> list[
     return [g * min(1.0, max_norm / (squared + 1e-6)) for g in gradients]
 
 
+def _td3(
+    reward: Tensor,
+    next_state: Tensor,
+    terminated: Tensor,
+    noise: Tensor,
+    target_actor: ActorFn,
+    target_critics: Sequence[CriticFn],
+    gamma: float,
+    noise_clip: float,
+    *,
+    clip_noise: bool = True,
+    reduce: str = "min",
+) -> Tensor:
+    with torch.no_grad():
+        eps = noise.clamp(-noise_clip, noise_clip) if clip_noise else noise
+        action = (target_actor(next_state) + eps).clamp(-1.0, 1.0)
+        q = torch.stack([critic(next_state, action).reshape(-1) for critic in target_critics])
+        best = q.min(dim=0).values if reduce == "min" else q.max(dim=0).values
+        return reward + gamma * (~terminated) * best
+
+
+def td3_max(
+    reward: Tensor,
+    next_state: Tensor,
+    terminated: Tensor,
+    noise: Tensor,
+    *,
+    target_actor: ActorFn,
+    target_critics: Sequence[CriticFn],
+    gamma: float,
+    noise_clip: float,
+) -> Tensor:
+    args = (reward, next_state, terminated, noise, target_actor, target_critics, gamma, noise_clip)
+    return _td3(*args, reduce="max")
+
+
+def td3_unclipped_noise(
+    reward: Tensor,
+    next_state: Tensor,
+    terminated: Tensor,
+    noise: Tensor,
+    *,
+    target_actor: ActorFn,
+    target_critics: Sequence[CriticFn],
+    gamma: float,
+    noise_clip: float,
+) -> Tensor:
+    args = (reward, next_state, terminated, noise, target_actor, target_critics, gamma, noise_clip)
+    return _td3(*args, clip_noise=False)
+
+
+def td3_numpy_no_smoothing(
+    reward: Array,
+    next_state: Array,
+    terminated: Array,
+    noise: Array,
+    *,
+    target_actor: Callable[[Array], Array],
+    target_critics: Sequence[Callable[[Array, Array], Array]],
+    gamma: float,
+    noise_clip: float,
+) -> Array:
+    action = target_actor(next_state)
+    q = np.min([np.reshape(critic(next_state, action), -1) for critic in target_critics], axis=0)
+    return np.asarray(reward + gamma * (1 - terminated) * q, dtype=np.float64)
+
+
 def critic_loss_sum(q_values: Tensor, target: Tensor) -> Tensor:
     return ((q_values - target.detach()) ** 2).sum()
 
@@ -664,6 +731,9 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("clip_grad_norm", "clip_by_value", clip_by_value),
     Bug("clip_grad_norm", "scales_up", clip_always_rescales),
     Bug("clip_grad_norm", "squared_norm", clip_numpy_without_sqrt, "numpy"),
+    Bug("td3_critic_target", "max_over_critics", td3_max),
+    Bug("td3_critic_target", "noise_not_clipped", td3_unclipped_noise),
+    Bug("td3_critic_target", "no_target_smoothing", td3_numpy_no_smoothing, "numpy"),
     Bug("critic_loss", "sum_instead_of_mean", critic_loss_sum),
     Bug("critic_loss", "half_scaled", critic_loss_half),
     Bug("critic_loss", "broadcast", critic_loss_column),

@@ -141,6 +141,25 @@ def clip_grad_norm(gradients: Sequence[Tensor], *, max_norm: float) -> Tensor:
     return total
 
 
+def td3_critic_target(
+    reward: Tensor,
+    next_state: Tensor,
+    terminated: Tensor,
+    noise: Tensor,
+    *,
+    target_actor: Callable[[Tensor], Tensor],
+    target_critics: Sequence[CriticFn],
+    gamma: float,
+    noise_clip: float,
+) -> Tensor:
+    with torch.no_grad():  # Stable-Baselines3's style: [B, 1] columns, a float done mask
+        actions = (target_actor(next_state) + noise.clamp(-noise_clip, noise_clip)).clamp(-1, 1)
+        columns = [critic(next_state, actions).reshape(-1, 1) for critic in target_critics]
+        next_q, _ = torch.min(torch.cat(columns, dim=1), dim=1, keepdim=True)
+        dones = terminated.to(reward.dtype).reshape(-1, 1)
+        return (reward.reshape(-1, 1) + (1 - dones) * gamma * next_q).squeeze(1)
+
+
 TORCH: dict[str, Callable[..., Any]] = {
     fn.__name__: fn
     for fn in (
@@ -158,6 +177,7 @@ TORCH: dict[str, Callable[..., Any]] = {
         linear_schedule,
         huber_td_loss,
         clip_grad_norm,
+        td3_critic_target,
     )
 }
 """Every equation, torch backend."""

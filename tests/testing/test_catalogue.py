@@ -7,7 +7,7 @@ from hypothesis import settings
 
 pytest.importorskip("torch")
 
-from rlverify.equations import equation_names
+from rlverify.registry import EQUATIONS, equation_names
 from rlverify.testing import EquationMismatch, check_equation
 from tests.testing.catalogue import CATALOGUE, Bug
 
@@ -39,9 +39,12 @@ ISSUE_BUG_CLASSES = {
 
 
 def test_the_catalogue_covers_every_equation_and_every_named_bug_class() -> None:
-    """At least 20 bugs, every equation of the registry, every bug class the issue names."""
+    """At least 20 bugs, every equation of the handout (and only registered ones), every bug class
+    the issue names. That the kit names every registered bug hypothesis, for every equation, is
+    derived from the registry: tests/testing/test_hypotheses.py plants each one."""
     assert len(CATALOGUE) >= 20
-    assert {bug.equation for bug in CATALOGUE} == set(equation_names())
+    handout = {equation.name for equation in EQUATIONS if equation.section is not None}
+    assert handout <= {bug.equation for bug in CATALOGUE} <= set(equation_names())
     named = {b for bug in CATALOGUE for b in (bug.bug, *bug.also)}
     assert named >= ISSUE_BUG_CLASSES
     assert {bug.backend for bug in CATALOGUE} == {"torch", "numpy"}

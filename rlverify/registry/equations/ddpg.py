@@ -3,6 +3,7 @@ and bugs."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,7 @@ from rlverify.registry.strategies import (
     batch_sizes,
     bool_arrays,
     float_arrays,
+    floats,
     mlp_params,
     unit_interval,
 )
@@ -48,7 +50,13 @@ from rlverify.registry.tolerance import (
     sum_scale,
 )
 
-__all__ = ["actor_loss_cases", "critic_loss_cases", "ddpg_target_cases", "dpg_cases"]
+__all__ = [
+    "actor_loss_cases",
+    "critic_loss_cases",
+    "ddpg_target_cases",
+    "dpg_cases",
+    "td3_target_cases",
+]
 
 # --- inputs -------------------------------------------------------------------------------
 
@@ -88,6 +96,24 @@ def actor_loss_cases(draw: st.DrawFn) -> Case:
 
 dpg_cases = actor_loss_cases
 """The deterministic policy gradient takes the same inputs as the actor loss."""
+
+
+@st.composite
+def td3_target_cases(draw: st.DrawFn) -> Case:
+    """A TD3 target case: one to three target critics, noise up to twice the clip (so both the noise
+    clip and the action clip are reached), ``noise_clip`` 0, ½ or any float32 in [0, 1]."""
+    B, F, A = draw(_state_action_sizes())
+    critics = draw(st.integers(1, 3))
+    return {
+        "reward": draw(float_arrays(B, -10.0, 10.0)),
+        "next_state": draw(float_arrays((B, F), -2.0, 2.0)),
+        "terminated": draw(bool_arrays(B)),
+        "noise": draw(float_arrays((B, A), -2.0, 2.0)),
+        "target_actor": draw(mlp_params(F, A, output_activation="tanh")),
+        "target_critics": [draw(mlp_params(F + A, 1, state_features=F)) for _ in range(critics)],
+        "gamma": draw(unit_interval()),
+        "noise_clip": draw(st.one_of(st.sampled_from([0.0, 0.5]), floats(0.0, 1.0))),
+    }
 
 
 # --- bugs ---------------------------------------------------------------------------------
@@ -196,6 +222,77 @@ DETERMINISTIC_POLICY_GRADIENT: tuple[BugHypothesis, ...] = (
 )
 
 
+def _td3_values(
+    case: Case,
+    *,
+    smooth: bool = True,
+    clip_noise: bool = True,
+    clip_action: bool = True,
+    reduce: Callable[[NDArray[np.float64]], NDArray[np.float64]] = lambda q: q.min(axis=0),
+    bound: float = 1.0,
+) -> NDArray[np.float64]:
+    """The critics' values at the smoothed next action, reduced over the critics, with one step of
+    the recipe changed."""
+    s2 = np.asarray(case["next_state"], dtype=np.float64)
+    c = case["noise_clip"]
+    action = case["target_actor"].numpy_actor()(s2)
+    if smooth:
+        noise = np.asarray(case["noise"], dtype=np.float64)
+        action = action + (np.clip(noise, -c, c) if clip_noise else noise)
+    if clip_action:
+        action = np.clip(action, -bound, bound)
+    q = np.stack([_critic_at(critic, s2, action) for critic in case["target_critics"]])
+    return np.asarray(reduce(q), dtype=np.float64)
+
+
+TD3_CRITIC_TARGET: tuple[BugHypothesis, ...] = (
+    *target_bugs(_td3_values),
+    BugHypothesis(
+        "no_target_smoothing",
+        "evaluates the critics at π′(s′) without the noise: no target policy smoothing (DDPG's "
+        "target with clipped double Q)",
+        "add the clipped noise to the target action: clip(π′(s′) + clip(ε, −c, c), −1, 1)",
+        lambda c: bootstrap(c, _td3_values(c, smooth=False)),
+    ),
+    BugHypothesis(
+        "noise_not_clipped",
+        "adds the noise without clipping it to [−c, c]",
+        "clip the noise first: noise.clamp(-noise_clip, noise_clip)",
+        lambda c: bootstrap(c, _td3_values(c, clip_noise=False)),
+    ),
+    BugHypothesis(
+        "action_not_clipped",
+        "leaves the smoothed action outside [−1, 1]: the sum is not clipped to the action bounds",
+        "clip the smoothed action: (π′(s′) + clipped noise).clamp(-1, 1)",
+        lambda c: bootstrap(c, _td3_values(c, clip_action=False)),
+    ),
+    BugHypothesis(
+        "action_clipped_to_noise_clip",
+        "clips the smoothed action to [−c, c] (the noise bound) instead of the action bounds [−1, 1]",
+        "clip the noise to [−c, c] and the action to [−1, 1]",
+        lambda c: bootstrap(c, _td3_values(c, bound=c["noise_clip"])),
+    ),
+    BugHypothesis(
+        "max_over_critics",
+        "takes the largest of the target critics' values instead of the smallest",
+        "min over the critics: torch.min(q1, q2)",
+        lambda c: bootstrap(c, _td3_values(c, reduce=lambda q: q.max(axis=0))),
+    ),
+    BugHypothesis(
+        "mean_over_critics",
+        "averages the target critics' values instead of taking the smallest",
+        "min over the critics: torch.min(q1, q2)",
+        lambda c: bootstrap(c, _td3_values(c, reduce=lambda q: q.mean(axis=0))),
+    ),
+    BugHypothesis(
+        "first_critic_only",
+        "uses the first target critic alone: no clipped double Q",
+        "the smallest value over every target critic",
+        lambda c: bootstrap(c, _td3_values(c, reduce=lambda q: q[0])),
+    ),
+)
+
+
 # --- tolerances, expected gradients, benchmark inputs -------------------------------------
 
 
@@ -252,6 +349,26 @@ def _actor_loss_gradient(case: Case) -> Outputs:
     return [-g for g in dpg]
 
 
+def _td3_target_scale(case: Case) -> float:
+    return scale_of([case["reward"]]) + network_scale("target_critics", "target_actor")(case)
+
+
+def _bench_td3_critic_target(B: int) -> Case:
+    rng = np.random.default_rng(0)
+    actor, critic = _bench_networks(rng)
+    second = bench_mlp(rng, [4, 32, 32, 1], critic_state=3)
+    return {
+        "reward": bench_normal(rng, B),
+        "next_state": bench_normal(rng, (B, 3)),
+        "terminated": rng.random(B) < 0.1,
+        "noise": 0.2 * bench_normal(rng, (B, 1)),
+        "target_actor": actor,
+        "target_critics": [critic, second],
+        "gamma": 0.99,
+        "noise_clip": 0.5,
+    }
+
+
 # --- the records -------------------------------------------------------------------------
 
 EQUATIONS: tuple[Equation, ...] = (
@@ -288,6 +405,56 @@ EQUATIONS: tuple[Equation, ...] = (
         ),
         bugs=DDPG_CRITIC_TARGET,
         benchmark=Benchmark(_bench_ddpg_critic_target),
+    ),
+    Equation(
+        name="td3_critic_target",
+        title="TD3 critic target (clipped double Q, target policy smoothing)",
+        section=None,
+        formula=r"y_i = r_i + \gamma (1 - d_i) \min_k Q'_k\bigl(s'_i, \tilde a_i\bigr), \quad"
+        r" \tilde a_i = \operatorname{clip}\bigl(\pi'(s'_i) + \operatorname{clip}(\varepsilon_i, -c, c),"
+        r" -1, 1\bigr)",
+        symbols=(
+            REWARD,
+            Symbol("s'", "next_state", "next states, [B, F]"),
+            DONE,
+            Symbol(r"\varepsilon", "noise", "target policy noise before clipping, [B, A]"),
+            Symbol(
+                r"\pi'", "target_actor", "target actor, states [B, F] → actions [B, A] in [−1, 1]"
+            ),
+            Symbol(
+                "Q'_k",
+                "target_critics",
+                "one or more target critics, each (states, actions) → [B] or [B, 1]",
+            ),
+            GAMMA,
+            Symbol("c", "noise_clip", "bound of the noise, ≥ 0"),
+        ),
+        citation="Fujimoto, van Hoof & Meger (2018), Addressing function approximation error in "
+        "actor-critic methods, Algorithm 1; Stable-Baselines3's TD3 (actions in [−1, 1])",
+        cases=td3_target_cases,
+        positional=("reward", "next_state", "terminated", "noise"),
+        keyword=("target_actor", "target_critics", "gamma", "noise_clip"),
+        tolerance=UlpTolerance(
+            16,
+            _td3_target_scale,
+            "an actor and up to three critics in float32: each layer's rounding is amplified by at "
+            "most 1 + Σ|W| + |b| of every later layer; the two clips and the min add no error "
+            "(they are 1-Lipschitz).",
+        ),
+        notes=(
+            "The noise comes in as an argument, unclipped, so the target is deterministic and "
+            "checkable; the agent draws it (Fujimoto et al. use σ = 0.2, c = 0.5).",
+            "With one critic and a noise clip of 0 this is the DDPG target with actions clipped "
+            "to [−1, 1].",
+        ),
+        related=("ddpg_critic_target",),
+        contract=Contract(
+            result_without_gradient=True,
+            grad_untouched=("target_actor", "target_critics"),
+            critics=("target_critics",),
+        ),
+        bugs=TD3_CRITIC_TARGET,
+        benchmark=Benchmark(_bench_td3_critic_target),
     ),
     Equation(
         name="critic_loss",
