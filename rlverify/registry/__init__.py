@@ -24,14 +24,7 @@ from __future__ import annotations
 from rlverify.registry.bugs import CONTRACT_BUGS, BugHypothesis, ContractBug
 from rlverify.registry.cases import Case, MLPParams, as_outputs
 from rlverify.registry.equations import EQUATIONS
-from rlverify.registry.record import (
-    Backend,
-    Benchmark,
-    Contract,
-    Equation,
-    GradientCheck,
-    Symbol,
-)
+from rlverify.registry.record import Backend, Benchmark, Contract, Equation, GradientCheck, Symbol
 from rlverify.registry.tolerance import (
     BinomialTolerance,
     Comparison,

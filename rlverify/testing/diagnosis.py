@@ -6,11 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rlverify.registry import (
-    DType,
-    Equation,
-    Outputs,
-)
+from rlverify.registry import DType, Equation, Outputs
 from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case
 from rlverify.testing.results import Diagnosis, Layout

@@ -8,10 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rlverify.registry import (
-    Equation,
-    Outputs,
-)
+from rlverify.registry import Equation, Outputs
 from rlverify.registry.cases import Case, MLPParams
 
 if TYPE_CHECKING:

@@ -6,12 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from rlverify.registry import (
-    Backend,
-    DType,
-    Equation,
-    Outputs,
-)
+from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
 from rlverify.testing.formatting import format_failure
 

@@ -13,14 +13,7 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from rlverify.reference.networks import MLPActor, MLPCritic
-from rlverify.registry import (
-    Backend,
-    BinomialTolerance,
-    DType,
-    Equation,
-    Outputs,
-    Tolerance,
-)
+from rlverify.registry import Backend, BinomialTolerance, DType, Equation, Outputs, Tolerance
 from rlverify.registry.bugs import CONTRACT_BUGS
 from rlverify.registry.cases import Case
 from rlverify.testing.formatting import format_outputs, format_value, shape_list, warned

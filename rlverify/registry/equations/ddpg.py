@@ -11,12 +11,7 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from rlverify import reference
-from rlverify.registry.bugs import (
-    BugHypothesis,
-    bootstrap,
-    loss_bugs,
-    target_bugs,
-)
+from rlverify.registry.bugs import BugHypothesis, bootstrap, loss_bugs, target_bugs
 from rlverify.registry.cases import Case, MLPParams, bench_mlp, bench_normal
 from rlverify.registry.equations._shared import (
     DONE,
@@ -27,13 +22,7 @@ from rlverify.registry.equations._shared import (
     REWARD,
     mse_scale,
 )
-from rlverify.registry.record import (
-    Benchmark,
-    Contract,
-    Equation,
-    GradientCheck,
-    Symbol,
-)
+from rlverify.registry.record import Benchmark, Contract, Equation, GradientCheck, Symbol
 from rlverify.registry.strategies import (
     batch_sizes,
     bool_arrays,
@@ -42,13 +31,7 @@ from rlverify.registry.strategies import (
     mlp_params,
     unit_interval,
 )
-from rlverify.registry.tolerance import (
-    Outputs,
-    UlpTolerance,
-    network_scale,
-    scale_of,
-    sum_scale,
-)
+from rlverify.registry.tolerance import Outputs, UlpTolerance, network_scale, scale_of, sum_scale
 
 __all__ = [
     "actor_loss_cases",

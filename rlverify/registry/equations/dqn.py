@@ -26,13 +26,7 @@ from rlverify.registry.equations._shared import (
     REWARD,
     mse_scale,
 )
-from rlverify.registry.record import (
-    Benchmark,
-    Contract,
-    Equation,
-    GradientCheck,
-    Symbol,
-)
+from rlverify.registry.record import Benchmark, Contract, Equation, GradientCheck, Symbol
 from rlverify.registry.strategies import (
     action_counts,
     batch_sizes,
@@ -42,11 +36,7 @@ from rlverify.registry.strategies import (
     index_arrays,
     unit_interval,
 )
-from rlverify.registry.tolerance import (
-    Outputs,
-    UlpTolerance,
-    sum_scale,
-)
+from rlverify.registry.tolerance import Outputs, UlpTolerance, sum_scale
 
 __all__ = ["double_dqn_target_cases", "dqn_loss_cases", "dqn_target_cases", "huber_loss_cases"]
 

@@ -8,16 +8,9 @@ import numpy as np
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from rlverify.registry.bugs import (
-    BugHypothesis,
-)
+from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case, as_outputs, bench_normal
-from rlverify.registry.record import (
-    Backend,
-    Benchmark,
-    Equation,
-    Symbol,
-)
+from rlverify.registry.record import Backend, Benchmark, Equation, Symbol
 from rlverify.registry.strategies import (
     action_counts,
     batch_sizes,
@@ -25,12 +18,7 @@ from rlverify.registry.strategies import (
     floats,
     unit_interval,
 )
-from rlverify.registry.tolerance import (
-    BinomialTolerance,
-    Outputs,
-    UlpTolerance,
-    scale_of,
-)
+from rlverify.registry.tolerance import BinomialTolerance, Outputs, UlpTolerance, scale_of
 
 __all__ = ["epsilon_greedy_cases", "linear_schedule_cases"]
 

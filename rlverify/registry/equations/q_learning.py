@@ -6,22 +6,10 @@ import numpy as np
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from rlverify.registry.bugs import (
-    BugHypothesis,
-    flat,
-)
+from rlverify.registry.bugs import BugHypothesis, flat
 from rlverify.registry.cases import Case, bench_normal
-from rlverify.registry.equations._shared import (
-    DONE,
-    GAMMA,
-    NO_TERMINAL,
-    REWARD,
-)
-from rlverify.registry.record import (
-    Benchmark,
-    Equation,
-    Symbol,
-)
+from rlverify.registry.equations._shared import DONE, GAMMA, NO_TERMINAL, REWARD
+from rlverify.registry.record import Benchmark, Equation, Symbol
 from rlverify.registry.strategies import (
     action_counts,
     bool_arrays,
@@ -29,11 +17,7 @@ from rlverify.registry.strategies import (
     index_arrays,
     unit_interval,
 )
-from rlverify.registry.tolerance import (
-    Outputs,
-    UlpTolerance,
-    scale_of,
-)
+from rlverify.registry.tolerance import Outputs, UlpTolerance, scale_of
 
 __all__ = ["q_learning_cases"]
 

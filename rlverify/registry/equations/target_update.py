@@ -7,24 +7,11 @@ import numpy as np
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from rlverify.registry.bugs import (
-    BugHypothesis,
-)
+from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case, bench_normal
-from rlverify.registry.record import (
-    Benchmark,
-    Equation,
-    Symbol,
-)
-from rlverify.registry.strategies import (
-    parameter_lists,
-    unit_interval,
-)
-from rlverify.registry.tolerance import (
-    Outputs,
-    UlpTolerance,
-    scale_of,
-)
+from rlverify.registry.record import Benchmark, Equation, Symbol
+from rlverify.registry.strategies import parameter_lists, unit_interval
+from rlverify.registry.tolerance import Outputs, UlpTolerance, scale_of
 
 __all__ = ["target_update_cases"]
 
