@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import numbers
 import os
@@ -20,7 +21,7 @@ import torch
 
 from rlverify._version import __version__
 from rlverify.agents import checkpoint
-from rlverify.agents._env import env_name, flat, make_env, observation_dim, rng_state, set_rng_state
+from rlverify.agents._env import env_name, flat, make_env, observation_dim, rng_state
 from rlverify.agents.buffer import ReplayBuffer
 from rlverify.agents.config import DDPGConfig, DQNConfig, config_from_dict, config_to_dict
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
@@ -33,8 +34,14 @@ LOG_COLUMNS = ("step", "episode", "return", "length", "exploration")
 
 
 def check_seed(seed: object) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+    """A seed in ``[0, 2**32 - 1]``, as an int; anything else is a one-line ConfigError."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or int(seed) < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    if int(seed) > MAX_SEED:
+        raise ConfigError(
+            f"seed must be at most 2**32 - 1 = {MAX_SEED} (torch keeps 32 bits of a seed), "
+            f"got {seed}"
+        )
     return int(seed)
 
 
@@ -44,6 +51,104 @@ def check_steps(name: str, value: object) -> int:
     if value <= 0:
         raise ConfigError(f"{name} must be a positive number of steps, got {value}")
     return int(value)
+
+
+MAX_SEED = 2**32 - 1
+"""The largest seed: torch's generators keep 32 bits of a seed, so two seeds that differ by a
+multiple of 2**32 would give the same networks; seeds beyond are refused, not folded."""
+
+_DOCUMENT_KEYS = (
+    "format", "format_version", "algo", "rlverify_version", "env_id", "seed", "config",
+    "counters", "last_losses", "modules", "buffer", "rng", "episode", "log",
+)  # fmt: skip
+_COUNTER_KEYS = ("num_timesteps", "num_episodes", "num_updates", "schedule_total", "train_seconds")
+_EPISODE_KEYS = (
+    "observation", "actions", "reset_seed", "env_rng_before_reset", "return", "length",
+    "loss_sums", "loss_count",
+)  # fmt: skip
+
+
+def _short_action(action: Any) -> str:
+    text = repr(action.tolist() if isinstance(action, np.ndarray) else action)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _set_generator_state(
+    generator: np.random.BitGenerator, state: Any, name: str, fields: checkpoint.FieldReader
+) -> None:
+    """Set a NumPy bit generator's state from the file; a state of another shape is refused."""
+    fields.mapping(state, name)
+    try:
+        generator.state = state
+    except (TypeError, ValueError, KeyError, OverflowError) as error:
+        fields.fail(name, f"is not a {type(generator).__name__} state ({error})")
+
+
+def _check_plain_state(value: Any, fresh: Any, name: str, fields: checkpoint.FieldReader) -> None:
+    """``value`` has ``fresh``'s structure: the same keys, tensors and arrays of the same dtype
+    and shape (finite if floating), numbers where it has numbers."""
+    if isinstance(fresh, dict):
+        value = fields.mapping(value, name, keys=fresh)
+        for key, item in fresh.items():
+            _check_plain_state(value[key], item, f"{name}.{key}", fields)
+    elif isinstance(fresh, torch.Tensor):
+        fields.tensor(value, name, fresh)
+    elif isinstance(fresh, np.ndarray):
+        fields.array(value, name, shape=fresh.shape, kind=fresh.dtype.kind, finite=True)
+    elif type(fresh) in (int, float):
+        fields.real(value, name)
+    elif type(value) is not type(fresh) or value != fresh:
+        fields.expect(name, repr(fresh), value)
+
+
+def _check_optimizer_state(
+    value: Any, optimizer: torch.optim.Optimizer, name: str, fields: checkpoint.FieldReader
+) -> None:
+    """An optimiser's ``state_dict`` as this agent's own optimiser would write it: the settings it
+    was built with (the learning rate any finite value >= 0, as schedules change it), and per
+    parameter the state tensors of that parameter's dtype and shape, finite."""
+    own = optimizer.state_dict()
+    value = fields.mapping(value, name, keys=("state", "param_groups"))
+    groups = fields.sequence(
+        value["param_groups"], f"{name}.param_groups", len(own["param_groups"])
+    )
+    parameters: dict[int, torch.Tensor] = {}
+    for index, (group, fresh, live) in enumerate(
+        zip(groups, own["param_groups"], optimizer.param_groups, strict=True)
+    ):
+        where = f"{name}.param_groups.{index}"
+        group = fields.mapping(group, where, keys=fresh)
+        for key, setting in fresh.items():
+            if key == "lr":
+                fields.real(group[key], f"{where}.lr", low=0.0)
+            elif key == "betas":
+                found = group[key]
+                if not isinstance(found, (list, tuple)) or tuple(found) != tuple(setting):
+                    fields.expect(f"{where}.betas", repr(tuple(setting)), found)
+            elif type(group[key]) is not type(setting) or group[key] != setting:
+                fields.expect(f"{where}.{key}", repr(setting), group[key])
+        parameters.update(zip(fresh["params"], live["params"], strict=True))
+    state = fields.mapping(value["state"], f"{name}.state")
+    amsgrad = any(group.get("amsgrad") for group in optimizer.param_groups)
+    keys = ("step", "exp_avg", "exp_avg_sq", *(("max_exp_avg_sq",) if amsgrad else ()))
+    for index, entry in state.items():
+        if isinstance(index, bool) or index not in parameters:
+            fields.fail(
+                f"{name}.state", f"has state for a parameter {_short_action(index)} it lacks"
+            )
+        where = f"{name}.state.{index}"
+        entry = fields.mapping(entry, where, keys=keys)
+        parameter = parameters[index].detach()
+        for key in keys[1:]:
+            fields.tensor(entry[key], f"{where}.{key}", parameter)
+        if bool((entry["exp_avg_sq"] < 0).any()):
+            fields.fail(f"{where}.exp_avg_sq", "holds negative values")
+        step = entry["step"]
+        if not isinstance(step, torch.Tensor) or step.shape != () or not step.is_floating_point():
+            fields.expect(f"{where}.step", "a scalar float tensor", step)
+        count = float(step)
+        if not (math.isfinite(count) and count >= 0 and count == int(count)):
+            fields.expect(f"{where}.step", "a whole number of steps", count)
 
 
 class OffPolicyAgent(ABC, Generic[ConfigT]):
@@ -359,20 +464,26 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         Returns:
             ``(action, None)``: the env action (or ``[N]`` / ``[N, *action_shape]`` of them) and no
             recurrent state. ``deterministic=False`` adds the training exploration (final ε, noise).
+            An empty batch (``N = 0``) gives an empty array of actions, of that shape and dtype.
         """
         array = np.asarray(observation, dtype=np.float32)
         shape = self.env.observation_space.shape or ()
         if array.shape == tuple(shape):
-            batch = array.reshape(1, -1)
+            batch = array.reshape(1, self.observation_dim)
             single = True
         elif array.shape[1:] == tuple(shape) and array.ndim == len(shape) + 1:
-            batch = array.reshape(array.shape[0], -1)
+            batch = array.reshape(array.shape[0], self.observation_dim)
             single = False
         else:
             raise ValueError(
                 f"observation must have shape {tuple(shape)} or [N, *{tuple(shape)}], "
                 f"got {array.shape}"
             )
+        if not len(batch):
+            # No observations, no actions: the shape and dtype of a batch's, and no draw from the
+            # exploration generators (so an empty call leaves the run's randomness alone).
+            empty: npt.NDArray[Any] = self._greedy(np.zeros((1, self.observation_dim), np.float32))
+            return empty[:0], None
         actions = self._greedy(batch) if deterministic else self._exploratory(batch)
         return (actions[0] if single else actions), None
 
@@ -481,7 +592,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
             return cls._from_document(document, env, where)
         except CheckpointError:
             raise
-        except (KeyError, TypeError, ValueError, IndexError, RuntimeError) as error:
+        except Exception as error:  # the fields are checked; this is the net under the checks
             detail = str(error).splitlines()[0][:160] if str(error) else ""
             raise CheckpointError(
                 f"{where!r} does not match this {cls.algo.upper()} agent "
@@ -492,62 +603,210 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
     def _from_document(
         cls: type[AgentT], document: dict[str, Any], env: gym.Env[Any, Any] | None, where: str
     ) -> AgentT:
-        config = config_from_dict(cls.config_class, document["config"])  # type: ignore[type-var]
+        fields = checkpoint.FieldReader(where)
+        document = fields.mapping(document, "the checkpoint", keys=_DOCUMENT_KEYS)
+        fields.text(document["rlverify_version"], "rlverify_version")
+        values = fields.mapping(document["config"], "config")
+        if not all(isinstance(key, str) for key in values):
+            fields.fail("config", "has a key that is not a field name")
+        try:
+            config = config_from_dict(cls.config_class, values)  # type: ignore[type-var]
+        except ConfigError as error:
+            fields.fail("config", f"is not a valid {cls.config_class.__name__}: {error}")
+        seed = fields.integer(document["seed"], "seed", high=MAX_SEED)
+        env_id = document["env_id"]
+        if env_id is not None:
+            fields.text(env_id, "env_id")
         if env is None:
-            env_id = document["env_id"]
             if env_id is None:
                 raise CheckpointError(f"{where!r} was made on an unregistered env; pass env=")
+            if ":" in env_id:
+                # gymnasium.make("module:Id") imports module: a file must never choose code to run.
+                raise CheckpointError(
+                    f"{where!r} names the env {env_id!r}, whose module part gymnasium would "
+                    f"import; a checkpoint never chooses code to run: pass the env yourself "
+                    f"(load(path, env=...), or the env id on the command line)"
+                )
             env = make_env(env_id)
-        agent = cls(env, config, document["seed"])
-        counters = document["counters"]
-        agent.num_timesteps = int(counters["num_timesteps"])
-        agent.num_episodes = int(counters["num_episodes"])
-        agent.num_updates = int(counters["num_updates"])
-        agent._schedule_total = int(counters["schedule_total"])
-        agent.train_seconds = float(counters["train_seconds"])
-        agent.train_cpu_seconds = float(counters.get("train_cpu_seconds", 0.0))
-        agent._last_losses = tuple(float(v) for v in document["last_losses"])
-        agent._load_modules_state(document["modules"])
-        agent.buffer.load_state_dict(document["buffer"])
-        log = document["log"]
-        if set(log) != set(agent.episode_log):
-            raise CheckpointError(f"{where!r} has log columns {sorted(log)}")
-        agent.episode_log = {name: list(log[name]) for name in agent.episode_log}
-
-        rng = document["rng"]
-        episode = document["episode"]
-        if episode is not None:
-            agent._replay_episode(episode, where)
-        agent._np_rng.bit_generator.state = rng["numpy"]
-        agent._torch_rng.set_state(rng["torch"])
-        set_rng_state(agent.env, rng["env"])
-        agent.env.action_space.np_random.bit_generator.state = rng["action_space"]
+        agent = cls(env, config, seed)
+        agent._read_document(document, fields)
         return agent
 
-    def _replay_episode(self, episode: dict[str, Any], where: str) -> None:
-        if episode["env_rng_before_reset"] is not None:
-            set_rng_state(self.env, episode["env_rng_before_reset"])
-        raw, _ = self.env.reset(seed=episode["reset_seed"])
-        actions = episode["actions"]
+    def _read_document(self, document: dict[str, Any], fields: checkpoint.FieldReader) -> None:
+        """Check every field of ``document`` against this fresh agent, then take it over."""
+        counters = fields.mapping(
+            document["counters"], "counters", keys=_COUNTER_KEYS, optional=("train_cpu_seconds",)
+        )
+        timesteps = fields.integer(counters["num_timesteps"], "counters.num_timesteps")
+        episodes = fields.integer(counters["num_episodes"], "counters.num_episodes")
+        updates = fields.integer(counters["num_updates"], "counters.num_updates")
+        schedule = fields.integer(counters["schedule_total"], "counters.schedule_total", low=1)
+        seconds = fields.real(counters["train_seconds"], "counters.train_seconds", low=0.0)
+        cpu_seconds = fields.real(
+            counters.get("train_cpu_seconds", 0.0), "counters.train_cpu_seconds", low=0.0
+        )  # absent from files written before it was counted
+        losses = fields.sequence(document["last_losses"], "last_losses", len(self.loss_names))
+        last_losses = tuple(fields.real(value, "last_losses", allow_nan=True) for value in losses)
+
+        modules = self._checked_modules_state(document["modules"], fields)
+        buffer = self.buffer
+        try:
+            buffer.load_state_dict(fields.mapping(document["buffer"], "buffer"))
+        except CheckpointError as error:
+            fields.fail("buffer", f"does not fit: {error}")
+        self._check_stored_actions(buffer.actions[: len(buffer)], fields)
+        if len(buffer) != min(timesteps, buffer.capacity) or (
+            buffer.capacity and buffer.position != timesteps % buffer.capacity
+        ):
+            fields.fail(
+                "buffer",
+                f"holds {len(buffer)} transitions at position {buffer.position}, which does "
+                f"not fit {timesteps} steps taken",
+            )
+        log = self._checked_log(document["log"], episodes, timesteps, fields)
+        logged_steps = int(log["step"][-1]) if episodes else 0
+
+        rng = fields.mapping(document["rng"], "rng", keys=("numpy", "torch", "env", "action_space"))
+        torch_state = fields.tensor(rng["torch"], "rng.torch", self._torch_rng.get_state())
+        episode = document["episode"]
+        if episode is None:
+            if logged_steps != timesteps:
+                fields.fail("episode", f"is missing: {timesteps - logged_steps} steps are unlogged")
+        else:
+            self._replay_episode(episode, fields, timesteps - logged_steps, episodes == 0)
+
+        self._load_modules_state(modules)
+        self.num_timesteps = timesteps
+        self.num_episodes = episodes
+        self.num_updates = updates
+        self._schedule_total = schedule
+        self.train_seconds = seconds
+        self.train_cpu_seconds = cpu_seconds
+        self._last_losses = last_losses
+        self.episode_log = log
+        generators = (
+            ("rng.numpy", self._np_rng.bit_generator, rng["numpy"]),
+            ("rng.env", self.env.unwrapped.np_random.bit_generator, rng["env"]),
+            (
+                "rng.action_space",
+                self.env.action_space.np_random.bit_generator,
+                rng["action_space"],
+            ),
+        )
+        for name, generator, state in generators:
+            _set_generator_state(generator, state, name, fields)
+        self._torch_rng.set_state(torch_state)
+
+    def _checked_modules_state(self, value: Any, fields: checkpoint.FieldReader) -> dict[str, Any]:
+        """The ``modules`` field, checked against this agent's own networks, optimisers and
+        noise: the same keys, tensors of the same dtype and shape, finite; the optimisers'
+        settings as built from the config."""
+        own = self._modules_state()
+        modules = fields.mapping(value, "modules", keys=own)
+        for name, fresh in own.items():
+            where = f"modules.{name}"
+            target = getattr(self, name, None)
+            if isinstance(target, torch.optim.Optimizer):
+                _check_optimizer_state(modules[name], target, where, fields)
+            else:
+                _check_plain_state(modules[name], fresh, where, fields)
+        return modules
+
+    def _check_stored_actions(
+        self, actions: npt.NDArray[Any], fields: checkpoint.FieldReader
+    ) -> None:
+        """The buffer's actions are what ``_act`` stores: indices of a Discrete space, or
+        normalised actions in ``[-1, 1]``."""
+        space = self.env.action_space
+        if isinstance(space, gym.spaces.Discrete):
+            if actions.size and (actions.min() < 0 or actions.max() >= int(space.n)):
+                fields.fail("buffer.actions", f"holds indices outside [0, {int(space.n) - 1}]")
+        elif not (np.isfinite(actions).all() and (np.abs(actions) <= 1.0).all()):
+            fields.fail("buffer.actions", "holds actions outside [-1, 1]")
+
+    def _checked_log(
+        self, value: Any, episodes: int, timesteps: int, fields: checkpoint.FieldReader
+    ) -> dict[str, list[float]]:
+        log = fields.mapping(value, "log", keys=self.episode_log)
+        checked: dict[str, list[float]] = {}
+        for name in self.episode_log:
+            column = fields.sequence(log[name], f"log.{name}", episodes)
+            if name in ("step", "episode", "length"):
+                checked[name] = [fields.integer(v, f"log.{name}") for v in column]
+            else:
+                checked[name] = [
+                    fields.real(v, f"log.{name}", allow_nan=name in self.loss_names) for v in column
+                ]
+        steps = checked["step"]
+        if any(b < a for a, b in itertools.pairwise(steps)) or (steps and steps[-1] > timesteps):
+            fields.fail("log.step", f"does not count up to at most {timesteps} steps")
+        return checked
+
+    def _replay_episode(
+        self, value: Any, fields: checkpoint.FieldReader, length: int, first: bool
+    ) -> None:
+        """Replay the saved episode (``length`` steps, the first of the run if ``first``) from
+        its reset and actions, so that the env is back in the exact saved state."""
+        episode = fields.mapping(value, "episode", keys=_EPISODE_KEYS)
+        actions = self._checked_episode_actions(episode["actions"], fields)
+        if fields.integer(episode["length"], "episode.length") != len(actions):
+            fields.fail("episode.length", f"is not the {len(actions)} actions it holds")
+        if len(actions) != length:
+            fields.fail("episode", f"holds {len(actions)} steps where {length} are unlogged")
+        reset_seed = episode["reset_seed"]
+        if reset_seed != (self.seed if first else None) or isinstance(reset_seed, bool):
+            fields.expect(
+                "episode.reset_seed", "the seed on the first episode, else None", reset_seed
+            )
+        env_rng = fields.mapping(episode["env_rng_before_reset"], "episode.env_rng_before_reset")
+        episode_return = fields.real(episode["return"], "episode.return")
+        sums = fields.sequence(episode["loss_sums"], "episode.loss_sums", len(self.loss_names))
+        loss_sums = [fields.real(v, "episode.loss_sums") for v in sums]
+        loss_count = fields.integer(episode["loss_count"], "episode.loss_count")
+        saved = fields.array(
+            episode["observation"], "episode.observation", shape=(self.observation_dim,), kind="f"
+        )
+
+        generator = self.env.unwrapped.np_random.bit_generator
+        _set_generator_state(generator, env_rng, "episode.env_rng_before_reset", fields)
+        raw, _ = self.env.reset(seed=reset_seed)
         for action in actions:
-            env_action = int(action) if actions.ndim == 1 and self._action_shape() == () else action
-            raw, *_ = self.env.step(env_action)
+            raw, *_ = self.env.step(action)
         observation = flat(raw)
-        saved = np.asarray(episode["observation"], dtype=np.float32)
-        if not np.array_equal(observation, saved):
+        if not np.array_equal(observation, saved.astype(np.float32)):
             raise CheckpointError(
-                f"{where!r}: replaying the current episode did not reach the saved state; "
+                f"{fields.where!r}: replaying the current episode did not reach the saved state; "
                 f"the environment is not deterministic given its seed"
             )
         self._observation = observation
         self._episode_actions = list(actions)
-        self._episode_reset_seed = episode["reset_seed"]
-        self._episode_env_rng = episode["env_rng_before_reset"]
-        self._episode_return = float(episode["return"])
-        self._episode_length = int(episode["length"])
-        self._episode_loss_sums = [float(v) for v in episode["loss_sums"]]
-        self._episode_loss_count = int(episode["loss_count"])
+        self._episode_reset_seed = reset_seed
+        self._episode_env_rng = env_rng
+        self._episode_return = episode_return
+        self._episode_length = len(actions)
+        self._episode_loss_sums = loss_sums
+        self._episode_loss_count = loss_count
         self._episode_started_on_load()
+
+    def _checked_episode_actions(self, value: Any, fields: checkpoint.FieldReader) -> list[Any]:
+        """The env actions of the current episode, each one the env's action space contains."""
+        if isinstance(value, np.ndarray) and value.size == 0:
+            return []
+        space: gym.Space[Any] = self.env.action_space
+        name = "episode.actions"
+        if isinstance(space, gym.spaces.Discrete):
+            array = fields.array(value, name, shape=(None,), kind="iu")
+            actions: list[Any] = [int(a) for a in array]
+        else:
+            array = fields.array(value, name, shape=(None, *(space.shape or ())), kind="f")
+            actions = list(array)
+        limit = self.env.spec.max_episode_steps if self.env.spec is not None else None
+        if limit is not None and len(actions) > limit:
+            fields.fail(name, f"holds {len(actions)} steps, more than an episode's {limit}")
+        for action in actions:
+            if not space.contains(action):
+                fields.fail(name, f"holds {_short_action(action)}, outside {space}")
+        return actions
 
     def _episode_started_on_load(self) -> None:
         """Hook after the current episode was replayed on load (noise state comes from modules)."""

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import numbers
+import os
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from rlverify.errors import CheckpointError
+from rlverify.errors import CheckpointError, ConfigError
 
 
 class Batch(NamedTuple):
@@ -32,6 +33,41 @@ def _is_int(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
+def physical_memory() -> int | None:
+    """The machine's physical memory in bytes, or ``None`` where the OS does not say."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def transition_bytes(observation_dim: int, action_shape: tuple[int, ...]) -> int:
+    """Bytes one stored transition takes: two float32 observations, the action (int64 index or
+    float32 vector), a float32 reward and two flags."""
+    action = 8 if action_shape == () else 4 * int(np.prod(action_shape))
+    return 2 * 4 * observation_dim + action + 4 + 2
+
+
+def _size(n: float) -> str:
+    for unit in ("bytes", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError  # pragma: no cover
+
+
+def check_fits_in_memory(capacity: int, each: int, what: str) -> None:
+    """Refuse ``capacity`` transitions of ``each`` bytes that the machine's memory cannot hold:
+    NumPy would fail with a MemoryError, or reserve it lazily and be killed when it fills."""
+    memory = physical_memory()
+    needed = capacity * each
+    if memory is not None and needed > memory:
+        raise ConfigError(
+            f"{what} needs {_size(needed)} for its transitions ({each} bytes each); this machine "
+            f"has {_size(memory)} of memory"
+        )
+
+
 _FIELDS = ("observations", "actions", "rewards", "next_observations", "terminated", "truncated")
 
 
@@ -43,6 +79,9 @@ class ReplayBuffer:
     returned, so a transition never spans two episodes; with a Gymnasium 1.x vector env (next-step
     autoreset), do not add the step that follows a finished episode: it is the reset, not a
     transition.
+
+    Raises:
+        ConfigError: the buffer would not fit in the machine's physical memory.
 
     Args:
         capacity: most transitions held.
@@ -60,6 +99,8 @@ class ReplayBuffer:
         self.capacity = int(capacity)
         self.observation_dim = int(observation_dim)
         self.action_shape = tuple(action_shape)
+        each = transition_bytes(self.observation_dim, self.action_shape)
+        check_fits_in_memory(self.capacity, each, f"a replay buffer of capacity {self.capacity}")
         action_dtype = np.int64 if self.action_shape == () else np.float32
         self.observations = np.zeros((self.capacity, self.observation_dim), np.float32)
         self.next_observations = np.zeros((self.capacity, self.observation_dim), np.float32)
@@ -140,27 +181,56 @@ class ReplayBuffer:
         state["capacity"] = self.capacity
         return state
 
+    @property
+    def position(self) -> int:
+        """Where the next transition goes (the oldest one once the buffer is full)."""
+        return self._position
+
     def load_state_dict(self, state: dict[str, object]) -> None:
-        """Restore what :meth:`state_dict` returned; a mismatched state is a CheckpointError."""
-        try:
-            size = int(state["size"])  # type: ignore[call-overload]
-            position = int(state["position"])  # type: ignore[call-overload]
-            capacity = int(state["capacity"])  # type: ignore[call-overload]
-        except (KeyError, TypeError, ValueError) as error:
-            raise CheckpointError(f"replay buffer state is incomplete: {error}") from None
+        """Restore what :meth:`state_dict` returned.
+
+        Every field is checked first (the same keys, integers in range, arrays of this buffer's
+        dtypes and shapes, finite floats); anything else is a CheckpointError and the buffer is
+        left as it was.
+        """
+        if not isinstance(state, dict):
+            raise CheckpointError(f"replay buffer state must be a dict, got {type(state).__name__}")
+        expected = (*_FIELDS, "position", "size", "capacity")
+        unexpected = sorted(str(key) for key in state if key not in expected)
+        missing = [key for key in expected if key not in state]
+        if missing or unexpected:
+            raise CheckpointError(
+                f"replay buffer state lacks {missing} or has unexpected {unexpected}"
+            )
+        numbers_ = {name: state[name] for name in ("size", "position", "capacity")}
+        for name, value in numbers_.items():
+            if not _is_int(value):
+                raise CheckpointError(f"replay buffer {name} must be an integer, got {value!r}")
+        size, position, capacity = (int(numbers_[n]) for n in ("size", "position", "capacity"))  # type: ignore[call-overload]
         if capacity != self.capacity or not 0 <= size <= capacity or not 0 <= position < capacity:
             raise CheckpointError(
                 f"replay buffer state (capacity {capacity}, size {size}, position {position}) "
                 f"does not fit a buffer of capacity {self.capacity}"
             )
+        if size < capacity and position != size:
+            raise CheckpointError(
+                f"replay buffer position {position} is not its size {size} while it is not full"
+            )
         arrays = {}
         for name in _FIELDS:
-            array = np.asarray(state.get(name))
+            array = state[name]
             own = getattr(self, name)
+            if not isinstance(array, np.ndarray) or array.dtype != own.dtype:
+                found = array.dtype if isinstance(array, np.ndarray) else type(array).__name__
+                raise CheckpointError(f"replay buffer field {name} is {found}, not {own.dtype}")
             if array.shape != (size, *own.shape[1:]):
                 raise CheckpointError(
                     f"replay buffer field {name} has shape {array.shape}, "
                     f"expected {(size, *own.shape[1:])}"
+                )
+            if array.dtype.kind == "f" and not np.isfinite(array).all():
+                raise CheckpointError(
+                    f"replay buffer field {name} holds values that are not finite"
                 )
             arrays[name] = array
         for name, array in arrays.items():

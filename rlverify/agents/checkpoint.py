@@ -8,12 +8,16 @@ arrays. Every file carries a format name and version; anything else gets a one-l
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import pickle
 import re
+import warnings
 import zipfile
+from collections.abc import Collection
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import torch
@@ -83,7 +87,11 @@ def read(path: str | os.PathLike[str], *, algo: str | None) -> dict[str, Any]:
     if not source.is_file():
         raise CheckpointError(f"no checkpoint file at {str(source)!r}")
     try:
-        document = torch.load(source, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            # torch warns about pickle protocols it did not write itself; a file it refuses gets
+            # its own one-line message below, and one it reads is checked field by field.
+            warnings.simplefilter("ignore")
+            document = torch.load(source, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
         if not zipfile.is_zipfile(source):
             raise CheckpointError(
@@ -116,3 +124,118 @@ def read(path: str | os.PathLike[str], *, algo: str | None) -> dict[str, Any]:
         )
     decoded: dict[str, Any] = decode(document)
     return decoded
+
+
+def _short(value: Any) -> str:
+    text = (
+        repr(value) if not isinstance(value, torch.Tensor) else f"a tensor of shape {value.shape}"
+    )
+    if isinstance(value, np.ndarray):
+        text = f"an array of shape {value.shape} and dtype {value.dtype}"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class FieldReader:
+    """Reads a decoded checkpoint field by field: each value must have the type and range the
+    agent needs, or a one-line :class:`~rlverify.errors.CheckpointError` names the field.
+
+    Args:
+        where: the file, as the messages name it.
+    """
+
+    def __init__(self, where: str) -> None:
+        self.where = where
+
+    def fail(self, name: str, problem: str) -> NoReturn:
+        raise CheckpointError(f"{self.where!r} is malformed: {name} {problem}")
+
+    def expect(self, name: str, expected: str, value: Any) -> NoReturn:
+        self.fail(name, f"must be {expected}, got {_short(value)}")
+
+    def mapping(self, value: Any, name: str, keys: Collection[Any] | None = None) -> dict[Any, Any]:
+        """A dict; with ``keys``, holding exactly those keys."""
+        if not isinstance(value, dict):
+            self.expect(name, "a dict", value)
+        if keys is not None:
+            missing = [key for key in keys if key not in value]
+            extra = [key for key in value if key not in keys]
+            if missing:
+                self.fail(name, f"lacks {', '.join(map(repr, missing))}")
+            if extra:
+                self.fail(name, f"has unexpected {', '.join(map(repr, extra))[:80]}")
+        return value
+
+    def sequence(self, value: Any, name: str, length: int | None = None) -> list[Any]:
+        if not isinstance(value, list):
+            self.expect(name, "a list", value)
+        if length is not None and len(value) != length:
+            self.fail(name, f"must hold {length} values, got {len(value)}")
+        return value
+
+    def integer(self, value: Any, name: str, *, low: int = 0, high: int | None = None) -> int:
+        """An int (not a bool) in ``[low, high]``."""
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            self.expect(name, "an integer", value)
+        number = int(value)
+        if number < low or (high is not None and number > high):
+            span = f">= {low}" if high is None else f"in [{low}, {high}]"
+            self.expect(name, f"an integer {span}", value)
+        return number
+
+    def real(
+        self, value: Any, name: str, *, low: float | None = None, allow_nan: bool = False
+    ) -> float:
+        """A finite int or float (NaN too if ``allow_nan``), at least ``low``."""
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            self.expect(name, "a number", value)
+        number = float(value)
+        if math.isnan(number) and allow_nan:
+            return number
+        if not math.isfinite(number):
+            self.expect(name, "finite", value)
+        if low is not None and number < low:
+            self.expect(name, f">= {low}", value)
+        return number
+
+    def text(self, value: Any, name: str) -> str:
+        if not isinstance(value, str) or not value:
+            self.expect(name, "a non-empty string", value)
+        return value
+
+    def array(
+        self,
+        value: Any,
+        name: str,
+        *,
+        shape: tuple[int | None, ...],
+        kind: str,
+        finite: bool = False,
+    ) -> np.ndarray[Any, Any]:
+        """A NumPy array of ``shape`` (``None`` matches any length) and dtype kind ``kind``
+        (``"f"`` float, ``"i"`` signed integer, ``"b"`` bool; several letters allow several)."""
+        if not isinstance(value, np.ndarray):
+            self.expect(name, "an array", value)
+        if value.dtype.kind not in kind:
+            self.fail(name, f"has dtype {value.dtype}")
+        if len(value.shape) != len(shape) or any(
+            want is not None and got != want for got, want in zip(value.shape, shape)
+        ):
+            wanted = tuple("N" if n is None else n for n in shape)
+            self.fail(name, f"has shape {value.shape}, expected {wanted}")
+        if finite and value.dtype.kind == "f" and not np.isfinite(value).all():
+            self.fail(name, "holds values that are not finite")
+        return value
+
+    def tensor(self, value: Any, name: str, like: torch.Tensor) -> torch.Tensor:
+        """A tensor of ``like``'s dtype and shape; a floating one must be finite."""
+        if not isinstance(value, torch.Tensor):
+            self.expect(name, f"a tensor of shape {tuple(like.shape)}", value)
+        if value.dtype != like.dtype or value.shape != like.shape:
+            self.fail(
+                name,
+                f"is a {value.dtype} tensor of shape {tuple(value.shape)}, expected "
+                f"{like.dtype} of shape {tuple(like.shape)}",
+            )
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            self.fail(name, "holds values that are not finite (NaN or infinite weights)")
+        return value

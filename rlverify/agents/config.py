@@ -12,6 +12,7 @@ import numbers
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
+from rlverify.agents.buffer import check_fits_in_memory, transition_bytes
 from rlverify.errors import ConfigError
 
 _C = TypeVar("_C", "DQNConfig", "DDPGConfig")
@@ -64,6 +65,26 @@ def _choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> N
 def _optional_positive(owner: str, name: str, value: object) -> None:
     if value is not None:
         _real(owner, name, value, low=0.0, low_open=True)
+
+
+def _check_replay(owner: str, config: DQNConfig | DDPGConfig) -> None:
+    """What fails only once training runs, refused when the config is built instead: a buffer no
+    machine of this size can hold, or a first gradient step with fewer transitions than a batch."""
+    if config.batch_size > config.buffer_size:
+        raise ConfigError(
+            f"{owner}.batch_size ({config.batch_size}) must not exceed "
+            f"buffer_size ({config.buffer_size})"
+        )
+    # The smallest transition (one observation feature, one action dimension) decides here; the
+    # agent checks again with its env's sizes.
+    smallest = min(transition_bytes(1, ()), transition_bytes(1, (1,)))
+    check_fits_in_memory(config.buffer_size, smallest, f"{owner}.buffer_size={config.buffer_size}")
+    if config.gradient_steps and config.learning_starts + 1 < config.batch_size:
+        raise ConfigError(
+            f"{owner}.learning_starts ({config.learning_starts}) must be at least batch_size - 1 "
+            f"({config.batch_size - 1}): the first gradient step, after step learning_starts + 1, "
+            f"samples a batch of {config.batch_size} from the transitions stored so far"
+        )
 
 
 @dataclass(frozen=True)
@@ -154,11 +175,7 @@ class DQNConfig:
             _real(owner, name, getattr(self, name), low=0.0, high=1.0)
         if self.tau == 0.0:
             raise ConfigError(f"{owner}.tau must be > 0 (0 never updates the target), got 0")
-        if self.batch_size > self.buffer_size:
-            raise ConfigError(
-                f"{owner}.batch_size ({self.batch_size}) must not exceed "
-                f"buffer_size ({self.buffer_size})"
-            )
+        _check_replay(owner, self)
         _hidden(owner, "hidden_sizes", self.hidden_sizes)
         if not isinstance(self.double_q, bool):
             raise ConfigError(f"{owner}.double_q must be a bool, got {self.double_q!r}")
@@ -256,11 +273,7 @@ class DDPGConfig:
             _real(owner, name, getattr(self, name), low=0.0, high=1.0)
         if self.tau == 0.0:
             raise ConfigError(f"{owner}.tau must be > 0 (0 never updates the targets), got 0")
-        if self.batch_size > self.buffer_size:
-            raise ConfigError(
-                f"{owner}.batch_size ({self.batch_size}) must not exceed "
-                f"buffer_size ({self.buffer_size})"
-            )
+        _check_replay(owner, self)
         _real(owner, "noise_sigma", self.noise_sigma, low=0.0)
         if self.noise_sigma_end is not None:
             _real(owner, "noise_sigma_end", self.noise_sigma_end, low=0.0)
@@ -284,7 +297,11 @@ def config_to_dict(config: DQNConfig | DDPGConfig) -> dict[str, Any]:
 
 
 def config_from_dict(cls: type[_C], values: dict[str, Any]) -> _C:
-    """Rebuild a config saved by :func:`config_to_dict`; unknown or missing fields are an error."""
+    """Rebuild a config saved by :func:`config_to_dict`.
+
+    An unknown field is an error; a missing one takes its default (what a file written before the
+    field existed meant), and every value goes through the config's own checks.
+    """
     names = {field.name for field in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:

@@ -151,7 +151,9 @@ def test_mismatched_content_is_one_line(tmp_path: Path, tiny_dqn: DQNConfig) -> 
     document = torch.load(tmp_path / "dqn.pt", weights_only=True)
     document["config"]["hidden_sizes"] = [32]
     torch.save(document, tmp_path / "bad.pt")
-    with pytest.raises(CheckpointError, match="does not match this DQN agent") as info:
+    with pytest.raises(
+        CheckpointError, match=r"is malformed: modules.q_network.net.layers.0.weight .* shape"
+    ) as info:
         DQN.load(tmp_path / "bad.pt")
     assert "\n" not in str(info.value)
 
