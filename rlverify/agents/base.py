@@ -10,7 +10,8 @@ import os
 import sys
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Generic, TypeVar
 
@@ -20,11 +21,19 @@ import numpy.typing as npt
 import torch
 
 from rlverify._version import __version__
-from rlverify.agents import checkpoint
-from rlverify.agents._env import env_name, flat, make_env, observation_dim, rng_state
-from rlverify.agents.buffer import ReplayBuffer
+from rlverify.agents import _signals, _undo, checkpoint
+from rlverify.agents._env import (
+    env_name,
+    flat,
+    make_env,
+    observation_dim,
+    rng_state,
+    set_rng_state,
+)
+from rlverify.agents.buffer import ReplayBuffer, UndoPoint
 from rlverify.agents.config import DDPGConfig, DQNConfig, config_from_dict, config_to_dict
-from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
+from rlverify.agents.noise import ActionNoise
+from rlverify.errors import CheckpointError, ConfigError, RlverifyError, TrainingDiverged
 
 ConfigT = TypeVar("ConfigT", DQNConfig, DDPGConfig)
 AgentT = TypeVar("AgentT", bound="OffPolicyAgent[Any]")
@@ -151,6 +160,22 @@ def _check_optimizer_state(
             fields.expect(f"{where}.step", "a whole number of steps", count)
 
 
+@dataclass
+class _UndoPoint:
+    """What :meth:`OffPolicyAgent._take_step` needs to put an agent back as it was before a step
+    (the tensors are in the agent's :class:`~rlverify.agents._undo.TensorSnapshot`)."""
+
+    scalars: tuple[Any, ...]
+    actions: tuple[list[Any], int]
+    logged: int
+    numpy: Mapping[str, Any]
+    torch: torch.Tensor
+    action_space: Mapping[str, Any]
+    noises: list[dict[str, Any]]
+    buffer: UndoPoint
+    env_stepped: bool = field(default=False)
+
+
 class OffPolicyAgent(ABC, Generic[ConfigT]):
     """An off-policy agent on one Gymnasium environment with a replay buffer.
 
@@ -191,6 +216,14 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
             self._build()
         env.action_space.seed(self.seed)
         self.buffer = ReplayBuffer(config.buffer_size, self.observation_dim, self._action_shape())
+        found = list(vars(self).values())
+        self._snapshot = _undo.TensorSnapshot(
+            [v for v in found if isinstance(v, torch.nn.Module)],
+            [v for v in found if isinstance(v, torch.optim.Optimizer)],
+        )
+        self._noises = [v for v in found if isinstance(v, ActionNoise)]
+        self._taking_back = False
+        self._whole = True
 
         self.num_timesteps = 0
         self.num_episodes = 0
@@ -309,6 +342,11 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
             TrainingDiverged: a loss became NaN or infinite; the message names the step.
         """
         total = check_steps("total_timesteps", total_timesteps)
+        if not self._whole:
+            raise RlverifyError(
+                "this agent was stopped while it was taking back an interrupted step and is not "
+                "whole; load its last checkpoint to go on"
+            )
         self._schedule_total = total
         self._stop_requested = False
         bar = self._progress_bar(total) if progress_bar else None
@@ -321,39 +359,20 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         # Adam's second-moment estimates decay into subnormal floats, which CPUs process tens of
         # times slower; flushing them to zero made the optimiser step ~10x faster here.
         torch.set_flush_denormal(True)
+        interrupts = _signals.HeldInterrupt.install(self)
         try:
-            if self._observation is None:
-                self._start_episode()
             while self.num_timesteps < total and not self._stop_requested:
-                observation = self._observation
-                assert observation is not None
-                step = self.num_timesteps
-                env_action, stored_action, exploration = self._act(observation, step)
-                raw_next, reward, terminated, truncated, _ = env.step(env_action)
-                next_observation = flat(raw_next)
-                buffer.add(
-                    observation, stored_action, float(reward), next_observation,
-                    bool(terminated), bool(truncated),
-                )  # fmt: skip
-                self._episode_actions.append(env_action)
-                self._episode_return += float(reward)
-                self._episode_length += 1
-                self.num_timesteps = step + 1
-                self._after_step(step + 1)
-                if step + 1 > config.learning_starts and (step + 1) % config.train_freq == 0:
-                    for _ in range(config.gradient_steps):
-                        self._record_losses(self._update(step + 1))
-                if terminated or truncated:
-                    self._finish_episode(exploration)
+                if self._observation is None:
                     self._start_episode()
-                else:
-                    self._observation = next_observation
+                self._take_step(config, env, buffer)
                 if bar is not None and self.num_timesteps - shown >= 250:
                     bar.update(self.num_timesteps - shown)
                     shown = self.num_timesteps
                 if callback is not None and callback(self) is False:
                     break
         finally:
+            if interrupts is not None:
+                interrupts.uninstall()
             torch.set_flush_denormal(False)
             self.train_seconds = self.elapsed_seconds()
             self.train_cpu_seconds = self.elapsed_cpu_seconds()
@@ -361,7 +380,129 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
             if bar is not None:
                 bar.update(self.num_timesteps - shown)
                 bar.close()
+        if interrupts is not None and interrupts.received:
+            raise KeyboardInterrupt
         return self
+
+    def _take_step(self, config: ConfigT, env: gym.Env[Any, Any], buffer: ReplayBuffer) -> None:
+        """One environment step and the gradient steps due after it, all or nothing: if anything
+        in it raises, the agent is put back as it was before the step, then the error goes on."""
+        undo = self._undo_point()
+        try:
+            observation = self._observation
+            assert observation is not None
+            step = self.num_timesteps
+            env_action, stored_action, exploration = self._act(observation, step)
+            undo.env_stepped = True
+            raw_next, reward, terminated, truncated, _ = env.step(env_action)
+            next_observation = flat(raw_next)
+            buffer.add(
+                observation, stored_action, float(reward), next_observation,
+                bool(terminated), bool(truncated),
+            )  # fmt: skip
+            self._episode_actions.append(env_action)
+            self._episode_return += float(reward)
+            self._episode_length += 1
+            self.num_timesteps = step + 1
+            self._after_step(step + 1)
+            if step + 1 > config.learning_starts and (step + 1) % config.train_freq == 0:
+                for _ in range(config.gradient_steps):
+                    self._record_losses(self._update(step + 1))
+            if terminated or truncated:
+                self._finish_episode(exploration)
+                # The next episode starts with the next step: its reset is not part of this one.
+                self._between_episodes()
+            else:
+                self._observation = next_observation
+        except BaseException:
+            self._taking_back = True
+            self._take_back(undo)
+            raise
+
+    def _between_episodes(self) -> None:
+        """No current episode: what an agent loaded from a checkpoint taken here holds too."""
+        self._observation = None
+        self._episode_actions = []
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._episode_loss_sums = [0.0] * len(self.loss_names)
+        self._episode_loss_count = 0
+
+    def _undo_point(self) -> _UndoPoint:
+        self._snapshot.take()
+        return _UndoPoint(
+            scalars=(
+                self.num_timesteps,
+                self.num_episodes,
+                self.num_updates,
+                self._episode_return,
+                self._episode_length,
+                self._episode_loss_count,
+                tuple(self._episode_loss_sums),
+                self._last_losses,
+                self._observation,
+            ),
+            actions=(self._episode_actions, len(self._episode_actions)),
+            logged=len(self.episode_log["step"]),
+            numpy=self._np_rng.bit_generator.state,
+            torch=self._torch_rng.get_state(),
+            action_space=self.env.action_space.np_random.bit_generator.state,
+            noises=[dict(vars(noise)) for noise in self._noises],
+            buffer=self.buffer.undo_point(),
+        )
+
+    def _take_back(self, undo: _UndoPoint) -> None:
+        """Put the agent back at ``undo`` (signals held meanwhile, so a second Ctrl-C cannot cut
+        this short); the env is brought back by replaying the episode from its reset."""
+        self._taking_back = True
+        self._whole = False
+        try:
+            with _signals.held_signals():
+                (
+                    self.num_timesteps,
+                    self.num_episodes,
+                    self.num_updates,
+                    self._episode_return,
+                    self._episode_length,
+                    self._episode_loss_count,
+                    loss_sums,
+                    self._last_losses,
+                    self._observation,
+                ) = undo.scalars
+                self._episode_loss_sums = list(loss_sums)
+                self._episode_actions, count = undo.actions
+                del self._episode_actions[count:]
+                for column in self.episode_log.values():
+                    del column[undo.logged :]
+                self._np_rng.bit_generator.state = undo.numpy
+                self._torch_rng.set_state(undo.torch)
+                self.env.action_space.np_random.bit_generator.state = undo.action_space
+                for noise, saved in zip(self._noises, undo.noises, strict=True):
+                    vars(noise).clear()
+                    vars(noise).update(saved)
+                self.buffer.undo(undo.buffer)
+                self._snapshot.restore()
+                if undo.env_stepped:
+                    self._replay_current_episode()
+                self._whole = True
+        finally:
+            self._taking_back = False
+
+    def _replay_current_episode(self) -> None:
+        """Step the env from the current episode's reset through its actions so far, back to the
+        state of :attr:`_observation` (the env must be deterministic given its seed, as it must
+        for a checkpoint taken inside an episode)."""
+        if self._episode_env_rng is not None:
+            set_rng_state(self.env, self._episode_env_rng)
+        raw, _ = self.env.reset(seed=self._episode_reset_seed)
+        for action in self._episode_actions:
+            raw, *_ = self.env.step(action)
+        if self._observation is None or not np.array_equal(flat(raw), self._observation):
+            self._whole = False
+            raise RlverifyError(
+                "could not take back the interrupted step: replaying the episode did not reach "
+                "its state (the env is not deterministic given its seed); the agent is not saved"
+            )
 
     def _record_losses(self, values: tuple[float, ...]) -> None:
         self.num_updates += 1
@@ -377,17 +518,33 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         )
 
     def _start_episode(self) -> None:
+        """Reset the env for the next episode; if that raises, the agent stays between episodes."""
         seed = self.seed if self.num_episodes == 0 else None
+        before = rng_state(self.env)
+        noises = [dict(vars(noise)) for noise in self._noises]
+        try:
+            raw, _ = self.env.reset(seed=seed)
+            observation = flat(raw)
+            self._episode_started()
+        except BaseException:
+            self._taking_back = True
+            try:
+                with _signals.held_signals():
+                    set_rng_state(self.env, before)
+                    for noise, saved in zip(self._noises, noises, strict=True):
+                        vars(noise).clear()
+                        vars(noise).update(saved)
+            finally:
+                self._taking_back = False
+            raise
         self._episode_reset_seed = seed
-        self._episode_env_rng = rng_state(self.env)
-        raw, _ = self.env.reset(seed=seed)
-        self._observation = flat(raw)
+        self._episode_env_rng = before
+        self._observation = observation
         self._episode_actions = []
         self._episode_return = 0.0
         self._episode_length = 0
         self._episode_loss_sums = [0.0] * len(self.loss_names)
         self._episode_loss_count = 0
-        self._episode_started()
 
     def _finish_episode(self, exploration: float) -> None:
         self.num_episodes += 1
@@ -528,6 +685,11 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
 
         Atomic: a crash while saving leaves the previous file intact.
         """
+        if not self._whole:
+            raise RlverifyError(
+                "this agent was stopped while it was taking back an interrupted step and is not "
+                "whole; it is not saved (load its last checkpoint instead)"
+            )
         episode: dict[str, Any] | None = None
         if self._observation is not None:
             episode = {

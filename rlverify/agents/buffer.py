@@ -29,6 +29,14 @@ class Batch(NamedTuple):
     """``[B]``: the episode was cut by a time limit, not ended; the target still bootstraps."""
 
 
+class UndoPoint(NamedTuple):
+    """The buffer before one :meth:`ReplayBuffer.add`, for :meth:`ReplayBuffer.undo`."""
+
+    position: int
+    size: int
+    row: tuple[npt.NDArray[np.generic], ...] | None
+
+
 def _is_int(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
@@ -145,6 +153,23 @@ class ReplayBuffer:
         self._position = (i + 1) % self.capacity
         if self._size < self.capacity:
             self._size += 1
+
+    def undo_point(self) -> UndoPoint:
+        """What :meth:`undo` needs to take back the next :meth:`add`: the write position, the
+        size, and the row the add overwrites when the buffer is full."""
+        i = self._position
+        row = None
+        if self._size == self.capacity:
+            row = tuple(getattr(self, name)[i].copy() for name in _FIELDS)
+        return UndoPoint(i, self._size, row)
+
+    def undo(self, point: UndoPoint) -> None:
+        """Put the buffer back as it was at ``point`` (from :meth:`undo_point`)."""
+        if point.row is not None:
+            for name, value in zip(_FIELDS, point.row, strict=True):
+                getattr(self, name)[point.position] = value
+        self._position = point.position
+        self._size = point.size
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """``batch_size`` transitions drawn uniformly, with replacement, from the filled part.
