@@ -152,13 +152,19 @@ class FieldReader:
     def expect(self, name: str, expected: str, value: Any) -> NoReturn:
         self.fail(name, f"must be {expected}, got {_short(value)}")
 
-    def mapping(self, value: Any, name: str, keys: Collection[Any] | None = None) -> dict[Any, Any]:
-        """A dict; with ``keys``, holding exactly those keys."""
+    def mapping(
+        self,
+        value: Any,
+        name: str,
+        keys: Collection[Any] | None = None,
+        optional: Collection[Any] = (),
+    ) -> dict[Any, Any]:
+        """A dict; with ``keys``, holding exactly those keys (and any of ``optional``)."""
         if not isinstance(value, dict):
             self.expect(name, "a dict", value)
         if keys is not None:
             missing = [key for key in keys if key not in value]
-            extra = [key for key in value if key not in keys]
+            extra = [key for key in value if key not in keys and key not in optional]
             if missing:
                 self.fail(name, f"lacks {', '.join(map(repr, missing))}")
             if extra:

@@ -234,6 +234,7 @@ DQN_CASES: dict[str, Callable[[dict[str, Any]], None]] = {
     "schedule-zero": _put(("counters", "schedule_total"), 0),
     "seconds-nan": _put(("counters", "train_seconds"), math.nan),
     "seconds-text": _put(("counters", "train_seconds"), "1.0"),
+    "cpu-seconds-negative": _put(("counters", "train_cpu_seconds"), -1.0),
     "counters-missing-key": _drop(("counters", "num_updates")),
     "counters-extra-key": _put(("counters", "bonus"), 1),
     "last-losses-number": _put(("last_losses",), 3.0),
