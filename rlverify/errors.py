@@ -17,3 +17,11 @@ class CheckpointError(RlverifyError, ValueError):
 
 class TrainingDiverged(RlverifyError, FloatingPointError):
     """A loss became NaN or infinite during training; the message names the step."""
+
+
+class RunFolderError(RlverifyError, OSError):
+    """A run folder that cannot be used: another run holds it, or it cannot be made or written."""
+
+
+class SaveError(RlverifyError, OSError):
+    """A checkpoint or another run file that could not be written; the previous one is kept."""

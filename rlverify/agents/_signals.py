@@ -23,10 +23,11 @@ def in_main_thread() -> bool:
 
 @contextlib.contextmanager
 def held_signals(
-    on_hold: Callable[[int], None] | None = None,
+    on_hold: Callable[[int], None] | None = None, *, deliver: bool = True
 ) -> Iterator[list[int]]:
-    """Hold SIGINT and SIGTERM until the block ends, then deliver the first one that arrived to the
-    handler that was in place before (which may raise KeyboardInterrupt, or end the process).
+    """Hold SIGINT and SIGTERM until the block ends, then (``deliver``) send the first one that
+    arrived to the handler that was in place before (which may raise KeyboardInterrupt, or end the
+    process); with ``deliver=False`` the caller deals with them.
 
     ``on_hold(signum)`` is called for each signal held (to say so in one line, say). The list the
     block receives fills with the signals held.
@@ -50,7 +51,7 @@ def held_signals(
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-        if received:
+        if received and deliver:
             signal.raise_signal(received[0])
 
 

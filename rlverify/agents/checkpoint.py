@@ -8,6 +8,7 @@ arrays. Every file carries a format name and version; anything else gets a one-l
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 import os
@@ -22,7 +23,7 @@ from typing import Any, NoReturn
 import numpy as np
 import torch
 
-from rlverify.errors import CheckpointError
+from rlverify.errors import CheckpointError, SaveError
 
 FORMAT = "rlverify-agent-checkpoint"
 """The value of the ``format`` key every checkpoint carries."""
@@ -61,16 +62,25 @@ def write(path: str | os.PathLike[str], payload: dict[str, Any]) -> Path:
     """Write ``payload`` atomically: to a temporary file first, then renamed over ``path``.
 
     A run killed while saving leaves the previous checkpoint intact.
+
+    Raises:
+        SaveError: the file could not be written (a full disk, a read-only folder), in one line.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     document = {"format": FORMAT, "format_version": FORMAT_VERSION, **encode(payload)}
     temporary = target.with_name(f".{target.name}.tmp-{os.getpid()}")
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)
         torch.save(document, temporary)
         os.replace(temporary, target)
+    except OSError as error:
+        reason = error.strerror or str(error) or type(error).__name__
+        kept = "the previous checkpoint is kept" if target.exists() else "none was written"
+        raise SaveError(
+            f"could not save the checkpoint {str(target)!r}: {reason}; {kept}"
+        ) from None
     finally:
-        if temporary.exists():
+        with contextlib.suppress(OSError):
             temporary.unlink()
     return target
 
