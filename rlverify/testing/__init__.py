@@ -10,11 +10,14 @@
   each optimiser applied, the target networks after the step, what else the step wrote, and raises
   :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.testing.update.hypotheses`. Its
   :class:`Batch` comes in other libraries' layouts by :class:`Conventions`.
+- :func:`check_storage` checks what a collection loop stored from :class:`ScriptedEnv` (known
+  rewards, terminations and time-limit truncations) against what the env did, and the update step
+  run on it against the true transitions.
 
 The kit sits on the registry (:mod:`rlverify.registry`), which knows nothing of it, and imports in
 any order. Importing it loads no torch: the function-level checker imports torch when a check runs
-on the torch backend, and the step checker (``rlverify.testing.update``, torch throughout) loads on
-first use of one of its names.
+on the torch backend, and the step checker (``rlverify.testing.update``, torch throughout) and the
+storage check (:mod:`rlverify.testing.scripted_env`) load on first use of one of their names.
 """
 
 from __future__ import annotations
@@ -27,6 +30,15 @@ from rlverify.testing.check import check_equation
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure
 
 if TYPE_CHECKING:
+    from rlverify.testing.scripted_env import (
+        Episode,
+        ScriptedEnv,
+        StorageMismatch,
+        StorageProblem,
+        StorageReport,
+        Transition,
+        check_storage,
+    )
     from rlverify.testing.update import (
         Batch,
         Conventions,
@@ -36,7 +48,14 @@ if TYPE_CHECKING:
         check_update,
     )
 
-_NEEDS_TORCH = {
+_LAZY = {
+    "Episode": "rlverify.testing.scripted_env",
+    "ScriptedEnv": "rlverify.testing.scripted_env",
+    "StorageMismatch": "rlverify.testing.scripted_env",
+    "StorageProblem": "rlverify.testing.scripted_env",
+    "Transition": "rlverify.testing.scripted_env",
+    "StorageReport": "rlverify.testing.scripted_env",
+    "check_storage": "rlverify.testing.scripted_env",
     "Batch": "rlverify.testing.update",
     "Conventions": "rlverify.testing.update",
     "StepDiagnosis": "rlverify.testing.update",
@@ -44,27 +63,35 @@ _NEEDS_TORCH = {
     "UpdateReport": "rlverify.testing.update",
     "check_update": "rlverify.testing.update",
 }
-"""The step checker's names, loaded with torch on first use."""
+"""Names loaded on first use: the step checker's (with torch) and the storage check's (with
+Gymnasium; its step check loads torch when it runs)."""
 
 __all__ = [
     "Batch",
     "CheckReport",
     "Conventions",
     "Diagnosis",
+    "Episode",
     "EquationMismatch",
     "Failure",
+    "ScriptedEnv",
     "StepDiagnosis",
+    "StorageMismatch",
+    "StorageProblem",
+    "StorageReport",
+    "Transition",
     "UpdateMismatch",
     "UpdateReport",
     "bugs",
     "check_equation",
+    "check_storage",
     "check_update",
     "strategies",
 ]
 
 
 def __getattr__(name: str) -> Any:
-    module = _NEEDS_TORCH.get(name)
+    module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'rlverify.testing' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)

@@ -38,6 +38,7 @@ __all__ = [
     "Algorithm",
     "BatchArrays",
     "StepCase",
+    "seeded_mlp",
     "step_cases",
     "with_parameters",
 ]
@@ -167,7 +168,7 @@ GRID = 64.0
 """Network weights are multiples of 1/64 in [-1, 1]: float32-exact, and short in a report."""
 
 
-def _seeded_mlp(
+def seeded_mlp(
     seed: int,
     sizes: list[int],
     *,
@@ -217,8 +218,8 @@ def step_cases(
     if algorithm == "ddpg":
         A = draw(st.integers(1, 2))
         seeds = draw(_seeds(4))
-        actors = [_seeded_mlp(s, [F, *hidden, A], output_activation="tanh") for s in seeds[:2]]
-        critics = [_seeded_mlp(s, [F + A, *hidden, 1], state_features=F) for s in seeds[2:]]
+        actors = [seeded_mlp(s, [F, *hidden, A], output_activation="tanh") for s in seeds[:2]]
+        critics = [seeded_mlp(s, [F + A, *hidden, 1], state_features=F) for s in seeds[2:]]
         networks = {
             "actor": actors[0],
             "critic": critics[0],
@@ -230,7 +231,7 @@ def step_cases(
     else:
         n = draw(st.integers(1, 4))
         seeds = draw(_seeds(2))
-        q, target = (_seeded_mlp(s, [F, *hidden, n]) for s in seeds)
+        q, target = (seeded_mlp(s, [F, *hidden, n]) for s in seeds)
         networks = {"q_network": q, "target_network": target}
         batches = tuple(draw(_batch(B, F, actions=n, action_dim=None)) for _ in range(calls))
         tau = None

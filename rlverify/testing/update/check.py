@@ -815,6 +815,83 @@ def check_update(
     )
 
 
+def check_on_case(
+    algorithm: str,
+    step: Callable[..., Any],
+    case: StepCase,
+    batches: Sequence[Any],
+    *,
+    loss: Literal["mse", "huber"] = "mse",
+    max_grad_norm: float | None = None,
+    optimizer: OptimizerFactory | None = None,
+) -> tuple[UpdateReport | None, UpdateMismatch | None]:
+    """Run ``step`` on ``batches`` as given (one per call) and judge it by ``case``, whose batches
+    are the truth: the report, or the mismatch (not raised), diagnosed on this one case."""
+    if algorithm not in ALGORITHMS:
+        raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}; got {algorithm!r}")
+    name: Algorithm = algorithm
+    _warm_up()
+    started = time.perf_counter()
+    layout = "as stored"
+    mismatch = _step_signature(name, step)
+    if mismatch is not None:
+        return None, UpdateMismatch(
+            algorithm=name,
+            kind="signature",
+            problem=mismatch.message(),
+            case=None,
+            details=(),
+            diagnosis=[_contract("signature", mismatch.reason)],
+            examples=0,
+            seconds_to_counterexample=0.0,
+            seconds=time.perf_counter() - started,
+            conventions=layout,
+        )
+    wiring = Wiring(loss=loss, clip=max_grad_norm)
+    with _single_threaded():
+        run = run_step(case, step, optimizer=optimizer or default_optimizer, batches=batches)
+        verdict = _judge(case, run, wiring)
+    problem = verdict.problem
+    if problem is None:
+        report = UpdateReport(
+            algorithm=name,
+            examples=1,
+            seconds=time.perf_counter() - started,
+            checks=_checks_done(name, wiring),
+            conventions=layout,
+            order=_order([verdict]),
+            actor_gradient_at=_actor_at([verdict]) if name == "ddpg" else None,
+            warnings=_warnings([verdict]),
+        )
+        return report, None
+    diagnosis = list(problem.named)
+    if problem.kind == "value":
+        found = [
+            StepDiagnosis(
+                bug.bug,
+                bug.title,
+                bug.fix,
+                "this wiring reproduces every gradient and every "
+                "network after each call on the stored batch",
+            )
+            for bug in step_bugs(name, wiring)
+            if _explains(case, run.trajectory, bug.wiring(wiring))
+        ]
+        diagnosis = list({d.bug: d for d in found}.values()) + diagnosis
+    return None, UpdateMismatch(
+        algorithm=name,
+        kind=problem.kind,
+        problem=problem.text,
+        case=case,
+        details=problem.details,
+        diagnosis=diagnosis,
+        examples=1,
+        seconds_to_counterexample=time.perf_counter() - started,
+        seconds=time.perf_counter() - started,
+        conventions=layout,
+    )
+
+
 def _order(verdicts: Sequence[_Verdict]) -> str:
     orders = dict.fromkeys(v.order for v in verdicts)
     return "; or ".join(", then ".join(order) for order in orders) or "none"

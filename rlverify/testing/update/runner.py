@@ -12,7 +12,7 @@ optimiser, compute its loss any way, and call ``zero_grad`` where it likes.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -103,9 +103,11 @@ def run_step(
     *,
     optimizer: OptimizerFactory = default_optimizer,
     conventions: Conventions | None = None,
+    batches: Sequence[Any] | None = None,
 ) -> Run:
     """Build the case's networks and optimisers, call ``step`` once per batch of the case, and
-    record every call (see the module docstring)."""
+    record every call (see the module docstring). ``batches`` replaces the batches the step is
+    given (one per call, as the user stored them); the case's stay the truth they are judged by."""
     conventions = conventions or Conventions()
     modules = build_networks(case)
     optimizers = {
@@ -138,8 +140,8 @@ def run_step(
     if case.tau is not None:
         keywords["tau"] = case.tau
     for index, arrays in enumerate(case.batches):
-        batch = conventions.batch(arrays)
-        fields = {f: getattr(batch, f).clone() for f in _BATCH_FIELDS}
+        batch = conventions.batch(arrays) if batches is None else batches[index]
+        fields = {f: torch.as_tensor(getattr(batch, f)).clone() for f in _BATCH_FIELDS}
         before_settings = {name: _settings(opt) for name, opt in optimizers.items()}
         call = CallRecord(start=snapshot())
         current.append(call)
@@ -165,7 +167,7 @@ def run_step(
         )
         run.trajectory.calls.append(call)
         for name in _BATCH_FIELDS:
-            now = getattr(batch, name)
+            now = torch.as_tensor(getattr(batch, name))
             then = fields[name]
             if now.shape != then.shape or not torch.equal(now, then):
                 run.modified_batch.append((index, name))
