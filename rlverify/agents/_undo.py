@@ -92,7 +92,7 @@ class TensorSnapshot:
                 raise RuntimeError("an optimiser's state was replaced during the step")
             if len(optimizer.state) != count:
                 # State created by this step's first optimiser step: drop it (a fresh dict, so
-                # that anything that cached the old one, such as AdamStep, sees the change).
+                # that nothing holding the old one sees entries the step should not have made).
                 kept: defaultdict[Any, dict[str, Any]] = defaultdict(dict)
                 for key, entry in list(optimizer.state.items())[:count]:
                     kept[key] = entry

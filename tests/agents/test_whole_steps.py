@@ -19,9 +19,8 @@ import torch
 
 import rlverify.torch as rlt
 from rlverify.agents import DDPG, DQN, DDPGConfig, DQNConfig, ReplayBuffer
-from rlverify.agents import dqn as dqn_module
 from rlverify.agents.base import OffPolicyAgent
-from rlverify.agents.networks import Actor, AdamStep, Critic, QNetwork
+from rlverify.agents.networks import Actor, Critic, QNetwork
 from rlverify.agents.noise import OrnsteinUhlenbeckNoise
 from tests.agents.conftest import agent_state, state_equal
 
@@ -160,8 +159,8 @@ LOCATIONS: dict[str, list[tuple[str, Any, str, list[int]]]] = {
         ("td target", rlt, "double_dqn_td_target", [1, 2, 151, 300]),
         ("loss", rlt, "dqn_loss", [2, 97, 98]),
         ("backward", torch.Tensor, "backward", [1, 2, 150, 301]),
-        ("clip", dqn_module, "clip_gradients", [1, 4, 99]),
-        ("optimiser", AdamStep, "__call__", [1, 2, 3, 4, 181, 350]),
+        ("clip", rlt, "clip_grad_norm", [1, 4, 99]),
+        ("optimiser", torch.optim.Adam, "step", [1, 2, 3, 4, 181, 350]),
         ("finish episode", OffPolicyAgent, "_finish_episode", [1, 4, 5]),
     ],
     "ddpg": [
@@ -175,7 +174,7 @@ LOCATIONS: dict[str, list[tuple[str, Any, str, list[int]]]] = {
         ("actor forward", Actor, "forward", [2, 3, 301]),
         ("actor loss", rlt, "actor_loss", [1, 45]),
         ("backward", torch.Tensor, "backward", [1, 2, 3, 120]),
-        ("optimiser", AdamStep, "__call__", [1, 2, 3, 4, 99, 100]),  # critic's, then actor's
+        ("optimiser", torch.optim.Adam, "step", [1, 2, 3, 4, 99, 100]),  # critic's, then actor's
         ("soft update", rlt, "soft_update", [1, 2, 3, 4, 101, 102]),  # actor's target, critic's
     ],
 }
