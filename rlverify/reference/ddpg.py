@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
@@ -48,9 +49,9 @@ def _values(critic: CriticFn, states: FloatArray, actions: FloatArray, name: str
 
 
 def ddpg_critic_target(
-    reward: Any,
-    next_state: Any,
-    terminated: Any,
+    reward: ArrayLike,
+    next_state: ArrayLike,
+    terminated: ArrayLike,
     *,
     target_actor: ActorFn,
     target_critic: CriticFn,
@@ -89,10 +90,10 @@ def ddpg_critic_target(
 
 
 def td3_critic_target(
-    reward: Any,
-    next_state: Any,
-    terminated: Any,
-    noise: Any,
+    reward: ArrayLike,
+    next_state: ArrayLike,
+    terminated: ArrayLike,
+    noise: ArrayLike,
     *,
     target_actor: ActorFn,
     target_critics: Sequence[CriticFn],
@@ -168,7 +169,7 @@ def _critic_list(critics: Any) -> list[CriticFn]:
     return list(critics)
 
 
-def critic_loss(q_values: Any, target: Any) -> float:
+def critic_loss(q_values: ArrayLike, target: ArrayLike) -> float:
     r"""Mean squared Bellman error of the critic.
 
     .. math::
@@ -194,7 +195,7 @@ def critic_loss(q_values: Any, target: Any) -> float:
     return total / B
 
 
-def actor_loss(states: Any, *, actor: ActorFn, critic: CriticFn) -> float:
+def actor_loss(states: ArrayLike, *, actor: ActorFn, critic: CriticFn) -> float:
     r"""The actor's loss: minus the critic's mean value of the actor's actions.
 
     .. math::
@@ -217,7 +218,7 @@ def actor_loss(states: Any, *, actor: ActorFn, critic: CriticFn) -> float:
 
 
 def deterministic_policy_gradient(
-    states: Any, *, actor: DifferentiableActor, critic: DifferentiableCritic
+    states: ArrayLike, *, actor: DifferentiableActor, critic: DifferentiableCritic
 ) -> list[FloatArray]:
     r"""The deterministic policy gradient, by the chain rule on explicit Jacobians.
 

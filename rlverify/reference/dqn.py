@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
@@ -13,7 +12,7 @@ __all__ = ["double_dqn_td_target", "dqn_loss", "dqn_td_target", "huber_td_loss"]
 
 
 def _transitions(
-    reward: Any, terminated: Any, **q_values: Any
+    reward: ArrayLike, terminated: ArrayLike, **q_values: ArrayLike
 ) -> tuple[FloatArray, _checks.BoolArray, dict[str, FloatArray]]:
     r = _checks.floats("reward", reward, ndim=1)
     d = _checks.flags("terminated", terminated, ndim=1)
@@ -29,7 +28,9 @@ def _transitions(
     return r, d, q
 
 
-def dqn_td_target(reward: Any, next_q_values: Any, terminated: Any, *, gamma: float) -> FloatArray:
+def dqn_td_target(
+    reward: ArrayLike, next_q_values: ArrayLike, terminated: ArrayLike, *, gamma: float
+) -> FloatArray:
     r"""The DQN regression target, bootstrapped from the target network.
 
     .. math::
@@ -59,10 +60,10 @@ def dqn_td_target(reward: Any, next_q_values: Any, terminated: Any, *, gamma: fl
 
 
 def double_dqn_td_target(
-    reward: Any,
-    next_q_online: Any,
-    next_q_target: Any,
-    terminated: Any,
+    reward: ArrayLike,
+    next_q_online: ArrayLike,
+    next_q_target: ArrayLike,
+    terminated: ArrayLike,
     *,
     gamma: float,
 ) -> FloatArray:
@@ -99,7 +100,7 @@ def double_dqn_td_target(
     return y
 
 
-def dqn_loss(q_values: Any, action: Any, target: Any) -> float:
+def dqn_loss(q_values: ArrayLike, action: ArrayLike, target: ArrayLike) -> float:
     r"""Mean squared TD error on the actions taken.
 
     .. math::
@@ -125,7 +126,9 @@ def dqn_loss(q_values: Any, action: Any, target: Any) -> float:
     return total / int(B)
 
 
-def huber_td_loss(q_values: Any, action: Any, target: Any, *, delta: float = 1.0) -> float:
+def huber_td_loss(
+    q_values: ArrayLike, action: ArrayLike, target: ArrayLike, *, delta: float = 1.0
+) -> float:
     r"""Mean Huber loss of the TD errors on the actions taken.
 
     .. math::
@@ -163,7 +166,7 @@ def huber_td_loss(q_values: Any, action: Any, target: Any, *, delta: float = 1.0
 
 
 def _loss_inputs(
-    q_values: Any, action: Any, target: Any
+    q_values: ArrayLike, action: ArrayLike, target: ArrayLike
 ) -> tuple[FloatArray, _checks.IntArray, FloatArray]:
     """The checked arguments of a loss on the taken actions' values."""
     q = _checks.floats("q_values", q_values, ndim=2)

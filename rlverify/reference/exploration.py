@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numbers
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rlverify.reference import _checks
 from rlverify.reference._checks import IntArray
@@ -13,7 +13,7 @@ from rlverify.reference._checks import IntArray
 __all__ = ["epsilon_greedy", "linear_schedule"]
 
 
-def epsilon_greedy(q_values: Any, *, epsilon: float, rng: np.random.Generator) -> IntArray:
+def epsilon_greedy(q_values: ArrayLike, *, epsilon: float, rng: np.random.Generator) -> IntArray:
     r"""Pick the greedy action with probability ``1 − ε`` and a uniform one with probability ``ε``.
 
     .. math::

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
@@ -13,12 +12,12 @@ __all__ = ["q_learning_update"]
 
 
 def q_learning_update(
-    q_table: Any,
-    state: Any,
-    action: Any,
-    reward: Any,
-    next_state: Any,
-    terminated: Any,
+    q_table: ArrayLike,
+    state: ArrayLike,
+    action: ArrayLike,
+    reward: ArrayLike,
+    next_state: ArrayLike,
+    terminated: ArrayLike,
     *,
     alpha: float,
     gamma: float,

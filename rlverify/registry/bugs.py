@@ -79,7 +79,7 @@ CONTRACT_BUGS: dict[str, ContractBug] = {
         ContractBug(
             "crash",
             "raises on a valid input",
-            "run the minimal input below by hand; shapes of one are a common cause",
+            "run the minimal input above by hand to see where it raises",
         ),
         ContractBug(
             "returns_nothing",

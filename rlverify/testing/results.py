@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+from rlverify._formula_text import to_unicode
 from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
 from rlverify.testing.formatting import format_failure
@@ -117,7 +118,7 @@ class EquationMismatch(AssertionError):
         eq = self.equation
         lines = [
             f"{eq.name} ({self.backend}, {self.dtype}) does not match the reference: {self.problem}",
-            f"  {eq.title}: {eq.formula}",
+            f"  {eq.title}: {to_unicode(eq.formula)}",
             f"  {self.examples} examples run (shrinking included); first counterexample after "
             f"{self.seconds_to_counterexample:.2f} s.",
         ]

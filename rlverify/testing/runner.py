@@ -111,6 +111,25 @@ def contract_diagnosis(bug: str, evidence: str) -> Diagnosis:
     return Diagnosis(bug, known.title, known.fix, evidence)
 
 
+# Words in an error message that say what kind of mismatch made the implementation raise.
+_DTYPE_WORDS = ("dtype", "scalar type", "expected type", "float", "double", "long", "bool", "int64")
+_SHAPE_WORDS = ("shape", "size", "dimension", "dim ", "broadcast", "index", "out of range", "match")
+
+
+def crash_diagnosis(error: Exception, evidence: str) -> Diagnosis:
+    """The ``crash`` diagnosis, its fix fitted to the error: a dtype error points at the dtypes of
+    the minimal input, a shape or index error at sizes of one (the minimal input is printed above
+    the diagnosis in the report)."""
+    known = CONTRACT_BUGS["crash"]
+    message = f"{type(error).__name__} {error}".lower()
+    fix = known.fix
+    if isinstance(error, TypeError) or any(word in message for word in _DTYPE_WORDS):
+        fix += "; the error is about types: compare the dtypes it expects with the input's"
+    elif isinstance(error, IndexError) or any(word in message for word in _SHAPE_WORDS):
+        fix += "; a size of one (B = 1, one action, one feature) is a common cause"
+    return Diagnosis("crash", known.title, fix, evidence)
+
+
 class Runner:
     """Runs an implementation on cases and checks each run against the contract."""
 
@@ -174,7 +193,7 @@ class Runner:
         except Exception as error:
             outcome.kind = "crash"
             outcome.problem = f"it raised {type(error).__name__}: {error}{warned(caught)}"
-            outcome.diagnosis.append(contract_diagnosis("crash", outcome.problem))
+            outcome.diagnosis.append(crash_diagnosis(error, outcome.problem))
             return outcome
 
         written_in_place = in_place is not None and (torch_backend or result is None)

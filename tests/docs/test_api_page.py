@@ -27,3 +27,21 @@ def test_agents_document_what_they_inherit_from_their_private_base(name: str) ->
 def test_classes_with_documented_or_foreign_bases_do_not(name: str) -> None:
     # GaussianNoise's base, ActionNoise, is on the page itself; the others have no rlverify base.
     assert not any("inherited-members" in line for line in _options("rlverify.agents", name))
+
+
+def test_the_reference_documents_real_parameter_types() -> None:
+    """autodoc renders each parameter's annotation: the NumPy reference's are array-likes,
+    floats, generators and callables, never ``Any``."""
+    import inspect
+    import typing
+
+    import rlverify.reference as reference
+
+    untyped = [
+        f"{name}({parameter})"
+        for name in reference.__all__
+        if inspect.isfunction(function := getattr(reference, name))
+        for parameter, hint in typing.get_type_hints(function).items()
+        if hint is typing.Any
+    ]
+    assert not untyped, f"annotated Any: {', '.join(untyped)}"

@@ -362,3 +362,43 @@ def test_any_module_can_be_imported_first(first: str) -> None:
         "assert 'torch' not in sys.modules, 'torch imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# --- how the report reads -------------------------------------------------------------------------
+
+
+def test_the_report_writes_the_formula_in_unicode_not_latex() -> None:
+    def off_by_one(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        return rlverify.torch.dqn_td_target(reward, next_q_values, terminated, gamma=gamma) + 1
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", off_by_one, max_examples=20)
+    formula_line = str(caught.value).splitlines()[1]
+    assert "γ" in formula_line and "max" in formula_line
+    assert "\\" not in formula_line and "{" not in formula_line
+
+
+def test_a_crash_hint_points_up_to_the_minimal_input_and_fits_the_error() -> None:
+    def shape_crash(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        reward.view(2, -1)  # torch's own shape error when B is odd
+        return rlverify.torch.dqn_td_target(reward, next_q_values, terminated, gamma=gamma)
+
+    def dtype_crash(
+        reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+    ) -> Tensor:
+        best = next_q_values.gather(1, next_q_values.argmax(1, keepdim=True).float())
+        return reward + gamma * (~terminated) * best.squeeze(1)  # torch's own dtype error above
+
+    with pytest.raises(EquationMismatch) as shape:
+        check_equation("dqn_td_target", shape_crash, max_examples=20)
+    with pytest.raises(EquationMismatch) as dtype:
+        check_equation("dqn_td_target", dtype_crash, max_examples=20)
+    for report in (str(shape.value), str(dtype.value)):
+        assert report.index("Minimal failing input:") < report.index("fix: ")
+        assert "above" in report and "below" not in report
+    assert "size of one" in str(shape.value)
+    assert "size of one" not in str(dtype.value) and "dtype" in str(dtype.value).split("fix: ")[1]
