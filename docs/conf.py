@@ -49,6 +49,8 @@ autodoc_typehints = "description"
 autodoc_typehints_description_target = "documented_params"
 autodoc_member_order = "bysource"
 autodoc_preserve_defaults = True
+# Array parameters are annotated numpy.typing.ArrayLike: name the alias instead of expanding the union.
+autodoc_type_aliases = {"ArrayLike": "numpy.typing.ArrayLike"}
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
@@ -64,6 +66,7 @@ rlverify_stand_in_docstrings: dict[str, str] = {}
 nitpick_ignore = [
     *(("py:attr", name) for name in ("failures", "case", "expected", "got", "problem")),  # check.py
     ("py:attr", "schedule_total"),  # rlverify/agents/dqn.py: DQN.exploration_rate
+    ("py:class", "rlverify.agents.buffer.UndoPoint"),  # ReplayBuffer.undo_point's private record
 ]
 nitpick_ignore_regex = [
     (

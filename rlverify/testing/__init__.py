@@ -17,7 +17,7 @@
 The kit sits on the registry (:mod:`rlverify.registry`), which knows nothing of it, and imports in
 any order. Importing it loads no torch: the function-level checker imports torch when a check runs
 on the torch backend, and the step checker (``rlverify.testing.update``, torch throughout) and the
-storage check (:mod:`rlverify.testing.scripted_env`) load on first use of one of their names.
+storage check (``rlverify.testing.scripted_env``) load on first use of one of their names.
 """
 
 from __future__ import annotations
