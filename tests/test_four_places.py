@@ -293,11 +293,13 @@ def _benchmarks() -> Any:
 
 
 def test_the_rest_is_derived_from_the_registration(tmp_path: Path) -> None:
-    """Registered, the fake equation gets a docs page and benchmark cases, and the kit checks it
-    and names its bug, without any other edit."""
+    """Registered, the fake equation gets a docs page, a row in the docs' table of bugs and
+    benchmark cases, and the kit checks it and names its bug, without any other edit."""
     root = _repository(tmp_path)
     planned = pages.plan([*EQUATIONS, FAKE], read_tests(root), pages.read_facts(ROOT))
     assert "equations/fake_equation" in {page.docname for page in planned}
+    (index,) = [page for page in planned if page.docname == "equations/index"]
+    assert "     - ``fake_equation``\n     - ``tripled``" in index.text  # the table of bugs
     ids = [case.id for case in _benchmarks().benchmark_cases([*EQUATIONS, FAKE])]
     assert ids[-3:] == ["fake_equation-1", "fake_equation-64", "fake_equation-1024"]
     original = rlverify.registry._BY_NAME

@@ -370,7 +370,39 @@ def render_index(equations: Sequence[Equation], tests: Sequence[ParsedTest]) -> 
         ]
     lines += ["", ".. toctree::", "   :hidden:", ""]
     lines += [f"   {equation.name}" for equation in equations]
+    lines += ["", f".. _{BUGS_LABEL}:", ""]
+    lines += _heading("Bugs the kit names", "-")
+    lines += [
+        "For each equation, the bug hypotheses of its registry record: when an implementation "
+        "disagrees with the reference, :func:`rlverify.testing.check_equation` names the one that "
+        "reproduces its outputs. Each equation's page says what each bug does and how to fix it.",
+        "",
+        ".. list-table::",
+        "   :header-rows: 1",
+        "   :widths: 30 20 50",
+        "",
+        "   * - Equation",
+        "     - Function",
+        "     - Bugs named",
+    ]
+    for equation in equations:
+        named = ", ".join(f"``{bug}``" for bug in bug_names(equation))
+        lines += [
+            f"   * - :ref:`{escape(equation.title)} <{equation_label(equation.name)}>`",
+            f"     - ``{equation.name}``",
+            f"     - {named or '—'}",
+        ]
     return Page(f"{EQUATIONS_DIR}/index", "\n".join(lines) + "\n")
+
+
+BUGS_LABEL = "bug-table"
+"""The label of the index's table of every equation's bug names."""
+
+
+def bug_names(equation: Equation) -> list[str]:
+    """The distinct names of an equation's bug hypotheses, in its record's order (several formulas
+    may share a name)."""
+    return list(dict.fromkeys(bug.bug for bug in getattr(equation, "bugs", ())))
 
 
 def read_facts(root: Path) -> CrossCheckFacts:
