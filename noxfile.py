@@ -5,7 +5,9 @@ name: ``reference``, ``matrix``, ``sweep``, ``regression``, ``docs``, ``bench``,
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
-GB. Arguments after ``--`` go to the tool a session runs (``nox -s tests -- -k soft_update``).
+GB. The ``matrix`` session also runs the equation and agent tests with ``torch==2.14.1``
+(TORCH_NEXT), so the two torch releases that CI installs are 2.13.0 and 2.14.1. Arguments after ``--`` go to the tool a session runs
+(``nox -s tests -- -k soft_update``).
 """
 
 from __future__ import annotations
@@ -28,12 +30,25 @@ REFERENCE_TESTS = [
     "tests/test_install_tiers.py",
 ]
 
-# Joint tuples that install together with TORCH on Python 3.11 (the oldest and newest of each line).
+# The second torch release CI tests: a CUDA build (with its nvidia-* wheels, about 5.5 GB installed)
+# that runs on the CPU.
+TORCH_NEXT = os.environ.get("RLVERIFY_TORCH_NEXT", "torch==2.14.1")
+# What runs under TORCH_NEXT: the equations (both backends against each other, their contracts) and
+# the agents (optimiser, autograd and checkpoint use), not the whole fast tier, to keep .ci/run short.
+TORCH_NEXT_TESTS = ["tests/equations", "tests/agents"]
+# Joint (numpy, gymnasium, torch) tuples that install together on Python 3.11: the oldest and newest
+# numpy and gymnasium of each line with TORCH, and the newest pair with TORCH_NEXT.
 MATRIX = [
-    ("1.26.4", "1.0.0"),
-    ("1.26.4", "1.4.0"),
-    ("2.4.6", "1.0.0"),
-    ("2.4.6", "1.4.0"),
+    nox.param(
+        numpy, gymnasium, torch, id=f"numpy{numpy}-gymnasium{gymnasium}-{torch.replace('==', '')}"
+    )
+    for numpy, gymnasium, torch in [
+        ("1.26.4", "1.0.0", TORCH),
+        ("1.26.4", "1.4.0", TORCH),
+        ("2.4.6", "1.0.0", TORCH),
+        ("2.4.6", "1.4.0", TORCH),
+        ("2.4.6", "1.4.0", TORCH_NEXT),
+    ]
 ]
 
 
@@ -41,11 +56,13 @@ def _groups(*names: str) -> list[str]:
     return [req for name in names for req in nox.project.dependency_groups(PYPROJECT, name)]
 
 
-def _install_project(session: nox.Session, *groups: str, extra: tuple[str, ...] = ()) -> None:
+def _install_project(
+    session: nox.Session, *groups: str, extra: tuple[str, ...] = (), torch: str = TORCH
+) -> None:
     """torch (pinned) first, so that nothing else pulls a different build; then the project with
     every extra but the sweeps' (``[train]`` pulls ``[agents]`` and ``[torch]``)."""
-    session.install(TORCH, *extra)
-    session.install("-e", ".[train]", *_groups(*groups), *extra)
+    session.install(torch, *extra)
+    session.install("-e", ".[train]", *_groups(*groups), *extra, torch)
 
 
 def _pytest_workers() -> list[str]:
@@ -92,17 +109,23 @@ def reference(session: nox.Session) -> None:
 
 
 @nox.session(python="3.11")
-@nox.parametrize(("numpy", "gymnasium"), MATRIX)
-def matrix(session: nox.Session, numpy: str, gymnasium: str) -> None:
-    """The fast tier against each joint (numpy, gymnasium) version tuple, with torch pinned, on
-    Python 3.11 (numpy 1.26 has no wheels for 3.13)."""
+@nox.parametrize(("numpy", "gymnasium", "torch"), MATRIX)
+def matrix(session: nox.Session, numpy: str, gymnasium: str, torch: str) -> None:
+    """The fast tier against each joint (numpy, gymnasium, torch) version tuple, on Python 3.11
+    (numpy 1.26 has no wheels for 3.13; torch 2.14.1 lies on these machines' disk for 3.11). Under
+    TORCH_NEXT only TORCH_NEXT_TESTS run."""
     pins = (f"numpy=={numpy}", f"gymnasium=={gymnasium}")
-    _install_project(session, "test", extra=pins)
+    _install_project(session, "test", extra=pins, torch=torch)
     session.env["HYPOTHESIS_PROFILE"] = os.environ.get("RLVERIFY_MATRIX_PROFILE", "matrix")
     session.run(
-        "python", "-c", "import numpy, gymnasium; print(numpy.__version__, gymnasium.__version__)"
+        "python",
+        "-c",
+        "import numpy, gymnasium, torch; "
+        "print('numpy', numpy.__version__, 'gymnasium', gymnasium.__version__, 'torch', "
+        "torch.__version__)",
     )
-    session.run("pytest", *_pytest_workers(), *session.posargs)
+    selected = TORCH_NEXT_TESTS if torch == TORCH_NEXT and not session.posargs else []
+    session.run("pytest", *_pytest_workers(), *selected, *session.posargs)
 
 
 @nox.session
