@@ -8,7 +8,7 @@
 - :mod:`rlverify.testing.bugs` lists the known bugs the diagnosis can name.
 - :func:`check_update` checks a whole update step (DQN, Double DQN, DDPG) the same way: the gradient
   each optimiser applied, the target networks after the step, what else the step wrote, and raises
-  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.testing.update.hypotheses`. Its
+  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`. Its
   :class:`Batch` comes in other libraries' layouts by :class:`Conventions`.
 - :func:`check_storage` checks what a collection loop stored from :class:`ScriptedEnv` (known
   rewards, terminations and time-limit truncations) against what the env did, and the update step

@@ -17,6 +17,8 @@ import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
 from rlverify.errors import ConfigError
+from rlverify.registry.steps.cases import BatchArrays, StepCase, step_cases
+from rlverify.registry.steps.hypotheses import STEP_BUGS, STEP_CONTRACT_BUGS
 from rlverify.testing import (
     Batch,
     Conventions,
@@ -26,15 +28,14 @@ from rlverify.testing import (
     check_update,
 )
 from rlverify.testing.bugs import CONTRACT_BUGS
-from rlverify.testing.update.cases import BatchArrays, StepCase, step_cases
-from rlverify.testing.update.hypotheses import STEP_BUGS, STEP_CONTRACT_BUGS
 from tests.testing import correct_steps as cs
 from tests.testing.step_catalogue import STEP_CATALOGUE, StepBug
 
 pytestmark = pytest.mark.needs_torch
 
-FAST_EXAMPLES = 30
-"""Examples per check: every catalogued bug is found within the first few (median below 0.1 s)."""
+FAST_EXAMPLES = 60
+"""Examples per check (a check stops at its first counterexample): the bugs are found within the
+first 30 examples, most within the first 3."""
 
 THOROUGH = settings.default is not None and settings.default.max_examples >= 200
 """Shrinking is most of the time of a failing check (about ten seconds a bug on this machine) and the

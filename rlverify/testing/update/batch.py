@@ -12,7 +12,7 @@ if TYPE_CHECKING:
     import torch
     from torch import Tensor
 
-    from rlverify.testing.update.cases import BatchArrays
+    from rlverify.registry.steps.cases import BatchArrays
 
 __all__ = ["Batch", "Conventions"]
 

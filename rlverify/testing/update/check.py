@@ -1,9 +1,9 @@
 """``check_update``: drive a user's whole update step against the reference.
 
-Hypothesis draws step cases (:mod:`rlverify.testing.update.cases`); the kit builds the networks and
+Hypothesis draws step cases (:mod:`rlverify.registry.steps.cases`); the kit builds the networks and
 optimisers, calls the user's step twice (on two batches: the second call shows gradients left over
 from the first), records every optimiser step (:mod:`rlverify.testing.update.runner`) and judges,
-in float64 against the reference (:mod:`rlverify.testing.update.model`):
+in float64 against the reference (:mod:`rlverify.registry.steps.model`):
 
 1. the structure: each optimiser stepped exactly once per call, and no other optimiser;
 2. the gradient each optimiser applied: the reference loss's gradient with respect to its own
@@ -14,7 +14,7 @@ in float64 against the reference (:mod:`rlverify.testing.update.model`):
 5. that nothing else was written: the batch, the optimisers' settings.
 
 A failure is shrunk to a minimal case and diagnosed by the step hypotheses
-(:mod:`rlverify.testing.update.hypotheses`) that reproduce everything the step did.
+(:mod:`rlverify.registry.steps.hypotheses`) that reproduce everything the step did.
 """
 
 from __future__ import annotations
@@ -31,10 +31,7 @@ from hypothesis import HealthCheck, Phase, Verbosity, given, settings
 from hypothesis.errors import Flaky
 
 from rlverify.errors import ConfigError
-from rlverify.testing.signature import SignatureMismatch, signature_mismatch
-from rlverify.testing.strategies import MLPParams
-from rlverify.testing.update.batch import Conventions
-from rlverify.testing.update.cases import (
+from rlverify.registry.steps.cases import (
     ALGORITHMS,
     OPTIMIZERS,
     Algorithm,
@@ -43,8 +40,8 @@ from rlverify.testing.update.cases import (
     StepCase,
     step_cases,
 )
-from rlverify.testing.update.hypotheses import STEP_CONTRACT_BUGS, step_bugs
-from rlverify.testing.update.model import (
+from rlverify.registry.steps.hypotheses import STEP_CONTRACT_BUGS, step_bugs
+from rlverify.registry.steps.model import (
     Alternative,
     CallPrediction,
     Trajectory,
@@ -54,6 +51,9 @@ from rlverify.testing.update.model import (
     predict,
     within,
 )
+from rlverify.testing.signature import SignatureMismatch, signature_mismatch
+from rlverify.testing.strategies import MLPParams
+from rlverify.testing.update.batch import Conventions
 from rlverify.testing.update.runner import (
     FOREIGN,
     OptimizerFactory,

@@ -25,10 +25,10 @@ from torch.optim.optimizer import (
     register_optimizer_step_pre_hook,
 )
 
+from rlverify.registry.steps.cases import NETWORKS, OPTIMIZERS, TARGET_OF, Arrays, StepCase
+from rlverify.registry.steps.model import CallRecord, StepEvent, Trajectory
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
 from rlverify.testing.update.batch import Conventions
-from rlverify.testing.update.cases import NETWORKS, OPTIMIZERS, TARGET_OF, Arrays, StepCase
-from rlverify.testing.update.model import CallRecord, StepEvent, Trajectory
 
 __all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from rlverify.errors import ConfigError
-from rlverify.testing.update.cases import ALGORITHMS, Algorithm, BatchArrays, StepCase, seeded_mlp
+from rlverify.registry.steps.cases import ALGORITHMS, Algorithm, BatchArrays, StepCase, seeded_mlp
 from rlverify.testing.update.check import UpdateMismatch, UpdateReport, check_on_case
 
 __all__ = ["run_on_stored"]

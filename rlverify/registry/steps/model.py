@@ -10,7 +10,7 @@ network makes the target, which flag masks the bootstrap, what the loss is, when
 :func:`predict` turns a wiring and the recorded run into what the step should have done: the
 gradient each optimiser should have applied, and each target network's parameters after each call.
 The default wiring is the handout's; a bug hypothesis is a wiring with one thing changed (see
-:mod:`rlverify.testing.update.hypotheses`). The predictions are computed from the reference
+:mod:`rlverify.registry.steps.hypotheses`). The predictions are computed from the reference
 (:mod:`rlverify.reference`: the targets, the deterministic policy gradient, the soft update, and the
 networks' Jacobians) in float64, at the parameters the step actually started from; where a
 prediction depends on what an optimiser did (the targets follow the *updated* online network, the
@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 
 from rlverify import reference
 from rlverify.reference.networks import MLP
-from rlverify.testing.strategies import MLPParams
-from rlverify.testing.update.cases import (
+from rlverify.registry.cases import MLPParams
+from rlverify.registry.steps.cases import (
     TARGET_OF,
     Arrays,
     BatchArrays,

@@ -21,8 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from rlverify.testing.update.cases import Algorithm
-from rlverify.testing.update.model import Wiring
+from rlverify.registry.steps.cases import Algorithm
+from rlverify.registry.steps.model import Wiring
 
 __all__ = ["STEP_BUGS", "STEP_CONTRACT_BUGS", "StepBug", "StepContractBug", "Wiring", "step_bugs"]
 
@@ -258,6 +258,15 @@ _DDPG = [
         "use actor_target(next_observations) in the target",
         ("ddpg",),
         {"target_actor": "online"},
+    ),
+    StepBug(
+        "no_target_actor",
+        "has no target actor: the critic's target uses the online actor, and only the critic's "
+        "target is soft-updated (TorchRL's DDPGLoss with its default delay_actor=False)",
+        "keep a target actor, use it in the target and soft-update it (TorchRL: "
+        "DDPGLoss(..., delay_actor=True), as TorchRL's own DDPG script does)",
+        ("ddpg",),
+        {"target_actor": "online", "soft": "critic_only"},
     ),
     StepBug(
         "target_uses_online_critic",

@@ -23,9 +23,11 @@ from typing import Literal
 import numpy as np
 from hypothesis import assume
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from numpy.typing import NDArray
 
-from rlverify.testing.strategies import MLPParams, float_arrays, floats, index_arrays
+from rlverify.registry.cases import MLPParams
+from rlverify.registry.strategies import float_arrays, floats, index_arrays
 
 Algorithm = Literal["dqn", "double_dqn", "ddpg"]
 ALGORITHMS: tuple[Algorithm, ...] = ("dqn", "double_dqn", "ddpg")
@@ -137,8 +139,11 @@ def _batch(
         observations: NDArray[np.float64],
         actions: NDArray[np.float64] | NDArray[np.int64],
         rewards: NDArray[np.float64],
-        next_observations: NDArray[np.float64],
+        moves: NDArray[np.float64],
     ) -> BatchArrays:
+        # s' = s + a move of 1/4 to 1 in each feature, rounded to float32: a transition goes
+        # somewhere, so a bug that reads s where s' belongs always changes something.
+        next_observations = (observations + moves).astype(np.float32).astype(np.float64)
         return BatchArrays(
             observations=observations,
             actions=actions,
@@ -154,7 +159,11 @@ def _batch(
         float_arrays((B, F), -2.0, 2.0),
         action,
         float_arrays(B, -5.0, 5.0),
-        float_arrays((B, F), -2.0, 2.0),
+        hnp.arrays(
+            np.float64,
+            (B, F),
+            elements=st.one_of(floats(0.25, 1.0), floats(-1.0, -0.25)),
+        ),
     )
 
 
@@ -229,7 +238,7 @@ def step_cases(
         batches = tuple(draw(_batch(B, F, actions=None, action_dim=A)) for _ in range(calls))
         tau: float | None = draw(_coefficient())
     else:
-        n = draw(st.integers(1, 4))
+        n = draw(st.integers(2, 4))  # one action makes every max and argmax trivial
         seeds = draw(_seeds(2))
         q, target = (seeded_mlp(s, [F, *hidden, n]) for s in seeds)
         networks = {"q_network": q, "target_network": target}
