@@ -1,7 +1,8 @@
 """Nox sessions for rlverify.
 
 ``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
-name: ``reference``, ``matrix``, ``sweep``, ``regression``, ``docs``, ``bench``, ``mutation``.
+name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``, ``docs``, ``bench``,
+``mutation``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
@@ -50,6 +51,16 @@ MATRIX = [
         ("2.4.6", "1.4.0", TORCH_NEXT),
     ]
 ]
+
+# The versions the conformance table (docs/conformance.json) is generated against; they install
+# together with TORCH on Python 3.11 (TorchRL's compiled extension does not load against torch
+# 2.13, which its losses and target updaters do not need).
+CONFORMANCE = (
+    "stable-baselines3==2.9.2",
+    "tianshou==2.1.0",
+    "torchrl==0.15.0",
+    "tensordict==0.15.7",
+)
 
 
 def _groups(*names: str) -> list[str]:
@@ -145,6 +156,18 @@ def sweep(session: nox.Session) -> None:
     _install_project(session, "sweep")
     session.run("python", "-c", "import ray.tune")  # the tests skip without Ray; here it must be
     session.run("pytest", "-m", "ray", "tests/sweep", "-p", "no:xdist", *session.posargs)
+
+
+@nox.session(python="3.11")
+def conformance(session: nox.Session) -> None:
+    """Stable-Baselines3's, Tianshou's and TorchRL's real code through rlverify.testing.adapters
+    (``tests/conformance``, marked ``conformance``), and that docs/conformance.json, the docs'
+    conformance table, is what these versions give (``python -m tests.conformance.rows --write``
+    regenerates it). Each check runs once; a few minutes, most of it the install."""
+    _install_project(session, "test", extra=CONFORMANCE)
+    session.run(
+        "pytest", "-m", "conformance", "tests/conformance", "-p", "no:xdist", *session.posargs
+    )
 
 
 @nox.session

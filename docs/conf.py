@@ -25,6 +25,7 @@ extensions = [
     "sphinx.ext.viewcode",
     "myst_parser",
     "rlverify_docs.sphinx_ext",
+    "rlverify_docs.conformance",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

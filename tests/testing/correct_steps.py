@@ -1,7 +1,7 @@
 """Correct update steps, written the ways people write them: the kit must pass every one.
 
-- CleanRL-style: the update block of ``cleanrl/dqn.py`` and ``ddpg_continuous_action.py`` in the
-  contract's signature, on rlverify's ``[B]`` layout;
+- CleanRL-style: the update blocks of ``cleanrl/dqn.py`` and ``ddpg_continuous_action.py``
+  (:mod:`rlverify.testing.adapters.cleanrl`, re-exported here), on rlverify's ``[B]`` layout;
 - Stable-Baselines3-style: ``[B, 1]`` columns of float dones (``Conventions(columns=True,
   flags="float")``), targets reshaped to ``(-1, 1)``, Huber loss and gradient clipping as its DQN;
 - variations that are right although they look different: Adam instead of SGD, the actor stepped at
@@ -17,28 +17,21 @@ import torch.nn.functional as F  # noqa: N812 (the name everyone writes)
 from torch import Tensor, nn
 from torch.func import functional_call
 
+from rlverify.testing.adapters.cleanrl import ddpg_step, dqn_step
 from rlverify.testing.update import Batch
 
 Optimizer = torch.optim.Optimizer
 
-
-def dqn_step(
-    batch: Batch,
-    *,
-    q_network: nn.Module,
-    target_network: nn.Module,
-    optimizer: Optimizer,
-    gamma: float,
-) -> None:
-    """CleanRL's DQN update."""
-    with torch.no_grad():
-        target_max, _ = target_network(batch.next_observations).max(dim=1)
-        td_target = batch.rewards + gamma * target_max * (1 - batch.terminated.float())
-    old_val = q_network(batch.observations).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
-    loss = F.mse_loss(td_target, old_val)
-    optimizer.zero_grad()
-    loss.backward()
-    optimizer.step()
+__all__ = [
+    "ddpg_step",
+    "ddpg_step_summed_losses",
+    "double_dqn_step",
+    "double_dqn_target",
+    "dqn_step",
+    "dqn_step_zero_grad_last",
+    "sb3_ddpg_step",
+    "sb3_dqn_step",
+]
 
 
 def double_dqn_target(
@@ -105,44 +98,6 @@ def sb3_dqn_step(
     loss.backward()
     torch.nn.utils.clip_grad_norm_(q_network.parameters(), 10.0)
     optimizer.step()
-
-
-def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    with torch.no_grad():
-        for t, p in zip(target.parameters(), online.parameters(), strict=True):
-            t.data.copy_(tau * p.data + (1 - tau) * t.data)
-
-
-def ddpg_step(
-    batch: Batch,
-    *,
-    actor: nn.Module,
-    critic: nn.Module,
-    actor_target: nn.Module,
-    critic_target: nn.Module,
-    actor_optimizer: Optimizer,
-    critic_optimizer: Optimizer,
-    gamma: float,
-    tau: float,
-) -> None:
-    """CleanRL's DDPG update (with the actor stepped every call)."""
-    with torch.no_grad():
-        next_state_actions = actor_target(batch.next_observations)
-        qf1_next_target = critic_target(batch.next_observations, next_state_actions)
-        next_q_value = batch.rewards + (
-            1 - batch.terminated.float()
-        ) * gamma * qf1_next_target.view(-1)
-    qf1_a_values = critic(batch.observations, batch.actions).view(-1)
-    qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
-    critic_optimizer.zero_grad()
-    qf1_loss.backward()
-    critic_optimizer.step()
-    actor_loss = -critic(batch.observations, actor(batch.observations)).mean()
-    actor_optimizer.zero_grad()
-    actor_loss.backward()
-    actor_optimizer.step()
-    soft_update(actor_target, actor, tau)
-    soft_update(critic_target, critic, tau)
 
 
 def sb3_ddpg_step(

@@ -1,0 +1,47 @@
+"""Adapters: other libraries' real update code, in the shape :func:`~rlverify.testing.check_update`
+and :func:`~rlverify.testing.check_equation` call.
+
+Each library's adapters live in their own module and import that library when they are used:
+
+- :mod:`rlverify.testing.adapters.sb3`: Stable-Baselines3's ``polyak_update``, and the ``train`` of
+  its real ``DQN``, ``DDPG`` and ``TD3`` classes;
+- :mod:`rlverify.testing.adapters.tianshou`: Tianshou's ``polyak_parameter_update``;
+- :mod:`rlverify.testing.adapters.torchrl`: TorchRL's ``SoftUpdate``, and one optimiser step of its
+  ``DQNLoss`` and ``DDPGLoss``;
+- :mod:`rlverify.testing.adapters.cleanrl`: CleanRL's DQN and DDPG update blocks, written out as a
+  worked example (CleanRL is a set of scripts, not a package).
+
+A step adapter is a :class:`StepAdapter`: the step, the algorithm it is checked as, and the options
+that declare the library's conventions (its batch layout, its loss, its gradient clipping), so that
+``check_update(adapter.algorithm, adapter.step, **adapter.options)`` checks the library's own code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["StepAdapter"]
+
+
+@dataclass(frozen=True)
+class StepAdapter:
+    """A library's update step in the contract of :func:`~rlverify.testing.check_update`."""
+
+    library: str
+    """The library and its version, e.g. ``"stable-baselines3 2.9.2"``."""
+    algorithm: str
+    """What the step is checked as: ``"dqn"``, ``"double_dqn"`` or ``"ddpg"``."""
+    step: Callable[..., None]
+    options: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of ``check_update`` that declare the library's conventions."""
+    deviations: tuple[str, ...] = ()
+    """What the library does differently from the handout by design, if anything (the check is
+    then expected to fail, and the docs' conformance table says why)."""
+
+    def check(self, **overrides: Any) -> Any:
+        """``check_update(self.algorithm, self.step, **self.options, **overrides)``."""
+        from rlverify.testing import check_update
+
+        return check_update(self.algorithm, self.step, **(self.options | overrides))

@@ -1,0 +1,201 @@
+"""Stable-Baselines3 (tested with 2.9.2): ``polyak_update``, and the real ``DQN`` and ``TD3``/
+``DDPG`` ``train`` steps.
+
+The step adapters drive the library's own ``train(gradient_steps=1)`` on a model you built (any env
+with the right spaces): for each call they put the kit's networks and optimisers into the model,
+set its ``gamma`` (and ``tau``), give it a constant learning-rate schedule at the kit optimiser's
+rate (``train`` rewrites every optimiser's learning rate from the schedule), and replace its replay
+buffer by one that returns the kit's batch as a ``ReplayBufferSamples``. SB3's conventions are
+declared, not adapted away: ``[B, 1]`` float columns, Huber loss and gradient clipping for DQN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from rlverify.testing.adapters import StepAdapter
+from rlverify.testing.update import Batch, Conventions
+
+__all__ = ["COLUMNS", "ddpg", "dqn", "hard_update", "soft_update"]
+
+COLUMNS = Conventions(columns=True, flags="float")
+"""SB3's ``ReplayBufferSamples`` layout: ``[B, 1]`` columns, float dones."""
+
+
+def _sb3() -> Any:
+    try:
+        import stable_baselines3
+    except ImportError as error:  # pragma: no cover - the conformance session installs it
+        raise ImportError(
+            "rlverify.testing.adapters.sb3 needs stable-baselines3 (pip install stable-baselines3)"
+        ) from error
+    return stable_baselines3
+
+
+def soft_update(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float) -> None:
+    """``soft_update`` for :func:`~rlverify.testing.check_equation`: SB3's ``polyak_update`` takes
+    the online parameters first."""
+    from stable_baselines3.common.utils import polyak_update
+
+    polyak_update(online, target, tau)
+
+
+def hard_update(target: Sequence[Tensor], online: Sequence[Tensor]) -> None:
+    """``hard_update``: ``polyak_update`` with τ = 1 ("tau=1 corresponds to copying")."""
+    from stable_baselines3.common.utils import polyak_update
+
+    polyak_update(online, target, 1.0)
+
+
+class _OneBatch:
+    """A replay buffer whose ``sample`` returns the kit's batch."""
+
+    def __init__(self, batch: Batch) -> None:
+        from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+        self.samples = ReplayBufferSamples(
+            observations=batch.observations,
+            actions=batch.actions,
+            next_observations=batch.next_observations,
+            dones=batch.terminated,
+            rewards=batch.rewards,
+        )
+
+    def sample(self, batch_size: int, env: Any = None) -> Any:  # noqa: ARG002 (SB3 signature)
+        return self.samples
+
+
+def _prepare(model: Any, batch: Batch, lr: float) -> None:
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    model.lr_schedule = lambda _progress: lr
+    model.replay_buffer = _OneBatch(batch)
+
+
+def dqn(model: Any) -> StepAdapter:
+    """The ``train`` step of a ``stable_baselines3.DQN`` model, as a ``"dqn"`` step: Huber loss and
+    the model's ``max_grad_norm`` declared, batches in :data:`COLUMNS`."""
+    sb3 = _sb3()
+    if not isinstance(model, sb3.DQN):
+        raise TypeError(f"model must be a stable_baselines3.DQN, got {type(model).__name__}")
+
+    def step(
+        batch: Batch,
+        *,
+        q_network: nn.Module,
+        target_network: nn.Module,
+        optimizer: torch.optim.Optimizer,
+        gamma: float,
+    ) -> None:
+        # train reads the aliases, clips over policy.parameters() and steps policy.optimizer
+        model.q_net = model.policy.q_net = _QNetwork(q_network)
+        model.q_net_target = model.policy.q_net_target = _QNetwork(target_network)
+        model.policy.optimizer = optimizer
+        model.gamma = gamma
+        _prepare(model, batch, optimizer.param_groups[0]["lr"])
+        model.train(gradient_steps=1, batch_size=len(batch))
+
+    return StepAdapter(
+        f"stable-baselines3 {sb3.__version__}",
+        "dqn",
+        step,
+        {"loss": "huber", "max_grad_norm": float(model.max_grad_norm), "conventions": COLUMNS},
+    )
+
+
+class _QNetwork(nn.Module):
+    """The kit's Q-network as SB3's ``QNetwork`` (which has ``set_training_mode``)."""
+
+    def __init__(self, network: nn.Module) -> None:
+        super().__init__()
+        self.network = network
+
+    def forward(self, observations: Tensor) -> Tensor:
+        out: Tensor = self.network(observations)
+        return out
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.train(mode)
+
+
+class _Critic(nn.Module):
+    """The kit's critic as SB3's ``ContinuousCritic``: a tuple of one critic's values, and
+    ``q1_forward``; its optimiser as ``.optimizer``."""
+
+    def __init__(self, critic: nn.Module, optimizer: torch.optim.Optimizer | None) -> None:
+        super().__init__()
+        self.critic = critic
+        self.optimizer = optimizer
+
+    def forward(self, observations: Tensor, actions: Tensor) -> tuple[Tensor, ...]:
+        return (self.critic(observations, actions),)
+
+    def q1_forward(self, observations: Tensor, actions: Tensor) -> Tensor:
+        out: Tensor = self.critic(observations, actions)
+        return out
+
+
+class _Actor(nn.Module):
+    def __init__(self, actor: nn.Module, optimizer: torch.optim.Optimizer | None) -> None:
+        super().__init__()
+        self.actor = actor
+        self.optimizer = optimizer
+
+    def forward(self, observations: Tensor) -> Tensor:
+        out: Tensor = self.actor(observations)
+        return out
+
+
+def ddpg(model: Any) -> StepAdapter:
+    """The ``train`` step of a ``stable_baselines3.DDPG`` (or ``TD3``) model, as a ``"ddpg"`` step,
+    batches in :data:`COLUMNS`. A TD3 model's target policy smoothing, twin critics and delayed
+    actor are deviations by design (:attr:`StepAdapter.deviations`); DDPG is TD3 with one critic,
+    no delay and zero-clipped noise."""
+    sb3 = _sb3()
+    if not isinstance(model, sb3.TD3):
+        raise TypeError(
+            f"model must be a stable_baselines3.DDPG or TD3, got {type(model).__name__}"
+        )
+    deviations: list[str] = []
+    if model.policy_delay != 1:
+        deviations.append(f"the actor and the targets update every {model.policy_delay} steps")
+    if model.target_noise_clip > 0:
+        deviations.append("target policy smoothing: clipped noise on the target action")
+    critics = int(model.policy.critic_kwargs["n_critics"])
+    if critics > 1:
+        deviations.append(f"{critics} critics, the target from their minimum")
+
+    def step(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic: nn.Module,
+        actor_target: nn.Module,
+        critic_target: nn.Module,
+        actor_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+    ) -> None:
+        model.actor, model.actor_target = _Actor(actor, actor_optimizer), _Actor(actor_target, None)
+        model.critic = _Critic(critic, critic_optimizer)
+        model.critic_target = _Critic(critic_target, None)
+        model.actor_batch_norm_stats = model.actor_batch_norm_stats_target = []
+        model.critic_batch_norm_stats = model.critic_batch_norm_stats_target = []
+        model.gamma, model.tau = gamma, tau
+        _prepare(model, batch, critic_optimizer.param_groups[0]["lr"])
+        model.train(gradient_steps=1, batch_size=len(batch))
+
+    name = type(model).__name__
+    return StepAdapter(
+        f"stable-baselines3 {sb3.__version__} ({name})",
+        "ddpg",
+        step,
+        {"conventions": COLUMNS},
+        tuple(deviations),
+    )

@@ -1,0 +1,144 @@
+"""Tianshou (tested with 2.1.0): ``polyak_parameter_update`` for ``check_equation``, and one update
+of its real ``DQN`` algorithm for ``check_update``.
+
+Tianshou's target updates take *modules*, target first; the adapter gives it modules whose
+parameters share the kit's tensors. Its DQN keeps its own copy of the target network (a "lagged
+network") and its own optimiser wrapper; for each call the step adapter builds the algorithm around
+the kit's Q-network with an optimiser factory that returns the kit's optimiser, loads the kit's
+target weights into the lagged copy, puts the kit's batch into a Tianshou ``ReplayBuffer`` and runs
+``algorithm.update(buffer, sample_size=0)`` (the whole buffer) within a training step. Two of
+Tianshou's conventions are declared in the adapter: Double DQN is its default (``is_double``), and
+its first update copies the online network into the target (``_iter % target_update_freq == 0`` at
+``_iter = 0``); the adapter starts the counter at 1 so that a gradient step leaves the target alone,
+as the step contract says (the copy is the loop's job).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from rlverify.testing.adapters import StepAdapter
+from rlverify.testing.update import Batch
+
+__all__ = ["dqn", "soft_update"]
+
+
+def _tianshou() -> Any:
+    try:
+        import tianshou
+    except ImportError as error:  # pragma: no cover - the conformance session installs it
+        raise ImportError(
+            "rlverify.testing.adapters.tianshou needs tianshou (pip install tianshou)"
+        ) from error
+    return tianshou
+
+
+class _Tensors(nn.Module):
+    """A module whose parameters share the storage of the given tensors."""
+
+    def __init__(self, tensors: Sequence[Tensor]) -> None:
+        super().__init__()
+        self.tensors = nn.ParameterList([nn.Parameter(t, requires_grad=False) for t in tensors])
+
+
+def soft_update(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float) -> None:
+    """``soft_update`` for :func:`~rlverify.testing.check_equation`:
+    ``tianshou.utils.lagged_network.polyak_parameter_update(tgt, src, tau)``, target first."""
+    _tianshou()
+    from tianshou.utils.lagged_network import polyak_parameter_update
+
+    polyak_parameter_update(_Tensors(target), _Tensors(online), tau)
+
+
+class _Model(nn.Module):
+    """The kit's Q-network as a Tianshou model: NumPy observations in, ``(values, state)`` out."""
+
+    def __init__(self, network: nn.Module) -> None:
+        super().__init__()
+        self.network = network
+
+    def forward(self, obs: Any, state: Any = None, info: Any = None) -> tuple[Tensor, Any]:  # noqa: ARG002
+        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+        out: Tensor = self.network(x)
+        return out, state
+
+
+def dqn(*, is_double: bool = False, huber_loss_delta: float | None = None) -> StepAdapter:
+    """One update of ``tianshou.algorithm.DQN`` (with a target network) as a ``"dqn"`` (or, with
+    ``is_double``, ``"double_dqn"``) step; ``huber_loss_delta=1.0`` is declared as Huber."""
+    tianshou = _tianshou()
+    import gymnasium as gym
+    from tianshou.algorithm import DQN
+    from tianshou.algorithm.modelfree.dqn import DiscreteQLearningPolicy
+    from tianshou.algorithm.optim import OptimizerFactory
+    from tianshou.data import Batch as TianshouBatch
+    from tianshou.data import ReplayBuffer
+    from tianshou.utils.torch_utils import policy_within_training_step
+
+    if huber_loss_delta not in (None, 1.0):
+        raise ValueError("the kit's Huber loss has δ = 1: give huber_loss_delta=1.0 or None")
+
+    class _Given(OptimizerFactory):  # type: ignore[misc]
+        def __init__(self, optimizer: torch.optim.Optimizer) -> None:
+            super().__init__()
+            self.optimizer = optimizer
+
+        def _create_optimizer_for_params(self, params: Any) -> torch.optim.Optimizer:  # noqa: ARG002
+            return self.optimizer
+
+    def step(
+        batch: Batch,
+        *,
+        q_network: nn.Module,
+        target_network: nn.Module,
+        optimizer: torch.optim.Optimizer,
+        gamma: float,
+    ) -> None:
+        n = int(q_network(batch.observations[:1]).shape[1])
+        policy = DiscreteQLearningPolicy(
+            model=_Model(q_network), action_space=gym.spaces.Discrete(n)
+        )
+        algorithm = DQN(
+            policy=policy,
+            optim=_Given(optimizer),
+            gamma=gamma,
+            target_update_freq=2**31,
+            is_double=is_double,
+            huber_loss_delta=huber_loss_delta,
+        )
+        algorithm._iter = 1  # see the module docstring: no copy into the target on update 0
+        assert algorithm.model_old is not None
+        lagged = algorithm.model_old.module.network
+        with torch.no_grad():
+            for copy, p in zip(lagged.parameters(), target_network.parameters(), strict=True):
+                copy.copy_(p)
+        B = len(batch)
+        buffer = ReplayBuffer(size=B)
+        for i in range(B):  # one transition at a time, as a collector adds them
+            terminated, truncated = bool(batch.terminated[i]), bool(batch.truncated[i])
+            buffer.add(
+                TianshouBatch(
+                    obs=batch.observations[i].numpy(),
+                    act=int(batch.actions[i]),
+                    rew=float(batch.rewards[i]),
+                    terminated=terminated,
+                    truncated=truncated,
+                    done=terminated or truncated,
+                    obs_next=batch.next_observations[i].numpy(),
+                    info={},
+                )
+            )
+        with policy_within_training_step(policy):
+            algorithm.update(buffer=buffer, sample_size=0)
+
+    return StepAdapter(
+        f"tianshou {tianshou.__version__}",
+        "double_dqn" if is_double else "dqn",
+        step,
+        {"loss": "huber"} if huber_loss_delta is not None else {},
+    )
