@@ -105,6 +105,13 @@ CONTRACT_BUGS: dict[str, ContractBug] = {
             "update in place: target_param.copy_(...) or .mul_()/.add_() under torch.no_grad()",
         ),
         ContractBug(
+            "target_mixed_with_itself",
+            "writes into the target's tensors a blend of the target with itself (τθ′ + (1 − τ)θ′, "
+            "zip(target, target)?): the tensors were written, but their values did not move",
+            "blend with the online parameters: target_param.lerp_(online_param, tau), zipping "
+            "target and online",
+        ),
+        ContractBug(
             "target_with_gradient",
             "computes the target with gradient: the result requires grad, so the loss would "
             "backpropagate into the target network",
@@ -233,6 +240,23 @@ def loss_bugs(
     if all_actions:
         bugs.append(
             BugHypothesis(
+                "max_instead_of_taken",
+                "regresses the maximum Q over the actions on the target instead of Q of the action "
+                "taken",
+                "select Q(s, a) of the taken action: q_values.gather(1, action[:, None]).squeeze(1)",
+                lambda c: scalar(
+                    np.mean(
+                        (
+                            np.asarray(c["q_values"], dtype=np.float64).max(axis=1)
+                            - np.asarray(c["target"], dtype=np.float64)
+                        )
+                        ** 2
+                    )
+                ),
+            )
+        )
+        bugs.append(
+            BugHypothesis(
                 "all_actions",
                 "regresses every action's value on the target, not only the taken action's",
                 "select Q(s, a) of the taken action first: q_values.gather(1, action[:, None])",
@@ -270,6 +294,12 @@ def _masked(values: Callable[[Case], NDArray[np.float64]], mask: str) -> Callabl
     return lambda c: bootstrap(c, values(c), mask=mask)
 
 
+def _mask_added(case: Case, values: NDArray[np.float64]) -> Outputs:
+    r = np.asarray(case["reward"], dtype=np.float64)
+    d = np.asarray(case["terminated"], dtype=np.float64)
+    return [np.asarray(r + case["gamma"] * (1.0 - d) + values, dtype=np.float64)]
+
+
 def target_bugs(values: Callable[[Case], NDArray[np.float64]]) -> list[BugHypothesis]:
     bugs = [
         BugHypothesis(bug, title, fix, _masked(values, mask))
@@ -281,6 +311,15 @@ def target_bugs(values: Callable[[Case], NDArray[np.float64]]) -> list[BugHypoth
             "discounts the reward too: γ(r + (1 − d)·Q′) instead of r + γ(1 − d)·Q′",
             "only the bootstrap term is discounted",
             lambda c: bootstrap(c, values(c), discount_reward=True),
+        )
+    )
+    bugs.append(
+        BugHypothesis(
+            "mask_added_not_multiplied",
+            "adds the next value to γ·(1 − d) instead of multiplying: r + γ(1 − d) + Q′ instead "
+            "of r + γ(1 − d)·Q′",
+            "multiply: reward + gamma * (1 - terminated) * next_value",
+            lambda c: _mask_added(c, values(c)),
         )
     )
     bugs.append(

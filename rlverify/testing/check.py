@@ -20,15 +20,16 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from rlverify.errors import ConfigError
 from rlverify.registry import Backend, DType, Equation, get_equation
 from rlverify.registry.cases import Case
-from rlverify.testing.diagnosis import diagnose
+from rlverify.testing.diagnosis import ABSENCES, diagnose
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure, Layout
 from rlverify.testing.runner import (
+    Hazards,
     Outcome,
     Runner,
     checks_done,
@@ -49,6 +50,7 @@ def check_equation(
     max_examples: int = 200,
     dtypes: Sequence[DType] | None = None,
     shrink: bool = True,
+    hazards: Hazards = "warn",
 ) -> CheckReport:
     """Check ``implementation`` of the equation ``name`` against rlverify's reference.
 
@@ -66,6 +68,13 @@ def check_equation(
         shrink: shrink each kind of failure to a minimal input of its own (the default). Without
             it the check is several times faster on a failure, and the counterexample is the first
             failing input found (one kind of failure only); the diagnosis is made the same way.
+        hazards: what to do with the contract hazards that are harmless in context (a target
+            that carries gradient, ``target_with_gradient``; a loss through which gradient reaches
+            its target, ``gradient_into_target``): in a loop whose target is made under
+            ``torch.no_grad()`` upstream, or whose loss detaches it, neither does harm.
+            ``"warn"`` (the default) passes such an implementation and lists them in
+            :attr:`CheckReport.warnings`, each with the reason; ``"fail"`` raises on them.
+            :func:`~rlverify.testing.check_update` judges them in the whole step.
 
     Returns:
         A :class:`CheckReport` when every example agrees.
@@ -90,7 +99,9 @@ def check_equation(
         chosen: tuple[DType, ...] = ("float64",)
     else:
         chosen = tuple(dtypes) if dtypes else equation.dtypes
-    runner = Runner(equation, implementation, backend)
+    if hazards not in ("warn", "fail"):
+        raise ConfigError(f"hazards must be 'warn' or 'fail', got {hazards!r}")
+    runner = Runner(equation, implementation, backend, hazards)
     with single_threaded(backend):
         return _check(equation, runner, backend, chosen, max_examples, shrink)
 
@@ -100,6 +111,8 @@ class _Deferred:
     """Runs with the right values that broke the contract, while contract failures are deferred."""
 
     seen: int = 0
+    warnings: dict[str, Diagnosis] = field(default_factory=dict)
+    """The hazards the passing runs showed (``hazards="warn"``), the first of each kind."""
     problem: str | None = None
     """What the first of them broke."""
     first: float | None = None
@@ -127,6 +140,8 @@ def _search(
         outcome = runner.run(case, layout, dtype)
         if outcome.problem is None:
             largest[0] = max(largest[0], outcome.abs_error)
+            for warning in outcome.warnings:
+                deferred.warnings.setdefault(warning.bug, warning)
             return None
         if outcome.kind == "contract" and not contract:
             deferred.seen += 1
@@ -168,7 +183,7 @@ def _diagnosed(
             diagnosis = formulas + diagnosis
             if any(d.bug == "updates_online" for d in diagnosis):
                 # the stronger finding: the target stayed put because the online side moved
-                diagnosis = [d for d in diagnosis if d.bug != "target_not_updated"]
+                diagnosis = [d for d in diagnosis if d.bug not in ABSENCES]
         if search.flaky:
             diagnosis.append(
                 contract_diagnosis("nondeterministic", "the minimal input passed on replay")
@@ -198,12 +213,15 @@ def _check(
     started = time.perf_counter()
     examples = 0
     max_abs = 0.0
+    warned_of: dict[str, Diagnosis] = {}
     for dtype in chosen:
         search, deferred, largest = _search(
             runner, dtype, max_examples, started, contract=False, shrink=shrink
         )
         examples += search.examples
         max_abs = max(max_abs, largest)
+        for bug, warning in deferred.warnings.items():
+            warned_of.setdefault(bug, warning)
         first_failure = search.first_failure
         if not search.minimal and deferred.seen:
             search, _, _ = _search(
@@ -232,4 +250,5 @@ def _check(
         max_abs_error=max_abs,
         seconds=time.perf_counter() - started,
         checks=checks_done(equation, backend),
+        warnings=tuple(warned_of.values()),
     )

@@ -74,7 +74,7 @@ def diagnose(
     return found, [d for bug, d in observed.items() if bug not in refuted], refuted
 
 
-ABSENCES = ("target_not_updated",)
+ABSENCES = ("target_not_updated", "target_mixed_with_itself")
 """Contract bugs that are the absence of a change."""
 
 

@@ -19,10 +19,16 @@ def format_failure(equation: Equation, failure: Failure) -> list[str]:
     lines = ["Minimal failing input:"]
     lines += format_case(equation, failure.case, failure.layout)
     listed = equation.in_place is not None
+    exact = False
+    if failure.expected is not None and failure.got is not None:
+        # a mismatch at rounding level prints alike at 6 digits: print every digit then
+        exact = format_outputs(failure.expected, listed) == format_outputs(failure.got, listed)
     if failure.expected is not None:
-        lines.append(f"expected: {format_outputs(failure.expected, listed)}")
+        lines.append(f"expected: {format_outputs(failure.expected, listed, exact=exact)}")
     if failure.got is not None:
-        lines.append(f"got:      {format_outputs(failure.got, listed)}")
+        lines.append(f"got:      {format_outputs(failure.got, listed, exact=exact)}")
+    if exact:
+        lines.append("(every digit printed: the two differ beyond the sixth)")
     bugs = dict.fromkeys(d.bug for d in failure.diagnosis)
     if not failure.diagnosis:
         lines.append("Diagnosis: no known bug of this equation explains these outputs.")
@@ -33,10 +39,21 @@ def format_failure(equation: Equation, failure: Failure) -> list[str]:
     return lines
 
 
-def array_text(value: Any) -> str:
+def array_text(value: Any, *, exact: bool = False) -> str:
+    """``value`` on one line, to 6 significant digits, or (``exact``) to as many as tell it apart
+    from every other float of its dtype."""
     array = np.asarray(value)
     if array.ndim >= 2:  # one line, not one line per row
-        return "[" + ", ".join(array_text(row) for row in array) + "]"
+        return "[" + ", ".join(array_text(row, exact=exact) for row in array) + "]"
+    if exact:
+        return np.array2string(
+            array,
+            precision=17,
+            floatmode="unique",
+            separator=", ",
+            threshold=64,
+            max_line_width=10_000,
+        )
     return np.array2string(array, precision=6, separator=", ", threshold=64, max_line_width=10_000)
 
 
@@ -73,10 +90,10 @@ def format_case(equation: Equation, case: Case, layout: Layout | None) -> list[s
     return lines
 
 
-def format_outputs(outputs: Outputs, listed: bool = False) -> str:
+def format_outputs(outputs: Outputs, listed: bool = False, *, exact: bool = False) -> str:
     if len(outputs) == 1 and not listed:
-        return array_text(outputs[0])
-    return "[" + ", ".join(array_text(o) for o in outputs) + "]"
+        return array_text(outputs[0], exact=exact)
+    return "[" + ", ".join(array_text(o, exact=exact) for o in outputs) + "]"
 
 
 def warned(caught: Sequence[warnings.WarningMessage]) -> str:

@@ -39,13 +39,19 @@ class CheckReport:
     max_abs_error: float
     seconds: float
     checks: tuple[str, ...]
+    warnings: tuple[Diagnosis, ...] = ()
+    """Contract hazards seen that are harmless in context (``hazards="warn"``), each with the
+    reason in its evidence: worth a look, not a failure."""
 
     def __str__(self) -> str:
-        return (
+        text = (
             f"{self.equation} ({self.backend}, {', '.join(self.dtypes)}): agrees with the reference "
             f"on {self.examples} examples in {self.seconds:.2f} s, max abs error "
             f"{self.max_abs_error:.2g}.\nChecked: {'; '.join(self.checks)}."
         )
+        for warning in self.warnings:
+            text += f"\nWarning [{warning.bug}]: {warning.title} ({warning.evidence})."
+        return text
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import contextlib
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from hypothesis import strategies as st
@@ -104,6 +104,22 @@ class Outcome:
     """Contract bugs seen on this case."""
     kind: str = "value"
     abs_error: float = 0.0
+    warnings: list[Diagnosis] = field(default_factory=list)
+    """Hazards seen on this case that are harmless in context (``hazards="warn"``)."""
+
+
+Hazards = Literal["warn", "fail"]
+
+HAZARDS = ("target_with_gradient", "gradient_into_target")
+"""Contract bugs that are harmless in a loop whose target is made under ``torch.no_grad()``
+upstream (the usual way): a loss without ``.detach()`` given such a target, and a target function
+without ``no_grad`` whose result only meets a loss that detaches it."""
+
+HAZARD_REASON = (
+    "harmless where the target is made under torch.no_grad() upstream, or the loss detaches it, "
+    "as in most training loops; check_update judges it in the whole step "
+    '(hazards="fail" makes it a failure here)'
+)
 
 
 def contract_diagnosis(bug: str, evidence: str) -> Diagnosis:
@@ -134,8 +150,13 @@ class Runner:
     """Runs an implementation on cases and checks each run against the contract."""
 
     def __init__(
-        self, equation: Equation, implementation: Callable[..., Any], backend: Backend
+        self,
+        equation: Equation,
+        implementation: Callable[..., Any],
+        backend: Backend,
+        hazards: Hazards = "fail",
     ) -> None:
+        self.hazards: Hazards = hazards
         self.equation = equation
         self.implementation = implementation
         self.backend: Backend = backend
@@ -161,6 +182,11 @@ class Runner:
                 args[where] = wrap(args[where])
         return args, kwargs
 
+    def _kept(self, case: Case, dtype: DType, got: Outputs) -> bool:
+        """Whether ``got`` is the in-place argument's old value, to rounding."""
+        old = [np.asarray(t, dtype=np.float64) for t in case[self.equation.in_place or ""]]
+        return within(self.equation.tolerance, case, dtype, old, got, 4.0)
+
     @staticmethod
     def _wrap_critic_torch(critic: Any, layout: Layout | None) -> Any:
         from rlverify.registry.torch_networks import RecordingCritic
@@ -185,11 +211,16 @@ class Runner:
         before = {name: state_of(value) for name, value in named.items()}
         in_place = equation.in_place
         originals = list(named[in_place]) if in_place is not None else None
+        writes = _Writes.on(originals) if torch_backend else None
 
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                result = self.implementation(*args, **kwargs)
+                if writes is None:
+                    result = self.implementation(*args, **kwargs)
+                else:
+                    with writes:
+                        result = self.implementation(*args, **kwargs)
         except Exception as error:
             outcome.kind = "crash"
             outcome.problem = f"it raised {type(error).__name__}: {error}{warned(caught)}"
@@ -239,7 +270,17 @@ class Runner:
                 f"max abs error {comparison.max_abs_error:.3g} exceeds the tolerance "
                 f"({equation.tolerance.describe()}) by {comparison.worst_excess:.3g}"
             ) + warned(caught)
-            if written_in_place and not changed(before[in_place], state_of(originals)):  # type: ignore[index]
+            written = writes is not None and writes.seen
+            if written and not modified and self._kept(case, dtype, got):
+                # τθ′ + (1 − τ)θ′ rounds back to about θ′: written, but not moved
+                outcome.diagnosis.append(
+                    contract_diagnosis(
+                        "target_mixed_with_itself",
+                        "the target tensors were written in place, but keep their old values "
+                        "(to rounding)",
+                    )
+                )
+            elif written_in_place and not changed(before[in_place], state_of(originals)):  # type: ignore[index]
                 bug = "updates_online" if modified else "target_not_updated"
                 evidence = "after the call the target tensors hold their old values"
                 if modified:
@@ -255,7 +296,7 @@ class Runner:
             outcome.diagnosis.append(contract_diagnosis(bug, outcome.problem))
             return outcome
         if torch_backend:
-            problem = self._gradients(case, dtype, named, result)
+            problem = self._gradients(case, dtype, named, result, outcome.warnings)
             if problem is not None:
                 outcome.problem = problem.evidence
                 outcome.diagnosis.append(problem)
@@ -290,8 +331,20 @@ class Runner:
             if is_tensor(value) and value.is_floating_point():
                 value.requires_grad_(True)
 
+    def _hazard(self, bug: str, evidence: str, warned_of: list[Diagnosis]) -> Diagnosis | None:
+        """A hazard as a failure, or (``hazards="warn"``) as a warning with the reason."""
+        if self.hazards == "fail":
+            return contract_diagnosis(bug, evidence)
+        warned_of.append(contract_diagnosis(bug, f"{evidence}; {HAZARD_REASON}"))
+        return None
+
     def _gradients(
-        self, case: Case, dtype: DType, named: dict[str, Any], result: Any
+        self,
+        case: Case,
+        dtype: DType,
+        named: dict[str, Any],
+        result: Any,
+        warned_of: list[Diagnosis],
     ) -> Diagnosis | None:
         import torch
 
@@ -307,19 +360,26 @@ class Runner:
                     "grad_written", f"after the call {name}'s parameters have a .grad"
                 )
         if contract.result_without_gradient and any(t.requires_grad for t in tensors):
-            return contract_diagnosis(
-                "target_with_gradient", "the result requires grad although it is a target"
+            hazard = self._hazard(
+                "target_with_gradient",
+                "the result requires grad although it is a target",
+                warned_of,
             )
+            if hazard is not None:
+                return hazard
         for name in contract.no_gradient_into:
             if tensors and tensors[0].requires_grad:
                 (grad,) = torch.autograd.grad(
                     tensors[0].sum(), [named[name]], allow_unused=True, retain_graph=True
                 )
                 if grad is not None:
-                    return contract_diagnosis(
+                    hazard = self._hazard(
                         "gradient_into_target",
                         f"the result's gradient reaches {name} (d loss / d {name} is not None)",
+                        warned_of,
                     )
+                    if hazard is not None:
+                        return hazard
         check = contract.gradient
         if check is None:
             return None
@@ -432,3 +492,50 @@ def critic_arguments(equation: Equation) -> tuple[str, ...]:
 
 def _has_critics(equation: Equation) -> bool:
     return bool(critic_arguments(equation))
+
+
+class _Writes:
+    """Whether a call wrote into the target's tensors (an in-place torch op on their storage, also
+    through ``.data``), whatever it wrote: a target mixed with itself is written but keeps its
+    values, a rebound one is not written at all."""
+
+    def __init__(self, pointers: set[int]) -> None:
+        from torch.overrides import TorchFunctionMode
+
+        self.pointers = pointers
+        self.seen = False
+        outer = self
+
+        class Mode(TorchFunctionMode):
+            def __torch_function__(
+                self, func: Any, types: Any, args: Any = (), kwargs: Any = None
+            ) -> Any:
+                name = getattr(func, "__name__", "")
+                in_place = name.endswith("_") and not name.endswith("__")
+                if (in_place or name.startswith("__i")) and args:
+                    outer.note(args[0])
+                return func(*args, **(kwargs or {}))
+
+        self.mode = Mode()
+
+    @classmethod
+    def on(cls, tensors: list[Any] | None) -> _Writes | None:
+        import torch
+
+        if not tensors or not all(isinstance(t, torch.Tensor) for t in tensors):
+            return None
+        return cls({t.untyped_storage().data_ptr() for t in tensors})
+
+    def note(self, written: Any) -> None:
+        import torch
+
+        for t in written if isinstance(written, (list, tuple)) else (written,):
+            if isinstance(t, torch.Tensor) and t.untyped_storage().data_ptr() in self.pointers:
+                self.seen = True
+
+    def __enter__(self) -> _Writes:
+        self.mode.__enter__()  # type: ignore[no-untyped-call]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.mode.__exit__(*exc)  # type: ignore[no-untyped-call]

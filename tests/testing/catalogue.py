@@ -34,6 +34,9 @@ class Bug:
     backend: str = "torch"
     also: tuple[str, ...] = ()
     """Further diagnoses the kit must give."""
+    hazards: str = "warn"
+    """``check_equation``'s ``hazards``: ``"fail"`` for the bugs that are harmless in context
+    (a warning by default, tests/testing/test_check_equation.py)."""
 
     @property
     def id(self) -> str:
@@ -190,6 +193,20 @@ def dqn_no_terminal(
         return reward + gamma * next_q_values.max(dim=1).values
 
 
+def dqn_argmax_as_max(
+    reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+) -> Tensor:
+    with torch.no_grad():
+        return reward + gamma * (1 - terminated.float()) * next_q_values.argmax(dim=1)
+
+
+def dqn_mask_added(
+    reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+) -> Tensor:
+    with torch.no_grad():
+        return reward + gamma * (1 - terminated.float()) + next_q_values.max(dim=1).values
+
+
 def dqn_inverted_mask(
     reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
 ) -> Tensor:
@@ -328,6 +345,10 @@ def dqn_loss_no_detach(q_values: Tensor, action: Tensor, target: Tensor) -> Tens
 
 def dqn_loss_all_actions(q_values: Tensor, action: Tensor, target: Tensor) -> Tensor:
     return ((q_values - target.detach()[:, None]) ** 2).mean()
+
+
+def dqn_loss_max_instead_of_taken(q_values: Tensor, action: Tensor, target: Tensor) -> Tensor:
+    return F.mse_loss(q_values.max(dim=1).values, target.detach())
 
 
 def dqn_loss_huber(q_values: Tensor, action: Tensor, target: Tensor) -> Tensor:
@@ -608,6 +629,25 @@ def soft_tau_swapped(target: Sequence[Tensor], online: Sequence[Tensor], *, tau:
             t.copy_((1 - tau) * o + tau * t)
 
 
+def soft_mixes_target_with_itself(
+    target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float
+) -> None:
+    for t, o in zip(target, target, strict=True):  # the shipped bug: target zipped with itself
+        t.data.copy_(tau * o.data + (1 - tau) * t.data)
+
+
+class _Polyak:
+    tau = 0.005
+
+
+def soft_tau_from_attribute(
+    target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float
+) -> None:
+    with torch.no_grad():
+        for t, o in zip(target, online, strict=True):
+            t.lerp_(o, _Polyak.tau)
+
+
 def soft_updates_online(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float) -> None:
     with torch.no_grad():
         for t, o in zip(target, online, strict=True):
@@ -705,10 +745,12 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("dqn_td_target", "inverted_terminal_mask", dqn_inverted_mask),
     Bug("dqn_td_target", "max_wrong_axis", dqn_max_batch_axis),
     Bug("dqn_td_target", "min_instead_of_max", dqn_min),
+    Bug("dqn_td_target", "argmax_as_max", dqn_argmax_as_max),
+    Bug("dqn_td_target", "mask_added_not_multiplied", dqn_mask_added),
     Bug("dqn_td_target", "mean_instead_of_max", dqn_mean),
     Bug("dqn_td_target", "discounted_reward", dqn_discounted_reward),
     Bug("dqn_td_target", "broadcast", dqn_keepdim),
-    Bug("dqn_td_target", "target_with_gradient", dqn_with_gradient),
+    Bug("dqn_td_target", "target_with_gradient", dqn_with_gradient, hazards="fail"),
     Bug("dqn_td_target", "batch_of_one", dqn_squeeze),
     Bug("dqn_td_target", "ignored_gamma", dqn_numpy_ignores_gamma, "numpy"),
     Bug("double_dqn_td_target", "selects_with_target_network", double_selects_with_target),
@@ -718,13 +760,14 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("dqn_loss", "sum_instead_of_mean", dqn_loss_sum),
     Bug("dqn_loss", "half_scaled", dqn_loss_half),
     Bug("dqn_loss", "broadcast", dqn_loss_unsqueezed),
-    Bug("dqn_loss", "gradient_into_target", dqn_loss_no_detach),
+    Bug("dqn_loss", "gradient_into_target", dqn_loss_no_detach, hazards="fail"),
     Bug("dqn_loss", "all_actions", dqn_loss_all_actions),
+    Bug("dqn_loss", "max_instead_of_taken", dqn_loss_max_instead_of_taken),
     Bug("dqn_loss", "huber_loss", dqn_loss_huber),
     Bug("dqn_loss", "misplaced_square", dqn_loss_numpy_as_printed, "numpy"),
     Bug("huber_td_loss", "sum_instead_of_mean", huber_sum),
     Bug("huber_td_loss", "smooth_l1_with_beta", huber_smooth_l1_beta),
-    Bug("huber_td_loss", "gradient_into_target", huber_no_detach),
+    Bug("huber_td_loss", "gradient_into_target", huber_no_detach, hazards="fail"),
     Bug("huber_td_loss", "ignored_delta", huber_default_delta),
     Bug("huber_td_loss", "squared_error", huber_numpy_squared, "numpy"),
     Bug("clip_grad_norm", "per_tensor_norm", clip_per_tensor),
@@ -737,7 +780,7 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("critic_loss", "sum_instead_of_mean", critic_loss_sum),
     Bug("critic_loss", "half_scaled", critic_loss_half),
     Bug("critic_loss", "broadcast", critic_loss_column),
-    Bug("critic_loss", "gradient_into_target", critic_loss_mse_no_detach),
+    Bug("critic_loss", "gradient_into_target", critic_loss_mse_no_detach, hazards="fail"),
     Bug("critic_loss", "misplaced_square", critic_loss_numpy_as_printed, "numpy"),
     Bug("ddpg_critic_target", "no_terminal_mask", ddpg_no_terminal),
     Bug(
@@ -748,7 +791,7 @@ CATALOGUE: tuple[Bug, ...] = (
     ),
     Bug("ddpg_critic_target", "wrong_action", ddpg_noisy_target_action),
     Bug("ddpg_critic_target", "broadcast", ddpg_column_critic),
-    Bug("ddpg_critic_target", "target_with_gradient", ddpg_with_gradient),
+    Bug("ddpg_critic_target", "target_with_gradient", ddpg_with_gradient, hazards="fail"),
     Bug("ddpg_critic_target", "discounted_reward", ddpg_numpy_discounted_reward, "numpy"),
     Bug("actor_loss", "sign_flipped", actor_loss_sign),
     Bug("actor_loss", "no_gradient", actor_loss_detached),
@@ -761,6 +804,8 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("soft_update", "updates_online", soft_numpy_wrong_order, "numpy"),
     Bug("soft_update", "target_not_updated", soft_rebinds),
     Bug("soft_update", "partial_update", soft_returns_early),
+    Bug("soft_update", "target_mixed_with_itself", soft_mixes_target_with_itself),
+    Bug("soft_update", "tau_not_the_argument", soft_tau_from_attribute),
     Bug("soft_update", "ignored_tau", soft_numpy_ignores_tau, "numpy"),
     Bug("hard_update", "updates_online", hard_updates_online),
     Bug("hard_update", "target_not_updated", hard_replaces_entries),
@@ -794,6 +839,7 @@ def detect(bug: Bug, max_examples: int) -> Detection:
             bug.implementation,
             backend=bug.backend,  # type: ignore[arg-type]
             max_examples=max_examples,
+            hazards=bug.hazards,  # type: ignore[arg-type]
         )
     except EquationMismatch as mismatch:
         return Detection(

@@ -35,6 +35,12 @@ ISSUE_BUG_CLASSES = {
     "wrong_action",  # the DDPG target using a wrong action
     "selects_with_target_network",  # Double DQN selecting with the wrong network
     "evaluates_with_online_network",  # ... or evaluating with it
+    # the five shipped bugs the kit used to leave unnamed
+    "argmax_as_max",
+    "max_instead_of_taken",
+    "target_mixed_with_itself",
+    "mask_added_not_multiplied",
+    "tau_not_the_argument",
 }
 
 
@@ -82,6 +88,7 @@ def _assert_caught(bug: Bug, *, shrink: bool) -> None:
             backend=bug.backend,  # type: ignore[arg-type]
             max_examples=FAST_EXAMPLES,
             shrink=shrink,
+            hazards=bug.hazards,  # type: ignore[arg-type]
         )
     mismatch = caught.value
     assert mismatch.bugs == (bug.bug, *bug.also), mismatch.report()

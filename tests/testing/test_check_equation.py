@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -14,6 +14,7 @@ from hypothesis import settings
 pytest.importorskip("torch")
 
 import torch
+import torch.nn.functional as F  # noqa: N812
 
 import rlverify.reference
 import rlverify.torch
@@ -133,7 +134,7 @@ def test_a_wrong_value_is_reported_before_a_broken_contract() -> None:
         return reward + gamma * next_q_values.max(dim=1).values
 
     with pytest.raises(EquationMismatch) as caught:
-        check_equation("dqn_td_target", two_bugs, max_examples=50)
+        check_equation("dqn_td_target", two_bugs, max_examples=50, hazards="fail")
     assert caught.value.bugs == ("no_terminal_mask",)
     assert caught.value.also_broke is not None
     assert caught.value.also_broke.startswith("[target_with_gradient] computes the target with")
@@ -402,3 +403,64 @@ def test_a_crash_hint_points_up_to_the_minimal_input_and_fits_the_error() -> Non
         assert "above" in report and "below" not in report
     assert "size of one" in str(shape.value)
     assert "size of one" not in str(dtype.value) and "dtype" in str(dtype.value).split("fix: ")[1]
+
+
+def _loss_without_detach(q_values: Tensor, action: Tensor, target: Tensor) -> Tensor:
+    """The idiom everyone writes: the target comes from torch.no_grad() upstream."""
+    return F.mse_loss(q_values.gather(1, action[:, None]).squeeze(1), target)
+
+
+def _target_without_no_grad(
+    reward: Tensor, next_q_values: Tensor, terminated: Tensor, *, gamma: float
+) -> Tensor:
+    """Right where the caller wraps it in torch.no_grad(), or its loss detaches the target."""
+    return reward + gamma * (1 - terminated.float()) * next_q_values.max(dim=1).values
+
+
+@pytest.mark.parametrize(
+    ("name", "implementation", "hazard"),
+    [
+        ("dqn_loss", _loss_without_detach, "gradient_into_target"),
+        ("dqn_td_target", _target_without_no_grad, "target_with_gradient"),
+    ],
+)
+def test_a_hazard_harmless_in_context_is_a_warning_with_its_reason(
+    name: str, implementation: Callable[..., Tensor], hazard: str
+) -> None:
+    """Correct, idiomatic code is not a failure out of context: the report warns, says why it may
+    be harmless, and hazards="fail" still fails on it."""
+    report = check_equation(name, implementation, max_examples=20)
+    assert [w.bug for w in report.warnings] == [hazard]
+    assert "torch.no_grad() upstream" in report.warnings[0].evidence
+    assert f"Warning [{hazard}]" in str(report)
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation(name, implementation, max_examples=20, hazards="fail")
+    assert caught.value.bugs == (hazard,)
+
+
+def test_a_correct_implementation_has_no_warnings() -> None:
+    report = check_equation("dqn_loss", rlverify.torch.dqn_loss, max_examples=20)
+    assert report.warnings == ()
+
+
+def test_hazards_is_checked() -> None:
+    with pytest.raises(ConfigError, match="hazards must be 'warn' or 'fail', got 'ignore'"):
+        check_equation("dqn_loss", rlverify.torch.dqn_loss, hazards="ignore")  # type: ignore[arg-type]
+
+
+def test_a_mismatch_at_rounding_level_prints_every_digit() -> None:
+    """Expected and got that agree to 6 digits are printed in full: the user sees the difference
+    (0.30000000000000004 against 0.3), not two equal-looking numbers."""
+    from rlverify.registry import get_equation
+    from rlverify.testing.formatting import format_failure
+    from rlverify.testing.results import Failure
+
+    equation = get_equation("dqn_td_target")
+    case = {"reward": np.array([0.1]), "gamma": 0.99}
+    near = Failure("value", "", case, None, [np.array([0.1 + 0.2])], [np.array([0.3])], ())
+    lines = format_failure(equation, near)
+    assert "expected: [0.30000000000000004]" in lines
+    assert "got:      [0.3]" in lines
+    assert "(every digit printed: the two differ beyond the sixth)" in lines
+    far = Failure("value", "", case, None, [np.array([0.3])], [np.array([0.5])], ())
+    assert "expected: [0.3]" in format_failure(equation, far)

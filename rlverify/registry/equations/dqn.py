@@ -99,6 +99,12 @@ DQN_TD_TARGET: tuple[BugHypothesis, ...] = (
         lambda c: bootstrap(c, _q(c, "next_q_values").max(axis=0)),
     ),
     BugHypothesis(
+        "argmax_as_max",
+        "bootstraps from the index of the best next action (argmax) instead of its value (max)",
+        "use .max(dim=1).values, not .argmax(dim=1)",
+        lambda c: bootstrap(c, _q(c, "next_q_values").argmax(axis=1).astype(np.float64)),
+    ),
+    BugHypothesis(
         "min_instead_of_max",
         "takes the min over the actions instead of the max",
         "use the max over the actions",

@@ -3,6 +3,8 @@ bugs."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from hypothesis import strategies as st
 from numpy.typing import NDArray
@@ -46,10 +48,20 @@ def _soft(case: Case, how: str) -> Outputs:
         return [o.copy() for o in online]
     if how == "no_decay":
         return [tau * o + t for t, o in zip(target, online, strict=True)]
+    if how == "soft":
+        return [tau * o + (1.0 - tau) * t for t, o in zip(target, online, strict=True)]
     # "first": only the first tensor is updated, the loop returned early
     updated = tau * online[0] + (1.0 - tau) * target[0]
     return [updated, *target[1:]]
 
+
+def _fixed_tau(tau: float) -> Callable[[Case], Outputs]:
+    return lambda c: _soft({**c, "tau": tau}, "soft")
+
+
+FIXED_TAUS = (0.005, 0.001, 0.01, 0.02, 0.05, 0.1)
+"""The τ a soft update hard-codes when it reads a default or an attribute (SB3, CleanRL and
+Tianshou default to 0.005)."""
 
 SOFT_UPDATE: tuple[BugHypothesis, ...] = (
     BugHypothesis(
@@ -64,6 +76,16 @@ SOFT_UPDATE: tuple[BugHypothesis, ...] = (
         "ignores τ and copies the online parameters (a hard update)",
         "θ′ ← τθ + (1 − τ)θ′",
         lambda c: _soft(c, "copy"),
+    ),
+    *(
+        BugHypothesis(
+            "tau_not_the_argument",
+            f"blends with a fixed τ = {tau} (a default or an attribute such as self.tau) instead "
+            "of the tau argument",
+            "use the tau the function is given",
+            _fixed_tau(tau),
+        )
+        for tau in FIXED_TAUS
     ),
     BugHypothesis(
         "missing_one_minus_tau",
