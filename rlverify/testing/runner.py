@@ -211,7 +211,9 @@ class Runner:
         before = {name: state_of(value) for name, value in named.items()}
         in_place = equation.in_place
         originals = list(named[in_place]) if in_place is not None else None
-        writes = _Writes.on(originals) if torch_backend else None
+        # Writes are watched in a target update's target only: clipping may rightly leave a
+        # gradient as it was.
+        writes = _Writes.on(originals) if torch_backend and in_place == "target" else None
 
         try:
             with warnings.catch_warnings(record=True) as caught:
