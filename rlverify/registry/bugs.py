@@ -72,6 +72,12 @@ CONTRACT_BUGS: dict[str, ContractBug] = {
             "squeeze only the dimension you mean: .squeeze(1), not .squeeze()",
         ),
         ContractBug(
+            "signature",
+            "the function does not take the arguments of the contract (other names, or another "
+            "order)",
+            "write the two-line adapter shown, or rename the parameters",
+        ),
+        ContractBug(
             "wrong_shape",
             "the result does not have the shape of the contract",
             "compare the result's shape with the signature in the equation's docs",

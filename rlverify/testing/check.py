@@ -38,6 +38,7 @@ from rlverify.testing.runner import (
     single_threaded,
 )
 from rlverify.testing.search import Search, drive
+from rlverify.testing.signature import signature_mismatch
 
 __all__ = ["check_equation"]
 
@@ -55,7 +56,8 @@ def check_equation(
     """Check ``implementation`` of the equation ``name`` against rlverify's reference.
 
     ``implementation`` takes the arguments of ``rlverify.<backend>.<name>``: the same names, order
-    and keyword-only parameters (write a small adapter for a different signature, see the docs).
+    and keyword-only parameters. A function whose parameters have other names or come in another
+    order is reported first, before any value is compared, with the two-line adapter to write.
     A target update (``soft_update``, ``hard_update``) gets lists of tensors (or arrays) and, on
     torch, must update the target's tensors in place; with NumPy it may also return new arrays.
 
@@ -101,6 +103,27 @@ def check_equation(
         chosen = tuple(dtypes) if dtypes else equation.dtypes
     if hazards not in ("warn", "fail"):
         raise ConfigError(f"hazards must be 'warn' or 'fail', got {hazards!r}")
+    mismatch = signature_mismatch(implementation, equation.positional, equation.keyword)
+    if mismatch is not None:  # before any value: a value check would only crash or mislead
+        raise EquationMismatch(
+            equation=equation,
+            backend=backend,
+            dtype=chosen[0],
+            failures=[
+                Failure(
+                    "signature",
+                    mismatch.message(),
+                    {},
+                    None,
+                    None,
+                    None,
+                    (contract_diagnosis("signature", mismatch.reason),),
+                )
+            ],
+            examples=0,
+            seconds_to_counterexample=0.0,
+            seconds=0.0,
+        )
     runner = Runner(equation, implementation, backend, hazards)
     with single_threaded(backend):
         return _check(equation, runner, backend, chosen, max_examples, shrink)

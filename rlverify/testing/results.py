@@ -59,7 +59,8 @@ class Failure:
     """One way an implementation fails, on its own minimal input."""
 
     kind: str
-    """``"value"``, ``"shape"``, ``"contract"`` or ``"crash"``."""
+    """``"value"``, ``"shape"``, ``"contract"``, ``"crash"``, or ``"signature"`` (checked before
+    any value)."""
     problem: str
     case: Case
     layout: Layout | None
@@ -122,6 +123,10 @@ class EquationMismatch(AssertionError):
     def report(self) -> str:
         """The failure, as the command line prints it."""
         eq = self.equation
+        if self.failures[0].kind == "signature":
+            return (
+                f"{eq.name}: the signature does not fit, so no value was compared: {self.problem}"
+            )
         lines = [
             f"{eq.name} ({self.backend}, {self.dtype}) does not match the reference: {self.problem}",
             f"  {eq.title}: {to_unicode(eq.formula)}",

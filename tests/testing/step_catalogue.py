@@ -992,24 +992,37 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
 )
 
 
-def first_diagnosis(entry: StepBug, examples: int) -> tuple[str | None, float]:
+def first_diagnosis(
+    entry: StepBug, examples: int, *, shrink: bool = True
+) -> tuple[str | None, float]:
     """The bug the kit names first for ``entry`` (None if it names none, "" if it passes) and the
     time to its first counterexample."""
     from rlverify.testing.update import UpdateMismatch, check_update
 
     try:
-        check_update(entry.algorithm, entry.step, max_examples=examples, **dict(entry.options))
+        check_update(
+            entry.algorithm,
+            entry.step,
+            max_examples=examples,
+            shrink=shrink,
+            **dict(entry.options),
+        )
     except UpdateMismatch as error:
         return (error.bugs[0] if error.bugs else None), error.seconds_to_counterexample
     return "", float("nan")
 
 
 def main(argv: list[str]) -> int:
-    examples = int(argv[0]) if argv else 100
+    """``python -m tests.testing.step_catalogue [EXAMPLES] [--no-shrink]``: every catalogued step
+    bug, what the kit names first, and the median time to the first counterexample (which does
+    not depend on shrinking; without it the run is several times faster)."""
+    shrink = "--no-shrink" not in argv
+    numbers = [a for a in argv if not a.startswith("--")]
+    examples = int(numbers[0]) if numbers else 100
     caught = named = 0
     seconds: list[float] = []
     for entry in STEP_CATALOGUE:
-        bug, elapsed = first_diagnosis(entry, examples)
+        bug, elapsed = first_diagnosis(entry, examples, shrink=shrink)
         caught += bug != ""
         named += bug == entry.bug
         if bug != "":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import textwrap
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -464,3 +465,32 @@ def test_a_mismatch_at_rounding_level_prints_every_digit() -> None:
     assert "(every digit printed: the two differ beyond the sixth)" in lines
     far = Failure("value", "", case, None, [np.array([0.3])], [np.array([0.5])], ())
     assert "expected: [0.3]" in format_failure(equation, far)
+
+
+def test_a_signature_that_differs_is_reported_before_any_value_with_the_adapter() -> None:
+    """Parameters in another order are a signature problem, said first, with the two-line adapter
+    (the adapter it prints, applied, passes): not a crash about shapes of one."""
+    calls = []
+
+    def td_target(rewards: Tensor, dones: Tensor, next_q: Tensor, *, gamma: float) -> Tensor:
+        calls.append(1)
+        with torch.no_grad():
+            return rewards + gamma * (1 - dones.float()) * next_q.max(dim=1).values
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", td_target, max_examples=20)
+    assert calls == []
+    assert caught.value.bugs == ("signature",)
+    report = str(caught.value)
+    assert (
+        "your function takes (rewards, dones, next_q, gamma); the contract is (reward, " in report
+    )
+    assert "next_q_values, terminated, *, gamma)" in report
+    adapter = report.split("An adapter:\n", 1)[1]
+    assert adapter.splitlines() == [
+        "    def adapter(reward, next_q_values, terminated, *, gamma):",
+        "        return td_target(reward, terminated, next_q_values, gamma=gamma)",
+    ]
+    namespace: dict[str, Any] = {"td_target": td_target}
+    exec(textwrap.dedent(adapter), namespace)
+    check_equation("dqn_td_target", namespace["adapter"], max_examples=20)

@@ -1,0 +1,66 @@
+"""docs/verify-your-update.md shows what the kit does: its worked example's step is caught and named
+as the page says, its one-line fix passes, and every step bug the page names is one the kit knows."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("torch")
+
+from rlverify.registry.steps.hypotheses import STEP_BUGS, STEP_CONTRACT_BUGS
+
+PAGE = Path(__file__).resolve().parents[2] / "docs" / "verify-your-update.md"
+
+pytestmark = pytest.mark.needs_torch
+
+
+def _example() -> str:
+    blocks: list[str] = re.findall(r"^```python\n(.*?)^```$", PAGE.read_text("utf-8"), re.M | re.S)
+    (code,) = blocks
+    assert code.rstrip().endswith('check_update("dqn", my_update)')
+    return code
+
+
+def _step(code: str) -> Any:
+    namespace: dict[str, Any] = {}
+    exec(code.replace('check_update("dqn", my_update)', ""), namespace)
+    return namespace["my_update"], namespace["check_update"]
+
+
+def test_the_worked_example_is_named_as_the_page_shows() -> None:
+    from rlverify.testing import UpdateMismatch
+
+    step, check_update = _step(_example())
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("dqn", step, max_examples=60)
+    assert caught.value.bugs[0] == "truncation_as_terminal"
+    report = str(caught.value)
+    text = PAGE.read_text("utf-8")
+    for line in (
+        "Minimal failing case:",
+        "truncated         = [ True]",
+        "[truncation_as_terminal]",
+    ):
+        assert line in report
+        assert line in text
+
+
+def test_the_fix_the_page_gives_passes() -> None:
+    code = _example()
+    bug = "dones = (batch.terminated | batch.truncated).float()"
+    fix = "dones = batch.terminated.float()"
+    assert f"`{fix}`" in PAGE.read_text("utf-8")
+    step, check_update = _step(code.replace(bug, fix))
+    check_update("dqn", step, max_examples=30)
+
+
+def test_every_step_bug_the_page_names_is_known() -> None:
+    text = PAGE.read_text("utf-8").split("## What the kit can name", 1)[1]
+    named = set(re.findall(r"`([a-z_]+)`", text))
+    known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
+    assert len(named) >= 20
+    assert named <= known, named - known
