@@ -331,3 +331,34 @@ def test_order_of_the_gradients_does_not_matter(
         np.testing.assert_allclose(
             got, clipped[k], rtol=0, atol=2 * _rounding(case, backend[1]) * max(scale, 1e-30)
         )
+
+
+@verifies
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_rejects_gradients_given_as_an_iterator(backend: str) -> None:
+    """A generator is not a sequence: it is refused by name, not consumed (clipping reads the
+    gradients twice, for the norm and for the scaling)."""
+    if backend == "numpy":
+        gradients: Any = (g for g in [np.ones(2)])
+        with pytest.raises(
+            TypeError, match=r"^gradients must be a sequence of arrays, got generator$"
+        ):
+            reference.clip_grad_norm(gradients, max_norm=1.0)
+    else:
+        torch = pytest.importorskip("torch")
+        from rlverify.torch import clip_grad_norm
+
+        gradients = (g for g in [torch.ones(2)])
+        with pytest.raises(
+            TypeError, match=r"^gradients must be a sequence of tensors, got generator$"
+        ):
+            clip_grad_norm(gradients, max_norm=1.0)
+
+
+@verifies
+def test_reference_a_norm_beyond_float64_scales_to_zero_without_a_warning() -> None:
+    """Finite entries whose squares overflow float64 make the norm infinite: the coefficient
+    c / (inf + ε) is 0 and every gradient becomes 0, as in torch, without a RuntimeWarning (the
+    suite turns warnings into errors)."""
+    clipped = reference.clip_grad_norm([np.array([1e200, -1e200]), np.array([1.0])], max_norm=1.0)
+    assert [c.tolist() for c in clipped] == [[0.0, -0.0], [0.0]]

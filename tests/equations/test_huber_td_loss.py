@@ -334,3 +334,19 @@ def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> No
     assert_bad_arguments_are_named(
         NAME, backend, case, batch=("q_values", "action", "target"), empty="q_values"
     )
+
+
+@verifies
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_delta_defaults_to_one(backend: str) -> None:
+    """Without ``delta`` the loss is the one of δ = 1 (torch's ``smooth_l1_loss``): a TD error of 3
+    costs 1 · (3 − ½) = 2.5, where δ = 2 would give 2 · (3 − 1) = 4."""
+    if backend == "numpy":
+        loss = reference.huber_td_loss(np.array([[3.0, 0.0]]), np.array([0]), np.array([0.0]))
+    else:
+        torch = pytest.importorskip("torch")
+        from rlverify.torch import huber_td_loss
+
+        q = torch.tensor([[3.0, 0.0]], dtype=torch.float64)
+        loss = float(huber_td_loss(q, torch.tensor([0]), torch.tensor([0.0], dtype=torch.float64)))
+    assert loss == 2.5
