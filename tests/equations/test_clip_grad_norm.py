@@ -362,3 +362,17 @@ def test_reference_a_norm_beyond_float64_scales_to_zero_without_a_warning() -> N
     suite turns warnings into errors)."""
     clipped = reference.clip_grad_norm([np.array([1e200, -1e200]), np.array([1.0])], max_norm=1.0)
     assert [c.tolist() for c in clipped] == [[0.0, -0.0], [0.0]]
+
+
+@verifies
+@needs_torch
+def test_torch_no_gradients_have_a_total_norm_of_zero() -> None:
+    """An empty sequence clips nothing and returns the norm of nothing, a 0-d zero, as
+    ``torch.nn.utils.clip_grad_norm_`` does for no parameters."""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    total = clip_grad_norm([], max_norm=1.0)
+    assert total.shape == () and float(total) == 0.0
+    assert float(torch.nn.utils.clip_grad_norm_([], 1.0)) == 0.0
