@@ -8,6 +8,7 @@ a user can cause into one line on stderr and a non-zero exit code.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -282,6 +283,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RlverifyError as error:
         print(f"rlverify {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Ctrl-C where no command handles it (starting up, loading): one line, not a traceback.
+        print(f"rlverify {args.command}: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":  # pragma: no cover

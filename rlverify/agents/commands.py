@@ -9,6 +9,7 @@ prints how to resume; ``--resume`` continues the run, ending exactly as if it ha
 from __future__ import annotations
 
 import csv
+import io
 import json
 import signal
 import sys
@@ -22,6 +23,7 @@ import torch
 
 from rlverify._version import __version__
 from rlverify.agents import checkpoint
+from rlverify.agents._env import make_env
 from rlverify.agents.base import OffPolicyAgent, check_seed, check_steps
 from rlverify.agents.config import DDPGConfig, DQNConfig, config_to_dict
 from rlverify.agents.ddpg import DDPG
@@ -34,6 +36,7 @@ from rlverify.agents.overrides import (
     parse_overrides,
 )
 from rlverify.agents.presets import THRESHOLDS
+from rlverify.agents.runfolder import RunFolder, checkpoint_bytes, say, signal_name, write_text
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
 
 CHECKPOINT = "checkpoint.pt"
@@ -58,6 +61,11 @@ def _agent_class(algo: str) -> type[DQN] | type[DDPG]:
     return cls
 
 
+def _short(value: object) -> str:
+    text = value if isinstance(value, str) and value.isprintable() else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def default_out(algo: str, env_id: str, seed: int) -> Path:
     """``runs/<algo>-<env id>-seed<seed>``, relative to the working directory."""
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in env_id)
@@ -65,7 +73,11 @@ def default_out(algo: str, env_id: str, seed: int) -> Path:
 
 
 class _StopOnSignal:
-    """Turn SIGINT and SIGTERM into a stop request between two steps, then restore the handlers."""
+    """Turn SIGINT and SIGTERM into a stop request between two steps, then restore the handlers.
+
+    A second signal before the run has stopped raises KeyboardInterrupt at once (an env step that
+    never returns): learn takes the unfinished step back, and the run is saved at the one before.
+    """
 
     def __init__(self, agent: OffPolicyAgent[Any]) -> None:
         self.agent = agent
@@ -74,6 +86,8 @@ class _StopOnSignal:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         del frame
+        if self.received is not None:
+            raise KeyboardInterrupt
         self.received = signum
         self.agent.request_stop()
 
@@ -92,11 +106,12 @@ def write_metrics(agent: OffPolicyAgent[Any], path: Path) -> None:
     """One row per finished episode; floats written with ``repr`` so the file is exact."""
     columns = list(agent.episode_log)
     rows = zip(*(agent.episode_log[name] for name in columns), strict=True)
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(columns)
-        for row in rows:
-            writer.writerow([repr(v) for v in row])
+    handle = io.StringIO()
+    writer = csv.writer(handle)
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([repr(v) for v in row])
+    write_text(path, handle.getvalue())  # atomic: a kill leaves the previous file whole
 
 
 def write_curve(agent: OffPolicyAgent[Any], path: Path, threshold: float | None) -> None:
@@ -140,11 +155,12 @@ def read_evaluations(path: Path) -> list[dict[str, float]]:
 
 
 def _write_evaluations(path: Path, rows: list[dict[str, float]]) -> None:
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(EVALUATION_COLUMNS)
-        for row in rows:
-            writer.writerow([repr(row[name]) for name in EVALUATION_COLUMNS])
+    handle = io.StringIO()
+    writer = csv.writer(handle)
+    writer.writerow(EVALUATION_COLUMNS)
+    for row in rows:
+        writer.writerow([repr(row[name]) for name in EVALUATION_COLUMNS])
+    write_text(path, handle.getvalue())
 
 
 def time_to_threshold(
@@ -205,18 +221,52 @@ def train_command(
     path = directory / CHECKPOINT
     # Small networks gain nothing from more threads, and a fixed count keeps runs bit-for-bit equal.
     torch.set_num_threads(1)
+    fresh: DQN | DDPG | None = None
+    if resume and not path.is_file():
+        raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
+    if not resume:  # bad overrides or env ids are refused before the folder is made
+        _, values = apply_overrides(cls.default_config(env_id), overrides)
+        fresh = cls.from_preset(env_id, seed=seed, **values)
+    # The folder is this run's alone until it returns: made, checked, locked and cleaned first.
+    with RunFolder(directory) as folder:
+        return _train_in(
+            folder, cls, env_id, seed, steps, fresh, progress, overrides, eval_every, every,
+            on_checkpoint,
+        )  # fmt: skip
 
+
+def _train_in(
+    folder: RunFolder,
+    cls: type[DQN] | type[DDPG],
+    env_id: str,
+    seed: int,
+    steps: int | None,
+    fresh: DQN | DDPG | None,
+    progress: bool,
+    overrides: Sequence[str],
+    eval_every: int | None,
+    every: int,
+    on_checkpoint: Callable[[OffPolicyAgent[Any], Path], None] | None,
+) -> int:
+    """:func:`train_command` in the run folder it holds; ``fresh`` is the new agent, or ``None``
+    to resume the folder's run."""
+    algo = cls.algo
+    directory = folder.path
+    path = directory / CHECKPOINT
     agent: DQN | DDPG
     evaluations: list[dict[str, float]] = []
-    if resume:
+    if fresh is None:
         if not path.is_file():
             raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
-        agent = cls.load(path)
-        if agent.env_id != env_id or agent.seed != seed:
+        document = checkpoint.read(path, algo=algo)
+        # Compared before anything is built from the file: the env is the one named here.
+        saved_env, saved_seed = document.get("env_id"), document.get("seed")
+        if saved_env != env_id or saved_seed != seed:
             raise ConfigError(
-                f"{str(path)!r} is a run of {agent.env_id} with seed {agent.seed}, "
+                f"{str(path)!r} is a run of {_short(saved_env)} with seed {_short(saved_seed)}, "
                 f"not {env_id} with seed {seed}"
             )
+        agent = cls.restore(document, make_env(env_id), str(path))
         check_matches(agent.config, parse_overrides(cls.config_class, overrides), str(path))
         total = steps if steps is not None else agent.schedule_total
         if total < agent.num_timesteps:
@@ -235,17 +285,30 @@ def train_command(
                 f"{str(directory)!r} already holds a run; pass --resume to continue it "
                 f"or choose another --out"
             )
-        _, values = apply_overrides(cls.default_config(env_id), overrides)
-        agent = cls.from_preset(env_id, seed=seed, **values)
+        agent = fresh
         total = steps if steps is not None else agent.config.total_timesteps
-    directory.mkdir(parents=True, exist_ok=True)
+    # The checkpoint is written to a temporary file beside the last one: room for two.
+    folder.check_space(2 * checkpoint_bytes(agent), "its checkpoints")
     _write_evaluations(directory / EVALUATIONS, evaluations)
 
-    last_saved = agent.num_timesteps if resume else None
+    last_saved = agent.num_timesteps if fresh is None else None
+    stopper = _StopOnSignal(agent)
+
+    said: list[object] = []
+
+    def held(signum: int) -> None:
+        """A signal during a save: said once a save, and it stops the run once the save is done."""
+        if stopper.received is None:
+            stopper.received = signum
+        agent.request_stop()
+        if agent.num_timesteps not in said:
+            said.append(agent.num_timesteps)
+            say(f"rlverify train: {signal_name(signum)} during a save; finishing it first")
 
     def save() -> None:
         nonlocal last_saved
-        agent.save(path)
+        with folder.uninterrupted(held):
+            agent.save(path)
         last_saved = agent.num_timesteps
         if on_checkpoint is not None:
             on_checkpoint(agent, directory)
@@ -273,13 +336,15 @@ def train_command(
         if current.num_timesteps % every == 0:
             save()
 
-    print(
-        f"training {algo.upper()} on {env_id} (seed {seed}) to step {total} in {directory}",
-        flush=True,
-    )
     try:
-        with _StopOnSignal(agent) as stopper:
+        with stopper:
+            print(
+                f"training {algo.upper()} on {env_id} (seed {seed}) to step {total} in {directory}",
+                flush=True,
+            )
             agent.learn(total, progress_bar=progress, callback=periodic)
+    except KeyboardInterrupt:
+        pass  # a second signal: learn took the unfinished step back; saved below
     except TrainingDiverged as error:
         write_metrics(agent, directory / METRICS)
         kept = (
@@ -290,9 +355,10 @@ def train_command(
         raise TrainingDiverged(f"{error}; {kept}") from None
 
     if stopper.received is not None and agent.num_timesteps < total:
-        agent.save(path)
-        write_metrics(agent, directory / METRICS)
-        name = signal.Signals(stopper.received).name
+        with folder.uninterrupted(held):
+            agent.save(path)
+            write_metrics(agent, directory / METRICS)
+        name = signal_name(stopper.received)
         print(
             f"rlverify train: {name} at step {agent.num_timesteps} of {total}; checkpoint saved; "
             f"resume with: rlverify train {algo} {env_id} --seed {seed} --out {directory} --resume",
@@ -301,11 +367,21 @@ def train_command(
         )
         return 128 + stopper.received
 
-    agent.save(path)
-    write_metrics(agent, directory / METRICS)
+    with folder.uninterrupted(held):
+        agent.save(path)
+        write_metrics(agent, directory / METRICS)
     threshold = THRESHOLDS.get((algo, env_id))
-    write_curve(agent, directory / CURVE, threshold)
-    mean, std = evaluate_now()
+    mean: float | None = None
+    std: float | None = None
+    stopped: str | None = None
+    if stopper.received is not None:  # a signal during the last save: no evaluation after it
+        stopped = f"{signal_name(stopper.received)} at the end of the run"
+    else:
+        try:
+            write_curve(agent, directory / CURVE, threshold)
+            mean, std = evaluate_now()
+        except KeyboardInterrupt:
+            stopped = "interrupted during the final evaluation"
     reached_steps, reached_seconds, reached_cpu = time_to_threshold(evaluations, threshold)
     summary: dict[str, Any] = {
         "algo": algo,
@@ -317,12 +393,13 @@ def train_command(
         "eval_episodes": EVAL_EPISODES,
         "eval_seed": EVAL_SEED,
         "eval_every": eval_every,
+        "eval_interrupted": stopped is not None,
         "train_seconds": agent.elapsed_seconds(),
         "train_cpu_seconds": agent.elapsed_cpu_seconds(),
         "episodes": agent.num_episodes,
         "gradient_steps": agent.num_updates,
         "threshold": threshold,
-        "reached_threshold": None if threshold is None else mean >= threshold,
+        "reached_threshold": None if threshold is None or mean is None else mean >= threshold,
         "time_to_threshold_steps": reached_steps,
         "time_to_threshold_seconds": reached_seconds,
         "time_to_threshold_cpu_seconds": reached_cpu,
@@ -330,7 +407,18 @@ def train_command(
         "config": config_to_dict(agent.config),
         "rlverify_version": __version__,
     }
-    (directory / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+    if stopped is not None or mean is None or std is None:
+        # The run is trained and saved; only its evaluation is missing (null in summary.json).
+        with folder.uninterrupted(held):
+            write_text(directory / SUMMARY, json.dumps(summary, indent=2) + "\n")
+        say(
+            f"rlverify train: {stopped}; the checkpoint of step {agent.num_timesteps} is saved; "
+            f"summary.json is written without the evaluation; evaluate with: "
+            f"rlverify evaluate {directory}"
+        )
+        return 128 + (stopper.received or signal.SIGINT)
+    with folder.uninterrupted(held):
+        write_text(directory / SUMMARY, json.dumps(summary, indent=2) + "\n")
     if on_checkpoint is not None:
         on_checkpoint(agent, directory)
     print(

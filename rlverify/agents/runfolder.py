@@ -31,7 +31,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+import torch
+
 from rlverify.agents import _signals
+from rlverify.agents.buffer import ReplayBuffer, transition_bytes
 from rlverify.errors import RunFolderError, SaveError
 
 fcntl: Any
@@ -198,6 +201,20 @@ class RunFolder:
             yield
 
 
+def checkpoint_bytes(agent: Any) -> int:
+    """About how many bytes a checkpoint of ``agent`` takes at most: its replay buffer full, every
+    network tensor, two Adam moments per trained parameter, and a megabyte for the rest."""
+    buffer: ReplayBuffer = agent.buffer
+    total: int = buffer.capacity * transition_bytes(buffer.observation_dim, buffer.action_shape)
+    for value in vars(agent).values():
+        if isinstance(value, torch.nn.Module):
+            total += sum(t.numel() * t.element_size() for t in value.state_dict().values())
+        elif isinstance(value, torch.optim.Optimizer):
+            for group in value.param_groups:
+                total += sum(2 * p.numel() * p.element_size() for p in group["params"])
+    return total + 1_000_000
+
+
 def _megabytes(n: int) -> str:
     return f"{n / 1e6:.1f} MB"
 
@@ -232,4 +249,4 @@ def say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-__all__ = ["LOCK", "RunFolder", "holder", "say", "signal_name", "write_text"]
+__all__ = ["LOCK", "RunFolder", "checkpoint_bytes", "holder", "say", "signal_name", "write_text"]

@@ -120,7 +120,8 @@ def run_trial(config: dict[str, Any]) -> None:
     steps = config["steps"]
     if (folder / SUMMARY).is_file():  # finished in an earlier start of the sweep
         summary = json.loads((folder / SUMMARY).read_text())
-        if steps is None or summary["total_timesteps"] == steps:
+        evaluated = summary.get("eval_mean_return") is not None  # null: evaluation interrupted
+        if evaluated and (steps is None or summary["total_timesteps"] == steps):
             tune.report(_final_metrics(summary))
             return
     restored = tune.get_checkpoint()

@@ -61,6 +61,9 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
             unfinished.append(folder.name)
             continue
         summary = _read_json(folder / SUMMARY)
+        if summary.get("eval_mean_return") is None:  # trained, its evaluation interrupted
+            unfinished.append(folder.name)
+            continue
         trial = _read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
         runs.append(
             {

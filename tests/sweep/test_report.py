@@ -57,6 +57,19 @@ def sweep_dir(tmp_path: Path) -> Path:
     return tmp_path
 
 
+def test_a_run_whose_final_evaluation_was_interrupted_is_unfinished(sweep_dir: Path) -> None:
+    """``rlverify train`` stopped in its final evaluation writes summary.json with a null
+    evaluation: not a result (it would count as a score of nothing), an unfinished run."""
+    _write_run(sweep_dir, 7, 50.0, None)
+    summary_path = sweep_dir / "runs" / "dqn-CartPole-v1-seed7" / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary.update(eval_mean_return=None, eval_std_return=None, reached_threshold=None)
+    summary_path.write_text(json.dumps(summary))
+    report = build_report(sweep_dir)
+    assert [run["seed"] for run in report["runs"]] == [0, 1, 2, 3, 4]
+    assert report["unfinished"] == ["dqn-CartPole-v1-seed7", "dqn-CartPole-v1-seed9"]
+
+
 def test_aggregates_follow_from_the_run_folders(sweep_dir: Path) -> None:
     report = build_report(sweep_dir)
     assert [run["seed"] for run in report["runs"]] == [0, 1, 2, 3, 4]

@@ -1,0 +1,353 @@
+"""``rlverify train`` against hostile run folders, concurrent runs and signals at bad moments.
+
+The subprocess tests never rely on timing: a hook in the child announces the moment the test waits
+for (a save started, the env stuck, the final evaluation begun) and holds there until the test has
+sent its signals and creates a flag file.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections import namedtuple
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import pytest
+import torch
+
+from rlverify.agents import DQN
+from rlverify.agents.commands import CHECKPOINT, SUMMARY
+from rlverify.agents.runfolder import LOCK
+from rlverify.cli import main
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _one_line_error(code: int, err: str) -> str:
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+_HOOKS = textwrap.dedent(
+    """
+    import sys, time
+    from pathlib import Path
+
+    hook, flag, *argv = sys.argv[1:]
+
+    import signal
+    real_signal = signal.signal
+    def announcing(signum, handler):
+        # Every Python handler installed says when it runs: the test waits for that line before
+        # it sends the next signal (two signals sent at once may reach a handler only once).
+        if not callable(handler):
+            return real_signal(signum, handler)
+        def announce(number, frame):
+            print(f"signal {number}", flush=True)
+            return handler(number, frame)
+        announce.inner = handler
+        previous = real_signal(signum, announce)
+        return getattr(previous, "inner", previous)
+    signal.signal = announcing
+    real_getsignal = signal.getsignal
+    signal.getsignal = lambda signum: getattr(real_getsignal(signum), "inner", real_getsignal(signum))
+
+    def wait(what):
+        print(what, flush=True)
+        deadline = time.monotonic() + 120
+        while not Path(flag).exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+    if hook == "slow-save":
+        import torch
+        real_save = torch.save
+        def save(*args, **kwargs):
+            wait("saving")
+            return real_save(*args, **kwargs)
+        torch.save = save
+    elif hook == "slow-start":
+        import gymnasium
+        real_make = gymnasium.make
+        def make(*args, **kwargs):
+            wait("starting")
+            return real_make(*args, **kwargs)
+        gymnasium.make = make
+    elif hook == "slow-evaluate":
+        from rlverify.agents.base import OffPolicyAgent
+        real_evaluate = OffPolicyAgent.evaluate
+        def evaluate(self, *args, **kwargs):
+            wait("evaluating")
+            return real_evaluate(self, *args, **kwargs)
+        OffPolicyAgent.evaluate = evaluate
+    elif hook == "stuck-env":
+        import gymnasium
+        from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+        calls = [0]
+        class Stuck(CartPoleEnv):
+            def step(self, action):
+                calls[0] += 1
+                if calls[0] == 300:
+                    wait("stuck")
+                return super().step(action)
+        gymnasium.register("RlverifyStuck-v0", entry_point=Stuck, max_episode_steps=500)
+
+    from rlverify.cli import main
+    sys.exit(main(argv))
+    """
+)
+
+
+class _Child:
+    """``rlverify`` in a child process with one of the hooks above."""
+
+    def __init__(self, tmp_path: Path, hook: str, *argv: str) -> None:
+        self.flag = tmp_path / "go"
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", _HOOKS, hook, str(self.flag), *argv],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=tmp_path,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+
+    def wait_for(self, line: str) -> None:
+        """Read the child's output up to ``line`` (it blocks there until :meth:`release`)."""
+        assert self.process.stdout is not None
+        for _ in range(50):
+            got = self.process.stdout.readline()
+            if not got:
+                break
+            if got.strip() == line:
+                return
+        self.process.kill()
+        raise AssertionError(f"the child never said {line!r}: {self.process.communicate()}")
+
+    def signal(self, *signums: int, handled: bool = True) -> None:
+        """Send each signal, and (``handled``) wait until a handler in the child has run for it."""
+        for signum in signums:
+            self.process.send_signal(signum)
+            if handled:
+                self.wait_for(f"signal {signum}")
+
+    def release(self) -> tuple[int, list[str]]:
+        self.flag.write_text("go")
+        _, err = self.process.communicate(timeout=300)
+        return self.process.returncode, err.strip().splitlines()
+
+
+# -- folders --------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Two runs into one folder at once: the second refuses in one line with the first's PID and
+    touches nothing; the first goes on and its run is whole."""
+    first = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
+                   "--no-progress")  # fmt: skip
+    first.wait_for("training DQN on CartPole-v1 (seed 0) to step 100000 in run")
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--seed", "1", "--out",
+                        str(tmp_path / "run"), "--steps", "50", "--no-progress")  # fmt: skip
+    line = _one_line_error(code, err)
+    assert "'" + str(tmp_path / "run") + "' is in use by another run" in line
+    assert f"PID {first.process.pid}" in line
+    first.signal(signal.SIGTERM)
+    first.wait_for("saving")
+    code, lines = first.release()
+    assert code == 128 + signal.SIGTERM, lines
+    agent = DQN.load(tmp_path / "run" / CHECKPOINT)
+    assert agent.seed == 0
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == sorted(
+        [LOCK, CHECKPOINT, "metrics.csv", "evaluations.csv"]
+    )
+
+
+@pytest.mark.parametrize("kind", ["file", "under-a-file", "proc"])
+def test_an_unusable_out_is_refused_before_training(
+    kind: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "file").write_text("x")
+    out = {
+        "file": tmp_path / "file",
+        "under-a-file": tmp_path / "file" / "run",
+        "proc": Path("/proc/rlverify-run"),
+    }[kind]
+    if kind == "proc" and not Path("/proc").is_dir():
+        pytest.skip("needs /proc")
+    started = time.monotonic()
+    code, out_text, err = _run(capsys, "train", "dqn", "CartPole-v1", "--out", str(out))
+    line = _one_line_error(code, err)
+    assert "file" in line or "cannot make the run folder" in line
+    assert "training" not in out_text
+    assert time.monotonic() - started < 60  # refused up front, not after 100,000 steps
+
+
+def test_a_disk_without_room_is_refused_before_training(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 10**5, 10**5))
+    code, out_text, err = _run(capsys, "train", "dqn", "CartPole-v1", "--out", str(tmp_path / "r"))
+    assert "has 0.1 MB free; this run needs about" in _one_line_error(code, err)
+    assert "training" not in out_text
+    assert not (tmp_path / "r" / CHECKPOINT).exists()
+
+
+def test_a_failed_final_save_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def full(obj: Any, f: Any, *args: Any, **kwargs: Any) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full)
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "30", "--out",
+                        str(tmp_path / "r"), "--no-progress")  # fmt: skip
+    line = _one_line_error(code, err)
+    assert "could not save the checkpoint" in line
+    assert "No space left on device; none was written" in line
+
+
+def test_leftovers_of_a_killed_save_are_removed_on_resume(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "r"
+    assert _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "30", "--out", str(out),
+                "--no-progress")[0] == 0  # fmt: skip
+    (out / ".checkpoint.pt.tmp-99999").write_bytes(b"half a checkpoint")
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "40", "--out", str(out),
+                        "--resume", "--no-progress")  # fmt: skip
+    assert code == 0, err
+    assert not (out / ".checkpoint.pt.tmp-99999").exists()
+
+
+# -- resume never lets the file choose the env --------------------------------------------------------
+
+
+def test_resume_compares_before_it_loads(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--resume of a folder whose checkpoint names another env: refused from the file's fields,
+    before any env is made from them."""
+    out = tmp_path / "r"
+    assert _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "30", "--out", str(out),
+                "--no-progress")[0] == 0  # fmt: skip
+    document = torch.load(out / CHECKPOINT, weights_only=True)
+    document["env_id"] = "this:CartPole-v1"
+    torch.save(document, out / CHECKPOINT)
+    made: list[str] = []
+    monkeypatch.setattr("rlverify.agents.commands.make_env", lambda env_id: made.append(env_id))
+    monkeypatch.delitem(sys.modules, "this", raising=False)
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--out", str(out), "--resume")
+    line = _one_line_error(code, err)
+    assert "is a run of this:CartPole-v1 with seed 0, not CartPole-v1" in line
+    assert made == []
+    assert "this" not in sys.modules
+
+
+# -- signals --------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("first", "during_save"),
+    [
+        (signal.SIGINT, (signal.SIGINT,)),
+        (signal.SIGTERM, (signal.SIGTERM,)),
+        (signal.SIGINT, (signal.SIGINT, signal.SIGTERM, signal.SIGINT)),
+    ],
+    ids=["ctrl-c-twice", "sigterm-twice", "three-more"],
+)
+def test_signals_during_the_save_wait_for_it(
+    first: int, during_save: tuple[int, ...], tmp_path: Path
+) -> None:
+    """A signal stops the run; more signals while its checkpoint is written wait for the save,
+    said in one line. The run exits with the first signal's code, the checkpoint loads, and no
+    temporary file is left."""
+    child = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
+                   "--no-progress")  # fmt: skip
+    child.wait_for("training DQN on CartPole-v1 (seed 0) to step 100000 in run")
+    child.signal(first)
+    child.wait_for("saving")
+    child.signal(*during_save)
+    code, lines = child.release()
+    assert code == 128 + first, lines
+    assert "Traceback" not in "\n".join(lines)
+    assert len(lines) == 2, lines
+    assert (
+        lines[0]
+        == f"rlverify train: {signal.Signals(during_save[0]).name} during a save; finishing it first"
+    )
+    assert "checkpoint saved; resume with: rlverify train dqn CartPole-v1" in lines[1]
+    agent = DQN.load(tmp_path / "run" / CHECKPOINT)
+    assert 0 < agent.num_timesteps < 100_000
+    assert not [p for p in (tmp_path / "run").iterdir() if ".tmp-" in p.name]
+
+
+@pytest.mark.slow
+def test_a_second_ctrl_c_stops_a_stuck_step_and_saves_the_one_before(tmp_path: Path) -> None:
+    """An env step that never returns: the first Ctrl-C cannot stop between steps; the second
+    stops at once, the stuck step is taken back, and the run is saved at the step before."""
+    child = _Child(tmp_path, "stuck-env", "train", "dqn", "RlverifyStuck-v0", "--out", "run",
+                   "--no-progress")  # fmt: skip
+    child.wait_for("stuck")
+    child.signal(signal.SIGINT, signal.SIGINT)
+    code, lines = child.release()
+    assert code == 128 + signal.SIGINT, lines
+    assert len(lines) == 1, lines
+    assert "SIGINT at step 299 of 100000; checkpoint saved" in lines[0]
+    stuck_twin = gym.make("CartPole-v1")  # the stuck env is CartPole, stuck at one call only
+    assert DQN.load(tmp_path / "run" / CHECKPOINT, env=stuck_twin).num_timesteps == 299
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_starting_is_one_line(tmp_path: Path) -> None:
+    child = _Child(tmp_path, "slow-start", "train", "dqn", "CartPole-v1", "--out", "run")
+    child.wait_for("starting")
+    child.signal(signal.SIGINT, handled=False)  # Python's own handler, installed before the hook
+    code, lines = child.release()
+    assert code == 128 + signal.SIGINT
+    assert lines == ["rlverify train: interrupted"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_the_final_evaluation_writes_summary_json_without_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ctrl-C while the trained run is evaluated: one line, the checkpoint of the last step, and a
+    summary.json whose evaluation is null; --resume then only evaluates, ending as a whole run."""
+    child = _Child(tmp_path, "slow-evaluate", "train", "dqn", "CartPole-v1", "--steps", "60",
+                   "--out", "run", "--no-progress")  # fmt: skip
+    child.wait_for("evaluating")
+    child.signal(signal.SIGINT)
+    code, lines = child.release()
+    assert code == 128 + signal.SIGINT
+    assert len(lines) == 1, lines
+    assert "interrupted during the final evaluation; the checkpoint of step 60 is saved" in lines[0]
+    assert "summary.json is written without the evaluation" in lines[0]
+    assert lines[0].endswith("evaluate with: rlverify evaluate run")
+    summary = json.loads((tmp_path / "run" / SUMMARY).read_text())
+    assert summary["total_timesteps"] == 60
+    assert summary["eval_mean_return"] is None and summary["eval_interrupted"] is True
+    assert DQN.load(tmp_path / "run" / CHECKPOINT).num_timesteps == 60
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "60", "--out",
+                        str(tmp_path / "run"), "--resume", "--no-progress")  # fmt: skip
+    assert code == 0, err
+    summary = json.loads((tmp_path / "run" / SUMMARY).read_text())
+    assert summary["eval_mean_return"] is not None and summary["eval_interrupted"] is False
