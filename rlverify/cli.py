@@ -8,6 +8,7 @@ a user can cause into one line on stderr and a non-zero exit code.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from collections.abc import Sequence
@@ -24,6 +25,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
     return value
 
 
@@ -100,6 +111,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=200,
         help="Hypothesis examples to try per dtype before it passes (default: 200); more finds "
         "rarer bugs, slower",
+    )
+    check.add_argument(
+        "--deadline",
+        type=_positive_float,
+        default=10.0,
+        metavar="SECONDS",
+        help="longest one call of the function may take; a slower call fails the check "
+        "(default: 10)",
+    )
+    check.add_argument(
+        "--time-limit",
+        type=_positive_float,
+        default=600.0,
+        metavar="SECONDS",
+        help="longest the whole check may take, importing the function included; past it the "
+        "check fails (default: 600)",
     )
 
     train = commands.add_parser(
@@ -220,7 +247,12 @@ def _dispatch(args: argparse.Namespace) -> int:
         from rlverify.testing.commands import check_command
 
         return check_command(
-            args.target, equation=args.equation, backend=args.backend, examples=args.examples
+            args.target,
+            equation=args.equation,
+            backend=args.backend,
+            examples=args.examples,
+            deadline=args.deadline,
+            time_limit=args.time_limit,
         )
     if args.command == "train":
         from rlverify.agents.commands import train_command

@@ -8,17 +8,25 @@ line prints as one line.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
+import json
+import math
 import os
+import secrets
+import signal
+import subprocess
 import sys
+import tempfile
+import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from rlverify.errors import ConfigError
 
-__all__ = ["check_command", "load_target"]
+__all__ = ["DEADLINE", "PROGRESS_EVERY", "TIME_LIMIT", "check_command", "load_target"]
 
 
 def _import_file(path: Path) -> Any:
@@ -81,10 +89,42 @@ def load_target(target: str) -> Callable[..., Any]:
     return result
 
 
-def check_command(target: str, *, equation: str, backend: str, examples: int) -> int:
-    """Check ``target`` against ``equation``, print the report, return 0 (agrees) or 1 (mismatch)."""
+DEADLINE = 10.0
+"""Seconds one call of the function may take (``--deadline``)."""
+
+TIME_LIMIT = 600.0
+"""Seconds the whole check may take, the import included (``--time-limit``)."""
+
+PROGRESS_EVERY = 15.0
+"""Seconds between two progress lines on stderr."""
+
+
+def _positive_seconds(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{name} must be a positive number of seconds, got {value!r}")
+    return float(value)
+
+
+def check_command(
+    target: str,
+    *,
+    equation: str,
+    backend: str,
+    examples: int,
+    deadline: float = DEADLINE,
+    time_limit: float = TIME_LIMIT,
+    progress_every: float = PROGRESS_EVERY,
+) -> int:
+    """Check ``target`` against ``equation``, print the report, return 0 (agrees) or 1 (fails).
+
+    The target is imported and run in a child process (:mod:`rlverify.testing._check_child`), and
+    only the verdict it writes at the end counts: a function or module that exits, raises
+    SystemExit or KeyboardInterrupt, crashes the interpreter, or runs past ``deadline`` (one call)
+    or ``time_limit`` (the whole check) fails, each with its own message. A target that cannot be
+    imported (or exits while imported) is a :class:`~rlverify.errors.ConfigError`. Ctrl-C ends the
+    child and raises KeyboardInterrupt, which the command line prints as one line.
+    """
     from rlverify.equations import get_equation
-    from rlverify.testing import EquationMismatch, check_equation
 
     try:
         get_equation(equation)
@@ -92,21 +132,124 @@ def check_command(target: str, *, equation: str, backend: str, examples: int) ->
         raise ConfigError(error.args[0]) from None
     if backend not in ("torch", "numpy"):
         raise ConfigError(f"backend must be 'torch' or 'numpy', got {backend!r}")
-    implementation = load_target(target)
+    deadline = _positive_seconds("--deadline", deadline)
+    time_limit = _positive_seconds("--time-limit", time_limit)
+    progress_every = _positive_seconds("progress_every", progress_every)
+    if backend == "torch" and importlib.util.find_spec("torch") is None:
+        raise ModuleNotFoundError("No module named 'torch'", name="torch")
     print(
-        f"Checking {target} against {equation} ({backend}), up to {examples} examples per dtype.\n"
+        f"Checking {target} against {equation} ({backend}), up to {examples} examples per dtype.\n",
+        flush=True,
     )
-    try:
-        report = check_equation(
-            equation,
-            implementation,
-            backend=backend,  # type: ignore[arg-type]
-            max_examples=examples,
-        )
-    except EquationMismatch as mismatch:
-        print(mismatch.report())
+    argv = [target, equation, backend, str(examples), repr(deadline), repr(time_limit)]
+    argv.append(repr(progress_every))
+    verdict, code, phase = _run_child(argv, time_limit)
+    if verdict is not None:  # written last, just before the child exits
+        if verdict["verdict"] == "error":
+            raise ConfigError(verdict["message"])
+        if verdict["verdict"] == "pass":
+            print("\nPASS")
+            return 0
+        if verdict["verdict"] == "fail":
+            print(f"\n{verdict['message']}")
         print("\nFAIL")
         return 1
-    print(report)
-    print("\nPASS")
-    return 0
+    module = target.rpartition(":")[0]
+    if code is None:
+        if phase == "importing":
+            raise ConfigError(
+                f"importing {module} did not finish within the time limit of {time_limit:g} s "
+                f"(--time-limit); nothing was checked"
+            )
+        ended = (
+            f"the check of {target} did not finish within the time limit of {time_limit:g} s "
+            f"(--time-limit); it was stopped"
+        )
+    else:
+        how = f"was killed by {_signal_name(-code)}" if code < 0 else f"exited with code {code}"
+        if phase == "importing":
+            raise ConfigError(
+                f"importing {module} ended the process that runs the check ({how}): does the "
+                f"module call os._exit, or crash the interpreter? Nothing was checked"
+            )
+        ended = (
+            f"the process running the check {how} while checking {target}, without a verdict: "
+            f"does the function or its module call os._exit, or crash the interpreter?"
+        )
+    print(f"\n{ended}")
+    print("\nFAIL")
+    return 1
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def _pump(source: IO[str], sink: Callable[[], IO[str]]) -> None:
+    for line in source:
+        out = sink()
+        out.write(line)
+        out.flush()
+
+
+def _run_child(argv: list[str], time_limit: float) -> tuple[dict[str, Any] | None, int | None, str]:
+    """Run the check in a child process; its verdict (``None`` without one), exit code (``None``
+    when stopped at the time limit) and last phase (``"importing"``, ``"checking"``)."""
+    from rlverify.testing._check_child import TOKEN_ENV, VERDICT_ENV
+
+    token = secrets.token_hex(16)
+    with tempfile.TemporaryDirectory(prefix="rlverify-check-") as folder:
+        verdict_path = Path(folder) / "verdict.json"
+        # The child imports this very rlverify, whatever the current directory holds.
+        root = str(Path(__file__).resolve().parents[2])
+        paths = [root, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
+        environment = {
+            **os.environ,
+            TOKEN_ENV: token,
+            VERDICT_ENV: str(verdict_path),
+            "PYTHONPATH": os.pathsep.join(paths),
+            "PYTHONUNBUFFERED": "1",
+        }
+        child = subprocess.Popen(
+            [sys.executable, "-m", "rlverify.testing._check_child", *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            errors="replace",
+            env=environment,
+            start_new_session=True,  # Ctrl-C reaches this process only; it ends the child's group
+        )
+        assert child.stdout is not None
+        assert child.stderr is not None
+        pumps = [
+            threading.Thread(target=_pump, args=(child.stdout, lambda: sys.stdout), daemon=True),
+            threading.Thread(target=_pump, args=(child.stderr, lambda: sys.stderr), daemon=True),
+        ]
+        for pump in pumps:
+            pump.start()
+        code: int | None = None
+        try:
+            code = child.wait(timeout=time_limit)
+        except subprocess.TimeoutExpired:
+            code = None
+        finally:
+            # Also on Ctrl-C (KeyboardInterrupt goes on up): whatever the function started ends.
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+            for pump in pumps:
+                pump.join(timeout=2)
+            child.stdout.close()
+            child.stderr.close()
+        try:
+            document: dict[str, Any] = json.loads(verdict_path.read_text())
+        except (OSError, ValueError):
+            return None, code, "importing"
+        if not isinstance(document, dict) or document.get("token") != token:
+            return None, code, "importing"
+        phase = str(document.get("phase"))
+        return (document if phase == "done" else None), code, phase
