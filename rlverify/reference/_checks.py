@@ -115,6 +115,7 @@ def parameter_lists(
     """Both parameter sequences as float64 arrays, checked to pair up one to one in shape."""
     if len(target) != len(online):
         raise ValueError(f"target has {len(target)} parameter arrays but online has {len(online)}")
+    _no_shared_memory(target, online)
     target_arrays: list[FloatArray] = []
     online_arrays: list[FloatArray] = []
     for index, (theta_target, theta_online) in enumerate(zip(target, online)):
@@ -127,3 +128,36 @@ def parameter_lists(
         target_arrays.append(floats(f"target[{index}]", t, t.ndim))
         online_arrays.append(floats(f"online[{index}]", o, o.ndim))
     return target_arrays, online_arrays
+
+
+def _no_shared_memory(target: Sequence[Any], online: Sequence[Any]) -> None:
+    """Refuse a target array that shares memory with another target array or with an online one,
+    as the torch backend does: there the update is written in place, and would update the same
+    tensor twice, or read what it writes. Online arrays may share memory. ``np.may_share_memory``
+    compares memory ranges; arrays made from lists never share."""
+    arrays = [np.asarray(t) for t in target]
+    onlines = [np.asarray(o) for o in online]
+    for i, a in enumerate(arrays):
+        if a.size == 0:
+            continue
+        for j in range(i + 1, len(arrays)):
+            if arrays[j].size and np.may_share_memory(a, arrays[j]):
+                if target[j] is target[i]:
+                    raise ValueError(
+                        f"target[{i}] and target[{j}] are the same array: it would be updated twice"
+                    )
+                raise ValueError(
+                    f"target[{i}] and target[{j}] share memory: the update would write it twice"
+                )
+        for j, o in enumerate(onlines):
+            if o.size and np.may_share_memory(a, o):
+                if online[j] is target[i]:
+                    if i == j:
+                        raise ValueError(f"array {i} is the same array in target and online")
+                    raise ValueError(
+                        f"target[{i}] is online[{j}]: the target would be its own online tensor"
+                    )
+                raise ValueError(
+                    f"target[{i}] shares memory with online[{j}]: the update would read what "
+                    f"it writes"
+                )

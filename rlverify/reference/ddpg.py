@@ -191,7 +191,8 @@ def critic_loss(q_values: ArrayLike, target: ArrayLike) -> float:
     _checks.nonempty_batch("q_values", B)
     total = 0.0
     for i in range(B):
-        total += float(q[i] - y[i]) ** 2
+        x = float(q[i]) - float(y[i])  # Python floats: an overflow is inf, as in torch
+        total += x * x
     return total / B
 
 

@@ -122,7 +122,8 @@ def dqn_loss(q_values: ArrayLike, action: ArrayLike, target: ArrayLike) -> float
     B = q.shape[0]
     total = 0.0
     for i in range(B):
-        total += float(q[i, a[i]] - y[i]) ** 2
+        x = float(q[i, a[i]]) - float(y[i])  # Python floats: an overflow is inf, as in torch
+        total += x * x
     return total / int(B)
 
 
@@ -157,7 +158,7 @@ def huber_td_loss(
     B = q.shape[0]
     total = 0.0
     for i in range(B):
-        x = float(q[i, a[i]] - y[i])
+        x = float(q[i, a[i]]) - float(y[i])  # Python floats: an overflow is inf, as in torch
         if abs(x) <= delta:
             total += 0.5 * x * x
         else:

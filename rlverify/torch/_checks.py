@@ -76,7 +76,13 @@ def positive(name: str, value: object, *, allow_infinity: bool = False) -> float
 
 
 def batch(**tensors: Tensor) -> int:
-    """Check that every tensor has the same leading dimension and return it."""
+    """Check that every tensor is on one device and has the same leading dimension; return it.
+
+    Mixed devices would fail inside torch with a message that names no argument."""
+    devices = {t.device for t in tensors.values()}
+    if len(devices) > 1:
+        places = ", ".join(f"{name} on {t.device}" for name, t in tensors.items())
+        raise ValueError(f"tensors on different devices: {places}")
     sizes = {t.shape[0] for t in tensors.values()}
     if len(sizes) > 1:
         shapes = ", ".join(f"{name} {tuple(t.shape)}" for name, t in tensors.items())

@@ -33,6 +33,8 @@ def epsilon_greedy(q_values: Tensor, *, epsilon: float, rng: torch.Generator | N
     if rng is not None and not isinstance(rng, torch.Generator):
         raise ValueError(f"rng must be a torch.Generator or None, got {type(rng).__name__}")
     _checks.tensor("q_values", q_values, 2)
+    if rng is not None and rng.device.type != q_values.device.type:
+        raise ValueError(f"rng is on {rng.device} but q_values on {q_values.device}")
     B, A = q_values.shape
     if A == 0:
         raise ValueError(f"q_values needs at least one action, got shape {tuple(q_values.shape)}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import warnings
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -120,7 +121,88 @@ def _pairs(target: Parameters, online: Parameters) -> tuple[list[Tensor], list[T
             )
         if t is o:
             raise ValueError(f"tensor {index} is the same tensor in target and online")
+    _check_once(target_tensors, online_tensors)
     return target_tensors, online_tensors
+
+
+_checked: list[weakref.ref[Tensor]] = []
+"""The tensors (target, then online) of the last pair of lists found free of overlaps."""
+
+
+def _check_once(target: list[Tensor], online: list[Tensor]) -> None:
+    """:func:`_check_no_overlap`, skipped when the lists hold the very tensors of the last call
+    that passed it (a training loop passes the same lists every step; the check would add half
+    to a small network's update). Weak references: a tensor freed since cannot match."""
+    tensors = [*target, *online]
+    if len(tensors) == len(_checked) and all(
+        ref() is t for ref, t in zip(_checked, tensors, strict=True)
+    ):
+        return
+    _check_no_overlap(target, online)
+    _checked[:] = [weakref.ref(t) for t in tensors]
+
+
+_Span = tuple[int, int, bool, int]
+"""``(first byte, end byte, is a target tensor, index)``."""
+
+
+def _span(t: Tensor, is_target: bool, index: int) -> _Span | None:
+    """The bytes ``t``'s elements lie in; ``None`` where it holds no memory (no elements, or the
+    meta device, whose data pointer is 0)."""
+    first = t.data_ptr()
+    size = t.nbytes
+    if first == 0 or size == 0:
+        return None
+    if t.is_contiguous():
+        return first, first + size, is_target, index
+    last = sum((size - 1) * abs(step) for size, step in zip(t.shape, t.stride(), strict=True))
+    return first, first + (last + 1) * t.element_size(), is_target, index
+
+
+def _check_no_overlap(target: list[Tensor], online: list[Tensor]) -> None:
+    """Refuse a target tensor whose memory overlaps another target tensor's (the same tensor
+    twice would be updated twice) or an online tensor's (the update would read what it writes).
+
+    Address ranges are compared (one sort, one pass), so views of one buffer that do not overlap, as in a flat parameter
+    buffer, are accepted; online tensors may share memory with each other. Addresses of different
+    devices do not collide (CUDA's unified virtual addressing); a match on two devices is not
+    reported.
+    """
+    spans = [s for k, t in enumerate(target) if (s := _span(t, True, k)) is not None]
+    spans += [s for k, o in enumerate(online) if (s := _span(o, False, k)) is not None]
+    if len(spans) < 2:
+        return
+    spans.sort()
+    widest: _Span | None = None  # of the spans so far, the one that ends last
+    widest_target: _Span | None = None
+    for span in spans:
+        first, end, is_target, _ = span
+        against = widest if is_target else widest_target
+        if against is not None and first < against[1]:
+            message = _overlap_message(against, span, target, online)
+            if message is not None:
+                raise ValueError(message)
+        if widest is None or end > widest[1]:
+            widest = span
+        if is_target and (widest_target is None or end > widest_target[1]):
+            widest_target = span
+
+
+def _overlap_message(a: _Span, b: _Span, target: list[Tensor], online: list[Tensor]) -> str | None:
+    if not a[2]:  # name the target first
+        a, b = b, a
+    mine = target[a[3]]
+    theirs = (target if b[2] else online)[b[3]]
+    if mine.device != theirs.device:
+        return None
+    first, second = f"target[{a[3]}]", f"{'target' if b[2] else 'online'}[{b[3]}]"
+    if b[2]:
+        if theirs is mine:
+            return f"{first} and {second} are the same tensor: it would be updated twice"
+        return f"{first} and {second} share memory: the update would write it twice"
+    if theirs is mine:
+        return f"{first} is {second}: the target would be its own online tensor"
+    return f"{first} shares memory with {second}: the update would read what it writes"
 
 
 def _on_other_devices(target: list[Tensor], online: list[Tensor], error: RuntimeError) -> Exception:

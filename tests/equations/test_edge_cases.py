@@ -1,0 +1,175 @@
+"""Edge cases where the two backends used to disagree or fail without naming the argument:
+aliased target updates, losses beyond float64's range, tensors on different devices."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rlverify import reference
+
+torch = pytest.importorskip("torch")
+
+import rlverify.torch as rlt  # noqa: E402
+
+pytestmark = pytest.mark.needs_torch
+
+UPDATES = ["soft_update", "hard_update"]
+
+
+def _update(backend: str, name: str, target: list[Any], online: list[Any]) -> Any:
+    module = rlt if backend == "torch" else reference
+    kwargs = {"tau": 0.5} if name == "soft_update" else {}
+    return getattr(module, name)(target, online, **kwargs)
+
+
+def _arrays(backend: str, *values: list[float]) -> list[Any]:
+    if backend == "torch":
+        return [torch.tensor(v, dtype=torch.float64) for v in values]
+    return [np.array(v, dtype=np.float64) for v in values]
+
+
+# -- target updates that would write one tensor twice, or read what they write ---------------------
+
+
+@pytest.mark.verifies("soft_update", "hard_update")
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_the_same_tensor_twice_in_the_target_is_refused(name: str, backend: str) -> None:
+    """[a, a] as the target: torch would update ``a`` twice (τ applied twice, silently); the
+    reference would return two different arrays for one tensor. Both refuse, naming both places."""
+    (a,) = _arrays(backend, [0.0, 0.0])
+    online = _arrays(backend, [1.0, 1.0], [3.0, 3.0])
+    with pytest.raises(
+        ValueError, match=r"^target\[0\] and target\[1\] are the same (tensor|array)"
+    ):
+        _update(backend, name, [a, a], online)
+    if backend == "torch":
+        assert torch.equal(a, torch.zeros(2, dtype=torch.float64))  # nothing written
+
+
+@pytest.mark.verifies("soft_update", "hard_update")
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_overlapping_target_views_are_refused(name: str, backend: str) -> None:
+    (buffer,) = _arrays(backend, [0.0, 0.0, 0.0])
+    online = _arrays(backend, [1.0, 1.0], [3.0, 3.0])
+    with pytest.raises(ValueError, match=r"^target\[0\] and target\[1\] share memory"):
+        _update(backend, name, [buffer[:2], buffer[1:]], online)
+
+
+@pytest.mark.verifies("soft_update", "hard_update")
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_a_target_sharing_memory_with_an_online_tensor_is_refused(name: str, backend: str) -> None:
+    (buffer,) = _arrays(backend, [0.0, 1.0, 2.0, 3.0])
+    (other,) = _arrays(backend, [5.0, 5.0])
+    with pytest.raises(ValueError, match=r"^target\[1\] shares memory with online\[0\]"):
+        _update(backend, name, [other, buffer[1:3]], [buffer[0:2], buffer[2:4]])
+    (a, b) = _arrays(backend, [0.0], [1.0])
+    with pytest.raises(ValueError, match=r"^target\[[01]\] is online\[[01]\]"):
+        _update(backend, name, [a, b], [b, a])
+
+
+@pytest.mark.verifies("soft_update", "hard_update")
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_disjoint_views_of_one_buffer_are_updated(name: str, backend: str) -> None:
+    """A flat parameter buffer cut into views that do not overlap is a valid target, and online
+    tensors may share memory with each other."""
+    (flat,) = _arrays(backend, [0.0, 0.0, 0.0, 0.0])
+    (online,) = _arrays(backend, [2.0, 2.0])
+    result = _update(backend, name, [flat[:2], flat[2:]], [online, online])
+    expected = 1.0 if name == "soft_update" else 2.0
+    if backend == "torch":
+        assert torch.equal(flat, torch.full((4,), expected, dtype=torch.float64))
+    else:
+        for array in result:
+            np.testing.assert_array_equal(array, [expected, expected])
+
+
+# -- losses beyond float64's range ---------------------------------------------------------------
+
+LOSSES: dict[str, Callable[[Any, Any, Any, Any], Any]] = {
+    "dqn_loss": lambda m, q, a, y: m.dqn_loss(q, a, y),
+    "huber_td_loss": lambda m, q, a, y: m.huber_td_loss(q, a, y, delta=1.0),
+    "critic_loss": lambda m, q, a, y: m.critic_loss(q[:, 0], y),
+}
+
+
+@pytest.mark.verifies("dqn_loss", "huber_td_loss", "critic_loss")
+@pytest.mark.parametrize("name", list(LOSSES))
+@pytest.mark.parametrize("scale", [1e200, 1e308])
+def test_a_loss_beyond_float64_is_inf_in_both_backends(name: str, scale: float) -> None:
+    """Finite inputs whose squared (or differenced) TD error exceeds float64's range: both
+    backends return what IEEE arithmetic gives, what torch computes (inf for a squared error; the
+    Huber loss is linear there, and finite until the difference itself overflows), with no
+    OverflowError and no warning."""
+    q = np.array([[scale, 0.0], [0.0, 1.0]])
+    a = np.array([0, 1])
+    y = np.array([-scale, 1.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got_reference = LOSSES[name](reference, q, a, y)
+        got_torch = LOSSES[name](rlt, torch.tensor(q), torch.tensor(a), torch.tensor(y))
+    assert got_reference == float(got_torch)
+    huber_finite = name == "huber_td_loss" and scale == 1e200
+    assert got_reference == (2e200 / 2 if huber_finite else float("inf"))
+
+
+# -- tensors on different devices ------------------------------------------------------------------
+
+
+def _meta(shape: tuple[int, ...], dtype: Any = None) -> Any:
+    return torch.zeros(shape, dtype=dtype or torch.float32, device="meta")
+
+
+B, A = 3, 2
+CPU_Q = torch.zeros(B, A)
+CPU_R = torch.zeros(B)
+DONE = torch.zeros(B, dtype=torch.bool)
+ACTION = torch.zeros(B, dtype=torch.long)
+
+
+@pytest.mark.verifies(
+    "dqn_td_target",
+    "double_dqn_td_target",
+    "dqn_loss",
+    "huber_td_loss",
+    "critic_loss",
+    "ddpg_critic_target",
+)
+@pytest.mark.parametrize(
+    ("call", "names"),
+    [
+        (lambda: rlt.dqn_td_target(CPU_R, _meta((B, A)), DONE, gamma=0.9),
+         "reward on cpu, terminated on cpu, next_q_values on meta"),
+        (lambda: rlt.double_dqn_td_target(CPU_R, CPU_Q, _meta((B, A)), DONE, gamma=0.9),
+         "next_q_target on meta"),
+        (lambda: rlt.dqn_loss(_meta((B, A)), ACTION, CPU_R),
+         "q_values on meta, action on cpu, target on cpu"),
+        (lambda: rlt.huber_td_loss(CPU_Q, ACTION, _meta((B,))), "target on meta"),
+        (lambda: rlt.critic_loss(CPU_R, _meta((B,))), "q_values on cpu, target on meta"),
+        (lambda: rlt.ddpg_critic_target(CPU_R, _meta((B, 4)), DONE, target_actor=None,
+                                        target_critic=None, gamma=0.9),
+         "next_state on meta"),
+    ],
+    ids=["dqn_td_target", "double_dqn_td_target", "dqn_loss", "huber_td_loss", "critic_loss",
+         "ddpg_critic_target"],
+)  # fmt: skip
+def test_tensors_on_different_devices_are_named(call: Callable[[], Any], names: str) -> None:
+    """The meta device stands in for an accelerator: the error names each argument's device,
+    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
+    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
+        call()
+    assert names in str(error.value)
+
+
+@pytest.mark.verifies("epsilon_greedy")
+def test_epsilon_greedy_names_a_generator_on_another_device() -> None:
+    with pytest.raises(ValueError, match=r"^rng is on cpu but q_values on meta$"):
+        rlt.epsilon_greedy(_meta((B, A)), epsilon=0.5, rng=torch.Generator())
