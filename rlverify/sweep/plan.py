@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rlverify.agents.base import MAX_SEED
 from rlverify.agents.commands import default_out
 from rlverify.agents.presets import THRESHOLDS
 from rlverify.errors import ConfigError
@@ -30,6 +31,10 @@ TRIAL_FILE = "trial.json"
 """``DIR/runs/<run>/trial.json``: where the trial ran (node) and how often it was started."""
 
 
+MAX_TRIALS = 100_000
+"""The most seeds one ``--seeds`` may name (a range of billions would not fit in memory)."""
+
+
 def parse_seeds(spec: str) -> list[int]:
     """``"0-9"`` → 0..9, ``"0,3,7"`` → [0, 3, 7], ``"0-2,10"`` → [0, 1, 2, 10]; no repeats.
 
@@ -47,6 +52,13 @@ def parse_seeds(spec: str) -> list[int]:
         last = int(match.group(2)) if match.group(2) is not None else first
         if last < first:
             raise ConfigError(f"--seeds range {part.strip()!r} runs backwards in {spec!r}")
+        if last > MAX_SEED:
+            raise ConfigError(
+                f"--seeds: a seed must be at most 2**32 - 1 = {MAX_SEED} (torch keeps 32 bits of a "
+                f"seed), got {last} in {spec!r}"
+            )
+        if len(seeds) + last - first + 1 > MAX_TRIALS:
+            raise ConfigError(f"--seeds names more than {MAX_TRIALS} seeds in {spec!r}")
         seeds.extend(range(first, last + 1))
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds names a seed twice in {spec!r}")

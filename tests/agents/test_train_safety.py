@@ -237,6 +237,21 @@ def test_leftovers_of_a_killed_save_are_removed_on_resume(
     assert not (out / ".checkpoint.pt.tmp-99999").exists()
 
 
+@pytest.mark.parametrize("command", ["train", "evaluate"])
+def test_a_seed_beyond_64_bits_is_one_line(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """2**64 does not fit a C integer: one line naming the range, not an OverflowError."""
+    argv = ["train", "dqn", "CartPole-v1", "--out", str(tmp_path / "r")]
+    if command == "evaluate":
+        argv = ["evaluate", str(tmp_path / "r")]
+    code, _, err = _run(capsys, *argv, "--seed", str(2**64))
+    line = _one_line_error(code, err)
+    assert "seed must be at most 2**32 - 1 = 4294967295" in line
+    assert "got 18446744073709551616" in line
+    assert not (tmp_path / "r").exists()
+
+
 # -- resume never lets the file choose the env --------------------------------------------------------
 
 

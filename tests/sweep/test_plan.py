@@ -27,6 +27,13 @@ def test_parse_seeds(spec: str, seeds: list[int]) -> None:
         ("", "--seeds takes seeds like"),
         ("5-2", "--seeds range '5-2' runs backwards"),
         ("0-3,2", "--seeds names a seed twice"),
+        (
+            str(2**64),
+            r"a seed must be at most 2\*\*32 - 1 = 4294967295 .* got 18446744073709551616",
+        ),
+        (f"0-{2**64}", r"a seed must be at most 2\*\*32 - 1"),  # was an OverflowError
+        ("4294967296", r"a seed must be at most 2\*\*32 - 1"),
+        ("0-200000", "--seeds names more than 100000 seeds"),
     ],
 )
 def test_bad_seeds(spec: str, match: str) -> None:
