@@ -129,6 +129,12 @@ def _meta(shape: tuple[int, ...], dtype: Any = None) -> Any:
 
 
 B, A = 3, 2
+
+
+def _never(*args: Any) -> Any:
+    raise AssertionError("the networks are not called: the devices are refused first")
+
+
 CPU_Q = torch.zeros(B, A)
 CPU_R = torch.zeros(B)
 DONE = torch.zeros(B, dtype=torch.bool)
@@ -154,8 +160,8 @@ ACTION = torch.zeros(B, dtype=torch.long)
          "q_values on meta, action on cpu, target on cpu"),
         (lambda: rlt.huber_td_loss(CPU_Q, ACTION, _meta((B,))), "target on meta"),
         (lambda: rlt.critic_loss(CPU_R, _meta((B,))), "q_values on cpu, target on meta"),
-        (lambda: rlt.ddpg_critic_target(CPU_R, _meta((B, 4)), DONE, target_actor=None,
-                                        target_critic=None, gamma=0.9),
+        (lambda: rlt.ddpg_critic_target(CPU_R, _meta((B, 4)), DONE, target_actor=_never,
+                                        target_critic=_never, gamma=0.9),
          "next_state on meta"),
     ],
     ids=["dqn_td_target", "double_dqn_td_target", "dqn_loss", "huber_td_loss", "critic_loss",
