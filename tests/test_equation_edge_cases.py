@@ -1,4 +1,4 @@
-"""Edge cases where the two backends used to disagree or fail without naming the argument:
+"""Equation edge cases where the two backends used to disagree or fail without naming the argument:
 aliased target updates, losses beyond float64's range, tensors on different devices."""
 
 from __future__ import annotations
@@ -36,7 +36,6 @@ def _arrays(backend: str, *values: list[float]) -> list[Any]:
 # -- target updates that would write one tensor twice, or read what they write ---------------------
 
 
-@pytest.mark.verifies("soft_update", "hard_update")
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_the_same_tensor_twice_in_the_target_is_refused(name: str, backend: str) -> None:
@@ -52,20 +51,20 @@ def test_the_same_tensor_twice_in_the_target_is_refused(name: str, backend: str)
         assert torch.equal(a, torch.zeros(2, dtype=torch.float64))  # nothing written
 
 
-@pytest.mark.verifies("soft_update", "hard_update")
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_overlapping_target_views_are_refused(name: str, backend: str) -> None:
+    """Two target views that overlap would be written twice where they meet."""
     (buffer,) = _arrays(backend, [0.0, 0.0, 0.0])
     online = _arrays(backend, [1.0, 1.0], [3.0, 3.0])
     with pytest.raises(ValueError, match=r"^target\[0\] and target\[1\] share memory"):
         _update(backend, name, [buffer[:2], buffer[1:]], online)
 
 
-@pytest.mark.verifies("soft_update", "hard_update")
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_a_target_sharing_memory_with_an_online_tensor_is_refused(name: str, backend: str) -> None:
+    """A target that overlaps an online tensor: the update would read what it writes."""
     (buffer,) = _arrays(backend, [0.0, 1.0, 2.0, 3.0])
     (other,) = _arrays(backend, [5.0, 5.0])
     with pytest.raises(ValueError, match=r"^target\[1\] shares memory with online\[0\]"):
@@ -75,7 +74,6 @@ def test_a_target_sharing_memory_with_an_online_tensor_is_refused(name: str, bac
         _update(backend, name, [a, b], [b, a])
 
 
-@pytest.mark.verifies("soft_update", "hard_update")
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_disjoint_views_of_one_buffer_are_updated(name: str, backend: str) -> None:
@@ -101,7 +99,6 @@ LOSSES: dict[str, Callable[[Any, Any, Any, Any], Any]] = {
 }
 
 
-@pytest.mark.verifies("dqn_loss", "huber_td_loss", "critic_loss")
 @pytest.mark.parametrize("name", list(LOSSES))
 @pytest.mark.parametrize("scale", [1e200, 1e308])
 def test_a_loss_beyond_float64_is_inf_in_both_backends(name: str, scale: float) -> None:
@@ -141,14 +138,6 @@ DONE = torch.zeros(B, dtype=torch.bool)
 ACTION = torch.zeros(B, dtype=torch.long)
 
 
-@pytest.mark.verifies(
-    "dqn_td_target",
-    "double_dqn_td_target",
-    "dqn_loss",
-    "huber_td_loss",
-    "critic_loss",
-    "ddpg_critic_target",
-)
 @pytest.mark.parametrize(
     ("call", "names"),
     [
@@ -175,7 +164,7 @@ def test_tensors_on_different_devices_are_named(call: Callable[[], Any], names: 
     assert names in str(error.value)
 
 
-@pytest.mark.verifies("epsilon_greedy")
 def test_epsilon_greedy_names_a_generator_on_another_device() -> None:
+    """rng must be on the device of q_values; torch's own error names neither."""
     with pytest.raises(ValueError, match=r"^rng is on cpu but q_values on meta$"):
         rlt.epsilon_greedy(_meta((B, A)), epsilon=0.5, rng=torch.Generator())
