@@ -37,19 +37,19 @@ TORCH_NEXT = os.environ.get("RLVERIFY_TORCH_NEXT", "torch==2.14.1")
 # What runs under TORCH_NEXT: the equations (both backends against each other, their contracts) and
 # the agents (optimiser, autograd and checkpoint use), not the whole fast tier, to keep .ci/run short.
 TORCH_NEXT_TESTS = ["tests/equations", "tests/agents"]
-# Joint (numpy, gymnasium, torch) tuples that install together on Python 3.11: the oldest and newest
-# numpy and gymnasium of each line with TORCH, and the newest pair with TORCH_NEXT.
+# Joint (numpy, gymnasium, torch) tuples that install together on Python 3.11: the oldest numpy and
+# gymnasium with TORCH, and the newest pair with TORCH_NEXT. The newest pair with TORCH is what the
+# `tests` session installs, so it is not run twice; the mixed tuples (oldest numpy with the newest
+# gymnasium and the reverse) cost a fast tier each and are left to RLVERIFY_MATRIX_ALL=1, to keep
+# .ci/run well under 45 minutes.
+_TUPLES = [("1.26.4", "1.0.0", TORCH), ("2.4.6", "1.4.0", TORCH_NEXT)]
+if os.environ.get("RLVERIFY_MATRIX_ALL"):
+    _TUPLES += [("1.26.4", "1.4.0", TORCH), ("2.4.6", "1.0.0", TORCH), ("2.4.6", "1.4.0", TORCH)]
 MATRIX = [
     nox.param(
         numpy, gymnasium, torch, id=f"numpy{numpy}-gymnasium{gymnasium}-{torch.replace('==', '')}"
     )
-    for numpy, gymnasium, torch in [
-        ("1.26.4", "1.0.0", TORCH),
-        ("1.26.4", "1.4.0", TORCH),
-        ("2.4.6", "1.0.0", TORCH),
-        ("2.4.6", "1.4.0", TORCH),
-        ("2.4.6", "1.4.0", TORCH_NEXT),
-    ]
+    for numpy, gymnasium, torch in _TUPLES
 ]
 
 # The versions the conformance table (docs/conformance.json) is generated against; they install
