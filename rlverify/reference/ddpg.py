@@ -183,7 +183,7 @@ def critic_loss(q_values: ArrayLike, target: ArrayLike) -> float:
         target: ``y``, shape ``[B]``.
 
     Returns:
-        The loss, a float.
+        The loss, a float: ``inf`` when a squared error is beyond float64's range, as torch gives.
     """
     q = _checks.floats("q_values", q_values, 1)
     y = _checks.floats("target", target, 1)

@@ -116,7 +116,8 @@ def dqn_loss(q_values: ArrayLike, action: ArrayLike, target: ArrayLike) -> float
         target: ``y`` (for example from :func:`dqn_td_target`), shape ``[B]``.
 
     Returns:
-        The loss, a float.
+        The loss, a float: ``inf`` when a squared TD error is beyond float64's range (finite inputs
+        near 1e200, say), as torch gives, not an ``OverflowError``.
     """
     q, a, y = _loss_inputs(q_values, action, target)
     B = q.shape[0]

@@ -20,6 +20,10 @@ def soft_update(target: Sequence[Any], online: Sequence[Any], *, tau: float) -> 
     Lillicrap et al. (2016), Algorithm 1. ``τ = 1`` copies the online parameters, ``τ = 0`` leaves the
     target as it is. Spinning Up writes the same update with ``ρ = 1 − τ``.
 
+    A target that holds one array twice, whose arrays overlap, or that shares memory with an online
+    array is refused with a ``ValueError`` naming the two positions: the formula is per parameter,
+    and an update through such a list would apply it twice or read what it writes.
+
     Args:
         target: ``θ'``, a sequence of arrays. Not modified.
         online: ``θ``, arrays of the same shapes, in the same order.
@@ -40,6 +44,10 @@ def hard_update(target: Sequence[Any], online: Sequence[Any]) -> list[FloatArray
     r"""Copy the online parameters into the target: :math:`\theta' \leftarrow \theta`.
 
     Mnih et al. (2015): the target network is reset to the online network every ``C`` steps.
+
+    A target that holds one array twice, whose arrays overlap, or that shares memory with an online
+    array is refused with a ``ValueError`` naming the two positions: the formula is per parameter,
+    and an update through such a list would apply it twice or read what it writes.
 
     Args:
         target: ``θ'``, a sequence of arrays (only their shapes are used). Not modified.

@@ -243,6 +243,9 @@ def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
     network, as much as the update itself); a training loop can gather the tensor lists once and
     pass those, as the agents do.
 
+    A target list that holds one tensor twice, whose tensors overlap, or that shares memory with an
+    online tensor is refused with a ``ValueError`` naming the two positions, as in the reference.
+
     Args:
         target: ``θ'``, a module (its parameters and buffers) or a sequence of tensors; updated in place.
         online: ``θ``, the same structure.
@@ -274,6 +277,9 @@ def soft_update(target: Parameters, online: Parameters, *, tau: float) -> None:
 
 def hard_update(target: Parameters, online: Parameters) -> None:
     r"""Copy in place, :math:`\theta' \leftarrow \theta`; see :func:`rlverify.reference.hard_update`.
+
+    A target list that holds one tensor twice, whose tensors overlap, or that shares memory with an
+    online tensor is refused with a ``ValueError`` naming the two positions, as in the reference.
 
     Args:
         target: ``θ'``, a module (its parameters and buffers) or a sequence of tensors; updated in place.
