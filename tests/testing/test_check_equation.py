@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -494,3 +495,41 @@ def test_a_signature_that_differs_is_reported_before_any_value_with_the_adapter(
     namespace: dict[str, Any] = {"td_target": td_target}
     exec(textwrap.dedent(adapter), namespace)
     check_equation("dqn_td_target", namespace["adapter"], max_examples=20)
+
+
+# --- the watch on in-place writes (torch.overrides.TorchFunctionMode, not in torch's __all__) ------
+
+
+def test_the_write_watch_passes_its_self_check_on_this_torch() -> None:
+    from rlverify.testing import runner
+
+    runner._WATCH_WORKS.clear()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert runner._writes_can_be_watched()
+
+
+def test_a_write_watch_that_fails_its_self_check_warns_and_the_values_still_decide(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import torch.overrides
+
+    from rlverify.testing import runner
+    from tests.testing.catalogue import soft_mixes_target_with_itself
+
+    class Blind:  # a function mode whose hook is never called: it sees no write
+        def __enter__(self) -> Blind:
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            return None
+
+    monkeypatch.setattr(torch.overrides, "TorchFunctionMode", Blind)
+    monkeypatch.setattr(runner, "_WATCH_WORKS", [])
+    with pytest.warns(RuntimeWarning, match="cannot watch in-place writes"):
+        assert not runner._writes_can_be_watched()
+    assert runner._Writes.on([torch.zeros(2)]) is None
+    check_equation("soft_update", rlverify.torch.soft_update, max_examples=20)  # no false alarm
+    with pytest.raises(EquationMismatch) as caught:  # still a failure, by its values
+        check_equation("soft_update", soft_mixes_target_with_itself, max_examples=20)
+    assert "target_mixed_with_itself" not in caught.value.bugs
