@@ -8,7 +8,7 @@ import numpy as np
 
 from rlverify.registry.cases import Case
 from rlverify.registry.record import Symbol
-from rlverify.registry.tolerance import scale_of
+from rlverify.registry.tolerance import UlpTolerance, scale_of
 
 GAMMA = Symbol(r"\gamma", "gamma", "discount factor, in [0, 1]")
 REWARD = Symbol("r", "reward", "immediate reward, [B]")
@@ -33,4 +33,14 @@ def mse_scale(*names: str) -> Callable[[Case], float]:
     """Summing B squares loses about B ulps of the largest square."""
     return lambda case: (
         (np.shape(case[names[0]])[0] + 4) * sum(scale_of([case[name]]) for name in names) ** 2
+    )
+
+
+def mse_loss_tolerance() -> UlpTolerance:
+    """The value tolerance of a mean squared error between ``q_values`` and ``target`` (the DQN loss
+    and the DDPG critic loss)."""
+    return UlpTolerance(
+        4,
+        mse_scale("q_values", "target"),
+        "B squared differences summed: the rounding error grows with B times the largest square.",
     )

@@ -20,7 +20,7 @@ from rlverify.registry.equations._shared import (
     MISPLACED_SQUARE,
     NO_TERMINAL,
     REWARD,
-    mse_scale,
+    mse_loss_tolerance,
 )
 from rlverify.registry.record import Benchmark, Contract, Equation, GradientCheck, Symbol
 from rlverify.registry.strategies import (
@@ -456,11 +456,7 @@ EQUATIONS: tuple[Equation, ...] = (
         cases=critic_loss_cases,
         positional=("q_values", "target"),
         keyword=(),
-        tolerance=UlpTolerance(
-            4,
-            mse_scale("q_values", "target"),
-            "B squared differences summed: the rounding error grows with B times the largest square.",
-        ),
+        tolerance=mse_loss_tolerance(),
         related=("ddpg_critic_target",),
         contract=Contract(
             no_gradient_into=("target",),

@@ -24,7 +24,7 @@ from rlverify.registry.equations._shared import (
     MISPLACED_SQUARE,
     NO_TERMINAL,
     REWARD,
-    mse_scale,
+    mse_loss_tolerance,
 )
 from rlverify.registry.record import Benchmark, Contract, Equation, GradientCheck, Symbol
 from rlverify.registry.strategies import (
@@ -383,11 +383,7 @@ EQUATIONS: tuple[Equation, ...] = (
         cases=dqn_loss_cases,
         positional=("q_values", "action", "target"),
         keyword=(),
-        tolerance=UlpTolerance(
-            4,
-            mse_scale("q_values", "target"),
-            "B squared differences summed: the rounding error grows with B times the largest square.",
-        ),
+        tolerance=mse_loss_tolerance(),
         related=("dqn_td_target",),
         contract=Contract(
             no_gradient_into=("target",),
