@@ -129,6 +129,10 @@ class Equation:
     """Why the implemented formula differs from the printed one."""
     in_place: str | None = None
     """The argument that the torch implementation updates in place (its output), if any."""
+    columns: tuple[str, ...] = ()
+    """The per-transition ``[B]`` arguments that code written to ``[B, 1]`` columns (as
+    Stable-Baselines3's replay buffer returns them) passes as columns; with them a ``[B]`` result
+    may come back as ``[B, 1]``. ``check_equation``'s ``Conventions(columns=True)`` feeds them so."""
     dtypes: tuple[DType, ...] = ("float32", "float64")
     notes: tuple[str, ...] = ()
     oracle: Callable[[Case], Outputs] | None = None
@@ -168,6 +172,9 @@ class Equation:
             problems.append("the record has no benchmark sizes (benchmark)")
         if self.in_place is not None and self.in_place not in self.positional:
             problems.append(f"the in-place argument {self.in_place!r} is not a positional one")
+        stray = [name for name in self.columns if name not in self.positional]
+        if stray:
+            problems.append(f"the column(s) {', '.join(stray)} are not positional arguments")
         if (self.handout_formula is None) != (self.erratum is None):
             problems.append("a handout formula and its erratum come together")
         return problems

@@ -8,8 +8,10 @@
 - :mod:`rlverify.testing.bugs` lists the known bugs the diagnosis can name.
 - :func:`check_update` checks a whole update step (DQN, Double DQN, DDPG) the same way: the gradient
   each optimiser applied, the target networks after the step, what else the step wrote, and raises
-  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`. Its
-  :class:`Batch` comes in other libraries' layouts by :class:`Conventions`.
+  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`.
+- :class:`Conventions` says which layout an implementation or a step takes its inputs in, for
+  code written to other libraries' conventions (``[B, 1]`` columns, float dones, a done mask,
+  modules for target updates); both checks take it.
 - :func:`check_storage` checks what a collection loop stored from :class:`ScriptedEnv` (known
   rewards, terminations and time-limit truncations) against what the env did, and the update step
   run on it against the true transitions.
@@ -27,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 from rlverify.testing import bugs, strategies
 from rlverify.testing.check import check_equation
+from rlverify.testing.conventions import Conventions
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure
 
 if TYPE_CHECKING:
@@ -41,7 +44,6 @@ if TYPE_CHECKING:
     )
     from rlverify.testing.update import (
         Batch,
-        Conventions,
         StepDiagnosis,
         UpdateMismatch,
         UpdateReport,
@@ -57,7 +59,6 @@ _LAZY = {
     "StorageReport": "rlverify.testing.scripted_env",
     "check_storage": "rlverify.testing.scripted_env",
     "Batch": "rlverify.testing.update",
-    "Conventions": "rlverify.testing.update",
     "StepDiagnosis": "rlverify.testing.update",
     "UpdateMismatch": "rlverify.testing.update",
     "UpdateReport": "rlverify.testing.update",

@@ -26,6 +26,7 @@ from typing import Any
 from rlverify.errors import ConfigError
 from rlverify.registry import Backend, DType, Equation, get_equation
 from rlverify.registry.cases import Case
+from rlverify.testing.conventions import Conventions
 from rlverify.testing.diagnosis import ABSENCES, diagnose
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure, Layout
 from rlverify.testing.runner import (
@@ -52,6 +53,7 @@ def check_equation(
     dtypes: Sequence[DType] | None = None,
     shrink: bool = True,
     hazards: Hazards = "warn",
+    conventions: Conventions | None = None,
 ) -> CheckReport:
     """Check ``implementation`` of the equation ``name`` against rlverify's reference.
 
@@ -77,6 +79,12 @@ def check_equation(
             ``"warn"`` (the default) passes such an implementation and lists them in
             :attr:`CheckReport.warnings`, each with the reason; ``"fail"`` raises on them.
             :func:`~rlverify.testing.check_update` judges them in the whole step.
+        conventions: the layout the implementation takes its arguments in, for code written to
+            another library's conventions (:class:`~rlverify.testing.Conventions`, the type
+            ``check_update`` takes): ``[B, 1]`` columns in and out, float or int dones, a
+            ``done_mask = 1 − d``, modules for a target update. Default: rlverify's layout. When a
+            check fails in one layout and its failing inputs pass in another, the report says
+            which option to pass.
 
     Returns:
         A :class:`CheckReport` when every example agrees.
@@ -84,8 +92,8 @@ def check_equation(
     Raises:
         EquationMismatch: on the first disagreement, with the shrunk minimal input, expected and
             got, and a diagnosis where a known bug explains it.
-        rlverify.errors.ConfigError: for an unknown equation or backend, or an implementation
-            that is not callable.
+        rlverify.errors.ConfigError: for an unknown equation or backend, an implementation
+            that is not callable, or conventions that do not apply to the equation.
     """
     try:
         equation = get_equation(name)
@@ -103,6 +111,16 @@ def check_equation(
         chosen = tuple(dtypes) if dtypes else equation.dtypes
     if hazards not in ("warn", "fail"):
         raise ConfigError(f"hazards must be 'warn' or 'fail', got {hazards!r}")
+    if conventions is not None and not isinstance(conventions, Conventions):
+        raise ConfigError(
+            f"conventions must be a rlverify.testing.Conventions, got {type(conventions).__name__}"
+        )
+    layout = conventions or Conventions()
+    unfit = layout.unfit(equation)
+    if layout.modules and backend == "numpy":
+        unfit.append("modules=True: modules are torch's; the numpy backend takes lists of arrays")
+    if unfit:
+        raise ConfigError(f"conventions do not apply to {name}: {'; '.join(unfit)}")
     mismatch = signature_mismatch(implementation, equation.positional, equation.keyword)
     if mismatch is not None:  # before any value: a value check would only crash or mislead
         raise EquationMismatch(
@@ -124,7 +142,7 @@ def check_equation(
             seconds_to_counterexample=0.0,
             seconds=0.0,
         )
-    runner = Runner(equation, implementation, backend, hazards)
+    runner = Runner(equation, implementation, backend, hazards, layout)
     with single_threaded(backend):
         return _check(equation, runner, backend, chosen, max_examples, shrink)
 
@@ -225,6 +243,25 @@ def _diagnosed(
     return failures
 
 
+def _other_layout(
+    runner: Runner, dtype: DType, search: Search[tuple[Case, Layout | None]]
+) -> Conventions | None:
+    """The layout closest to the one checked (fewest options changed) in which every failing input
+    the search met, and each kind's minimal one, passes: code written to another library's
+    conventions fails in rlverify's layout for that reason alone."""
+    drawn = [c.drawn for c in search.minimal]
+    drawn += [failing for failing, _ in search.failing[-8:]]
+    for candidate in runner.conventions.alternatives(
+        runner.equation, modules=runner.backend == "torch"
+    ):
+        other = Runner(
+            runner.equation, runner.implementation, runner.backend, runner.hazards, candidate
+        )
+        if all(other.run(case, layout, dtype).problem is None for case, layout in drawn):
+            return candidate
+    return None
+
+
 def _check(
     equation: Equation,
     runner: Runner,
@@ -259,6 +296,7 @@ def _check(
             backend=backend,
             dtype=dtype,
             failures=_diagnosed(runner, dtype, search),
+            suggested=_other_layout(runner, dtype, search),
             examples=examples,
             seconds_to_counterexample=first_failure if first_failure is not None else math.nan,
             seconds=time.perf_counter() - started,

@@ -9,6 +9,7 @@ from typing import Literal
 from rlverify._formula_text import to_unicode
 from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
+from rlverify.testing.conventions import Conventions
 from rlverify.testing.formatting import format_failure
 
 __all__ = ["CheckReport", "Diagnosis", "EquationMismatch", "Failure", "Layout"]
@@ -91,8 +92,11 @@ class EquationMismatch(AssertionError):
         seconds: float,
         flaky: bool = False,
         also_broke: str | None = None,
+        suggested: Conventions | None = None,
     ) -> None:
         self.equation = equation
+        self.suggested = suggested
+        """A layout in which the failing inputs pass (``conventions=`` to pass), if one does."""
         # What a run with right values broke, if one did: wrong values are looked for first.
         self.also_broke = also_broke
         self.backend: Backend = backend
@@ -143,6 +147,13 @@ class EquationMismatch(AssertionError):
                 "",
                 f"Note: on other inputs the values were right but the contract was broken "
                 f"({self.also_broke}); run the check again after fixing the values.",
+            ]
+        if self.suggested is not None:
+            lines += [
+                "",
+                f"Note: every failing input above passes with conventions={self.suggested.code()} "
+                f"({self.suggested.describe()}): if your code is written to that layout, pass "
+                "that option to check_equation.",
             ]
         if self.flaky:
             lines += ["", "Note: the failure did not reproduce on a second run; is it random?"]

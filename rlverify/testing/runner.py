@@ -16,6 +16,7 @@ from rlverify.reference.networks import MLPActor, MLPCritic
 from rlverify.registry import Backend, BinomialTolerance, DType, Equation, Outputs, Tolerance
 from rlverify.registry.bugs import CONTRACT_BUGS
 from rlverify.registry.cases import Case
+from rlverify.testing.conventions import Conventions
 from rlverify.testing.formatting import format_outputs, format_value, shape_list, warned
 from rlverify.testing.results import Diagnosis, Layout
 
@@ -155,8 +156,11 @@ class Runner:
         implementation: Callable[..., Any],
         backend: Backend,
         hazards: Hazards = "fail",
+        conventions: Conventions | None = None,
     ) -> None:
         self.hazards: Hazards = hazards
+        self.conventions = conventions or Conventions()
+        """The layout the implementation takes its arguments in (rlverify's by default)."""
         self.equation = equation
         self.implementation = implementation
         self.backend: Backend = backend
@@ -215,14 +219,18 @@ class Runner:
         # gradient as it was.
         writes = _Writes.on(originals) if torch_backend and in_place == "target" else None
 
+        given = self.conventions.arguments(equation, named)
+        given_args = [given[name] for name in equation.positional]
+        given_kwargs = {name: given[name] for name in equation.keyword}
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 if writes is None:
-                    result = self.implementation(*args, **kwargs)
+                    result = self.implementation(*given_args, **given_kwargs)
                 else:
                     with writes:
-                        result = self.implementation(*args, **kwargs)
+                        result = self.implementation(*given_args, **given_kwargs)
+            result = self.conventions.result(equation, result)
         except Exception as error:
             outcome.kind = "crash"
             outcome.problem = f"it raised {type(error).__name__}: {error}{warned(caught)}"

@@ -374,6 +374,7 @@ EQUATIONS: tuple[Equation, ...] = (
         citation="Lillicrap et al. (2016), Continuous control with deep RL, Algorithm 1",
         cases=ddpg_target_cases,
         positional=("reward", "next_state", "terminated"),
+        columns=("reward", "terminated"),
         keyword=("target_actor", "target_critic", "gamma"),
         tolerance=UlpTolerance(
             16,
@@ -416,6 +417,7 @@ EQUATIONS: tuple[Equation, ...] = (
         "actor-critic methods, Algorithm 1; Stable-Baselines3's TD3 (actions in [−1, 1])",
         cases=td3_target_cases,
         positional=("reward", "next_state", "terminated", "noise"),
+        columns=("reward", "terminated"),
         keyword=("target_actor", "target_critics", "gamma", "noise_clip"),
         tolerance=UlpTolerance(
             16,
@@ -455,6 +457,7 @@ EQUATIONS: tuple[Equation, ...] = (
         citation="Lillicrap et al. (2016), Algorithm 1",
         cases=critic_loss_cases,
         positional=("q_values", "target"),
+        columns=("q_values", "target"),
         keyword=(),
         tolerance=mse_loss_tolerance(),
         related=("ddpg_critic_target",),

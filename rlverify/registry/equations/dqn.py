@@ -326,6 +326,7 @@ EQUATIONS: tuple[Equation, ...] = (
         citation="Mnih et al. (2015), Human-level control through deep RL, Algorithm 1",
         cases=dqn_target_cases,
         positional=("reward", "next_q_values", "terminated"),
+        columns=("reward", "terminated"),
         keyword=("gamma",),
         tolerance=UlpTolerance(
             4,
@@ -353,6 +354,7 @@ EQUATIONS: tuple[Equation, ...] = (
         citation="van Hasselt, Guez & Silver (2016), Deep RL with Double Q-learning, eq. 4",
         cases=double_dqn_target_cases,
         positional=("reward", "next_q_online", "next_q_target", "terminated"),
+        columns=("reward", "terminated"),
         keyword=("gamma",),
         tolerance=UlpTolerance(
             4,
@@ -382,6 +384,7 @@ EQUATIONS: tuple[Equation, ...] = (
         citation="Mnih et al. (2015), eq. 2",
         cases=dqn_loss_cases,
         positional=("q_values", "action", "target"),
+        columns=("action", "target"),
         keyword=(),
         tolerance=mse_loss_tolerance(),
         related=("dqn_td_target",),
@@ -414,6 +417,7 @@ EQUATIONS: tuple[Equation, ...] = (
         "to [−1, 1], which is its gradient at δ = 1)",
         cases=huber_loss_cases,
         positional=("q_values", "action", "target"),
+        columns=("action", "target"),
         keyword=("delta",),
         tolerance=UlpTolerance(
             4,

@@ -23,6 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from rlverify.testing.adapters import StepAdapter
+from rlverify.testing.conventions import tensor_module
 from rlverify.testing.update import Batch
 
 __all__ = ["dqn", "soft_update"]
@@ -38,21 +39,13 @@ def _tianshou() -> Any:
     return tianshou
 
 
-class _Tensors(nn.Module):
-    """A module whose parameters share the storage of the given tensors."""
-
-    def __init__(self, tensors: Sequence[Tensor]) -> None:
-        super().__init__()
-        self.tensors = nn.ParameterList([nn.Parameter(t, requires_grad=False) for t in tensors])
-
-
 def soft_update(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: float) -> None:
     """``soft_update`` for :func:`~rlverify.testing.check_equation`:
     ``tianshou.utils.lagged_network.polyak_parameter_update(tgt, src, tau)``, target first."""
     _tianshou()
     from tianshou.utils.lagged_network import polyak_parameter_update
 
-    polyak_parameter_update(_Tensors(target), _Tensors(online), tau)
+    polyak_parameter_update(tensor_module(target), tensor_module(online), tau)
 
 
 class _Model(nn.Module):
