@@ -174,6 +174,9 @@ class _UndoPoint:
     noises: list[dict[str, Any]]
     buffer: UndoPoint
     env_stepped: bool = field(default=False)
+    tensors_taken: bool = field(default=False)
+    """The step got as far as its target update or gradient steps, and the agent's
+    :class:`~rlverify.agents._undo.TensorSnapshot` holds the tensors from just before."""
 
 
 class OffPolicyAgent(ABC, Generic[ConfigT]):
@@ -281,9 +284,20 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
     def _update(self, step: int) -> tuple[float, ...]:
         """One gradient step; returns the (finite) losses in ``loss_names`` order."""
 
-    def _after_step(self, step: int) -> None:
-        """Hook after environment step ``step`` (1-based); DQN updates its target network here."""
+    def _target_update_due(self, step: int) -> bool:
+        """Whether :meth:`_update_targets` runs after environment step ``step`` (1-based); DQN's
+        target network follows its own interval, DDPG's targets follow every gradient step."""
         del step
+        return False
+
+    def _update_targets(self) -> None:
+        """The target update of a step for which :meth:`_target_update_due` holds."""
+        raise NotImplementedError(f"{type(self).__name__} has no target update between steps")
+
+    def _updates_due(self, step: int) -> bool:
+        """Whether gradient steps run after environment step ``step`` (1-based)."""
+        config = self.config
+        return step > config.learning_starts and step % config.train_freq == 0
 
     def _episode_started(self) -> None:
         """Hook at every reset (DDPG resets its noise)."""
@@ -404,8 +418,15 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
             self._episode_return += float(reward)
             self._episode_length += 1
             self.num_timesteps = step + 1
-            self._after_step(step + 1)
-            if step + 1 > config.learning_starts and (step + 1) % config.train_freq == 0:
+            targets, updates = self._target_update_due(step + 1), self._updates_due(step + 1)
+            if targets or updates:
+                # The first write to a network or optimiser tensor in this step is below: copy
+                # them now (most steps of a train_freq > 1 run write none, and copy nothing).
+                self._snapshot.take()
+                undo.tensors_taken = True
+            if targets:
+                self._update_targets()
+            if updates:
                 for _ in range(config.gradient_steps):
                     self._record_losses(self._update(step + 1))
             if terminated or truncated:
@@ -429,7 +450,6 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         self._episode_loss_count = 0
 
     def _undo_point(self) -> _UndoPoint:
-        self._snapshot.take()
         return _UndoPoint(
             scalars=(
                 self.num_timesteps,
@@ -481,7 +501,8 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                     vars(noise).clear()
                     vars(noise).update(saved)
                 self.buffer.undo(undo.buffer)
-                self._snapshot.restore()
+                if undo.tensors_taken:
+                    self._snapshot.restore()
                 if undo.env_stepped:
                     self._replay_current_episode()
                 self._whole = True

@@ -124,13 +124,14 @@ class DQN(OffPolicyAgent[DQNConfig]):
             config.learning_rate, config.learning_rate_end, self._schedule_total, step
         )
 
-    def _after_step(self, step: int) -> None:
-        config = self.config
-        if step % config.target_update_interval == 0:
-            if config.tau >= 1.0:
-                rlt.hard_update(self._target_tensors, self._online_tensors)
-            else:
-                rlt.soft_update(self._target_tensors, self._online_tensors, tau=config.tau)
+    def _target_update_due(self, step: int) -> bool:
+        return step % self.config.target_update_interval == 0
+
+    def _update_targets(self) -> None:
+        if self.config.tau >= 1.0:
+            rlt.hard_update(self._target_tensors, self._online_tensors)
+        else:
+            rlt.soft_update(self._target_tensors, self._online_tensors, tau=self.config.tau)
 
     def _update(self, step: int) -> tuple[float, ...]:
         config = self.config

@@ -8,6 +8,7 @@ and what ``save()`` writes then loads and finishes the run exactly as if nothing
 from __future__ import annotations
 
 import copy
+import dataclasses
 import signal
 from collections.abc import Callable
 from pathlib import Path
@@ -37,6 +38,9 @@ DQN_CONFIG = DQNConfig(
     target_update_interval=3,
     tau=0.5,
 )
+# Steps of four kinds: no tensor written (most), a target update only (every 3rd), gradient steps
+# only (every 4th), both (every 12th): a take-back must restore exactly what each kind wrote.
+SPARSE_DQN_CONFIG = dataclasses.replace(DQN_CONFIG, train_freq=4, target_update_interval=3)
 DDPG_CONFIG = DDPGConfig(
     total_timesteps=TOTAL,
     learning_starts=50,
@@ -50,6 +54,8 @@ DDPG_CONFIG = DDPGConfig(
 def _make(algo: str) -> OffPolicyAgent[Any]:
     if algo == "dqn":
         return DQN("CartPole-v1", DQN_CONFIG, seed=3)
+    if algo == "dqn-sparse":
+        return DQN("CartPole-v1", SPARSE_DQN_CONFIG, seed=3)
     return DDPG("Pendulum-v1", DDPG_CONFIG, seed=3)
 
 
@@ -162,6 +168,12 @@ LOCATIONS: dict[str, list[tuple[str, Any, str, list[int]]]] = {
         ("clip", rlt, "clip_grad_norm", [1, 4, 99]),
         ("optimiser", torch.optim.Adam, "step", [1, 2, 3, 4, 181, 350]),
         ("finish episode", OffPolicyAgent, "_finish_episode", [1, 4, 5]),
+    ],
+    "dqn-sparse": [
+        ("env.step", gym.wrappers.TimeLimit, "step", [52, 53, 54, 60, 61, 180]),
+        ("target update", rlt, "soft_update", [1, 17, 18, 20, 61]),
+        ("optimiser", torch.optim.Adam, "step", [1, 2, 7, 8, 60]),
+        ("backward", torch.Tensor, "backward", [2, 5, 90]),
     ],
     "ddpg": [
         ("act", DDPG, "_act", [1, 60, 190]),
