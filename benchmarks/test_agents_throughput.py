@@ -9,6 +9,10 @@
    scoring is not counted as training time. Reported: training seconds until the score first reached
    475, and the success rate (final score >= 475).
 
+Both throughput cases also run rlverify once more with its take-back copy switched off (impl
+``rlverify-no-take-back``): the copy of every network and optimiser tensor that makes a step all or
+nothing (see ``rlverify/agents/_undo.py``), so the difference is what that guarantee costs.
+
 A third group runs the DDPG case with bfloat16 matrix products in both libraries (rlverify's
 ``hidden_precision="bfloat16"``; for SB3, torch's ``set_float32_matmul_precision("medium")``): on CPUs
 with bfloat16 units (AMX, AVX-512 BF16) that is the faster way to train these wide networks.
@@ -40,7 +44,7 @@ sb3 = pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.noise import NormalActionNoise  # noqa: E402
 
-from rlverify.agents import DDPG, DQN, DDPGConfig, DQNConfig  # noqa: E402
+from rlverify.agents import DDPG, DQN, DDPGConfig, DQNConfig, _undo  # noqa: E402
 
 QUICK = os.environ.get("RLVERIFY_BENCH_QUICK") == "1"
 EVAL_EPISODES = 20
@@ -204,12 +208,25 @@ def _throughput(
             f"load {load:.2f}")  # fmt: skip
 
 
+IMPLS = ["sb3", "rlverify", "rlverify-no-take-back"]
+
+
+def _without_take_back(impl: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    if impl == "rlverify-no-take-back":
+        monkeypatch.setattr(_undo.TensorSnapshot, "take", lambda _self: None)
+
+
 # Thread count outermost, so each library's runs under one setting follow each other.
-@pytest.mark.parametrize("impl", ["sb3", "rlverify"])
+@pytest.mark.parametrize("impl", IMPLS)
 @pytest.mark.parametrize("threads", THREADS, indirect=True)
 def test_dqn_cartpole_zoo_throughput(
-    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str, threads: int
+    benchmark: Any,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    impl: str,
+    threads: int,
 ) -> None:
+    _without_take_back(impl, monkeypatch)
     build = (lambda: _sb3_dqn(0)) if impl == "sb3" else (lambda: DQN("CartPole-v1", RLV_ZOO_DQN, 0))
     _throughput(
         benchmark,
@@ -222,11 +239,16 @@ def test_dqn_cartpole_zoo_throughput(
     )
 
 
-@pytest.mark.parametrize("impl", ["sb3", "rlverify"])
+@pytest.mark.parametrize("impl", IMPLS)
 @pytest.mark.parametrize("threads", THREADS, indirect=True)
 def test_ddpg_pendulum_zoo_throughput(
-    benchmark: Any, capsys: pytest.CaptureFixture[str], impl: str, threads: int
+    benchmark: Any,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    impl: str,
+    threads: int,
 ) -> None:
+    _without_take_back(impl, monkeypatch)
     build = (
         (lambda: _sb3_ddpg(0)) if impl == "sb3" else (lambda: DDPG("Pendulum-v1", RLV_ZOO_DDPG, 0))
     )
