@@ -169,3 +169,78 @@ def test_rejects_rows_without_actions(backend: tuple[str, str]) -> None:
         ValueError, match=r"^q_values needs at least one action, got shape \(2, 0\)"
     ):
         _sample(backend, np.zeros((2, 0)), 0.5, 0)
+
+
+def _first_draw(library: str, seed: int) -> float:
+    """The uniform number a generator seeded by ``seed`` draws first (for row 0), as a float."""
+    if library == "numpy":
+        return float(np.random.default_rng(seed).random())
+    import torch
+
+    return float(torch.rand(1, generator=torch.Generator().manual_seed(seed)))
+
+
+def _first_uniform_action(library: str, seed: int, A: int) -> int:
+    """The uniform action that generator draws for row 0 when it explores."""
+    if library == "numpy":
+        rng = np.random.default_rng(seed)
+        rng.random()
+        return int(rng.integers(A))
+    import torch
+
+    generator = torch.Generator().manual_seed(seed)
+    torch.rand(1, generator=generator)
+    return int(torch.randint(A, (1,), generator=generator))
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_draw_equal_to_epsilon_does_not_explore(backend: tuple[str, str]) -> None:
+    """A row explores when its uniform draw u ∈ [0, 1) is below ε: u < ε has probability exactly
+    ε, and ε = 0 never explores, while u ≤ ε would explore at ε = 0 whenever u is 0.
+
+    Checked at the boundary: with ε set to the very number the row draws, the row is greedy (the
+    seed is one whose uniform action for that row is not the greedy one, so exploring shows)."""
+    A, seed = 1000, 5
+    q = np.zeros((1, A))
+    q[0, A - 1] = 1.0  # the greedy action is the last one
+    assert _first_uniform_action(backend[0], seed, A) != A - 1  # exploring would show
+    epsilon = _first_draw(backend[0], seed)
+    np.testing.assert_array_equal(_sample(backend, q, epsilon, seed), [A - 1])
+
+
+@verifies
+@needs_torch
+def test_torch_without_a_generator_draws_from_torch_global_generator() -> None:
+    """``rng=None`` takes torch's global generator: after ``torch.manual_seed(s)`` the actions are
+    those of a ``torch.Generator`` seeded with ``s`` (the same stream on the CPU)."""
+    import torch
+
+    from rlverify.torch import epsilon_greedy
+
+    q = torch.tensor(np.tile(np.arange(4, dtype=np.float64), (200, 1)))
+    expected = epsilon_greedy(q, epsilon=0.5, rng=torch.Generator().manual_seed(11))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(11)
+        got = epsilon_greedy(q, epsilon=0.5, rng=None)
+    assert torch.equal(got, expected)
+    assert not torch.equal(expected, q.argmax(dim=1))  # some rows explored: the stream shows
+
+
+@verifies
+@needs_torch
+def test_torch_draws_on_the_device_of_q_values_and_refuses_a_generator_elsewhere() -> None:
+    """The random numbers are drawn on the device of ``q_values``, so the actions come back there;
+    a generator on another device is refused, naming both devices. (The meta device stands in for
+    an accelerator: it holds shapes and devices, no data.)"""
+    import torch
+
+    from rlverify.torch import epsilon_greedy
+
+    q = torch.zeros(3, 4, device="meta")
+    actions = epsilon_greedy(q, epsilon=0.5, rng=None)
+    assert actions.device == q.device
+    assert actions.shape == (3,)
+    assert actions.dtype == torch.int64
+    with pytest.raises(ValueError, match=r"^rng is on cpu but q_values on meta$"):
+        epsilon_greedy(q, epsilon=0.5, rng=torch.Generator())

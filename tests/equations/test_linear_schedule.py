@@ -119,3 +119,21 @@ def test_rejects_end_points_that_are_not_numbers(
             ValueError, match=rf"^{argument} must be a finite real number, got {bad!r}"
         ):
             _schedule(library)(*args)
+
+
+@verifies
+@pytest.mark.parametrize("library", IMPLEMENTATIONS)
+@pytest.mark.parametrize(("start", "end"), [(1.0, 2.0**-70), (-1.0, -(2.0**-70))])
+def test_rounding_never_carries_the_value_past_the_end(
+    library: str, start: float, end: float
+) -> None:
+    """The value stays between ε_0 and ε_end even where rounding would carry the line past ε_end.
+
+    In exact arithmetic ε_0 + (t/T)(ε_end − ε_0) lies between the end points for t < T. In floating
+    point, at T = 2⁶⁰ and t = T − 1 the fraction t/T rounds to 1 and ε_end − ε_0 rounds to −ε_0,
+    so the rounded line lands on 0, past ε_end = ±2⁻⁷⁰ (below a decaying schedule's end, above a
+    rising one's): the value is clipped to ε_end."""
+    T, t = 2**60, 2**60 - 1
+    unclipped = start + (end - start) * (t / T)
+    assert unclipped == 0.0 and not min(start, end) <= unclipped <= max(start, end)
+    assert _schedule(library)(start, end, T, t) == end

@@ -215,3 +215,14 @@ def test_torch_rejects_what_is_not_a_parameter_sequence() -> None:
     shared = torch.zeros(2)
     with pytest.raises(ValueError, match=r"^tensor 0 is the same tensor in target and online"):
         soft_update([shared], [shared], tau=0.5)
+
+
+@verifies
+@pytest.mark.parametrize("which", ["target", "online"])
+def test_reference_names_the_parameter_that_is_not_finite(which: str) -> None:
+    """A NaN or inf in one parameter array is refused, naming the argument and the position (the
+    update of a non-finite parameter is non-finite, and would spread through training)."""
+    arrays = {"target": [np.zeros(2), np.zeros(3)], "online": [np.ones(2), np.ones(3)]}
+    arrays[which][1] = np.array([0.0, np.inf, 0.0])
+    with pytest.raises(ValueError, match=rf"^{which}\[1\] must be finite"):
+        reference.soft_update(arrays["target"], arrays["online"], tau=0.5)
