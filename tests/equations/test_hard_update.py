@@ -160,6 +160,19 @@ def _break_multi_tensor_op(torch: Any, monkeypatch: pytest.MonkeyPatch, how: str
         monkeypatch.setattr(
             torch, "_foreach_lerp_", lambda t, o, w: real_lerp(t, o, w * (1 + 2**-20))
         )
+    elif how.startswith("lerp result changed "):  # only on one side of ½ or for one dtype
+        wrong: Callable[[Any, float], bool] = {
+            "lerp result changed below a weight of 1/2": lambda t, w: w < 0.5,
+            "lerp result changed from a weight of 1/2": lambda t, w: w >= 0.5,
+            "lerp result changed for float64": lambda t, w: t.dtype == torch.float64,
+            "lerp result changed for float32": lambda t, w: t.dtype == torch.float32,
+        }[how]
+
+        def lerp(targets: list[Any], onlines: list[Any], w: float) -> None:
+            for t, o in zip(targets, onlines):
+                real_lerp([t], [o], w * (1 + 2**-20) if wrong(t, w) else w)
+
+        monkeypatch.setattr(torch, "_foreach_lerp_", lerp)
     else:  # "copy result changed"
         monkeypatch.setattr(torch, "_foreach_copy_", lambda t, o: None)
 
@@ -200,6 +213,10 @@ def test_torch_takes_the_multi_tensor_ops_that_pass_their_self_check(
         "copy missing",
         "lerp signature changed",
         "lerp result changed",
+        "lerp result changed below a weight of 1/2",
+        "lerp result changed from a weight of 1/2",
+        "lerp result changed for float64",
+        "lerp result changed for float32",
         "copy result changed",
     ],
 )
@@ -208,7 +225,9 @@ def test_torch_falls_back_to_per_tensor_ops_once_warned(
 ) -> None:
     """A torch whose multi-tensor op is gone, takes other arguments or writes other bits makes the
     updates go tensor by tensor, with one warning per process, and give the same targets as on the
-    multi-tensor path, bit for bit."""
+    multi-tensor path, bit for bit. Other bits are seen wherever they are written: below and above
+    a weight of ½ (where ``Tensor.lerp_`` changes formula) and in float32 and float64 tensors (the
+    self-check probes both weights and both dtypes)."""
     import torch
 
     from rlverify.torch import hard_update, soft_update
@@ -235,3 +254,32 @@ def test_torch_falls_back_to_per_tensor_ops_once_warned(
     copied, _ = nets()
     hard_update(copied, online)
     assert all(torch.equal(a, b) for a, b in zip(copied.parameters(), expected_hard))
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize(
+    ("how", "reason"),
+    [
+        ("lerp missing", r"AttributeError: .*'_foreach_lerp_'\)"),
+        (
+            "lerp result changed",
+            r"AssertionError: its lerp differs from Tensor\.lerp_ at weight 0\.005\)",
+        ),
+        (
+            "lerp result changed from a weight of 1/2",
+            r"AssertionError: its lerp differs from Tensor\.lerp_ at weight 0\.7\)",
+        ),
+        ("copy result changed", r"AssertionError: its copy differs from Tensor\.copy_\)"),
+    ],
+)
+def test_torch_self_check_warning_says_what_failed(
+    monkeypatch: pytest.MonkeyPatch, fresh_self_check: Callable[[], Any], how: str, reason: str
+) -> None:
+    """The fallback's warning names the error and what differed (which op, at which weight), so a
+    torch upgrade that slows the updates down says why."""
+    import torch
+
+    _break_multi_tensor_op(torch, monkeypatch, how)
+    with pytest.warns(RuntimeWarning, match=rf"self-check \({reason}; updating tensor by tensor"):
+        fresh_self_check()
