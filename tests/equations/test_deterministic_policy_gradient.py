@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import itertools
 from typing import Any
 
@@ -395,3 +396,29 @@ def test_torch_returns_zeros_for_frozen_and_unused_parameters() -> None:
         torch.equal(g, torch.zeros_like(g))
         for g in deterministic_policy_gradient(states, actor=frozen, critic=critic)
     )
+
+
+@verifies
+def test_reference_relu_has_derivative_zero_at_its_kink() -> None:
+    """At a ReLU pre-activation of exactly 0 the reference takes the derivative 0 (ReLU's
+    subgradient convention, the one torch's autograd uses), so no gradient flows through a unit
+    sitting on its kink; the central differences above avoid the kink and cannot see this."""
+    from rlverify.reference import MLP
+
+    network = MLP(
+        [np.array([[1.0, -1.0]]), np.array([[2.0]])],
+        [np.zeros(1), np.zeros(1)],
+        hidden_activation="relu",
+        output_activation="identity",
+    )
+    x = np.array([0.5, 0.5])  # the hidden pre-activation is 0.5 − 0.5 = 0
+    d_params, d_input = network.jacobian(x)
+    np.testing.assert_array_equal(d_input, np.zeros((1, 2)))
+    np.testing.assert_array_equal(d_params[0], np.zeros((1, 1, 2)))  # ∂out/∂W_1
+    np.testing.assert_array_equal(d_params[1], np.zeros((1, 1)))  # ∂out/∂b_1
+    if importlib.util.find_spec("torch") is not None:  # the same convention as torch
+        import torch
+
+        z = torch.zeros(1, requires_grad=True)
+        torch.relu(z).sum().backward()
+        assert z.grad is not None and float(z.grad) == 0.0
