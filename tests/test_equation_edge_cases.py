@@ -76,6 +76,24 @@ def test_a_target_sharing_memory_with_an_online_tensor_is_refused(name: str, bac
 
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_an_overlap_is_named_by_its_positions_whatever_the_memory_order(
+    name: str, backend: str
+) -> None:
+    """The refusal names the two positions and what they are (two targets, or a target and an
+    online tensor) also when the later target lies first in memory, and when the online tensor
+    is not the first one."""
+    (buffer,) = _arrays(backend, [0.0, 0.0, 0.0])
+    online = _arrays(backend, [1.0, 1.0], [3.0, 3.0])
+    with pytest.raises(ValueError, match=r"^target\[[01]\] and target\[[01]\] share memory"):
+        _update(backend, name, [buffer[1:], buffer[:2]], online)
+    (buffer,) = _arrays(backend, [0.0, 1.0, 2.0, 3.0])
+    (other, first) = _arrays(backend, [5.0, 5.0], [7.0, 7.0])
+    with pytest.raises(ValueError, match=r"^target\[1\] shares memory with online\[1\]:"):
+        _update(backend, name, [other, buffer[1:3]], [first, buffer[0:2]])
+
+
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_disjoint_views_of_one_buffer_are_updated(name: str, backend: str) -> None:
     """A flat parameter buffer cut into views that do not overlap is a valid target, and online
     tensors may share memory with each other."""
