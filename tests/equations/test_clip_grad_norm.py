@@ -376,3 +376,42 @@ def test_torch_no_gradients_have_a_total_norm_of_zero() -> None:
     total = clip_grad_norm([], max_norm=1.0)
     assert total.shape == () and float(total) == 0.0
     assert float(torch.nn.utils.clip_grad_norm_([], 1.0)) == 0.0
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize(
+    ("kinds", "through_torch"),
+    [
+        ([("float32", False), ("float32", False)], False),
+        ([("float32", False), ("float64", False)], True),
+        ([("float64", False)], True),
+        ([("float32", False), ("float32", True)], True),
+    ],
+)
+def test_torch_float32_cpu_gradients_take_the_host_path_and_others_torch_own(
+    monkeypatch: pytest.MonkeyPatch, kinds: list[tuple[str, bool]], through_torch: bool
+) -> None:
+    """Float32 CPU gradients outside autograd (the agents' case) are clipped on the documented
+    host path, without torch.nn.utils' get_total_norm and clip_grads_with_norm_; any other dtype,
+    or a gradient that requires grad, goes through those two. (Both paths give clip_grad_norm_'s
+    bits, tested above: only which one runs is seen here.)"""
+    import torch
+
+    from rlverify.torch import clip_grad_norm
+
+    calls: list[str] = []
+    for name in ("get_total_norm", "clip_grads_with_norm_"):
+        real = getattr(torch.nn.utils, name)
+
+        def spy(*args: Any, _real: Any = real, _name: str = name, **kwargs: Any) -> Any:
+            calls.append(_name)
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(torch.nn.utils, name, spy)
+    gradients = [
+        torch.full((3,), 4.0, dtype=getattr(torch, dtype), requires_grad=requires_grad)
+        for dtype, requires_grad in kinds
+    ]
+    clip_grad_norm(gradients, max_norm=1.0)
+    assert calls == (["get_total_norm", "clip_grads_with_norm_"] if through_torch else [])
