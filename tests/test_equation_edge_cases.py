@@ -94,6 +94,52 @@ def test_an_overlap_is_named_by_its_positions_whatever_the_memory_order(
 
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_a_strided_target_is_refused_where_it_overlaps_another(name: str, backend: str) -> None:
+    """A non-contiguous target (a transposed matrix) reaches as far as its last element: a target
+    view of that element overlaps it and is refused."""
+    (flat,) = _arrays(backend, [0.0] * 6)
+    matrix = flat.reshape(2, 3)
+    online = _arrays(backend, [[1.0] * 2] * 3, [5.0])
+    with pytest.raises(ValueError, match=r"^target\[[01]\] and target\[[01]\] share memory"):
+        _update(backend, name, [matrix.T, matrix[1, 2:3]], online)
+
+
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_an_empty_view_inside_another_target_is_no_overlap(name: str, backend: str) -> None:
+    """An empty view holds no element, so it overlaps nothing, even where its address lies inside
+    another target: the update goes ahead."""
+    (flat,) = _arrays(backend, [0.0, 0.0, 0.0])
+    online = _arrays(backend, [2.0, 2.0, 2.0], [])
+    result = _update(backend, name, [flat, flat[1:1]], online)
+    expected = 1.0 if name == "soft_update" else 2.0
+    got = flat if backend == "torch" else result[0]
+    assert got.tolist() == [expected] * 3
+
+
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_the_same_one_byte_buffer_twice_in_the_target_is_refused(name: str, backend: str) -> None:
+    """Even a tensor of one byte (a one-element uint8 buffer) is one tensor: twice in the target
+    it is refused, naming both places."""
+    if backend == "torch":
+        flag, online = torch.zeros(1, dtype=torch.uint8), [torch.ones(1, dtype=torch.uint8)] * 2
+    else:
+        flag, online = np.zeros(1, dtype=np.uint8), [np.ones(1, dtype=np.uint8)] * 2
+    with pytest.raises(ValueError, match=r"^target\[0\] and target\[1\] are the same"):
+        _update(backend, name, [flag, flag], online)
+
+
+@pytest.mark.parametrize("name", UPDATES)
+def test_tensors_without_memory_are_never_taken_for_overlapping(name: str) -> None:
+    """Meta tensors have no memory (a data pointer of 0): several of them are a valid target."""
+    target = [torch.zeros(2, device="meta"), torch.zeros(3, device="meta")]
+    online = [torch.ones(2, device="meta"), torch.ones(3, device="meta")]
+    _update("torch", name, target, online)
+
+
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_disjoint_views_of_one_buffer_are_updated(name: str, backend: str) -> None:
     """A flat parameter buffer cut into views that do not overlap is a valid target, and online
     tensors may share memory with each other."""

@@ -226,3 +226,23 @@ def test_reference_names_the_parameter_that_is_not_finite(which: str) -> None:
     arrays[which][1] = np.array([0.0, np.inf, 0.0])
     with pytest.raises(ValueError, match=rf"^{which}\[1\] must be finite"):
         reference.soft_update(arrays["target"], arrays["online"], tau=0.5)
+
+
+@verifies
+@needs_torch
+def test_torch_checks_again_for_overlaps_whenever_the_tensors_change() -> None:
+    """The overlap check is skipped only for the very tensors of the last call that passed it: a
+    list of another length, or as many other tensors, is checked again (an aliased target is
+    refused after a clean update of as many tensors)."""
+    import torch
+
+    from rlverify.torch import soft_update
+
+    a, b, c = torch.zeros(2), torch.zeros(2), torch.zeros(2)
+    online = [torch.ones(2), torch.ones(2), torch.ones(2)]
+    soft_update([a, b], online[:2], tau=0.5)
+    soft_update([a, b, c], online, tau=0.5)  # one more tensor
+    soft_update([a, b, c], online, tau=0.5)  # the same tensors again
+    with pytest.raises(ValueError, match=r"^target\[0\] and target\[2\] are the same tensor"):
+        soft_update([a, b, a], online, tau=0.5)
+    assert a.tolist() == [0.875, 0.875] and c.tolist() == [0.75, 0.75]
