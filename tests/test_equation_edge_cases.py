@@ -99,7 +99,8 @@ def test_a_strided_target_is_refused_where_it_overlaps_another(name: str, backen
     view of that element overlaps it and is refused."""
     (flat,) = _arrays(backend, [0.0] * 6)
     matrix = flat.reshape(2, 3)
-    online = _arrays(backend, [[1.0] * 2] * 3, [5.0])
+    (online_matrix, online_element) = _arrays(backend, [1.0] * 6, [5.0])
+    online = [online_matrix.reshape(3, 2), online_element]
     with pytest.raises(ValueError, match=r"^target\[[01]\] and target\[[01]\] share memory"):
         _update(backend, name, [matrix.T, matrix[1, 2:3]], online)
 
