@@ -730,6 +730,11 @@ def schedule_integer_division(start: float, end: float, duration: int, step: int
     return start + (end - start) * min(step // duration, 1)
 
 
+def schedule_one_step_ahead(start: float, end: float, duration: int, step: int) -> float:
+    step += 1  # the counter was incremented before the schedule was read
+    return start + (end - start) * min(step / duration, 1.0)
+
+
 def schedule_numpy_swapped(start: float, end: float, duration: int, step: int) -> float:
     return end + (start - end) * min(step / duration, 1.0)
 
@@ -815,6 +820,7 @@ CATALOGUE: tuple[Bug, ...] = (
     Bug("epsilon_greedy", "ignored_epsilon", eps_numpy_never_explores, "numpy"),
     Bug("linear_schedule", "no_clip", schedule_no_clip),
     Bug("linear_schedule", "integer_division", schedule_integer_division),
+    Bug("linear_schedule", "off_by_one_step", schedule_one_step_ahead),
     Bug("linear_schedule", "start_end_swapped", schedule_numpy_swapped, "numpy"),
 )
 

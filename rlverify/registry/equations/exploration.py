@@ -18,7 +18,7 @@ from rlverify.registry.strategies import (
     floats,
     unit_interval,
 )
-from rlverify.registry.tolerance import BinomialTolerance, Outputs, UlpTolerance, scale_of
+from rlverify.registry.tolerance import BinomialTolerance, Outputs, UlpTolerance
 
 __all__ = ["epsilon_greedy_cases", "linear_schedule_cases"]
 
@@ -127,6 +127,9 @@ EPSILON_GREEDY: tuple[BugHypothesis, ...] = (
 
 def _schedule(case: Case, how: str) -> Outputs:
     start, end, T, t = case["start"], case["end"], case["duration"], case["step"]
+    if how in ("one_ahead", "one_behind"):
+        shifted = t + 1 if how == "one_ahead" else max(t - 1, 0)
+        return [np.array(start + (end - start) * min(shifted / T, 1.0))]
     if how == "no_clip":
         return [np.array(start + (end - start) * t / T)]
     if how == "integer_division":
@@ -146,6 +149,16 @@ LINEAR_SCHEDULE: tuple[BugHypothesis, ...] = (
         "divides with // : the fraction is 0 until the end of the ramp, then 1",
         "use true division, step / duration",
         lambda c: _schedule(c, "integer_division"),
+    ),
+    *(
+        BugHypothesis(
+            "off_by_one_step",
+            "is one step off: the value of step + 1 or step − 1 (a counter incremented before "
+            "the schedule is read, or steps counted from 1)",
+            "read the schedule at the step the action is taken in, counting from 0 (ε₀ at step 0)",
+            lambda c, how=how: _schedule(c, how),
+        )
+        for how in ("one_ahead", "one_behind")
     ),
     BugHypothesis(
         "start_end_swapped",
@@ -167,6 +180,16 @@ def _bench_epsilon_greedy(B: int) -> Case:
 
 def _bench_linear_schedule(B: int) -> Case:
     return {"start": 1.0, "end": 0.05, "duration": 10_000, "step": B}
+
+
+SCHEDULE_ULPS = 9.0
+"""The linear schedule's tolerance in ulps of ``max(|start|, |end|)``: the 5.5 of a rearranged
+form plus the reference's 3.5 (the record's reason derives them)."""
+
+
+def _schedule_scale(case: Case) -> float:
+    """``max(|start|, |end|)``: what the ramp's roundings are relative to."""
+    return max(abs(float(case["start"])), abs(float(case["end"])))
 
 
 EPSILON_GREEDY_DRAWS = 2000
@@ -265,7 +288,17 @@ EQUATIONS: tuple[Equation, ...] = (
         keyword=(),
         dtypes=("float64",),
         tolerance=UlpTolerance(
-            4, lambda case: scale_of([case["start"], case["end"]]), "Python floats: a few ulps."
+            SCHEDULE_ULPS,
+            _schedule_scale,
+            "float64 arithmetic, conditioned by the ends, not by the result: with "
+            "M = max(|ε₀|, |ε_end|), every value a form of the ramp computes (t/T ≤ 1, 1 − t/T, "
+            "ε_end − ε₀, the fraction times it, (1 − t/T)·ε₀, the sum) is at most 2M, and each "
+            "later operation carries an earlier error forward by a factor of at most 1; so each "
+            "rounding adds at most ½ ulp of 2M. The longest correct forms (1 − (1 − t/T) as "
+            "Stable-Baselines3's get_linear_fn writes it, or (1 − f)·ε₀ + f·ε_end) round 5.5 times, "
+            "at most 5.5 ulps of M from the exact value, the reference's ε₀ + f·(ε_end − ε₀) 3.5: "
+            "any two differ by at most 9 ulps of M. Relative to M, not to max(1, M): ends near "
+            "zero are judged at their own scale.",
         ),
         notes=(
             "For a decaying schedule this is max(ε_end, ε_0 + t(ε_end − ε_0)/T); the clipped "
