@@ -34,6 +34,7 @@ __all__ = [
     "Contract",
     "Equation",
     "GradientCheck",
+    "RepeatedCalls",
     "Symbol",
 ]
 
@@ -82,6 +83,21 @@ class Contract:
     implementation in both layouts the contract allows: returning ``[B]`` and ``[B, 1]``."""
     critic_at: tuple[str, str, str] | None = None
     """``(critic, actor, states)``: the critic must be evaluated at ``(states, actor(states))``."""
+
+
+@dataclass(frozen=True)
+class RepeatedCalls:
+    """How a sampler is judged over repeated calls on the same rows, where one call's outputs
+    disagree with its distribution: code that draws one random number per call (for the whole
+    batch, as Stable-Baselines3's ``predict``) follows the distribution over calls, not within a
+    call on tiled rows."""
+
+    calls: int
+    """How many calls (the tolerance's number of draws)."""
+    case: Callable[[Case], Case]
+    """The case of one call: the rows once, not tiled."""
+    outputs: Callable[[Case, Sequence[Any]], Outputs]
+    """The outputs of the calls' results, in order, comparable with the tiled call's."""
 
 
 @dataclass(frozen=True)
@@ -145,6 +161,8 @@ class Equation:
     """Names of other records this one builds on."""
     contract: Contract = field(default_factory=Contract)
     """What the torch implementation must do besides returning the right values."""
+    repeated_calls: RepeatedCalls | None = None
+    """For a sampler: how it is judged over repeated calls when one call disagrees."""
 
     def __post_init__(self) -> None:
         for problem in self._missing():

@@ -219,9 +219,7 @@ class Runner:
         # gradient as it was.
         writes = _Writes.on(originals) if torch_backend and in_place == "target" else None
 
-        given = self.conventions.arguments(equation, named)
-        given_args = [given[name] for name in equation.positional]
-        given_kwargs = {name: given[name] for name in equation.keyword}
+        given_args, given_kwargs = self._given(named)
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
@@ -267,6 +265,14 @@ class Runner:
             return outcome
 
         comparison = equation.compare(case, dtype, expected, got)
+        over = ""
+        if not comparison.within_tolerance and equation.repeated_calls is not None:
+            # a sampler may draw one random number per call: judge it over calls instead
+            repeated = self._over_calls(case, layout, dtype)
+            if repeated is not None:
+                got = outcome.got = repeated
+                comparison = equation.compare(case, dtype, expected, got)
+                over = f" over {equation.repeated_calls.calls} calls on the same rows"
         outcome.abs_error = comparison.max_abs_error
         # The target of an update is its output (NumPy code may also update it in place): only the
         # other arguments must be left alone.
@@ -277,7 +283,7 @@ class Runner:
         ]
         if not comparison.within_tolerance:
             outcome.problem = (
-                f"max abs error {comparison.max_abs_error:.3g} exceeds the tolerance "
+                f"max abs error {comparison.max_abs_error:.3g}{over} exceeds the tolerance "
                 f"({equation.tolerance.describe()}) by {comparison.worst_excess:.3g}"
             ) + warned(caught)
             written = writes is not None and writes.seen
@@ -313,6 +319,39 @@ class Runner:
         if outcome.problem is None:
             outcome.kind = "value"
         return outcome
+
+    def _given(self, named: dict[str, Any]) -> tuple[list[Any], dict[str, Any]]:
+        """The arguments as the implementation receives them, in :attr:`conventions`' layout."""
+        given = self.conventions.arguments(self.equation, named)
+        return (
+            [given[name] for name in self.equation.positional],
+            {name: given[name] for name in self.equation.keyword},
+        )
+
+    def _over_calls(self, case: Case, layout: Layout | None, dtype: DType) -> Outputs | None:
+        """The outputs of :attr:`~rlverify.registry.Equation.repeated_calls` calls on the case's
+        rows (one generator, advancing), or ``None`` where a call raises or returns what cannot
+        be read: then the one call's verdict stands."""
+        equation = self.equation
+        repeated = equation.repeated_calls
+        assert repeated is not None
+        once = repeated.case(case)
+        args, kwargs = self.arguments(once, layout, dtype)
+        given_args, given_kwargs = self._given(
+            dict(zip(equation.positional, args, strict=True)) | kwargs
+        )
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the first call's warnings are reported already
+                results = [
+                    self.conventions.result(
+                        equation, self.implementation(*given_args, **given_kwargs)
+                    )
+                    for _ in range(repeated.calls)
+                ]
+            return repeated.outputs(case, results)
+        except Exception:
+            return None
 
     def _shapes(self, expected: Outputs, got: Outputs) -> Diagnosis | None:
         want = [e.shape for e in expected]

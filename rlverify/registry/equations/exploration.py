@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,7 @@ from numpy.typing import NDArray
 
 from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case, as_outputs, bench_normal
-from rlverify.registry.record import Backend, Benchmark, Equation, Symbol
+from rlverify.registry.record import Backend, Benchmark, Equation, RepeatedCalls, Symbol
 from rlverify.registry.strategies import (
     action_counts,
     batch_sizes,
@@ -137,6 +138,10 @@ def _schedule(case: Case, how: str) -> Outputs:
     return [np.array(end + (start - end) * min(t / T, 1.0))]  # swapped ends
 
 
+def _shifted(how: str) -> Callable[[Case], Outputs]:
+    return lambda case: _schedule(case, how)
+
+
 LINEAR_SCHEDULE: tuple[BugHypothesis, ...] = (
     BugHypothesis(
         "no_clip",
@@ -156,7 +161,7 @@ LINEAR_SCHEDULE: tuple[BugHypothesis, ...] = (
             "is one step off: the value of step + 1 or step − 1 (a counter incremented before "
             "the schedule is read, or steps counted from 1)",
             "read the schedule at the step the action is taken in, counting from 0 (ε₀ at step 0)",
-            lambda c, how=how: _schedule(c, how),
+            _shifted(how),
         )
         for how in ("one_ahead", "one_behind")
     ),
@@ -227,6 +232,22 @@ def _epsilon_greedy_collect(case: Case, result: Any) -> Outputs:
     return [counts / draws]
 
 
+def _one_call(case: Case) -> Case:
+    """The case of one call over calls: each row once."""
+    return {**case, "draws": 1}
+
+
+def _over_calls(case: Case, results: Sequence[Any]) -> Outputs:
+    """The action frequencies of each row over the calls: the results ``[B]`` stacked as the tiled
+    call would hold them (each row's draws together)."""
+    B = np.shape(case["q_values"])[0]
+    actions = [as_outputs(result)[0] for result in results]
+    if any(a.shape != (B,) for a in actions):
+        raise ValueError(f"epsilon_greedy returned shapes other than ({B},) over calls")
+    tiled = np.stack(actions, axis=1).reshape(-1)
+    return _epsilon_greedy_collect({**case, "draws": len(actions)}, tiled)
+
+
 def _epsilon_greedy_distribution(case: Case) -> Outputs:
     """The exact action distribution: ε/A everywhere, plus 1 − ε on the first maximal action."""
     q = case["q_values"]
@@ -264,6 +285,7 @@ EQUATIONS: tuple[Equation, ...] = (
         oracle=_epsilon_greedy_distribution,
         prepare=_epsilon_greedy_prepare,
         collect=_epsilon_greedy_collect,
+        repeated_calls=RepeatedCalls(EPSILON_GREEDY_DRAWS, _one_call, _over_calls),
         notes=(
             "The greedy action is taken with probability 1 − ε + ε/A; ties go to the lowest index.",
         ),
