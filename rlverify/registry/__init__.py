@@ -24,7 +24,15 @@ from __future__ import annotations
 from rlverify.registry.bugs import CONTRACT_BUGS, BugHypothesis, ContractBug
 from rlverify.registry.cases import Case, MLPParams, as_outputs
 from rlverify.registry.equations import EQUATIONS
-from rlverify.registry.record import Backend, Benchmark, Contract, Equation, GradientCheck, Symbol
+from rlverify.registry.record import (
+    Backend,
+    Benchmark,
+    Contract,
+    Equation,
+    GradientCheck,
+    RepeatedCalls,
+    Symbol,
+)
 from rlverify.registry.tolerance import (
     BinomialTolerance,
     Comparison,
@@ -50,6 +58,7 @@ __all__ = [
     "GradientCheck",
     "MLPParams",
     "Outputs",
+    "RepeatedCalls",
     "Symbol",
     "Tolerance",
     "UlpTolerance",
