@@ -20,7 +20,7 @@ import importlib.util
 import sys
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, Literal
 
 Check = tuple[str, Callable[[], object]]
 
@@ -76,14 +76,16 @@ def _step_checks(examples: int) -> Iterator[Check]:
     from tests.testing import test_check_update as steps
     from tests.testing import test_own_agents as own
 
+    def correct(
+        algorithm: str, step: Callable[..., Any], options: dict[str, Any]
+    ) -> Callable[[], object]:
+        return lambda: check_update(algorithm, step, max_examples=examples, **options)
+
     for algorithm, step, options in steps.CORRECT:
         label = f"{algorithm} {step.__name__} {'-'.join(options) or 'default'}"
-        yield (
-            label,
-            lambda a=algorithm, s=step, o=options: check_update(a, s, max_examples=examples, **o),
-        )
+        yield label, correct(algorithm, step, options)
 
-    def own_dqn(double_q: bool, loss: str = "mse") -> Callable[[], object]:
+    def own_dqn(double_q: bool, loss: Literal["mse", "huber"] = "mse") -> Callable[[], object]:
         def run() -> object:
             agent = DQN("CartPole-v1", seed=0)
             agent.config = dataclasses.replace(agent.config, double_q=double_q, loss=loss)
