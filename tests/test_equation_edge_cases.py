@@ -107,6 +107,37 @@ def test_a_strided_target_is_refused_where_it_overlaps_another(name: str, backen
 
 @pytest.mark.parametrize("name", UPDATES)
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_a_strided_target_ending_where_another_begins_is_no_overlap(
+    name: str, backend: str
+) -> None:
+    """A transposed matrix reaches exactly to its last element and no further: a target view
+    that begins right after it is accepted."""
+    (flat,) = _arrays(backend, [0.0] * 8)
+    (online_matrix, online_rest) = _arrays(backend, [2.0] * 6, [2.0, 2.0])
+    target = [flat[:6].reshape(2, 3).T, flat[6:]]
+    result = _update(backend, name, target, [online_matrix.reshape(3, 2), online_rest])
+    expected = 1.0 if name == "soft_update" else 2.0
+    got = flat.tolist() if backend == "torch" else [*result[0].ravel(), *result[1]]
+    assert got == [expected] * 8
+
+
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
+def test_a_target_lying_first_in_memory_or_inside_a_wide_online_tensor_is_refused(
+    name: str, backend: str
+) -> None:
+    """A target that overlaps an online tensor is refused also when it is the only pair and the
+    target begins first, and when it lies inside a wide online tensor past a narrower one."""
+    (buffer,) = _arrays(backend, [0.0, 1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match=r"^target\[0\] shares memory with online\[0\]:"):
+        _update(backend, name, [buffer[0:2]], [buffer[1:3]])
+    (elsewhere,) = _arrays(backend, [5.0, 5.0, 5.0, 5.0])
+    with pytest.raises(ValueError, match=r"^target\[1\] shares memory with online\[0\]:"):
+        _update(backend, name, [elsewhere, buffer[2:3]], [buffer[0:4], buffer[1:2]])
+
+
+@pytest.mark.parametrize("name", UPDATES)
+@pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_an_empty_view_inside_another_target_is_no_overlap(name: str, backend: str) -> None:
     """An empty view holds no element, so it overlaps nothing, even where its address lies inside
     another target: the update goes ahead."""
