@@ -147,6 +147,10 @@ def test_an_empty_view_inside_another_target_is_no_overlap(name: str, backend: s
     expected = 1.0 if name == "soft_update" else 2.0
     got = flat if backend == "torch" else result[0]
     assert got.tolist() == [expected] * 3
+    # an empty target does not end the search: the same tensor twice after it is still refused
+    (empty, a) = _arrays(backend, [], [0.0])
+    with pytest.raises(ValueError, match=r"^target\[1\] and target\[2\] are the same"):
+        _update(backend, name, [empty, a, a], _arrays(backend, [], [1.0], [1.0]))
 
 
 @pytest.mark.parametrize("name", UPDATES)

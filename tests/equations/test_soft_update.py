@@ -240,9 +240,24 @@ def test_torch_checks_again_for_overlaps_whenever_the_tensors_change() -> None:
 
     a, b, c = torch.zeros(2), torch.zeros(2), torch.zeros(2)
     online = [torch.ones(2), torch.ones(2), torch.ones(2)]
+    soft_update([a], online[:1], tau=0.5)
     soft_update([a, b], online[:2], tau=0.5)
     soft_update([a, b, c], online, tau=0.5)  # one more tensor
     soft_update([a, b, c], online, tau=0.5)  # the same tensors again
     with pytest.raises(ValueError, match=r"^target\[0\] and target\[2\] are the same tensor"):
         soft_update([a, b, a], online, tau=0.5)
-    assert a.tolist() == [0.875, 0.875] and c.tolist() == [0.75, 0.75]
+    assert a.tolist() == [0.9375, 0.9375] and c.tolist() == [0.75, 0.75]
+    # the tensors of the last checked call, then more: the first ones are no reason to skip
+    d, e = torch.zeros(2), torch.zeros(2)
+    soft_update([d], [e], tau=0.5)
+    soft_update([d, e], online[:2], tau=0.5)  # e, online before, is now a target
+    assert d.tolist() == [0.5, 0.5] and e.tolist() == [0.5, 0.5]
+
+
+@verifies
+def test_reference_refuses_an_array_that_is_its_own_online_array() -> None:
+    """An array that is both the target and the online array at one position is refused, naming
+    the position (the update would be a no-op the caller did not mean)."""
+    shared = np.zeros(2)
+    with pytest.raises(ValueError, match=r"^array 0 is the same array in target and online$"):
+        reference.soft_update([shared], [shared], tau=0.5)
