@@ -422,3 +422,13 @@ def test_reference_relu_has_derivative_zero_at_its_kink() -> None:
         z = torch.zeros(1, requires_grad=True)
         torch.relu(z).sum().backward()
         assert z.grad is not None and float(z.grad) == 0.0
+
+
+@verifies
+def test_reference_network_names_a_bad_input() -> None:
+    """An input batch that is not finite is refused, naming ``x`` (the network's argument)."""
+    from rlverify.reference import MLP
+
+    network = MLP([np.ones((1, 2))], [np.zeros(1)])
+    with pytest.raises(ValueError, match=r"^x must be finite"):
+        network.forward(np.array([[0.0, np.nan]]))

@@ -267,3 +267,16 @@ def test_torch_rejects_integer_values() -> None:
         ValueError, match=r"^terminated must be a boolean tensor, got dtype torch\.float32"
     ):
         dqn_td_target(torch.zeros(2), torch.zeros(2, 3), torch.zeros(2), gamma=0.5)
+
+
+@verifies
+def test_reference_takes_float32_and_integer_inputs_as_real_numbers() -> None:
+    """float32, float16 and integer arrays are real numbers to the reference, computed in float64:
+    the same target as from the same values in float64."""
+    reward, q = np.array([1.0, -2.0]), np.array([[0.0, 3.0], [2.0, -1.0]])
+    done = np.array([False, True])
+    expected = reference.dqn_td_target(reward, q, done, gamma=0.5)
+    for dtype in (np.float32, np.float16, np.int64):  # the values are exact in each
+        got = reference.dqn_td_target(reward.astype(dtype), q.astype(dtype), done, gamma=0.5)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, expected)
