@@ -5,8 +5,8 @@ agent at its last whole step when a step raises part-way (Ctrl-C, an env that fa
 loop copies those tensors just before the first of them a step writes (its target update or its
 first gradient step; a step that writes none copies nothing) and writes them back on failure. The
 copy is one ``torch.cat`` into a preallocated buffer per dtype (60 µs for SB3 zoo's CartPole DQN,
-320 µs for its 400-300 DDPG networks with their Adam state), rebuilt only when the set of tensors changes: an optimiser that creates its state on its
-first step, or one whose state was loaded.
+320 µs for its 400-300 DDPG networks with their Adam state), rebuilt only when the set of tensors
+changes: an optimiser that creates its state on its first step, or one whose state was loaded.
 """
 
 from __future__ import annotations
