@@ -43,7 +43,7 @@ class Row:
 
     @property
     def id(self) -> str:
-        return f"{self.library}-{self.component}"
+        return f"{self.library}-{self.component}-{self.checked_as}"
 
     def version(self) -> str:
         if self.package is None:
@@ -99,6 +99,12 @@ def _sb3_ddpg(name: str) -> Callable[[], Any]:
         return sb3.ddpg(_sb3(name)("MlpPolicy", "Pendulum-v1", device="cpu"))
 
     return make
+
+
+def _sb3_td3() -> Any:
+    from rlverify.testing.adapters import sb3
+
+    return sb3.td3(_sb3("TD3")("MlpPolicy", "Pendulum-v1", device="cpu"))
 
 
 def _adapter(module: str, factory: str, **options: Any) -> Callable[[], Any]:
@@ -167,6 +173,17 @@ ROWS: tuple[Row, ...] = (
         declared=SB3_COLUMNS,
         why="by design (TD3): the actor and the targets update every second step, clipped noise "
         "smooths the target action, and the target is the minimum of two critics",
+    ),
+    Row(
+        "Stable-Baselines3",
+        "stable-baselines3",
+        "TD3.train",
+        "td3 step",
+        _step(_sb3_td3),
+        "agrees",
+        declared=f"{SB3_COLUMNS}; the kit's smoothing noise in place of its normal_ draw",
+        why="its policy_delay, target_noise_clip and update counter set from the kit's for each "
+        "call",
     ),
     Row(
         "Tianshou",

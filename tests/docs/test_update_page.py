@@ -18,9 +18,13 @@ PAGE = Path(__file__).resolve().parents[2] / "docs" / "verify-your-update.md"
 pytestmark = pytest.mark.needs_torch
 
 
-def _example() -> str:
+def _blocks() -> list[str]:
     blocks: list[str] = re.findall(r"^```python\n(.*?)^```$", PAGE.read_text("utf-8"), re.M | re.S)
-    (code,) = blocks
+    return blocks
+
+
+def _example() -> str:
+    code, _td3 = _blocks()
     assert code.rstrip().endswith('check_update("dqn", my_update)')
     return code
 
@@ -63,4 +67,19 @@ def test_every_step_bug_the_page_names_is_known() -> None:
     named = set(re.findall(r"`([a-z_]+)`", text))
     known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
     assert len(named) >= 20
+    assert named <= known, named - known
+
+
+def test_the_td3_step_the_page_shows_passes_and_its_bugs_are_known() -> None:
+    _, code = _blocks()
+    assert code.rstrip().endswith('check_update("td3", td3_update)')
+    namespace: dict[str, Any] = {}
+    exec(code.replace('check_update("td3", td3_update)', ""), namespace)
+    report = namespace["check_update"]("td3", namespace["td3_update"], max_examples=30)
+    assert report.actor_gradient_at == "the updated critic"
+    section = PAGE.read_text("utf-8").split("## TD3", 1)[1].split("\n## ", 1)[0]
+    names = section.split("The TD3 bugs it names:", 1)[1]
+    named = set(re.findall(r"`([a-z_0-9]+)`", names))
+    known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
+    assert len(named) >= 15
     assert named <= known, named - known

@@ -4,6 +4,9 @@
   (:mod:`rlverify.testing.adapters.cleanrl`, re-exported here), on rlverify's ``[B]`` layout;
 - Stable-Baselines3-style: ``[B, 1]`` columns of float dones (``Conventions(columns=True,
   flags="float")``), targets reshaped to ``(-1, 1)``, Huber loss and gradient clipping as its DQN;
+- TD3, CleanRL-style (``td3_continuous_action.py``: two critics, one optimiser over both, the
+  delayed actor and target update) and SB3-style (``TD3.train`` on ``[B, 1]`` columns: the critics'
+  values concatenated and minimised over, the summed losses, ``polyak_update``'s ``mul_``/``add_``);
 - variations that are right although they look different: Adam instead of SGD, the actor stepped at
   the old critic with both losses summed (TorchRL's way, critic parameters detached in the actor
   loss), ``zero_grad`` after the step, a target computed without ``no_grad`` from a target network no
@@ -31,6 +34,9 @@ __all__ = [
     "dqn_step_zero_grad_last",
     "sb3_ddpg_step",
     "sb3_dqn_step",
+    "sb3_td3_step",
+    "td3_step",
+    "td3_step_old_critic",
 ]
 
 
@@ -165,3 +171,152 @@ def ddpg_step_summed_losses(
         for target, online in ((actor_target, actor), (critic_target, critic)):
             for t, p in zip(target.parameters(), online.parameters(), strict=True):
                 t.lerp_(p, tau)
+
+
+def _blend(target: nn.Module, online: nn.Module, tau: float) -> None:
+    with torch.no_grad():
+        for param, target_param in zip(online.parameters(), target.parameters(), strict=True):
+            target_param.data.copy_(tau * param.data + (1 - tau) * target_param.data)
+
+
+def td3_step(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    actor_target: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    noise_clip: float,
+    policy_delay: int,
+    n_updates: int,
+) -> None:
+    """CleanRL's TD3 update, with the kit's noise where the script calls randn_like."""
+    with torch.no_grad():
+        smoothing = noise.clamp(-noise_clip, noise_clip)
+        next_actions = (actor_target(batch.next_observations) + smoothing).clamp(-1.0, 1.0)
+        next_q = torch.min(
+            critic_1_target(batch.next_observations, next_actions),
+            critic_2_target(batch.next_observations, next_actions),
+        )
+        y = batch.rewards.flatten() + (1 - batch.terminated.float()) * gamma * next_q.view(-1)
+    q1 = critic_1(batch.observations, batch.actions).view(-1)
+    q2 = critic_2(batch.observations, batch.actions).view(-1)
+    critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
+    critic_optimizer.zero_grad()
+    critic_loss.backward()
+    critic_optimizer.step()
+    if n_updates % policy_delay == 0:
+        actor_loss = -critic_1(batch.observations, actor(batch.observations)).mean()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+        _blend(actor_target, actor, tau)
+        _blend(critic_1_target, critic_1, tau)
+        _blend(critic_2_target, critic_2, tau)
+
+
+def sb3_td3_step(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    actor_target: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    noise_clip: float,
+    policy_delay: int,
+    n_updates: int,
+) -> None:
+    """Stable-Baselines3's TD3.train on [B, 1] float columns, the kit's noise where it calls
+    normal_; polyak_update as SB3 writes it (mul_, then add_)."""
+    critics, targets = (critic_1, critic_2), (critic_1_target, critic_2_target)
+    with torch.no_grad():
+        clipped = noise.clamp(-noise_clip, noise_clip)
+        next_actions = (actor_target(batch.next_observations) + clipped).clamp(-1, 1)
+        next_q_values = torch.cat([t(batch.next_observations, next_actions) for t in targets], 1)
+        next_q_values, _ = torch.min(next_q_values, dim=1, keepdim=True)
+        target_q_values = batch.rewards + (1 - batch.terminated) * gamma * next_q_values
+    current_q_values = [c(batch.observations, batch.actions) for c in critics]
+    critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+    critic_optimizer.zero_grad()
+    critic_loss.backward()  # type: ignore[union-attr]
+    critic_optimizer.step()
+    if n_updates % policy_delay == 0:
+        actor_loss = -critic_1(batch.observations, actor(batch.observations)).mean()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+        with torch.no_grad():
+            pairs = [
+                (actor, actor_target),
+                (critic_1, critic_1_target),
+                (critic_2, critic_2_target),
+            ]
+            for online, target in pairs:
+                for param, target_param in zip(online.parameters(), target.parameters()):
+                    target_param.data.mul_(1 - tau)
+                    torch.add(target_param.data, param.data, alpha=tau, out=target_param.data)
+
+
+def td3_step_old_critic(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    actor_target: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    noise_clip: float,
+    policy_delay: int,
+    n_updates: int,
+) -> None:
+    """The actor's loss taken before the critic step (at the old critic), both steps after it;
+    targets blended with lerp_."""
+    update_actor = n_updates % policy_delay == 0
+    actor_optimizer.zero_grad()
+    if update_actor:
+        (-critic_1(batch.observations, actor(batch.observations)).mean()).backward()
+    with torch.no_grad():
+        a = (actor_target(batch.next_observations) + noise.clamp(-noise_clip, noise_clip)).clamp(
+            -1, 1
+        )
+        v = torch.minimum(
+            critic_1_target(batch.next_observations, a), critic_2_target(batch.next_observations, a)
+        ).squeeze(1)
+        y = torch.where(batch.terminated, batch.rewards, batch.rewards + gamma * v)
+    loss = sum(
+        ((c(batch.observations, batch.actions).squeeze(1) - y) ** 2).mean()
+        for c in (critic_1, critic_2)
+    )
+    critic_optimizer.zero_grad()  # clears what the actor's backward left in critic_1
+    loss.backward()
+    critic_optimizer.step()
+    if update_actor:
+        actor_optimizer.step()
+        with torch.no_grad():
+            for target, online in (
+                (actor_target, actor),
+                (critic_1_target, critic_1),
+                (critic_2_target, critic_2),
+            ):
+                for t, p in zip(target.parameters(), online.parameters(), strict=True):
+                    t.lerp_(p, tau)

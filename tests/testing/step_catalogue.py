@@ -929,6 +929,190 @@ def ddpg_target_at_observations(
     soft_update(critic_target, critic, tau)
 
 
+# --- TD3 ----------------------------------------------------------------------------------------
+# A TD3 step takes 14 keywords; these entries take them as **k and read what they use from it
+# (check_update passes them by name either way).
+
+
+def delayed(k: dict[str, Any]) -> bool:
+    return bool(k["n_updates"] % k["policy_delay"] == 0)
+
+
+def smoothed(batch: Batch, k: dict[str, Any]) -> Tensor:
+    clipped = k["noise"].clamp(-k["noise_clip"], k["noise_clip"])
+    actions: Tensor = (k["actor_target"](batch.next_observations) + clipped).clamp(-1.0, 1.0)
+    return actions
+
+
+def twin_min(batch: Batch, k: dict[str, Any], actions: Tensor) -> Tensor:
+    s = batch.next_observations
+    values: Tensor = torch.min(k["critic_1_target"](s, actions), k["critic_2_target"](s, actions))
+    return values.squeeze(1)
+
+
+def td3_target(batch: Batch, k: dict[str, Any]) -> Tensor:
+    with torch.no_grad():
+        bootstrap = twin_min(batch, k, smoothed(batch, k))
+        y: Tensor = batch.rewards + k["gamma"] * not_done(batch) * bootstrap
+        return y
+
+
+def td3_critic_step(batch: Batch, k: dict[str, Any], y: Tensor) -> None:
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y) + F.mse_loss(q2, y), k["critic_optimizer"])
+
+
+def td3_actor_step(batch: Batch, k: dict[str, Any]) -> None:
+    actor_step(batch, k["actor"], k["critic_1"], k["actor_optimizer"])
+
+
+def td3_soft_updates(
+    k: dict[str, Any], names: Iterable[str] = ("actor", "critic_1", "critic_2")
+) -> None:
+    for name in names:
+        soft_update(k[f"{name}_target"], k[name], k["tau"])
+
+
+def td3_delayed_part(batch: Batch, k: dict[str, Any]) -> None:
+    if delayed(k):
+        td3_actor_step(batch, k)
+        td3_soft_updates(k)
+
+
+def td3_done_is_terminated_or_truncated(batch: Batch, **k: Any) -> None:
+    done = (batch.terminated | batch.truncated).float()
+    with torch.no_grad():
+        y = batch.rewards + k["gamma"] * (1 - done) * twin_min(batch, k, smoothed(batch, k))
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+def td3_one_target_critic(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        v = k["critic_1_target"](batch.next_observations, smoothed(batch, k)).squeeze(1)
+        y = batch.rewards + k["gamma"] * not_done(batch) * v
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+def td3_max_of_target_critics(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        a, s = smoothed(batch, k), batch.next_observations
+        v = torch.max(k["critic_1_target"](s, a), k["critic_2_target"](s, a)).squeeze(1)
+        y = batch.rewards + k["gamma"] * not_done(batch) * v
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+def td3_noise_unclipped(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        a = (k["actor_target"](batch.next_observations) + k["noise"]).clamp(-1, 1)
+        y = batch.rewards + k["gamma"] * not_done(batch) * twin_min(batch, k, a)
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+class _Td3Agent:
+    target_noise_clip = 0.5
+
+
+def td3_noise_clip_from_attribute(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        clip = _Td3Agent.target_noise_clip
+        a = (k["actor_target"](batch.next_observations) + k["noise"].clamp(-clip, clip)).clamp(
+            -1, 1
+        )
+        y = batch.rewards + k["gamma"] * not_done(batch) * twin_min(batch, k, a)
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+def td3_target_action_unclipped(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        clipped = k["noise"].clamp(-k["noise_clip"], k["noise_clip"])
+        a = k["actor_target"](batch.next_observations) + clipped
+        y = batch.rewards + k["gamma"] * not_done(batch) * twin_min(batch, k, a)
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+def td3_without_smoothing(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        a = k["actor_target"](batch.next_observations)
+        y = batch.rewards + k["gamma"] * not_done(batch) * twin_min(batch, k, a)
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
+def td3_trains_one_critic(batch: Batch, **k: Any) -> None:
+    y = td3_target(batch, k)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y), k["critic_optimizer"])
+    td3_delayed_part(batch, k)
+
+
+def td3_actor_on_critic_2(batch: Batch, **k: Any) -> None:
+    td3_critic_step(batch, k, td3_target(batch, k))
+    if delayed(k):
+        actor_step(batch, k["actor"], k["critic_2"], k["actor_optimizer"])
+        td3_soft_updates(k)
+
+
+def td3_actor_on_min_critic(batch: Batch, **k: Any) -> None:
+    td3_critic_step(batch, k, td3_target(batch, k))
+    if delayed(k):
+        s = batch.observations
+        a = k["actor"](s)
+        fit(-torch.min(k["critic_1"](s, a), k["critic_2"](s, a)).mean(), k["actor_optimizer"])
+        td3_soft_updates(k)
+
+
+def td3_soft_update_every_call(batch: Batch, **k: Any) -> None:
+    td3_critic_step(batch, k, td3_target(batch, k))
+    if delayed(k):
+        td3_actor_step(batch, k)
+    td3_soft_updates(k)
+
+
+def td3_forgets_critic_2_target(batch: Batch, **k: Any) -> None:
+    td3_critic_step(batch, k, td3_target(batch, k))
+    if delayed(k):
+        td3_actor_step(batch, k)
+        td3_soft_updates(k, ("actor", "critic_1"))
+
+
+def td3_without_delay(batch: Batch, **k: Any) -> None:
+    td3_critic_step(batch, k, td3_target(batch, k))
+    td3_actor_step(batch, k)
+    td3_soft_updates(k)
+
+
+def td3_delay_counted_from_zero(batch: Batch, **k: Any) -> None:
+    td3_critic_step(batch, k, td3_target(batch, k))
+    if (k["n_updates"] - 1) % k["policy_delay"] == 0:
+        td3_actor_step(batch, k)
+        td3_soft_updates(k)
+
+
+def td3_critic_without_zero_grad(batch: Batch, **k: Any) -> None:
+    y = td3_target(batch, k)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    (F.mse_loss(q1, y) + F.mse_loss(q2, y)).backward()
+    k["critic_optimizer"].step()
+    td3_delayed_part(batch, k)
+
+
+def td3_target_with_online_actor(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        clipped = k["noise"].clamp(-k["noise_clip"], k["noise_clip"])
+        a = (k["actor"](batch.next_observations) + clipped).clamp(-1, 1)
+        y = batch.rewards + k["gamma"] * not_done(batch) * twin_min(batch, k, a)
+    td3_critic_step(batch, k, y)
+    td3_delayed_part(batch, k)
+
+
 STEP_CATALOGUE: tuple[StepBug, ...] = (
     *(
         StepBug(algorithm, bug, step)
@@ -989,6 +1173,22 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("ddpg", "no_optimizer_step", ddpg_forgets_actor_step),
     StepBug("ddpg", "gamma_ignored", ddpg_gamma_from_default),
     StepBug("ddpg", "next_state_is_current", ddpg_target_at_observations),
+    StepBug("td3", "truncation_as_terminal", td3_done_is_terminated_or_truncated),
+    StepBug("td3", "single_target_critic", td3_one_target_critic),
+    StepBug("td3", "max_of_target_critics", td3_max_of_target_critics),
+    StepBug("td3", "noise_not_clipped", td3_noise_unclipped),
+    StepBug("td3", "noise_clip_ignored", td3_noise_clip_from_attribute),
+    StepBug("td3", "target_action_not_clipped", td3_target_action_unclipped),
+    StepBug("td3", "no_target_smoothing", td3_without_smoothing),
+    StepBug("td3", "second_critic_not_trained", td3_trains_one_critic),
+    StepBug("td3", "actor_on_second_critic", td3_actor_on_critic_2),
+    StepBug("td3", "actor_on_min_critic", td3_actor_on_min_critic),
+    StepBug("td3", "targets_updated_every_call", td3_soft_update_every_call),
+    StepBug("td3", "critic_2_target_not_updated", td3_forgets_critic_2_target),
+    StepBug("td3", "policy_delay_ignored", td3_without_delay),
+    StepBug("td3", "policy_delay_miscounted", td3_delay_counted_from_zero),
+    StepBug("td3", "missing_zero_grad", td3_critic_without_zero_grad),
+    StepBug("td3", "target_uses_online_actor", td3_target_with_online_actor),
 )
 
 

@@ -29,6 +29,7 @@ from rlverify.testing import (
 )
 from rlverify.testing.bugs import CONTRACT_BUGS
 from tests.testing import correct_steps as cs
+from tests.testing import step_catalogue
 from tests.testing.step_catalogue import STEP_CATALOGUE, StepBug
 
 pytestmark = pytest.mark.needs_torch
@@ -54,6 +55,26 @@ ISSUE_CLASSES = {
 }
 
 
+TD3_CLASSES = {
+    "single_target_critic",  # no minimum over the target critics
+    "max_of_target_critics",
+    "noise_not_clipped",
+    "target_action_not_clipped",  # AgileRL #240
+    "no_target_smoothing",
+    "policy_delay_ignored",  # the actor updated every call
+    "targets_updated_every_call",
+    "actor_on_second_critic",
+    "actor_on_min_critic",
+    "second_critic_not_trained",  # ray #4108
+    "truncation_as_terminal",
+}
+
+
+def test_the_td3_catalogue_covers_the_classes_the_issue_and_trackers_name() -> None:
+    td3 = {entry.bug for entry in STEP_CATALOGUE if entry.algorithm == "td3"}
+    assert td3 >= TD3_CLASSES, TD3_CLASSES - td3
+
+
 def _function_level_bugs() -> set[str]:
     from rlverify.equations import EQUATIONS
 
@@ -65,7 +86,7 @@ def test_the_step_catalogue_names_at_least_15_new_step_bugs_and_the_issues_class
     new = named - _function_level_bugs()
     assert len(new) >= 15, sorted(new)
     assert named >= ISSUE_CLASSES
-    assert {entry.algorithm for entry in STEP_CATALOGUE} == {"dqn", "double_dqn", "ddpg"}
+    assert {entry.algorithm for entry in STEP_CATALOGUE} == {"dqn", "double_dqn", "ddpg", "td3"}
     known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
     assert named <= known, named - known
 
@@ -102,6 +123,10 @@ CORRECT: list[tuple[str, Callable[..., Any], dict[str, Any]]] = [
     ("ddpg", cs.ddpg_step, {"optimizer": _adam}),
     ("ddpg", cs.sb3_ddpg_step, {"conventions": SB3_LAYOUT}),
     ("ddpg", cs.ddpg_step_summed_losses, {}),
+    ("td3", cs.td3_step, {}),
+    ("td3", cs.td3_step, {"optimizer": _adam}),
+    ("td3", cs.sb3_td3_step, {"conventions": SB3_LAYOUT}),
+    ("td3", cs.td3_step_old_critic, {}),
 ]
 
 
@@ -126,6 +151,57 @@ def test_the_report_says_at_which_critic_the_actor_gradient_was_taken() -> None:
     assert summed.actor_gradient_at == "the old critic"
     assert after.order == "critic_optimizer, then actor_optimizer"
     assert check_update("dqn", cs.dqn_step, max_examples=5).actor_gradient_at is None
+    td3 = check_update("td3", cs.td3_step, max_examples=15)
+    early = check_update("td3", cs.td3_step_old_critic, max_examples=15)
+    assert td3.actor_gradient_at == "the updated critic"
+    assert early.actor_gradient_at == "the old critic"
+    assert td3.order == "critic_optimizer; or critic_optimizer, then actor_optimizer"
+
+
+def test_a_td3_step_is_called_2_policy_delay_times_with_the_kits_noise_and_update_count() -> None:
+    seen: list[tuple[int, int, int, float, tuple[int, ...]]] = []
+
+    def recording(batch: Batch, **k: Any) -> None:
+        seen.append(
+            (
+                k["n_updates"],
+                k["policy_delay"],
+                len(batch),
+                k["noise_clip"],
+                tuple(k["noise"].shape),
+            )
+        )
+        cs.td3_step(batch, **k)
+
+    check_update("td3", recording, max_examples=12)
+    runs: list[list[tuple[int, int, int, float, tuple[int, ...]]]] = []
+    for call in seen:
+        if call[0] == 1:
+            runs.append([])
+        runs[-1].append(call)
+    assert {run[0][1] for run in runs} == {1, 2, 3}
+    for run in runs:
+        delay, rows = run[0][1], run[0][2]
+        assert [c[0] for c in run] == list(range(1, 2 * delay + 1))
+        assert all(c[1] == delay and c[4][0] == rows and 0 < c[3] <= 1 for c in run)
+
+
+def test_a_td3_step_whose_actor_steps_on_the_wrong_calls_is_named_by_the_delay() -> None:
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("td3", step_catalogue.td3_delay_counted_from_zero, max_examples=20)
+    error = caught.value
+    assert error.kind == "structure"
+    assert error.bugs == ("policy_delay_miscounted",)
+    assert "expected at" in error.diagnosis[0].evidence
+    assert "noise of call 1 (n_updates = 1)" in str(error)
+
+
+def test_a_ddpg_step_checked_as_td3_is_a_signature_mismatch() -> None:
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("td3", cs.ddpg_step)
+    assert caught.value.kind == "signature"
+    text = str(caught.value)
+    assert "critic_1, critic_2" in text and "noise, noise_clip, policy_delay, n_updates" in text
 
 
 def test_a_target_computed_with_gradient_from_an_unowned_network_is_a_warning_not_a_failure() -> (
@@ -265,23 +341,61 @@ def test_a_done_mask_step_passes_when_declared_and_is_an_inverted_mask_otherwise
     assert caught.value.bugs[:1] == ("inverted_terminal_mask",)
 
 
+PAIRS = {
+    "dqn": [("q_network", "target_network")],
+    "double_dqn": [("q_network", "target_network")],
+    "ddpg": [("actor", "actor_target"), ("critic", "critic_target")],
+    "td3": [
+        ("actor", "actor_target"),
+        ("critic_1", "critic_1_target"),
+        ("critic_2", "critic_2_target"),
+        ("critic_1", "critic_2"),
+    ],
+}
+
+
 @settings(max_examples=40)
-@given(st.sampled_from(["dqn", "double_dqn", "ddpg"]), st.data())
+@given(st.sampled_from(["dqn", "double_dqn", "ddpg", "td3"]), st.data())
 def test_step_cases_give_distinct_online_and_target_weights(
     algorithm: str, data: st.DataObject
 ) -> None:
     case: StepCase = data.draw(step_cases(algorithm))  # type: ignore[arg-type]
-    pairs = (
-        [("q_network", "target_network")]
-        if algorithm != "ddpg"
-        else [("actor", "actor_target"), ("critic", "critic_target")]
-    )
-    for online, target in pairs:
+    for online, target in PAIRS[algorithm]:
         a, b = case.networks[online], case.networks[target]
         assert [w.shape for w in a.weights] == [w.shape for w in b.weights]
         assert any(not np.array_equal(x, y) for x, y in zip(a.parameters(), b.parameters()))
-    assert len(case.batches) == 2
-    assert (case.tau is None) == (algorithm != "ddpg")
+    assert (case.tau is None) == (algorithm not in ("ddpg", "td3"))
+    if algorithm != "td3":
+        assert len(case.batches) == 2 and case.noises is None
+        return
+    assert case.policy_delay in (1, 2, 3) and case.noise_clip is not None
+    assert case.noises is not None
+    assert len(case.batches) == len(case.noises) == 2 * case.policy_delay
+    for batch, noise in zip(case.batches, case.noises, strict=True):
+        assert noise.shape == np.asarray(batch.actions).shape
+        assert np.array_equal(noise.astype(np.float32), noise)
+
+
+def test_td3_cases_draw_noise_beyond_its_bound_and_smoothed_actions_beyond_the_action_bounds() -> (
+    None
+):
+    clipped = beyond = 0
+
+    @settings(max_examples=30, database=None)
+    @given(step_cases("td3"))
+    def collect(case: StepCase) -> None:
+        nonlocal clipped, beyond
+        assert case.noises is not None and case.noise_clip is not None
+        actor = case.networks["actor_target"].numpy_network()
+        for batch, noise in zip(case.batches, case.noises, strict=True):
+            clipped += int(np.any(np.abs(noise) > case.noise_clip))
+            smoothed = actor.forward(batch.next_observations) + np.clip(
+                noise, -case.noise_clip, case.noise_clip
+            )
+            beyond += int(np.any(np.abs(smoothed) > 1))
+
+    collect()
+    assert clipped > 10 and beyond > 10
 
 
 def test_step_cases_draw_every_combination_of_the_two_flags() -> None:

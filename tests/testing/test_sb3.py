@@ -4,6 +4,7 @@ and passing its arguments in the wrong order is caught and named."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import pytest
 
@@ -46,3 +47,28 @@ def test_sb3_polyak_update_with_our_argument_order_updates_the_online_network() 
         check_equation("soft_update", no_adapter, max_examples=50)
     assert caught.value.bugs == ("updates_online",)
     assert "SB3's polyak_update takes the online parameters first" in str(caught.value)
+
+
+def _td3(**options: Any) -> Any:
+    import stable_baselines3
+
+    return stable_baselines3.TD3("MlpPolicy", "Pendulum-v1", device="cpu", **options)
+
+
+def test_sb3_td3_train_is_a_correct_td3_step_with_the_kits_noise() -> None:
+    from rlverify.testing.adapters import sb3
+
+    report = sb3.td3(_td3()).check(max_examples=30)
+    assert report.algorithm == "td3"
+    assert report.actor_gradient_at == "the updated critic"
+
+
+def test_the_sb3_td3_adapter_refuses_ddpg_and_other_critic_counts() -> None:
+    import stable_baselines3
+
+    from rlverify.testing.adapters import sb3
+
+    with pytest.raises(TypeError, match=r"must be a stable_baselines3\.TD3, got DDPG"):
+        sb3.td3(stable_baselines3.DDPG("MlpPolicy", "Pendulum-v1", device="cpu"))
+    with pytest.raises(ValueError, match="n_critics=3"):
+        sb3.td3(_td3(policy_kwargs={"n_critics": 3}))

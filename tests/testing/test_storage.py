@@ -272,6 +272,20 @@ def test_the_ddpg_step_end_to_end_on_a_continuous_scripted_env() -> None:
     assert caught.value.bugs[0] == "target_uses_online_actor"
 
 
+def test_the_td3_step_end_to_end_on_a_continuous_scripted_env() -> None:
+    env = ScriptedEnv(continuous=True)
+    batch = collect(env)
+    report = check_storage(env, batch, algorithm="td3", step=cs.td3_step)
+    assert report.step is not None and report.step.algorithm == "td3"
+    for step, bug in (
+        (bad.td3_done_is_terminated_or_truncated, "truncation_as_terminal"),
+        (bad.td3_without_delay, "policy_delay_ignored"),
+    ):
+        with pytest.raises(StorageMismatch) as caught:
+            check_storage(env, batch, algorithm="td3", step=step)
+        assert caught.value.bugs[0] == bug
+
+
 def test_bad_uses_are_named() -> None:
     env = ScriptedEnv()
     with pytest.raises(ConfigError, match="must be a ScriptedEnv"):

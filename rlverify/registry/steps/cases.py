@@ -29,17 +29,22 @@ from numpy.typing import NDArray
 from rlverify.registry.cases import MLPParams
 from rlverify.registry.strategies import float_arrays, floats, index_arrays
 
-Algorithm = Literal["dqn", "double_dqn", "ddpg"]
-ALGORITHMS: tuple[Algorithm, ...] = ("dqn", "double_dqn", "ddpg")
+Algorithm = Literal["dqn", "double_dqn", "ddpg", "td3"]
+ALGORITHMS: tuple[Algorithm, ...] = ("dqn", "double_dqn", "ddpg", "td3")
+CONTINUOUS: tuple[Algorithm, ...] = ("ddpg", "td3")
+"""The algorithms whose actions are ``[B, A]`` floats, with an actor and critics."""
 
 Arrays = list[NDArray[np.float64]]
 """The parameters of one network, in ``module.parameters()`` order."""
 
 __all__ = [
     "ALGORITHMS",
+    "CONTINUOUS",
     "Algorithm",
     "BatchArrays",
     "StepCase",
+    "actor_updates",
+    "owned_networks",
     "seeded_mlp",
     "step_cases",
     "with_parameters",
@@ -49,6 +54,14 @@ NETWORKS: dict[Algorithm, tuple[str, ...]] = {
     "dqn": ("q_network", "target_network"),
     "double_dqn": ("q_network", "target_network"),
     "ddpg": ("actor", "critic", "actor_target", "critic_target"),
+    "td3": (
+        "actor",
+        "critic_1",
+        "critic_2",
+        "actor_target",
+        "critic_1_target",
+        "critic_2_target",
+    ),
 }
 """The networks each algorithm's step receives, by the keyword it receives them under."""
 
@@ -56,15 +69,34 @@ TARGET_OF: dict[str, str] = {
     "q_network": "target_network",
     "actor": "actor_target",
     "critic": "critic_target",
+    "critic_1": "critic_1_target",
+    "critic_2": "critic_2_target",
 }
 """Each online network's target network."""
 
-OPTIMIZERS: dict[Algorithm, dict[str, str]] = {
-    "dqn": {"optimizer": "q_network"},
-    "double_dqn": {"optimizer": "q_network"},
-    "ddpg": {"critic_optimizer": "critic", "actor_optimizer": "actor"},
+OPTIMIZERS: dict[Algorithm, dict[str, tuple[str, ...]]] = {
+    "dqn": {"optimizer": ("q_network",)},
+    "double_dqn": {"optimizer": ("q_network",)},
+    "ddpg": {"critic_optimizer": ("critic",), "actor_optimizer": ("actor",)},
+    "td3": {"critic_optimizer": ("critic_1", "critic_2"), "actor_optimizer": ("actor",)},
 }
-"""Each optimiser the step receives, and the network whose parameters it owns."""
+"""Each optimiser the step receives, and the networks whose parameters it owns, in order (TD3's
+critic optimiser owns both critics, ``critic_1``'s parameters first, as Stable-Baselines3's and
+CleanRL's single critic optimiser does)."""
+
+
+def owned_networks(algorithm: Algorithm) -> tuple[str, ...]:
+    """Every online network of ``algorithm``, in the order of its optimisers."""
+    return tuple(n for networks in OPTIMIZERS[algorithm].values() for n in networks)
+
+
+def actor_updates(case: StepCase, call: int) -> bool:
+    """Whether the step's ``call``-th call (from 0) updates the actor and the targets: every
+    call, except for TD3, where it is the calls whose update count ``n_updates = call + 1`` is a
+    multiple of ``policy_delay`` (Stable-Baselines3's ``_n_updates % policy_delay == 0``)."""
+    if case.policy_delay is None:
+        return True
+    return (call + 1) % case.policy_delay == 0
 
 
 @dataclass(frozen=True)
@@ -101,6 +133,12 @@ class StepCase:
     gamma: float
     tau: float | None = None
     """DDPG's soft-update coefficient; ``None`` for DQN, whose step does not update the target."""
+    noises: tuple[NDArray[np.float64], ...] | None = field(default=None, hash=False)
+    """TD3: the target policy smoothing noise ``ε`` of each call, ``[B, A]``, before clipping."""
+    noise_clip: float | None = None
+    """TD3: the bound ``c`` of the smoothing noise."""
+    policy_delay: int | None = None
+    """TD3: the actor and the targets update on every ``policy_delay``-th call."""
 
     @property
     def batch_size(self) -> int:
@@ -224,6 +262,8 @@ def step_cases(
     width = draw(st.integers(0, max_width))
     hidden = [width] if width else []
     networks: dict[str, MLPParams]
+    if algorithm == "td3":
+        return _td3_case(draw, B, F, hidden)
     if algorithm == "ddpg":
         A = draw(st.integers(1, 2))
         seeds = draw(_seeds(4))
@@ -250,6 +290,41 @@ def step_cases(
             for batch in batches:
                 assume(_no_near_ties(q.numpy_network().forward(batch.next_observations)))
     return StepCase(algorithm, batches, networks, draw(_coefficient()), tau)
+
+
+def _td3_case(draw: st.DrawFn, B: int, F: int, hidden: list[int]) -> StepCase:
+    """A TD3 case: policy delay 2 (SB3's and CleanRL's default), 1 or 3, and twice that many calls,
+    so that the actor and the targets update twice and stay put in between; smoothing noise in
+    [-2, 2] against a bound ``c`` in (0, 1], so that noise beyond the bound and smoothed actions
+    beyond [-1, 1] both occur."""
+    A = draw(st.integers(1, 2))
+    delay = draw(st.sampled_from([2, 1, 3]))
+    calls = 2 * delay
+    seeds = draw(_seeds(6))
+    actors = [seeded_mlp(s, [F, *hidden, A], output_activation="tanh") for s in seeds[:2]]
+    critics = [seeded_mlp(s, [F + A, *hidden, 1], state_features=F) for s in seeds[2:]]
+    networks = {
+        "actor": actors[0],
+        "critic_1": critics[0],
+        "critic_2": critics[1],
+        "actor_target": actors[1],
+        "critic_1_target": critics[2],
+        "critic_2_target": critics[3],
+    }
+    batches = tuple(draw(_batch(B, F, actions=None, action_dim=A)) for _ in range(calls))
+    noises = tuple(draw(float_arrays((B, A), -2.0, 2.0)) for _ in range(calls))
+    tau = draw(_coefficient())
+    noise_clip = draw(st.one_of(st.just(0.5), floats(0.05, 1.0)))
+    return StepCase(
+        "td3",
+        batches,
+        networks,
+        draw(_coefficient()),
+        tau,
+        noises=noises,
+        noise_clip=noise_clip,
+        policy_delay=delay,
+    )
 
 
 def _no_near_ties(values: NDArray[np.float64]) -> bool:

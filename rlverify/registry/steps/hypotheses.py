@@ -27,7 +27,8 @@ from rlverify.registry.steps.model import Wiring
 __all__ = ["STEP_BUGS", "STEP_CONTRACT_BUGS", "StepBug", "StepContractBug", "Wiring", "step_bugs"]
 
 DQN: tuple[Algorithm, ...] = ("dqn", "double_dqn")
-EVERY: tuple[Algorithm, ...] = ("dqn", "double_dqn", "ddpg")
+EVERY: tuple[Algorithm, ...] = ("dqn", "double_dqn", "ddpg", "td3")
+ACTOR_CRITIC: tuple[Algorithm, ...] = ("ddpg", "td3")
 
 
 @dataclass(frozen=True)
@@ -240,7 +241,7 @@ _DDPG = [
         "never clears the critic's gradients: each critic step applies this batch's gradient plus "
         "what .grad held from the previous call (the actor loss's backward writes there too)",
         "call critic_optimizer.zero_grad() right before critic_loss.backward()",
-        ("ddpg",),
+        ACTOR_CRITIC,
         {"accumulate": {"critic_optimizer"}},
     ),
     StepBug(
@@ -248,7 +249,7 @@ _DDPG = [
         "never clears the actor's gradients: each actor step applies this batch's gradient plus "
         "the previous call's",
         "call actor_optimizer.zero_grad() right before actor_loss.backward()",
-        ("ddpg",),
+        ACTOR_CRITIC,
         {"accumulate": {"actor_optimizer"}},
     ),
     StepBug(
@@ -256,7 +257,7 @@ _DDPG = [
         "computes the critic's target with the online actor: Q'(s', π(s')) instead of "
         "Q'(s', π'(s'))",
         "use actor_target(next_observations) in the target",
-        ("ddpg",),
+        ACTOR_CRITIC,
         {"target_actor": "online"},
     ),
     StepBug(
@@ -279,7 +280,7 @@ _DDPG = [
         "target_uses_online_networks",
         "computes the critic's target with the online actor and the online critic",
         "use actor_target and critic_target in the target, under torch.no_grad()",
-        ("ddpg",),
+        ACTOR_CRITIC,
         {"target_actor": "online", "target_critic": "online"},
     ),
     StepBug(
@@ -310,7 +311,7 @@ _DDPG = [
         "actor_loss_sign",
         "minimises +mean Q: the actor descends the critic instead of ascending it",
         "actor_loss = -critic(observations, actor(observations)).mean()",
-        ("ddpg",),
+        ACTOR_CRITIC,
         {"actor_sign": -1.0},
     ),
     StepBug(
@@ -338,7 +339,7 @@ _DDPG = [
         "targets_not_updated",
         "updates neither target network",
         "end the step with a soft update of actor_target and critic_target",
-        ("ddpg",),
+        ACTOR_CRITIC,
         {"soft": "none"},
     ),
     StepBug(
@@ -360,7 +361,7 @@ _DDPG = [
             "tau_ignored",
             f"soft-updates with a fixed τ = {tau} instead of the tau argument",
             "use the tau the step is given, not a default or an attribute (self.tau)",
-            ("ddpg",),
+            ACTOR_CRITIC,
             {"tau": tau},
         )
         for tau in (0.005, 0.001, 0.01, 0.02, 0.05, 0.1)
@@ -375,7 +376,100 @@ _DDPG = [
     ),
 ]
 
-STEP_BUGS: tuple[StepBug, ...] = (*_DQN, *_DDPG, *_COMMON)
+
+_SMOOTHING_FIX = (
+    "smooth the target action as TD3 does: (actor_target(s') + noise.clamp(-noise_clip, "
+    "noise_clip)).clamp(-1, 1)"
+)
+
+_TD3 = [
+    StepBug(
+        "single_target_critic",
+        "bootstraps from the first target critic alone: the target has no minimum over the two "
+        "target critics (clipped double-Q learning is missing)",
+        "y = r + γ·(1 − terminated)·torch.min(critic_1_target(s', a'), critic_2_target(s', a'))",
+        ("td3",),
+        {"twin": "first"},
+    ),
+    StepBug(
+        "max_of_target_critics",
+        "bootstraps from the larger of the two target critics (max where min belongs)",
+        "use torch.min of the two target critics' values, not torch.max",
+        ("td3",),
+        {"twin": "max"},
+    ),
+    StepBug(
+        "noise_not_clipped",
+        "adds the smoothing noise to the target action without clipping it to [−noise_clip, "
+        "noise_clip]",
+        _SMOOTHING_FIX,
+        ("td3",),
+        {"smoothing": "unclipped"},
+    ),
+    *(
+        StepBug(
+            "noise_clip_ignored",
+            f"clips the smoothing noise at a fixed {clip} instead of the noise_clip argument",
+            "use the noise_clip the step is given, not a default or an attribute",
+            ("td3",),
+            {"noise_clip": clip},
+        )
+        for clip in (0.5, 0.2, 0.3, 1.0)
+    ),
+    StepBug(
+        "target_action_not_clipped",
+        "does not clip the smoothed target action to the action bounds [−1, 1] (AgileRL's TD3 "
+        "and DDPG until their pull request #240)",
+        _SMOOTHING_FIX,
+        ("td3",),
+        {"action_clip": False},
+    ),
+    StepBug(
+        "no_target_smoothing",
+        "leaves the smoothing noise out of the target action: y uses π'(s') itself",
+        _SMOOTHING_FIX + "; noise is the kit's draw of σ·N(0, 1)",
+        ("td3",),
+        {"smoothing": "none"},
+    ),
+    StepBug(
+        "second_critic_not_trained",
+        "trains only the first critic: the critic loss leaves out the second critic's (RLlib's "
+        "TD3 before ray pull request #4108)",
+        "critic_loss = F.mse_loss(critic_1(s, a), y) + F.mse_loss(critic_2(s, a), y)",
+        ("td3",),
+        {"train_critic_2": False},
+    ),
+    StepBug(
+        "actor_on_second_critic",
+        "trains the actor on the second critic: −Q_2(s, π(s)) instead of −Q_1(s, π(s))",
+        "actor_loss = -critic_1(observations, actor(observations)).mean()",
+        ("td3",),
+        {"actor_critic": "second"},
+    ),
+    StepBug(
+        "actor_on_min_critic",
+        "trains the actor on min(Q_1, Q_2)(s, π(s)); TD3 ascends Q_1 alone",
+        "actor_loss = -critic_1(observations, actor(observations)).mean()",
+        ("td3",),
+        {"actor_critic": "min"},
+    ),
+    StepBug(
+        "targets_updated_every_call",
+        "soft-updates the targets on every call, not only on the delayed calls with the actor",
+        "move the soft update inside `if n_updates % policy_delay == 0:`, after the actor step",
+        ("td3",),
+        {"delayed_targets": False},
+    ),
+    StepBug(
+        "critic_2_target_not_updated",
+        "soft-updates the actor's and the first critic's targets but not the second critic's",
+        "soft-update critic_2_target from critic_2 as well",
+        ("td3",),
+        {"soft": "not_critic_2"},
+    ),
+]
+
+STEP_BUGS: tuple[StepBug, ...] = (*_DQN, *_DDPG, *_TD3, *_COMMON)
 """Every step hypothesis, in the order the diagnosis lists them."""
 
 
@@ -434,6 +528,17 @@ STEP_CONTRACT_BUGS: dict[str, StepContractBug] = {
             "optimizer_settings_changed",
             "changes an optimiser's settings (learning rate, momentum, ...) inside the step",
             "set the learning rate outside the update step (a schedule belongs to the loop)",
+        ),
+        StepContractBug(
+            "policy_delay_ignored",
+            "updates the actor (and the targets) on every call: TD3's policy delay is missing",
+            "step the actor and soft-update the targets only when n_updates % policy_delay == 0",
+        ),
+        StepContractBug(
+            "policy_delay_miscounted",
+            "updates the actor on the wrong calls: the policy delay is counted differently",
+            "count the updates from 1 (Stable-Baselines3's _n_updates, incremented before the "
+            "check) and use the policy_delay argument: n_updates % policy_delay == 0",
         ),
         StepContractBug(
             "online_gradient_missing",

@@ -37,6 +37,7 @@ from rlverify.registry.steps.cases import (
     Arrays,
     BatchArrays,
     StepCase,
+    actor_updates,
     with_parameters,
 )
 
@@ -128,7 +129,15 @@ class Trajectory:
 Mask = Literal["terminated", "done", "none", "inverted", "terminal_before_limit", "truncated"]
 Loss = Literal["mse", "huber", "sum", "broadcast"]
 SoftUpdate = Literal[
-    "after", "before", "hard", "none", "actor_only", "critic_only", "swapped", "into_online"
+    "after",
+    "before",
+    "hard",
+    "none",
+    "actor_only",
+    "critic_only",
+    "swapped",
+    "into_online",
+    "not_critic_2",
 ]
 
 
@@ -183,9 +192,25 @@ class Wiring:
     soft: SoftUpdate = "after"
     """The soft update of both targets: after both optimiser steps (right); before them (from the
     old online parameters); a hard copy; none; of one target only; with τ and 1 − τ swapped; or the
-    blend written into the online network."""
+    blend written into the online network (TD3: ``"not_critic_2"``, every target but the second
+    critic's)."""
     tau: float | None = None
     """The τ used; ``None`` is the argument."""
+    # TD3
+    twin: Literal["min", "first", "max"] = "min"
+    """How the target critics' values combine: their minimum, the first alone, their maximum."""
+    smoothing: Literal["clipped", "unclipped", "none"] = "clipped"
+    """The smoothing noise on the target action: clipped to ``[-c, c]``, not clipped, left out."""
+    action_clip: bool = True
+    """The smoothed target action is clipped to ``[-1, 1]``."""
+    noise_clip: float | None = None
+    """The noise bound used; ``None`` is the argument."""
+    actor_critic: Literal["first", "second", "min"] = "first"
+    """The critic the actor ascends: ``Q_1``, ``Q_2``, or ``min(Q_1, Q_2)`` per row."""
+    train_critic_2: bool = True
+    """The critic loss includes the second critic's."""
+    delayed_targets: bool = True
+    """The targets move only when the actor does (``False``: after every call)."""
 
 
 # --- the reference's numbers --------------------------------------------------------------------
@@ -326,8 +351,10 @@ def predict(case: StepCase, trajectory: Trajectory, wiring: Wiring) -> list[Call
     """What a step wired as ``wiring`` does on each recorded call of ``trajectory``."""
     predictions = []
     previous: CallRecord | None = None
-    for batch, call in zip(case.batches, trajectory.calls):
-        if case.algorithm == "ddpg":
+    for index, (batch, call) in enumerate(zip(case.batches, trajectory.calls)):
+        if case.algorithm == "td3":
+            prediction = _td3_call(case, index, call, previous, wiring)
+        elif case.algorithm == "ddpg":
             prediction = _ddpg_call(case, batch, call, previous, wiring)
         else:
             prediction = _dqn_call(case, batch, call, previous, wiring)
@@ -551,6 +578,172 @@ def _ddpg_call(
         targets=targets,
         online=online,
     )
+
+
+def _td3_target(
+    case: StepCase,
+    index: int,
+    call: CallRecord,
+    wiring: Wiring,
+    actor: MLPParams,
+    critics: list[MLPParams],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The TD3 target a step wired so computes on call ``index``: ``y``, the smoothed next actions,
+    and each row's bound on the size of the bootstrapped value (for the rounding tolerance)."""
+    batch = case.batches[index]
+    assert case.noises is not None
+    assert case.noise_clip is not None
+    target_actor = (
+        actor if wiring.target_actor == "online" else _network(case, call, "actor_target")
+    )
+    target_critics = [
+        critic if wiring.target_critic == "online" else _network(case, call, f"{name}_target")
+        for name, critic in zip(("critic_1", "critic_2"), critics, strict=True)
+    ]
+    if wiring.twin == "first":
+        target_critics = target_critics[:1]
+    s_next = batch.next_observations if wiring.next_states == "next" else batch.observations
+    reward = batch.rewards if wiring.reward == "reward" else np.zeros_like(batch.rewards)
+    gamma = case.gamma if wiring.gamma is None else wiring.gamma
+    flags = _mask_flags(batch, wiring.mask)
+    noise = case.noises[index]
+    if wiring.smoothing == "none":
+        noise = np.zeros_like(noise)
+    clip = case.noise_clip if wiring.noise_clip is None else wiring.noise_clip
+    if wiring.smoothing == "unclipped":
+        clip = float(np.max(np.abs(noise), initial=0.0))  # a bound no noise reaches: no clipping
+    if wiring.twin != "max" and wiring.action_clip:
+        # The handout's TD3 target, from the reference.
+        y = reference.td3_critic_target(
+            reward,
+            s_next,
+            flags,
+            noise,
+            target_actor=target_actor.numpy_actor(),
+            target_critics=[c.numpy_critic() for c in target_critics],
+            gamma=gamma,
+            noise_clip=clip,
+        )
+        actions = np.clip(_forward(target_actor, s_next) + np.clip(noise, -clip, clip), -1, 1)
+    else:
+        # The same steps, with the maximum or without the action clip (no reference for those).
+        actions = _forward(target_actor, s_next) + np.clip(noise, -clip, clip)
+        if wiring.action_clip:
+            actions = np.clip(actions, -1.0, 1.0)
+        inputs = np.concatenate([s_next, actions], axis=1)
+        values = np.stack([_forward(c, inputs)[:, 0] for c in target_critics])
+        bootstrap = np.max(values, axis=0) if wiring.twin == "max" else np.min(values, axis=0)
+        y = reward + gamma * (1.0 - flags.astype(np.float64)) * bootstrap
+    inputs = np.concatenate([s_next, actions], axis=1)
+    size = np.max(np.stack([_abs_forward(c, inputs)[:, 0] for c in target_critics]), axis=0)
+    mask = 1.0 - flags.astype(np.float64)
+    return y, actions, np.abs(reward) + gamma * mask * size
+
+
+def _td3_call(
+    case: StepCase,
+    index: int,
+    call: CallRecord,
+    previous: CallRecord | None,
+    wiring: Wiring,
+) -> CallPrediction:
+    """One call of a TD3 step: the critic step on the sum of both critics' losses to the clipped
+    double-Q target; on the calls :func:`actor_updates` names, the actor step on ``−Q_1(s, π(s))``
+    (at the updated or at the old critic) and the soft update of the three targets."""
+    batch = case.batches[index]
+    actor = _network(case, call, "actor")
+    critics = [_network(case, call, name) for name in ("critic_1", "critic_2")]
+    y, _, target_size = _td3_target(case, index, call, wiring, actor, critics)
+    s, a = batch.observations, np.asarray(batch.actions, dtype=np.float64)
+    B = batch.size
+    critic_inputs = np.concatenate([s, a], axis=1)
+    critic_gradient: Arrays = []
+    critic_scale: Arrays = []
+    for k, critic in enumerate(critics):
+        q = _forward(critic, critic_inputs)[:, 0]
+        du = _loss_derivative(q, y, wiring.loss)
+        sizes = (
+            np.abs(q - y) + _abs_forward(critic, critic_inputs)[:, 0] + target_size
+        ) * _derivative_scale(wiring.loss, B)
+        if k == 1 and not wiring.train_critic_2:
+            du = np.zeros_like(du)
+        gradient, scale = _vjp(critic, critic_inputs, du[:, None], sizes[:, None])
+        critic_gradient += gradient
+        critic_scale += scale
+    names = ("critic_1", "critic_2")
+    if "critic_optimizer" in wiring.accumulate:
+        left = [x for name in names for x in _leftover(previous, name, call.start[name])]
+        critic_gradient = _add(critic_gradient, left)
+        critic_scale = _add(critic_scale, [np.abs(x) for x in left])
+    critic_gradient, critic_bound = _clip(critic_gradient, _tolerance(critic_scale), wiring.clip)
+    gradients = {"critic_optimizer": [Alternative("", critic_gradient, critic_bound)]}
+
+    delayed = actor_updates(case, index)
+    if delayed:
+        policy = _forward(actor, s)
+        alternatives = []
+        for label in ("updated", "old"):
+            at = [
+                with_parameters(
+                    case.networks[name],
+                    call.after("critic_optimizer", name)
+                    if label == "updated"
+                    else call.start[name],
+                )
+                for name in names
+            ]
+            gradient, magnitude = _td3_actor_gradient(actor, at, s, wiring)
+            weights = np.full((B, policy.shape[1]), magnitude / B)
+            _, scale = _vjp(actor, s, np.zeros_like(policy), weights)
+            if "actor_optimizer" in wiring.accumulate:
+                left = _leftover(previous, "actor", gradient)
+                gradient, scale = _add(gradient, left), _add(scale, [np.abs(x) for x in left])
+            alternatives.append(Alternative(label, gradient, _tolerance(scale)))
+        gradients["actor_optimizer"] = alternatives
+
+    tau = case.tau if wiring.tau is None else wiring.tau
+    assert tau is not None
+    moves = delayed or not wiring.delayed_targets
+    targets: dict[str, Alternative] = {}
+    online: dict[str, Alternative] = {}
+    for name in ("actor", "critic_1", "critic_2"):
+        optimizer = "actor_optimizer" if name == "actor" else "critic_optimizer"
+        new, old = call.after(optimizer, name), call.start[TARGET_OF[name]]
+        skipped = wiring.soft == "none" or (wiring.soft == "not_critic_2" and name == "critic_2")
+        if moves and not skipped:
+            end = _blend(new, old, tau)
+            targets[TARGET_OF[name]] = Alternative("", end, _blend_bound(new, old))
+        else:
+            targets[TARGET_OF[name]] = Alternative("", old, _zero_bound(old))
+        online[name] = Alternative("", new, _zero_bound(new))
+    return CallPrediction(gradients=gradients, targets=targets, online=online)
+
+
+def _td3_actor_gradient(
+    actor: MLPParams, critics: list[MLPParams], s: NDArray[np.float64], wiring: Wiring
+) -> tuple[Arrays, float]:
+    """The gradient of the actor loss ``−mean Q(s, π(s))`` (the reference's deterministic policy
+    gradient, negated) on the critic the wiring ascends; and that critic's amplification."""
+    sign = -wiring.actor_sign
+    if wiring.actor_critic != "min":
+        critic = critics[0 if wiring.actor_critic == "first" else 1]
+        ascent = reference.deterministic_policy_gradient(
+            s, actor=actor.numpy_actor(), critic=critic.numpy_critic()
+        )
+        return [sign * g for g in ascent], critic.magnitude()
+    # min(Q_1, Q_2) per row: each row's gradient is that of the smaller critic there.
+    inputs = np.concatenate([s, _forward(actor, s)], axis=1)
+    first = _forward(critics[0], inputs)[:, 0] <= _forward(critics[1], inputs)[:, 0]
+    total = [np.zeros_like(p) for p in actor.parameters()]
+    B = s.shape[0]
+    for rows, critic in ((first, critics[0]), (~first, critics[1])):
+        if np.any(rows):
+            ascent = reference.deterministic_policy_gradient(
+                s[rows], actor=actor.numpy_actor(), critic=critic.numpy_critic()
+            )
+            share = float(np.sum(rows)) / B
+            total = [t + sign * share * g for t, g in zip(total, ascent, strict=True)]
+    return total, max(c.magnitude() for c in critics)
 
 
 # --- comparing ----------------------------------------------------------------------------------

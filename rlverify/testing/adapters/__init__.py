@@ -4,7 +4,8 @@ and :func:`~rlverify.testing.check_equation` call.
 Each library's adapters live in their own module and import that library when they are used:
 
 - :mod:`rlverify.testing.adapters.sb3`: Stable-Baselines3's ``polyak_update``, and the ``train`` of
-  its real ``DQN``, ``DDPG`` and ``TD3`` classes;
+  its real ``DQN``, ``DDPG`` and ``TD3`` classes (``TD3`` as a ``"td3"`` step, with the kit's
+  smoothing noise);
 - :mod:`rlverify.testing.adapters.tianshou`: Tianshou's ``polyak_parameter_update``;
 - :mod:`rlverify.testing.adapters.torchrl`: TorchRL's ``SoftUpdate``, and one optimiser step of its
   ``DQNLoss`` and ``DDPGLoss``;
@@ -32,7 +33,7 @@ class StepAdapter:
     library: str
     """The library and its version, e.g. ``"stable-baselines3 2.9.2"``."""
     algorithm: str
-    """What the step is checked as: ``"dqn"``, ``"double_dqn"`` or ``"ddpg"``."""
+    """What the step is checked as: ``"dqn"``, ``"double_dqn"``, ``"ddpg"`` or ``"td3"``."""
     step: Callable[..., None]
     options: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of ``check_update`` that declare the library's conventions."""

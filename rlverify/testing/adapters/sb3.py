@@ -1,5 +1,6 @@
 """Stable-Baselines3 (tested with 2.9.2): ``polyak_update``, and the real ``DQN`` and ``TD3``/
-``DDPG`` ``train`` steps.
+``DDPG`` ``train`` steps (a ``TD3`` as a ``"td3"`` step, or as a ``"ddpg"`` one to show how it
+deviates from DDPG).
 
 The step adapters drive the library's own ``train(gradient_steps=1)`` on a model you built (any env
 with the right spaces): for each call they put the kit's networks and optimisers into the model,
@@ -11,7 +12,8 @@ declared, not adapted away: ``[B, 1]`` float columns, Huber loss and gradient cl
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import torch
@@ -20,7 +22,7 @@ from torch import Tensor, nn
 from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.update import Batch, Conventions
 
-__all__ = ["COLUMNS", "ddpg", "dqn", "hard_update", "soft_update"]
+__all__ = ["COLUMNS", "ddpg", "dqn", "hard_update", "soft_update", "td3"]
 
 COLUMNS = Conventions(columns=True, flags="float")
 """SB3's ``ReplayBufferSamples`` layout: ``[B, 1]`` columns, float dones."""
@@ -198,4 +200,92 @@ def ddpg(model: Any) -> StepAdapter:
         step,
         {"conventions": COLUMNS},
         tuple(deviations),
+    )
+
+
+class _Critics(nn.Module):
+    """The kit's two critics as SB3's ``ContinuousCritic`` with ``n_critics=2``: a tuple of both
+    critics' values, ``q1_forward`` on the first, the optimiser as ``.optimizer``; its
+    ``parameters()`` are ``critic_1``'s then ``critic_2``'s, so that ``polyak_update`` pairs each
+    critic with its target."""
+
+    def __init__(
+        self, critics: tuple[nn.Module, nn.Module], optimizer: torch.optim.Optimizer | None
+    ) -> None:
+        super().__init__()
+        self.q_networks = nn.ModuleList(critics)
+        self.optimizer = optimizer
+
+    def forward(self, observations: Tensor, actions: Tensor) -> tuple[Tensor, ...]:
+        return tuple(q(observations, actions) for q in self.q_networks)
+
+    def q1_forward(self, observations: Tensor, actions: Tensor) -> Tensor:
+        out: Tensor = self.q_networks[0](observations, actions)
+        return out
+
+
+@contextlib.contextmanager
+def _kit_noise(noise: Tensor) -> Iterator[None]:
+    """While ``train`` runs, ``Tensor.normal_`` on a tensor of the noise's shape writes the kit's
+    noise: SB3 draws its target policy noise as ``actions.clone().data.normal_(0, σ)``, and the
+    kit's ``noise`` is that draw. Any other ``normal_`` is left to torch."""
+    original = torch.Tensor.normal_
+
+    def normal_(self: Tensor, mean: float = 0.0, std: float = 1.0, **kwargs: Any) -> Tensor:
+        if tuple(self.shape) != tuple(noise.shape):
+            return original(self, mean, std, **kwargs)
+        return self.copy_(noise)
+
+    setattr(torch.Tensor, "normal_", normal_)  # noqa: B010 (a method of a C type)
+    try:
+        yield
+    finally:
+        setattr(torch.Tensor, "normal_", original)  # noqa: B010
+
+
+def td3(model: Any) -> StepAdapter:
+    """The ``train`` step of a ``stable_baselines3.TD3`` model (two critics), as a ``"td3"`` step,
+    batches in :data:`COLUMNS`. For each call the adapter sets the model's ``policy_delay``,
+    ``target_noise_clip``, ``gamma`` and ``tau`` from the kit's, its update counter to
+    ``n_updates − 1`` (``train`` adds one before its ``_n_updates % policy_delay == 0``), and
+    hands it the kit's smoothing noise in place of its ``normal_`` draw."""
+    sb3 = _sb3()
+    if not isinstance(model, sb3.TD3) or isinstance(model, sb3.DDPG):
+        raise TypeError(f"model must be a stable_baselines3.TD3, got {type(model).__name__}")
+    critics = int(model.policy.critic_kwargs["n_critics"])
+    if critics != 2:
+        raise ValueError(f"a td3 step has two critics; the model has n_critics={critics}")
+
+    def step(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        actor_target: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        actor_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        noise: Tensor,
+        noise_clip: float,
+        policy_delay: int,
+        n_updates: int,
+    ) -> None:
+        model.actor, model.actor_target = _Actor(actor, actor_optimizer), _Actor(actor_target, None)
+        model.critic = _Critics((critic_1, critic_2), critic_optimizer)
+        model.critic_target = _Critics((critic_1_target, critic_2_target), None)
+        model.actor_batch_norm_stats = model.actor_batch_norm_stats_target = []
+        model.critic_batch_norm_stats = model.critic_batch_norm_stats_target = []
+        model.gamma, model.tau = gamma, tau
+        model.target_noise_clip, model.policy_delay = noise_clip, policy_delay
+        model._n_updates = n_updates - 1
+        _prepare(model, batch, critic_optimizer.param_groups[0]["lr"])
+        with _kit_noise(noise):
+            model.train(gradient_steps=1, batch_size=len(batch))
+
+    return StepAdapter(
+        f"stable-baselines3 {sb3.__version__} (TD3)", "td3", step, {"conventions": COLUMNS}
     )

@@ -33,11 +33,13 @@ from hypothesis.errors import Flaky
 from rlverify.errors import ConfigError
 from rlverify.registry.steps.cases import (
     ALGORITHMS,
+    CONTINUOUS,
     OPTIMIZERS,
     Algorithm,
     Arrays,
     BatchArrays,
     StepCase,
+    actor_updates,
     step_cases,
 )
 from rlverify.registry.steps.hypotheses import STEP_CONTRACT_BUGS, step_bugs
@@ -85,6 +87,22 @@ CONTRACT: dict[Algorithm, tuple[str, ...]] = {
         "gamma",
         "tau",
     ),
+    "td3": (
+        "actor",
+        "critic_1",
+        "critic_2",
+        "actor_target",
+        "critic_1_target",
+        "critic_2_target",
+        "actor_optimizer",
+        "critic_optimizer",
+        "gamma",
+        "tau",
+        "noise",
+        "noise_clip",
+        "policy_delay",
+        "n_updates",
+    ),
 }
 """The keyword arguments each algorithm's step receives, after the batch."""
 
@@ -111,7 +129,7 @@ class UpdateReport:
     order: str
     """The order of the optimiser steps, e.g. ``"critic_optimizer, then actor_optimizer"``."""
     actor_gradient_at: str | None
-    """DDPG: at which critic the actor's gradient was taken: ``"the updated critic"``, ``"the old
+    """DDPG and TD3: at which critic the actor's gradient was taken: ``"the updated critic"``, ``"the old
     critic"``, or ``"either"`` when the critic moved too little to tell; ``None`` for DQN."""
     warnings: tuple[str, ...] = ()
     """Things harmless in this step that are worth knowing (a ``.grad`` written on a target)."""
@@ -265,6 +283,12 @@ def _format_case(case: StepCase) -> list[str]:
     lines.append(
         f"  gamma = {case.gamma!r}" + (f", tau = {case.tau!r}" if case.tau is not None else "")
     )
+    if case.noises is not None:
+        lines.append(f"  noise_clip = {case.noise_clip!r}, policy_delay = {case.policy_delay!r}")
+        lines += [
+            f"  noise of call {index + 1} (n_updates = {index + 1}) = {_array(noise)}"
+            for index, noise in enumerate(case.noises)
+        ]
     return lines
 
 
@@ -309,8 +333,35 @@ class _Verdict:
     target_grads: tuple[str, ...] = ()
 
 
+def _delay(case: StepCase, run: Run) -> _Problem | None:
+    """TD3: whether the actor stepped on exactly the calls whose ``n_updates`` is a multiple of
+    ``policy_delay``."""
+    calls = run.trajectory.calls
+    stepped = [i + 1 for i, c in enumerate(calls) if c.event("actor_optimizer") is not None]
+    expected = [i + 1 for i in range(len(calls)) if actor_updates(case, i)]
+    if stepped == expected or not stepped:
+        return None
+    wrong = next(i for i in range(1, len(calls) + 1) if (i in stepped) != (i in expected))
+    evidence = (
+        f"with policy_delay = {case.policy_delay}, actor_optimizer stepped at n_updates = "
+        f"{', '.join(map(str, stepped))}; expected at {', '.join(map(str, expected))}"
+    )
+    bug = "policy_delay_ignored" if len(stepped) == len(calls) else "policy_delay_miscounted"
+    return _Problem(
+        "structure",
+        f"in call {wrong} (n_updates = {wrong}), actor_optimizer "
+        + ("stepped although it should not" if wrong in stepped else "did not step"),
+        wrong - 1,
+        named=[_contract(bug, evidence)],
+    )
+
+
 def _structure(case: StepCase, run: Run) -> _Problem | None:
     optimizers = OPTIMIZERS[case.algorithm]
+    if case.policy_delay is not None:
+        delay = _delay(case, run)
+        if delay is not None:
+            return delay
     for index, call in enumerate(run.trajectory.calls):
         foreign = [e for e in call.events if e.optimizer == FOREIGN]
         if foreign:
@@ -324,6 +375,8 @@ def _structure(case: StepCase, run: Run) -> _Problem | None:
             )
         for name in optimizers:
             count = sum(e.optimizer == name for e in call.events)
+            if name == "actor_optimizer" and not actor_updates(case, index):
+                continue  # TD3, between delayed updates: _delay judged it
             if count == 0:
                 return _Problem(
                     "structure",
@@ -394,7 +447,8 @@ def _judge_call(
 ) -> _Problem | None:
     where = f"call {index + 1}"
     for optimizer, alternatives in prediction.gradients.items():
-        network = OPTIMIZERS[case.algorithm][optimizer]
+        networks = OPTIMIZERS[case.algorithm][optimizer]
+        network = " and ".join(networks)
         event = call.event(optimizer)
         assert event is not None
         matched = {alt.label for alt in alternatives if within(event.gradient, alt)}
@@ -402,9 +456,8 @@ def _judge_call(
             verdict.actor_labels.append(matched)
         if not matched:
             best = min(alternatives, key=lambda alt: max_excess(event.gradient, alt)[1])
-            details = _compare_lines(
-                _parameter_names(case, network), event.gradient, best, event.missing
-            )
+            names = [p for n in networks for p in _parameter_names(case, n)]
+            details = _compare_lines(names, event.gradient, best, event.missing)
             if len(alternatives) > 1:
                 details.insert(
                     0,
@@ -429,8 +482,11 @@ def _judge_call(
                     _contract("online_gradient_missing", f"{network} parameters {event.missing}")
                 ],
             )
-        before = event.before[network]
-        if not all(np.array_equal(b, s) for b, s in zip(before, call.start[network])):
+        if not all(
+            np.array_equal(b, s)
+            for n in networks
+            for b, s in zip(event.before[n], call.start[n], strict=True)
+        ):
             return _Problem(
                 "value",
                 f"in {where}, {network}'s parameters changed before {optimizer}.step()",
@@ -459,9 +515,11 @@ def _judge_call(
     for network, want in prediction.targets.items():
         if not within(call.end[network], want):
             named = []
-            if case.algorithm != "ddpg":
+            if case.algorithm not in CONTINUOUS:
                 named.append(_contract("target_changed", f"{network} changed during {where}"))
-            what = "soft update" if case.algorithm == "ddpg" else "gradient step"
+            what = "gradient step"
+            if case.algorithm in CONTINUOUS:
+                what = "soft update" if actor_updates(case, index) else "call (no update here)"
             return _Problem(
                 "value",
                 f"after {where}, {network} is not what the {what} leaves",
@@ -657,8 +715,14 @@ def _diagnose(
 
 def _checks_done(algorithm: Algorithm, wiring: Wiring) -> tuple[str, ...]:
     loss = "Huber (δ = 1)" if wiring.loss == "huber" else "mean squared"
+    stepped = "each optimiser stepped once per call, and no other optimiser"
+    if algorithm == "td3":
+        stepped = (
+            "critic_optimizer stepped once per call, actor_optimizer once on each delayed call "
+            "and never in between, and no other optimiser"
+        )
     checks = [
-        "each optimiser stepped once per call, and no other optimiser",
+        stepped,
         f"the gradient each optimiser applied: the reference {loss} loss's gradient"
         + (f", clipped to norm {wiring.clip:g}" if wiring.clip is not None else ""),
         "online parameters changed by their optimiser only",
@@ -666,6 +730,13 @@ def _checks_done(algorithm: Algorithm, wiring: Wiring) -> tuple[str, ...]:
     if algorithm == "ddpg":
         checks.append("both targets soft-updated from the updated online networks")
         checks.append("the actor's gradient at the updated or the old critic")
+    elif algorithm == "td3":
+        checks += [
+            "both critics trained toward the clipped double-Q target with clipped smoothing noise",
+            "the actor stepped on Q_1 and the three targets soft-updated on the calls whose "
+            "n_updates is a multiple of policy_delay, and left alone in between",
+            "the actor's gradient at the updated or the old critic",
+        ]
     else:
         checks.append("the target network left alone")
     checks += [
@@ -721,6 +792,15 @@ def check_update(
     - ``"ddpg"``: ``step(batch, *, actor, critic, actor_target, critic_target, actor_optimizer,
       critic_optimizer, gamma, tau)``: the critic's step, the actor's step, and the soft update of
       both targets.
+    - ``"td3"``: ``step(batch, *, actor, critic_1, critic_2, actor_target, critic_1_target,
+      critic_2_target, actor_optimizer, critic_optimizer, gamma, tau, noise, noise_clip,
+      policy_delay, n_updates)``: the critic step on the sum of both critics' squared errors to
+      ``y = r + γ(1 − terminated)·min_k Q'_k(s', clip(π'(s') + clip(noise, −c, c), −1, 1))``
+      (``critic_optimizer`` owns both critics); then, when ``n_updates % policy_delay == 0``, the
+      actor step on ``−Q_1(s, π(s)).mean()`` and the soft update of the three targets. ``noise``
+      is the smoothing noise ``σ·N(0, 1)``, ``[B, A]``, drawn by the kit (use it where the step
+      would call ``randn``); ``n_updates`` counts the calls from 1, as Stable-Baselines3's
+      ``_n_updates``. The kit calls a TD3 step ``2 · policy_delay`` times.
 
     ``batch`` is a :class:`~rlverify.testing.Batch`; the networks are ordinary
     :class:`torch.nn.Module`\\ s (a Q-network maps ``[B, F]`` to ``[B, A]``, an actor ``[B, F]`` to
@@ -728,7 +808,7 @@ def check_update(
     ordinary torch optimisers over the online networks' parameters.
 
     Args:
-        algorithm: ``"dqn"``, ``"double_dqn"`` or ``"ddpg"``.
+        algorithm: ``"dqn"``, ``"double_dqn"``, ``"ddpg"`` or ``"td3"``.
         step: the update step.
         max_examples: Hypothesis examples (each calls the step twice).
         loss: the TD loss the step minimises: ``"mse"`` (the handout's) or ``"huber"`` (smooth L1
@@ -810,7 +890,7 @@ def check_update(
         checks=_checks_done(name, wiring),
         conventions=layout.describe(),
         order=_order(search.verdicts),
-        actor_gradient_at=_actor_at(search.verdicts) if name == "ddpg" else None,
+        actor_gradient_at=_actor_at(search.verdicts) if name in CONTINUOUS else None,
         warnings=_warnings(search.verdicts),
     )
 
@@ -860,7 +940,7 @@ def check_on_case(
             checks=_checks_done(name, wiring),
             conventions=layout,
             order=_order([verdict]),
-            actor_gradient_at=_actor_at([verdict]) if name == "ddpg" else None,
+            actor_gradient_at=_actor_at([verdict]) if name in CONTINUOUS else None,
             warnings=_warnings([verdict]),
         )
         return report, None

@@ -25,7 +25,15 @@ from torch.optim.optimizer import (
     register_optimizer_step_pre_hook,
 )
 
-from rlverify.registry.steps.cases import NETWORKS, OPTIMIZERS, TARGET_OF, Arrays, StepCase
+from rlverify.registry.steps.cases import (
+    CONTINUOUS,
+    NETWORKS,
+    OPTIMIZERS,
+    TARGET_OF,
+    Arrays,
+    StepCase,
+    owned_networks,
+)
 from rlverify.registry.steps.model import CallRecord, StepEvent, Trajectory
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
 from rlverify.testing.update.batch import Conventions
@@ -83,7 +91,7 @@ def build_networks(case: StepCase, dtype: torch.dtype = torch.float32) -> dict[s
         params = case.networks[name]
         if params.is_critic:
             modules[name] = torch_critic(params, dtype)
-        elif case.algorithm == "ddpg":
+        elif case.algorithm in CONTINUOUS:
             modules[name] = torch_actor(params, dtype)
         else:
             modules[name] = torch_mlp(params, dtype)
@@ -110,15 +118,12 @@ def run_step(
     given (one per call, as the user stored them); the case's stay the truth they are judged by."""
     conventions = conventions or Conventions()
     modules = build_networks(case)
-    optimizers = {
-        name: optimizer(modules[network].parameters())
-        for name, network in OPTIMIZERS[case.algorithm].items()
-    }
-    names = {id(opt): name for name, opt in optimizers.items()}
     owned = {
-        name: list(modules[OPTIMIZERS[case.algorithm][name]].parameters())
-        for name in names.values()
+        name: [p for network in networks for p in modules[network].parameters()]
+        for name, networks in OPTIMIZERS[case.algorithm].items()
     }
+    optimizers = {name: optimizer(parameters) for name, parameters in owned.items()}
+    names = {id(opt): name for name, opt in optimizers.items()}
     run = Run(Trajectory())
     current: list[CallRecord] = []
 
@@ -139,7 +144,14 @@ def run_step(
     keywords: dict[str, Any] = dict(modules) | optimizers | {"gamma": case.gamma}
     if case.tau is not None:
         keywords["tau"] = case.tau
+    if case.noise_clip is not None:
+        keywords["noise_clip"] = case.noise_clip
+    if case.policy_delay is not None:
+        keywords["policy_delay"] = case.policy_delay
     for index, arrays in enumerate(case.batches):
+        if case.noises is not None:
+            keywords["noise"] = torch.tensor(case.noises[index], dtype=torch.float32)
+            keywords["n_updates"] = index + 1
         batch = conventions.batch(arrays) if batches is None else batches[index]
         fields = {f: torch.as_tensor(getattr(batch, f)).clone() for f in _BATCH_FIELDS}
         before_settings = {name: _settings(opt) for name, opt in optimizers.items()}
@@ -158,11 +170,11 @@ def run_step(
             post.remove()
         run.warned += [f"{w.category.__name__}: {w.message}" for w in caught]
         call.end = snapshot()
-        for network in OPTIMIZERS[case.algorithm].values():
+        for network in owned_networks(case.algorithm):
             call.leftover[network] = _gradients(modules[network].parameters())[0]
         call.target_grads = tuple(
             target
-            for target in (TARGET_OF[n] for n in OPTIMIZERS[case.algorithm].values())
+            for target in (TARGET_OF[n] for n in owned_networks(case.algorithm))
             if any(p.grad is not None for p in modules[target].parameters())
         )
         run.trajectory.calls.append(call)

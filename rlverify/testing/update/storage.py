@@ -9,7 +9,15 @@ from typing import Any
 import numpy as np
 
 from rlverify.errors import ConfigError
-from rlverify.registry.steps.cases import ALGORITHMS, Algorithm, BatchArrays, StepCase, seeded_mlp
+from rlverify.registry.steps.cases import (
+    ALGORITHMS,
+    CONTINUOUS,
+    GRID,
+    Algorithm,
+    BatchArrays,
+    StepCase,
+    seeded_mlp,
+)
 from rlverify.testing.update.check import UpdateMismatch, UpdateReport, check_on_case
 
 __all__ = ["run_on_stored"]
@@ -19,6 +27,9 @@ TAU = 0.37
 """γ and τ for the end-to-end run: values no library uses as a default, so that a step reading its
 own default instead of the argument shows."""
 WIDTH = 4
+NOISE_CLIP = 0.3
+"""TD3's noise bound for the end-to-end run (the noise is drawn in [-1, 1], so some of it is
+clipped); its policy delay is 2, so that the second of the two calls updates the actor."""
 
 
 def _case(algorithm: Algorithm, truths: Sequence[Any], continuous: bool) -> StepCase:
@@ -40,6 +51,29 @@ def _case(algorithm: Algorithm, truths: Sequence[Any], continuous: bool) -> Step
         truncated=np.array([t.truncated for t in truths], dtype=np.bool_),
     )
     F = observations.shape[1]
+    if algorithm == "td3":
+        A = actions.shape[1]
+        actor, critic = [F, WIDTH, A], [F + A, WIDTH, 1]
+        networks = {
+            "actor": seeded_mlp(1, actor, output_activation="tanh"),
+            "critic_1": seeded_mlp(2, critic, state_features=F),
+            "critic_2": seeded_mlp(3, critic, state_features=F),
+            "actor_target": seeded_mlp(4, actor, output_activation="tanh"),
+            "critic_1_target": seeded_mlp(5, critic, state_features=F),
+            "critic_2_target": seeded_mlp(6, critic, state_features=F),
+        }
+        rng = np.random.default_rng(7)
+        noise = np.round(rng.uniform(-1.0, 1.0, (len(truths), A)) * GRID) / GRID
+        return StepCase(
+            algorithm,
+            (arrays, arrays),
+            networks,
+            GAMMA,
+            TAU,
+            noises=(noise, noise),
+            noise_clip=NOISE_CLIP,
+            policy_delay=2,
+        )
     if algorithm == "ddpg":
         A = actions.shape[1]
         networks = {
@@ -71,7 +105,9 @@ def run_on_stored(
     if truths is None:
         return None, None
     continuous = any(getattr(env, "continuous", False) for env in envs)
-    if continuous != (algorithm == "ddpg"):
-        raise ConfigError(f"a {algorithm} step needs ScriptedEnv(continuous={algorithm == 'ddpg'})")
+    if continuous != (algorithm in CONTINUOUS):
+        raise ConfigError(
+            f"a {algorithm} step needs ScriptedEnv(continuous={algorithm in CONTINUOUS})"
+        )
     case = _case(algorithm, truths, continuous)
     return check_on_case(algorithm, step, case, [batch, batch], **options)
