@@ -127,12 +127,17 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--examples", type=int, default=1000, help="per function check and dtype")
     parser.add_argument("--step-examples", type=int, default=1000, help="per step check")
     parser.add_argument("--only", choices=("functions", "steps"), default=None)
+    parser.add_argument(
+        "--match", default=None, help="run only the checks whose label contains this (any case)"
+    )
     args = parser.parse_args(argv)
     checks: list[Check] = []
     if args.only != "steps":
         checks += list(_function_checks(args.examples))
     if args.only != "functions":
         checks += list(_step_checks(args.step_examples))
+    if args.match is not None:
+        checks = [(label, run) for label, run in checks if args.match.lower() in label.lower()]
     alarms: list[str] = []
     started = time.perf_counter()
     for label, run in checks:

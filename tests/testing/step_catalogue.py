@@ -1213,22 +1213,25 @@ def first_diagnosis(
 
 
 def main(argv: list[str]) -> int:
-    """``python -m tests.testing.step_catalogue [EXAMPLES] [--no-shrink]``: every catalogued step
-    bug, what the kit names first, and the median time to the first counterexample (which does
-    not depend on shrinking; without it the run is several times faster)."""
+    """``python -m tests.testing.step_catalogue [EXAMPLES] [--no-shrink] [--algorithm=NAME]``:
+    every catalogued step bug (of one algorithm), what the kit names first, and the median time to
+    the first counterexample (which does not depend on shrinking; without it the run is several
+    times faster)."""
     shrink = "--no-shrink" not in argv
     numbers = [a for a in argv if not a.startswith("--")]
     examples = int(numbers[0]) if numbers else 100
+    only = [a.split("=", 1)[1] for a in argv if a.startswith("--algorithm=")]
+    entries = [e for e in STEP_CATALOGUE if not only or e.algorithm in only]
     caught = named = 0
     seconds: list[float] = []
-    for entry in STEP_CATALOGUE:
+    for entry in entries:
         bug, elapsed = first_diagnosis(entry, examples, shrink=shrink)
         caught += bug != ""
         named += bug == entry.bug
         if bug != "":
             seconds.append(elapsed)
         print(f"{entry.id:55s} {entry.bug:30s} -> {bug!r} ({elapsed:.2f} s)")
-    total = len(STEP_CATALOGUE)
+    total = len(entries)
     print(
         f"caught {caught}/{total}, named first {named}/{total}, median time to the first "
         f"counterexample {statistics.median(seconds):.2f} s"

@@ -434,7 +434,7 @@ _TD3 = [
     StepBug(
         "second_critic_not_trained",
         "trains only the first critic: the critic loss leaves out the second critic's (RLlib's "
-        "TD3 before ray pull request #4108)",
+        "twin-Q DDPG, its TD3, before ray pull request #4108)",
         "critic_loss = F.mse_loss(critic_1(s, a), y) + F.mse_loss(critic_2(s, a), y)",
         ("td3",),
         {"train_critic_2": False},
