@@ -298,6 +298,16 @@ ROWS: tuple[Row, ...] = (
         why="written with the actor stepped every update; the script's default policy_frequency "
         "= 2 steps it (and the targets) every second update",
     ),
+    Row(
+        "CleanRL",
+        None,
+        "td3_continuous_action.py update",
+        "td3 step",
+        _step(_adapter("cleanrl", "td3")),
+        "agrees",
+        declared="the kit's noise for randn_like · policy_noise; n_updates for global_step",
+        why="the delay kept: the actor and the targets update when n_updates % policy_delay == 0",
+    ),
 )
 
 

@@ -4,8 +4,9 @@
   (:mod:`rlverify.testing.adapters.cleanrl`, re-exported here), on rlverify's ``[B]`` layout;
 - Stable-Baselines3-style: ``[B, 1]`` columns of float dones (``Conventions(columns=True,
   flags="float")``), targets reshaped to ``(-1, 1)``, Huber loss and gradient clipping as its DQN;
-- TD3, CleanRL-style (``td3_continuous_action.py``: two critics, one optimiser over both, the
-  delayed actor and target update) and SB3-style (``TD3.train`` on ``[B, 1]`` columns: the critics'
+- TD3, CleanRL-style (``td3_continuous_action.py``, also in
+  :mod:`rlverify.testing.adapters.cleanrl`: two critics, one optimiser over both, the delayed actor
+  and target update) and SB3-style (``TD3.train`` on ``[B, 1]`` columns: the critics'
   values concatenated and minimised over, the summed losses, ``polyak_update``'s ``mul_``/``add_``);
 - variations that are right although they look different: Adam instead of SGD, the actor stepped at
   the old critic with both losses summed (TorchRL's way, critic parameters detached in the actor
@@ -20,7 +21,7 @@ import torch.nn.functional as F  # noqa: N812 (the name everyone writes)
 from torch import Tensor, nn
 from torch.func import functional_call
 
-from rlverify.testing.adapters.cleanrl import ddpg_step, dqn_step
+from rlverify.testing.adapters.cleanrl import ddpg_step, dqn_step, td3_step
 from rlverify.testing.update import Batch
 
 Optimizer = torch.optim.Optimizer
@@ -171,55 +172,6 @@ def ddpg_step_summed_losses(
         for target, online in ((actor_target, actor), (critic_target, critic)):
             for t, p in zip(target.parameters(), online.parameters(), strict=True):
                 t.lerp_(p, tau)
-
-
-def _blend(target: nn.Module, online: nn.Module, tau: float) -> None:
-    with torch.no_grad():
-        for param, target_param in zip(online.parameters(), target.parameters(), strict=True):
-            target_param.data.copy_(tau * param.data + (1 - tau) * target_param.data)
-
-
-def td3_step(
-    batch: Batch,
-    *,
-    actor: nn.Module,
-    critic_1: nn.Module,
-    critic_2: nn.Module,
-    actor_target: nn.Module,
-    critic_1_target: nn.Module,
-    critic_2_target: nn.Module,
-    actor_optimizer: Optimizer,
-    critic_optimizer: Optimizer,
-    gamma: float,
-    tau: float,
-    noise: Tensor,
-    noise_clip: float,
-    policy_delay: int,
-    n_updates: int,
-) -> None:
-    """CleanRL's TD3 update, with the kit's noise where the script calls randn_like."""
-    with torch.no_grad():
-        smoothing = noise.clamp(-noise_clip, noise_clip)
-        next_actions = (actor_target(batch.next_observations) + smoothing).clamp(-1.0, 1.0)
-        next_q = torch.min(
-            critic_1_target(batch.next_observations, next_actions),
-            critic_2_target(batch.next_observations, next_actions),
-        )
-        y = batch.rewards.flatten() + (1 - batch.terminated.float()) * gamma * next_q.view(-1)
-    q1 = critic_1(batch.observations, batch.actions).view(-1)
-    q2 = critic_2(batch.observations, batch.actions).view(-1)
-    critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
-    critic_optimizer.zero_grad()
-    critic_loss.backward()
-    critic_optimizer.step()
-    if n_updates % policy_delay == 0:
-        actor_loss = -critic_1(batch.observations, actor(batch.observations)).mean()
-        actor_optimizer.zero_grad()
-        actor_loss.backward()
-        actor_optimizer.step()
-        _blend(actor_target, actor, tau)
-        _blend(critic_1_target, critic_1, tau)
-        _blend(critic_2_target, critic_2, tau)
 
 
 def sb3_td3_step(

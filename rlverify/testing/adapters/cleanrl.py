@@ -1,12 +1,16 @@
-"""CleanRL's DQN and DDPG update blocks as steps: a worked example of a loop body in the contract.
+"""CleanRL's DQN, DDPG and TD3 update blocks as steps: a worked example of a loop body in the
+contract.
 
-CleanRL (``cleanrl/dqn.py``, ``cleanrl/ddpg_continuous_action.py``) is a set of single-file
+CleanRL (``cleanrl/dqn.py``, ``cleanrl/ddpg_continuous_action.py``,
+``cleanrl/td3_continuous_action.py``) is a set of single-file
 scripts, not a package, so there is nothing to import: these are their update blocks written out in
 the step contract of :func:`~rlverify.testing.check_update` (with its variable names where they help
 the comparison), on rlverify's ``[B]`` layout. Two differences from the scripts, both outside the
 step: the target network of ``dqn.py`` is copied every ``target_network_frequency`` steps by the
 loop, and ``ddpg_continuous_action.py`` steps the actor (and the targets) every ``policy_frequency``
-= 2 updates by default; here every update does both, as the handout's DDPG does.
+= 2 updates by default; here every update does both, as the handout's DDPG does. The TD3 block
+keeps its delay, counted by the kit's ``n_updates`` where the script reads ``global_step``, and
+takes the kit's ``noise`` where the script calls ``torch.randn_like(actions) * policy_noise``.
 
 To check your own loop body, write it the same way: take the batch and the keywords, do one update.
 """
@@ -20,7 +24,7 @@ from torch import Tensor, nn
 from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.update import Batch
 
-__all__ = ["ddpg", "ddpg_step", "dqn", "dqn_step"]
+__all__ = ["ddpg", "ddpg_step", "dqn", "dqn_step", "td3", "td3_step"]
 
 
 def dqn_step(
@@ -82,6 +86,54 @@ def ddpg_step(
     _soft_update(critic_target, critic, tau)
 
 
+def td3_step(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    actor_target: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: torch.optim.Optimizer,
+    critic_optimizer: torch.optim.Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    noise_clip: float,
+    policy_delay: int,
+    n_updates: int,
+) -> None:
+    """The update of ``cleanrl/td3_continuous_action.py`` (``qf1``, ``qf2`` are ``critic_1``,
+    ``critic_2``; ``q_optimizer`` is ``critic_optimizer``; the action scale is 1): the critics on
+    the sum of their losses to a no-grad target from the smaller target critic at the smoothed
+    target action; every ``policy_delay``-th update the actor on ``-Q_1(s, π(s))`` and the soft
+    update of the three targets."""
+    with torch.no_grad():
+        clipped_noise = noise.clamp(-noise_clip, noise_clip)
+        next_state_actions = (actor_target(batch.next_observations) + clipped_noise).clamp(-1, 1)
+        qf1_next_target = critic_1_target(batch.next_observations, next_state_actions)
+        qf2_next_target = critic_2_target(batch.next_observations, next_state_actions)
+        min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
+        next_q_value = batch.rewards.flatten() + (
+            1 - batch.terminated.float().flatten()
+        ) * gamma * min_qf_next_target.view(-1)
+    qf1_a_values = critic_1(batch.observations, batch.actions).view(-1)
+    qf2_a_values = critic_2(batch.observations, batch.actions).view(-1)
+    qf_loss = F.mse_loss(qf1_a_values, next_q_value) + F.mse_loss(qf2_a_values, next_q_value)
+    critic_optimizer.zero_grad()
+    qf_loss.backward()
+    critic_optimizer.step()
+    if n_updates % policy_delay == 0:
+        actor_loss = -critic_1(batch.observations, actor(batch.observations)).mean()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+        _soft_update(actor_target, actor, tau)
+        _soft_update(critic_1_target, critic_1, tau)
+        _soft_update(critic_2_target, critic_2, tau)
+
+
 def dqn() -> StepAdapter:
     """:func:`dqn_step` as an adapter (``check_update("dqn", ...)``)."""
     return StepAdapter("CleanRL (written out)", "dqn", dqn_step)
@@ -90,3 +142,8 @@ def dqn() -> StepAdapter:
 def ddpg() -> StepAdapter:
     """:func:`ddpg_step` as an adapter (``check_update("ddpg", ...)``)."""
     return StepAdapter("CleanRL (written out)", "ddpg", ddpg_step)
+
+
+def td3() -> StepAdapter:
+    """:func:`td3_step` as an adapter (``check_update("td3", ...)``)."""
+    return StepAdapter("CleanRL (written out)", "td3", td3_step)
