@@ -311,7 +311,9 @@ def test_signals_during_the_save_wait_for_it(
     )
     assert "checkpoint saved; resume with: rlverify train dqn CartPole-v1" in lines[1]
     agent = DQN.load(tmp_path / "run" / CHECKPOINT)
-    assert 0 < agent.num_timesteps < 60_000
+    # Zero is a whole run too: on a loaded machine the signal can arrive between the start line and
+    # the first step (seen once in a fast tier at load ~7), and the checkpoint then holds step 0.
+    assert 0 <= agent.num_timesteps < 60_000
     assert not [p for p in (tmp_path / "run").iterdir() if ".tmp-" in p.name]
 
 
