@@ -264,6 +264,16 @@ def test_tensors_on_different_devices_are_named(call: Callable[[], Any], names: 
     assert names in str(error.value)
 
 
+@pytest.mark.parametrize("name", ["dqn_loss", "huber_td_loss"])
+def test_indices_on_an_accelerator_are_not_read_back_to_check_their_range(name: str) -> None:
+    """Index ranges are checked only on CPU tensors; on an accelerator (meta stands in) reading
+    them back would synchronise, so the call goes through without it and gives a result on the
+    device (meta tensors hold no values: any read of one raises)."""
+    action = torch.zeros(B, dtype=torch.long, device="meta")
+    loss = getattr(rlt, name)(_meta((B, A)), action, _meta((B,)))
+    assert loss.device.type == "meta" and loss.shape == ()
+
+
 def test_epsilon_greedy_names_a_generator_on_another_device() -> None:
     """rng must be on the device of q_values; torch's own error names neither."""
     with pytest.raises(ValueError, match=r"^rng is on cpu but q_values on meta$"):

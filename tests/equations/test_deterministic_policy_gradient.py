@@ -432,3 +432,58 @@ def test_reference_network_names_a_bad_input() -> None:
     network = MLP([np.ones((1, 2))], [np.zeros(1)])
     with pytest.raises(ValueError, match=r"^x must be finite"):
         network.forward(np.array([[0.0, np.nan]]))
+
+
+class _BatchLosingActor(LinearActor):
+    """A linear actor whose call returns one action for the whole batch (the first state's)."""
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        first: np.ndarray = super().__call__(states)[0]
+        return first
+
+
+@verifies
+def test_reference_names_an_actor_that_loses_the_batch() -> None:
+    """An actor that returns one action for the whole batch instead of ``[B, A]`` is refused before
+    any Jacobian is taken, naming ``actor`` and the shape it returned."""
+    K = np.array([[0.5, -1.0]])
+    with pytest.raises(ValueError, match=r"^actor must map states .*returned shape \(1,\)$"):
+        reference.deterministic_policy_gradient(
+            np.ones((3, 2)),
+            actor=_BatchLosingActor(K.copy(), np.zeros(1)),
+            critic=QuadraticCritic(K, np.eye(1)),
+        )
+
+
+class _GradientIn(QuadraticCritic):
+    """A third of the quadratic critic's action gradient, computed and returned in ``dtype``, or
+    rounded to float64 from it (``rounded=True``); only the gradient is used by the reference."""
+
+    def __init__(self, K: np.ndarray, H: np.ndarray, dtype: Any, rounded: bool) -> None:
+        super().__init__(K, H)
+        self.dtype, self.rounded = dtype, rounded
+
+    def action_gradient(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        gradient = super().action_gradient(state, action).astype(self.dtype) / 3
+        return gradient.astype(np.float64) if self.rounded else gradient
+
+
+@verifies
+@pytest.mark.parametrize("dtype", [np.float16, np.float32, np.longdouble])
+def test_reference_computes_in_float64_whatever_the_critics_gradient_dtype(dtype: Any) -> None:
+    """The reference works in float64: a critic's action gradient of another dtype (half, single,
+    or extended precision where NumPy has it) is taken as its value in float64, so the policy
+    gradient equals, bit for bit and as float64, the one from that gradient rounded to float64."""
+    rng = np.random.default_rng(3)
+    K, H = rng.normal(size=(2, 3)), np.array([[2.0, 0.5], [0.5, 1.0]])
+    states = rng.normal(size=(8, 3))
+    actor = LinearActor(rng.normal(size=(2, 3)), rng.normal(size=2))
+    got = reference.deterministic_policy_gradient(
+        states, actor=actor, critic=_GradientIn(K, H, dtype, rounded=False)
+    )
+    expected = reference.deterministic_policy_gradient(
+        states, actor=actor, critic=_GradientIn(K, H, dtype, rounded=True)
+    )
+    for g, e in zip(got, expected, strict=True):
+        assert g.dtype == np.float64
+        assert g.tobytes() == e.tobytes()

@@ -400,6 +400,8 @@ def test_torch_accepts_python_scalars_like_the_reference(
         ({"reward": False}, ValueError, r"^reward must be a real number, got False$"),
         ({"terminated": 1}, ValueError, r"^terminated must be a bool, got 1$"),
         ({"next_state": "2"}, TypeError, r"^next_state must be a torch.Tensor, got str$"),
+        ({"next_state": 1.5}, ValueError, r"^next_state must be an integer, got 1\.5$"),
+        ({"next_state": np.True_}, ValueError, r"^next_state must be an integer, got np\.True_$"),
         ({"state": 3}, IndexError, r"^state holds 3, outside the 3 states of q_table"),
     ],
 )
@@ -416,3 +418,110 @@ def test_torch_scalars_of_the_wrong_kind_are_named(
     }  # fmt: skip
     with pytest.raises(error, match=pattern):
         q_learning_update(torch.zeros(3, 2), **arguments, alpha=0.5, gamma=0.9)  # type: ignore[arg-type]
+
+
+@verifies
+@needs_torch
+def test_torch_computes_a_float64_table_in_float64() -> None:
+    """On a float64 table every number of the update stays float64, a Python reward and γ included:
+    one transition gives exactly q + α(r + γ max_a' Q(s', a') − q) in Python floats (which are
+    float64), for numbers such as 0.1 and 0.9 that float32 cannot hold."""
+    import torch
+
+    from rlverify.torch import q_learning_update
+
+    table = np.array([[1 / 3, -2 / 7], [0.7, 1 / 9], [np.pi, -1 / 11]])
+    q, best, alpha, gamma, reward = table[0, 1], table[2].max(), 0.3, 0.9, 0.1
+    expected = q + alpha * (reward + gamma * best - q)
+    q_table = torch.tensor(table)
+    transition = (0, 1, reward, 2, False)
+    as_tensors = (torch.tensor(0), torch.tensor(1), torch.tensor(reward, dtype=torch.float64),
+                  torch.tensor(2), torch.tensor(False))  # fmt: skip
+    for arguments in (transition, as_tensors):
+        got = q_learning_update(q_table, *arguments, alpha=alpha, gamma=gamma)
+        assert got.dtype == torch.float64
+        assert got[0, 1].item() == expected
+        assert torch.equal(got[1:], q_table[1:]) and got[0, 0].item() == table[0, 0]
+
+
+@verifies
+@needs_torch
+def test_torch_puts_python_scalars_on_the_tables_device_not_the_default_one() -> None:
+    """Python numbers for one transition become tensors on ``q_table``'s device, whatever torch's
+    default device is (here meta, standing in for ``torch.set_default_device("cuda")``): the update
+    of a CPU table is the same inside ``with torch.device("meta")`` as outside it."""
+    import torch
+
+    from rlverify.torch import q_learning_update
+
+    q_table = torch.tensor([[0.5, -1.0], [2.0, 0.25], [1.0, 3.0]], dtype=torch.float64)
+    for terminated in (False, True):
+        transition = (0, 1, 1.5, 2, terminated)
+        outside = q_learning_update(q_table, *transition, alpha=0.5, gamma=0.9)
+        with torch.device("meta"):
+            inside = q_learning_update(q_table, *transition, alpha=0.5, gamma=0.9)
+        assert inside.device == q_table.device
+        assert torch.equal(inside, outside)
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float16", "float32"])
+def test_torch_rounds_rewards_to_the_tables_dtype_first(dtype: str) -> None:
+    """The update runs in the table's dtype: a float64 reward on a lower-precision table gives the
+    same table, bit for bit, as the reward rounded to the table's dtype beforehand (adding it in
+    float64 and rounding once at the end would differ in the last bit, now and then)."""
+    import torch
+
+    from rlverify.torch import q_learning_update
+
+    rng = np.random.default_rng(7)
+    S, A, N = 4, 3, 64
+    low = getattr(torch, dtype)
+    q_table = torch.tensor(rng.normal(size=(S, A)), dtype=low)
+    state, next_state = (torch.from_numpy(rng.integers(0, S, N)) for _ in range(2))
+    action = torch.from_numpy(rng.integers(0, A, N))
+    reward = torch.from_numpy(rng.normal(size=N))  # float64
+    terminated = torch.from_numpy(rng.random(N) < 0.2)
+    transitions = (state, action, reward, next_state, terminated)
+    got = q_learning_update(q_table, *transitions, alpha=0.3, gamma=0.9)
+    rounded = (state, action, reward.to(low), next_state, terminated)
+    expected = q_learning_update(q_table, *rounded, alpha=0.3, gamma=0.9)
+    assert got.dtype == low
+    assert torch.equal(got, expected)
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize(
+    ("dtype", "on_host"),
+    [("float32", True), ("float64", True), ("float16", False), ("bfloat16", False)],
+)
+def test_torch_cpu_float_tables_take_the_host_loop_and_others_the_tensor_loop(
+    dtype: str, on_host: bool
+) -> None:
+    """A CPU table of float32 or float64 is updated by the NumPy loop (no torch dispatch per scalar,
+    as documented); half-precision tables, which NumPy cannot view (bfloat16) or would compute
+    differently, by the tensor loop. Both loops give the same numbers, so a spy tells them apart."""
+    import torch
+
+    from rlverify.torch import q_learning as module
+
+    calls: list[str] = []
+    host, tensors = module._recurrence_on_host, module._recurrence_with_tensors
+
+    def spy(name: str, loop: object) -> object:
+        def wrapped(*args: object) -> None:
+            calls.append(name)
+            loop(*args)  # type: ignore[operator]
+
+        return wrapped
+
+    q_table = torch.tensor([[0.5, -1.0], [2.0, 0.25]], dtype=getattr(torch, dtype))
+    with (
+        mock.patch.object(module, "_recurrence_on_host", spy("host", host)),
+        mock.patch.object(module, "_recurrence_with_tensors", spy("tensors", tensors)),
+    ):
+        got = module.q_learning_update(q_table, 0, 1, 1.0, 1, False, alpha=0.5, gamma=0.5)
+    assert calls == ["host" if on_host else "tensors"]
+    assert got[0, 1].item() == -1.0 + 0.5 * (1.0 + 0.5 * 2.0 + 1.0)  # exact in every dtype

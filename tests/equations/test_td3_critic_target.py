@@ -298,3 +298,93 @@ def _mlp_params(sizes: list[int], state_features: int | None, tanh: bool) -> Any
 
 _ONE_ACTOR = _mlp_params([2, 1], None, tanh=True)
 _ONE_CRITIC = _mlp_params([3, 1], 2, tanh=False)
+
+
+def _call_hand_case(backend: tuple[str, str], **changes: Any) -> Any:
+    """:func:`td3_critic_target` on ``_hand_case(0.4)`` (three transitions of it, π′ ≡ 0.9,
+    Q′(s, a) = 10a twice, γ = ½, c = ½), with ``changes`` to its keyword arguments; the networks in
+    ``changes`` are given as functions of NumPy arrays and wrapped for torch."""
+    case = _hand_case(0.4)
+    keys = ("reward", "next_state", "terminated", "noise")
+    arrays = {key: np.repeat(case[key], 3, axis=0) for key in keys}
+    keywords: dict[str, Any] = {
+        "target_actor": lambda s: np.full((len(s), 1), 0.9),
+        "target_critics": [lambda s, a: 10 * a[:, 0], lambda s, a: 10 * a[:, 0]],
+        "gamma": 0.5,
+        "noise_clip": 0.5,
+        **changes,
+    }
+    if backend[0] == "numpy":
+        return reference.td3_critic_target(*arrays.values(), **keywords)
+    import torch
+
+    from rlverify import torch as rlt
+
+    dtype = getattr(torch, backend[1])
+    actor = keywords["target_actor"]
+    keywords["target_actor"] = lambda s: torch.tensor(actor(s.numpy()), dtype=dtype)
+
+    def wrap(critic: Any) -> Any:
+        return lambda s, a: torch.tensor(critic(s.numpy(), a.numpy()), dtype=dtype)
+
+    critics = keywords["target_critics"]
+    if type(critics) is list:  # a plain list; other collections are passed on as they are
+        keywords["target_critics"] = [wrap(critic) for critic in critics]
+    tensors = [
+        torch.tensor(value) if value.dtype == bool else torch.tensor(value, dtype=dtype)
+        for value in arrays.values()
+    ]
+    return rlt.td3_critic_target(*tensors, **keywords)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_gamma_and_misbehaving_networks_are_named(backend: tuple[str, str]) -> None:
+    """γ outside [0, 1], a target actor that loses the batch, and the second of two target critics
+    returning [B, 2] (or, in the reference, values that are not finite) are each refused, naming the
+    argument (``target_critics[1]``: which critic)."""
+    y = _call_hand_case(backend)
+    assert close(np.asarray(y), [6.0, 6.0, 6.0], backend[1])  # the good call: y = 1 + ½·10
+    for gamma in (1.5, -0.25):
+        with pytest.raises(ValueError, match=rf"^gamma must be in \[0, 1\], got {gamma}$"):
+            _call_hand_case(backend, gamma=gamma)
+    with pytest.raises(ValueError, match=r"^target_actor must map states .*returned shape \(1,\)$"):
+        _call_hand_case(backend, target_actor=lambda s: np.full(1, 0.9))
+    wide: Any = lambda s, a: np.concatenate([a, a], axis=1)  # noqa: E731 ([B, 2], not [B])
+    critics = [lambda s, a: 10 * a[:, 0], wide]
+    with pytest.raises(ValueError, match=r"^target_critics\[1\] must return values of shape \[B\]"):
+        _call_hand_case(backend, target_critics=critics)
+    if backend[0] == "numpy":  # the reference also refuses values that are not finite, by name
+        with pytest.raises(ValueError, match=r"^target_actor\(states\) must be finite"):
+            _call_hand_case(backend, target_actor=lambda s: np.full((len(s), 1), np.nan))
+        critics = [lambda s, a: 10 * a[:, 0], lambda s, a: np.full(len(s), np.inf)]
+        with pytest.raises(
+            ValueError, match=r"^target_critics\[1\]\(states, actions\) must be finite"
+        ):
+            _call_hand_case(backend, target_critics=critics)
+
+
+class _CallableCritics(list[Any]):
+    """A list of critics that can also be called, as one critic (the first one) would be."""
+
+    def __call__(self, states: Any, actions: Any) -> Any:
+        return self[0](states, actions)
+
+
+@verifies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_only_an_ordered_collection_that_is_not_itself_a_critic_is_taken_as_the_critics(
+    backend: tuple[str, str],
+) -> None:
+    """``target_critics`` must be a sequence and not callable: a set or a generator of critics (no
+    order, or read once) is refused, and so is anything callable, even a sequence, since a critic
+    given alone must never be mistaken for a list of critics. The error names the type given."""
+    critic: Any = lambda s, a: 10 * a[:, 0]  # noqa: E731
+    for critics, kind in [({critic}, "set"), ((c for c in [critic]), "generator")]:
+        pattern = rf"^target_critics must be a sequence of critics, got {kind}$"
+        with pytest.raises(TypeError, match=pattern):
+            _call_hand_case(backend, target_critics=critics)
+    with pytest.raises(
+        TypeError, match=r"^target_critics must be a sequence of critics, got _CallableCritics$"
+    ):
+        _call_hand_case(backend, target_critics=_CallableCritics([critic]))
