@@ -401,7 +401,12 @@ def test_torch_accepts_python_scalars_like_the_reference(
         ({"terminated": 1}, ValueError, r"^terminated must be a bool, got 1$"),
         ({"next_state": "2"}, TypeError, r"^next_state must be a torch.Tensor, got str$"),
         ({"next_state": 1.5}, ValueError, r"^next_state must be an integer, got 1\.5$"),
-        ({"next_state": np.True_}, ValueError, r"^next_state must be an integer, got np\.True_$"),
+        # NumPy 2 writes np.True_ as "np.True_", NumPy 1 as "True".
+        (
+            {"next_state": np.True_},
+            ValueError,
+            r"^next_state must be an integer, got (np\.True_|True)$",
+        ),
         ({"state": 3}, IndexError, r"^state holds 3, outside the 3 states of q_table"),
     ],
 )
