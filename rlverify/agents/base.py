@@ -324,7 +324,8 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         return cls(env, config, seed)
 
     def request_stop(self) -> None:
-        """Ask a running :meth:`learn` to return after the current step; safe in a signal handler."""
+        """Ask a running :meth:`learn` to return after the current step (or the next call to
+        return before its first step); safe in a signal handler."""
         self._stop_requested = True
 
     @property
@@ -342,8 +343,9 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
 
         Schedules span ``total_timesteps``. Called again on a loaded checkpoint with the same
         total, it continues the run exactly where it stopped. It returns early, in a consistent
-        state, after :meth:`request_stop` or when ``callback`` (called with the agent after every
-        environment step) returns ``False``. While it runs, torch flushes subnormal floats to zero
+        state, after :meth:`request_stop` (made while it runs, or before it is called: then it
+        takes no step; the request is cleared when it returns) or when ``callback`` (called with
+        the agent after every environment step) returns ``False``. While it runs, torch flushes subnormal floats to zero
         (``torch.set_flush_denormal``); it turns that off again, torch's default, when it returns.
 
         The thread count is torch's, which this leaves alone: ``rlverify train`` sets one thread,
@@ -362,7 +364,8 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                 "whole; load its last checkpoint to go on"
             )
         self._schedule_total = total
-        self._stop_requested = False
+        # A stop requested before the first step (a signal between the caller's handler going in
+        # and this call) is honoured, not cleared: the request is cleared when learn returns.
         bar = self._progress_bar(total) if progress_bar else None
         config = self.config
         env = self.env
@@ -385,6 +388,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
                 if callback is not None and callback(self) is False:
                     break
         finally:
+            self._stop_requested = False
             if interrupts is not None:
                 interrupts.uninstall()
             torch.set_flush_denormal(False)

@@ -61,6 +61,20 @@ def test_request_stop_leaves_a_consistent_state(tmp_path: Path, tiny_dqn: DQNCon
     assert DQN.load(tmp_path / "a.pt").num_timesteps == 321
 
 
+def test_a_stop_requested_before_learn_is_kept_and_cleared_when_learn_returns(
+    tiny_dqn: DQNConfig,
+) -> None:
+    """A signal that lands between ``rlverify train``'s start line and ``learn``'s first step asks
+    for a stop before ``learn`` runs: ``learn`` honours it at once (it used to forget it and train
+    the whole run), and clears it when it returns, so the next ``learn`` call trains again."""
+    agent = DQN("CartPole-v1", tiny_dqn, seed=0)
+    agent.request_stop()
+    agent.learn(600)
+    assert agent.num_timesteps == 0
+    agent.learn(600)
+    assert agent.num_timesteps == 600
+
+
 def test_save_load_keeps_the_policy(tmp_path: Path, tiny_ddpg: DDPGConfig) -> None:
     agent = DDPG("Pendulum-v1", tiny_ddpg, seed=0).learn(300)
     agent.save(tmp_path / "p.pt")

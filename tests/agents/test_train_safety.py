@@ -94,6 +94,16 @@ _HOOKS = textwrap.dedent(
             wait("evaluating")
             return real_evaluate(self, *args, **kwargs)
         OffPolicyAgent.evaluate = evaluate
+    elif hook == "signal-before-learn":
+        import os
+        from rlverify.agents.base import OffPolicyAgent
+        real_learn = OffPolicyAgent.learn
+        def learn(self, *args, **kwargs):
+            # SIGTERM after the start line, before the first step: the window the CLI's handler
+            # is already installed in but ``learn`` has not started.
+            os.kill(os.getpid(), signal.SIGTERM)
+            return real_learn(self, *args, **kwargs)
+        OffPolicyAgent.learn = learn
     elif hook == "stuck-env":
         import gymnasium
         from gymnasium.envs.classic_control.cartpole import CartPoleEnv
@@ -177,6 +187,21 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == sorted(
         [LOCK, CHECKPOINT, "metrics.csv", "evaluations.csv"]
     )
+
+
+@pytest.mark.slow
+def test_a_signal_just_before_the_first_step_stops_the_run(tmp_path: Path) -> None:
+    """SIGTERM between the start line and ``learn``'s first step: the run stops at step 0 with a
+    resumable checkpoint (it used to be forgotten, and the whole run trained on). The CI failure
+    this reproduces: the concurrent-folder test's SIGTERM landed in that window."""
+    child = _Child(tmp_path, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", "run",
+                   "--steps", "3000", "--no-progress")  # fmt: skip
+    child.wait_for("signal 15")
+    code, lines = child.release()
+    assert code == 128 + signal.SIGTERM, lines
+    assert "SIGTERM at step 0 of 3000; checkpoint saved" in lines[-1], lines
+    assert DQN.load(tmp_path / "run" / CHECKPOINT).num_timesteps == 0
+    assert not (tmp_path / "run" / SUMMARY).exists()
 
 
 @pytest.mark.parametrize("kind", ["file", "under-a-file", "proc"])
