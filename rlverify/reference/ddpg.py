@@ -26,7 +26,7 @@ CriticFn = Callable[[FloatArray, FloatArray], Any]
 
 
 def _actions(actor: ActorFn, states: FloatArray, name: str) -> FloatArray:
-    actions = np.asarray(actor(states), dtype=np.float64)
+    actions = np.asarray(actor(states))  # not cast here: a bool or complex output is refused
     if actions.ndim != 2 or actions.shape[0] != states.shape[0]:
         raise ValueError(
             f"{name} must map states [B, F] = {states.shape} to actions [B, A], "
@@ -36,7 +36,7 @@ def _actions(actor: ActorFn, states: FloatArray, name: str) -> FloatArray:
 
 
 def _values(critic: CriticFn, states: FloatArray, actions: FloatArray, name: str) -> FloatArray:
-    values = np.asarray(critic(states, actions), dtype=np.float64)
+    values = np.asarray(critic(states, actions))
     B = states.shape[0]
     if values.shape == (B, 1):
         values = values[:, 0]

@@ -95,10 +95,18 @@ def nonempty(name: str, size: int) -> None:
         raise ValueError(f"{name} is an empty batch; the mean over zero transitions is undefined")
 
 
+def _floating_output(name: str, output: Tensor) -> None:
+    """A network's output must be real floating point: a bool mask or a complex tensor would be
+    promoted into the target without a word."""
+    if not output.is_floating_point():
+        raise ValueError(f"{name} must return a floating-point tensor, got dtype {output.dtype}")
+
+
 def values_of(name: str, values: object, B: int) -> Tensor:
     """A critic's output as ``[B]``: ``[B, 1]`` is squeezed, anything else is refused."""
     if not isinstance(values, Tensor):
         raise TypeError(f"{name} must return a torch.Tensor, got {type(values).__name__}")
+    _floating_output(name, values)
     if values.shape == (B, 1):
         return values.squeeze(1)
     if values.shape != (B,):
@@ -112,6 +120,7 @@ def values_of(name: str, values: object, B: int) -> Tensor:
 def actions_of(name: str, actions: object, B: int) -> Tensor:
     if not isinstance(actions, Tensor):
         raise TypeError(f"{name} must return a torch.Tensor, got {type(actions).__name__}")
+    _floating_output(name, actions)
     if actions.dim() != 2 or actions.shape[0] != B:
         raise ValueError(
             f"{name} must map states [B, F] with B={B} to actions [B, A], "

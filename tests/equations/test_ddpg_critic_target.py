@@ -234,6 +234,40 @@ def test_rejects_a_target_actor_that_loses_the_batch(backend: tuple[str, str]) -
 
 
 @verifies
+@pytest.mark.parametrize(
+    ("backend", "kind"),
+    [
+        pytest.param(backend.values[0], kind, marks=backend.marks, id=f"{backend.id}-{kind}")
+        for backend in BACKENDS
+        for kind in ("bool", "complex", "str")
+        if kind != "str" or backend.id == "reference"  # a torch tensor holds no strings
+    ],
+)
+def test_rejects_networks_whose_output_is_not_real_numbers(
+    backend: tuple[str, str], kind: str
+) -> None:
+    """A target actor or critic whose output holds booleans, complex numbers or (reference) strings
+    is refused by name: casting it to float would take a mask as Q-values, or drop an imaginary
+    part with only a warning."""
+    library = backend[0]
+    if library == "torch":
+        import torch
+
+        convert: Any = lambda x: x.to(getattr(torch, kind if kind == "bool" else "complex64"))  # noqa: E731
+    else:
+        convert = lambda x: np.asarray(x).astype(kind)  # noqa: E731
+    actor: Any = lambda s: s[:, :1]  # noqa: E731
+    critic: Any = lambda s, a: a[:, 0]  # noqa: E731
+    message = r"must (hold real numbers|return a floating-point tensor), got dtype"
+    with pytest.raises(ValueError, match=r"^target_actor(\(states\))? " + message):
+        _target_of_three(backend, target_actor=lambda s: convert(actor(s)), target_critic=critic)
+    with pytest.raises(ValueError, match=r"^target_critic(\(states, actions\))? " + message):
+        _target_of_three(
+            backend, target_actor=actor, target_critic=lambda s, a: convert(critic(s, a))
+        )
+
+
+@verifies
 @needs_torch
 def test_torch_rejects_networks_that_return_something_other_than_a_tensor() -> None:
     """A target actor or critic that returns a NumPy array is refused by name: its values would
