@@ -38,6 +38,8 @@ __all__ = [
     "sb3_td3_step",
     "td3_step",
     "td3_step_old_critic",
+    "td3_step_two_optimizers",
+    "td3_step_two_optimizers_one_backward",
 ]
 
 
@@ -272,3 +274,110 @@ def td3_step_old_critic(
             ):
                 for t, p in zip(target.parameters(), online.parameters(), strict=True):
                     t.lerp_(p, tau)
+
+
+def td3_step_two_optimizers(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    actor_target: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_1_optimizer: Optimizer,
+    critic_2_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    noise_clip: float,
+    policy_delay: int,
+    n_updates: int,
+) -> None:
+    """TD3 with one optimiser per critic (Tianshou's form): each critic's own loss, backward and
+    step, the first critic's before the second's; then the delayed actor step and soft updates."""
+    with torch.no_grad():
+        a = (actor_target(batch.next_observations) + noise.clamp(-noise_clip, noise_clip)).clamp(
+            -1, 1
+        )
+        v = torch.min(
+            critic_1_target(batch.next_observations, a), critic_2_target(batch.next_observations, a)
+        ).squeeze(1)
+        y = batch.rewards + gamma * (~batch.terminated).float() * v
+    for critic, optimizer in ((critic_1, critic_1_optimizer), (critic_2, critic_2_optimizer)):
+        loss = F.mse_loss(critic(batch.observations, batch.actions).squeeze(1), y)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    if n_updates % policy_delay == 0:
+        actor_loss = -critic_1(batch.observations, actor(batch.observations)).mean()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+        with torch.no_grad():
+            for target, online in (
+                (actor_target, actor),
+                (critic_1_target, critic_1),
+                (critic_2_target, critic_2),
+            ):
+                for t, p in zip(target.parameters(), online.parameters(), strict=True):
+                    t.lerp_(p, tau)
+
+
+def td3_step_two_optimizers_one_backward(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    actor_target: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_1_optimizer: Optimizer,
+    critic_2_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    noise_clip: float,
+    policy_delay: int,
+    n_updates: int,
+) -> None:
+    """One optimiser per critic, one backward of the summed losses, the second critic's optimiser
+    stepped first; ``[B, 1]`` columns throughout; targets by ``mul_`` then ``add_``."""
+    with torch.no_grad():
+        smoothed = actor_target(batch.next_observations) + noise.clamp(-noise_clip, noise_clip)
+        a = smoothed.clamp(-1, 1)
+        values = torch.cat(
+            [
+                critic_1_target(batch.next_observations, a),
+                critic_2_target(batch.next_observations, a),
+            ],
+            dim=1,
+        )
+        y = (
+            batch.rewards.unsqueeze(1)
+            + gamma
+            * (1 - batch.terminated.float().unsqueeze(1))
+            * values.min(dim=1, keepdim=True).values
+        )
+    critic_1_optimizer.zero_grad()
+    critic_2_optimizer.zero_grad()
+    q1 = critic_1(batch.observations, batch.actions)
+    q2 = critic_2(batch.observations, batch.actions)
+    (F.mse_loss(q1, y) + F.mse_loss(q2, y)).backward()
+    critic_2_optimizer.step()
+    critic_1_optimizer.step()
+    if n_updates % policy_delay == 0:
+        actor_optimizer.zero_grad()
+        (-critic_1(batch.observations, actor(batch.observations)).mean()).backward()
+        actor_optimizer.step()
+        with torch.no_grad():
+            for target, online in (
+                (actor_target, actor),
+                (critic_1_target, critic_1),
+                (critic_2_target, critic_2),
+            ):
+                for t, p in zip(target.parameters(), online.parameters(), strict=True):
+                    t.mul_(1 - tau).add_(p, alpha=tau)

@@ -1113,6 +1113,99 @@ def td3_target_with_online_actor(batch: Batch, **k: Any) -> None:
     td3_delayed_part(batch, k)
 
 
+def td3_own_target_critics(batch: Batch, **k: Any) -> None:
+    a, s = smoothed(batch, k), batch.next_observations
+    with torch.no_grad():
+        y1 = batch.rewards + k["gamma"] * not_done(batch) * k["critic_1_target"](s, a).squeeze(1)
+        y2 = batch.rewards + k["gamma"] * not_done(batch) * k["critic_2_target"](s, a).squeeze(1)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y1) + F.mse_loss(q2, y2), k["critic_optimizer"])
+    td3_delayed_part(batch, k)
+
+
+# --- TD3 with one optimiser per critic ------------------------------------------------------------
+# These declare critic_1_optimizer and critic_2_optimizer (and take the rest as **k): the kit reads
+# the form from the signature.
+
+
+def td3_fit_each_critic(batch: Batch, k: dict[str, Any], ys: tuple[Tensor, Tensor]) -> None:
+    for name, y in zip(("critic_1", "critic_2"), ys, strict=True):
+        q = k[name](batch.observations, batch.actions).squeeze(1)
+        fit(F.mse_loss(q, y), k[f"{name}_optimizer"])
+
+
+def td3_two_forgets_critic_2_step(
+    batch: Batch, *, critic_1_optimizer: Optimizer, critic_2_optimizer: Optimizer, **k: Any
+) -> None:
+    y = td3_target(batch, k)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y), critic_1_optimizer)
+    critic_2_optimizer.zero_grad()
+    F.mse_loss(q2, y).backward()  # computed, never stepped
+    td3_delayed_part(batch, k)
+
+
+def td3_two_own_target_critics(
+    batch: Batch, *, critic_1_optimizer: Optimizer, critic_2_optimizer: Optimizer, **k: Any
+) -> None:
+    k |= {"critic_1_optimizer": critic_1_optimizer, "critic_2_optimizer": critic_2_optimizer}
+    a, s = smoothed(batch, k), batch.next_observations
+    with torch.no_grad():
+        ys = tuple(
+            batch.rewards + k["gamma"] * not_done(batch) * k[f"{name}_target"](s, a).squeeze(1)
+            for name in ("critic_1", "critic_2")
+        )
+    td3_fit_each_critic(batch, k, ys)
+    td3_delayed_part(batch, k)
+
+
+def td3_two_actor_on_critic_2(
+    batch: Batch, *, critic_1_optimizer: Optimizer, critic_2_optimizer: Optimizer, **k: Any
+) -> None:
+    k |= {"critic_1_optimizer": critic_1_optimizer, "critic_2_optimizer": critic_2_optimizer}
+    y = td3_target(batch, k)
+    td3_fit_each_critic(batch, k, (y, y))
+    if delayed(k):
+        actor_step(batch, k["actor"], k["critic_2"], k["actor_optimizer"])
+        td3_soft_updates(k)
+
+
+def td3_two_critic_2_without_zero_grad(
+    batch: Batch, *, critic_1_optimizer: Optimizer, critic_2_optimizer: Optimizer, **k: Any
+) -> None:
+    y = td3_target(batch, k)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y), critic_1_optimizer)
+    F.mse_loss(q2, y).backward()
+    critic_2_optimizer.step()
+    td3_delayed_part(batch, k)
+
+
+def td3_two_critic_2_loss_on_critic_1(
+    batch: Batch, *, critic_1_optimizer: Optimizer, critic_2_optimizer: Optimizer, **k: Any
+) -> None:
+    y = td3_target(batch, k)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y), critic_1_optimizer)
+    q2 = k["critic_1"](batch.observations, batch.actions).squeeze(1)  # copy-paste: critic_1
+    fit(F.mse_loss(q2, y), critic_2_optimizer)
+    td3_delayed_part(batch, k)
+
+
+def td3_two_forgets_critic_2_target(
+    batch: Batch, *, critic_1_optimizer: Optimizer, critic_2_optimizer: Optimizer, **k: Any
+) -> None:
+    k |= {"critic_1_optimizer": critic_1_optimizer, "critic_2_optimizer": critic_2_optimizer}
+    y = td3_target(batch, k)
+    td3_fit_each_critic(batch, k, (y, y))
+    if delayed(k):
+        td3_actor_step(batch, k)
+        td3_soft_updates(k, ("actor", "critic_1"))
+
+
 STEP_CATALOGUE: tuple[StepBug, ...] = (
     *(
         StepBug(algorithm, bug, step)
@@ -1189,6 +1282,13 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("td3", "policy_delay_miscounted", td3_delay_counted_from_zero),
     StepBug("td3", "missing_zero_grad", td3_critic_without_zero_grad),
     StepBug("td3", "target_uses_online_actor", td3_target_with_online_actor),
+    StepBug("td3", "own_target_critic", td3_own_target_critics),
+    StepBug("td3", "no_optimizer_step", td3_two_forgets_critic_2_step),
+    StepBug("td3", "own_target_critic", td3_two_own_target_critics),
+    StepBug("td3", "actor_on_second_critic", td3_two_actor_on_critic_2),
+    StepBug("td3", "missing_zero_grad", td3_two_critic_2_without_zero_grad),
+    StepBug("td3", "second_critic_not_trained", td3_two_critic_2_loss_on_critic_1),
+    StepBug("td3", "critic_2_target_not_updated", td3_two_forgets_critic_2_target),
 )
 
 

@@ -67,6 +67,7 @@ TD3_CLASSES = {
     "actor_on_min_critic",
     "second_critic_not_trained",  # ray #4108
     "truncation_as_terminal",
+    "own_target_critic",  # two DDPG critics: each to its own target, no minimum
 }
 
 
@@ -127,6 +128,9 @@ CORRECT: list[tuple[str, Callable[..., Any], dict[str, Any]]] = [
     ("td3", cs.td3_step, {"optimizer": _adam}),
     ("td3", cs.sb3_td3_step, {"conventions": SB3_LAYOUT}),
     ("td3", cs.td3_step_old_critic, {}),
+    ("td3", cs.td3_step_two_optimizers, {}),
+    ("td3", cs.td3_step_two_optimizers, {"optimizer": _adam}),
+    ("td3", cs.td3_step_two_optimizers_one_backward, {}),
 ]
 
 
@@ -194,6 +198,49 @@ def test_a_td3_step_whose_actor_steps_on_the_wrong_calls_is_named_by_the_delay()
     assert error.bugs == ("policy_delay_miscounted",)
     assert "expected at" in error.diagnosis[0].evidence
     assert "noise of call 1 (n_updates = 1)" in str(error)
+
+
+def test_a_td3_step_with_one_optimiser_per_critic_is_read_from_its_signature() -> None:
+    from rlverify.testing.update.check import critic_optimizers
+
+    assert critic_optimizers("td3", cs.td3_step_two_optimizers) == 2
+    assert critic_optimizers("td3", step_catalogue.td3_two_forgets_critic_2_target) == 2
+    assert critic_optimizers("td3", cs.td3_step) == 1
+    assert critic_optimizers("td3", step_catalogue.td3_without_delay) == 1  # **k: the one form
+    assert critic_optimizers("ddpg", step_catalogue.td3_two_forgets_critic_2_target) == 1
+    report = check_update("td3", cs.td3_step_two_optimizers, max_examples=15)
+    assert report.order.endswith(
+        "critic_1_optimizer, then critic_2_optimizer, then actor_optimizer"
+    )
+    assert "critic_1_optimizer and critic_2_optimizer each stepped once per call" in str(report)
+    assert report.actor_gradient_at == "the updated critic"
+
+
+def _half_split(
+    batch: Batch,
+    *,
+    critic_optimizer: torch.optim.Optimizer,
+    critic_1_optimizer: torch.optim.Optimizer,
+    **k: Any,
+) -> None:
+    raise AssertionError("never called")
+
+
+def test_a_td3_step_that_mixes_the_two_forms_is_a_signature_mismatch() -> None:
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("td3", _half_split)
+    error = caught.value
+    assert error.kind == "signature" and error.examples == 0
+    assert "critic_1_optimizer, critic_2_optimizer" in str(error)
+    assert "critic_optimizer" in error.diagnosis[0].evidence
+
+
+def test_a_td3_step_with_two_critic_optimisers_whose_second_never_steps_is_named() -> None:
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("td3", step_catalogue.td3_two_forgets_critic_2_step, max_examples=10)
+    error = caught.value
+    assert error.kind == "structure"
+    assert "critic_2_optimizer.step() was never called" in error.problem
 
 
 def test_a_ddpg_step_checked_as_td3_is_a_signature_mismatch() -> None:

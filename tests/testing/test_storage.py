@@ -277,9 +277,12 @@ def test_the_td3_step_end_to_end_on_a_continuous_scripted_env() -> None:
     batch = collect(env)
     report = check_storage(env, batch, algorithm="td3", step=cs.td3_step)
     assert report.step is not None and report.step.algorithm == "td3"
+    two = check_storage(env, batch, algorithm="td3", step=cs.td3_step_two_optimizers)
+    assert two.step is not None and "critic_2_optimizer" in two.step.order
     for step, bug in (
         (bad.td3_done_is_terminated_or_truncated, "truncation_as_terminal"),
         (bad.td3_without_delay, "policy_delay_ignored"),
+        (bad.td3_two_own_target_critics, "own_target_critic"),  # one optimiser per critic
     ):
         with pytest.raises(StorageMismatch) as caught:
             check_storage(env, batch, algorithm="td3", step=step)

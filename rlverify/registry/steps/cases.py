@@ -40,10 +40,13 @@ Arrays = list[NDArray[np.float64]]
 __all__ = [
     "ALGORITHMS",
     "CONTINUOUS",
+    "TD3_CRITIC_OPTIMIZERS",
     "Algorithm",
     "BatchArrays",
     "StepCase",
     "actor_updates",
+    "critic_optimizer_of",
+    "optimizers_of",
     "owned_networks",
     "seeded_mlp",
     "step_cases",
@@ -83,6 +86,27 @@ OPTIMIZERS: dict[Algorithm, dict[str, tuple[str, ...]]] = {
 """Each optimiser the step receives, and the networks whose parameters it owns, in order (TD3's
 critic optimiser owns both critics, ``critic_1``'s parameters first, as Stable-Baselines3's and
 CleanRL's single critic optimiser does)."""
+
+TD3_CRITIC_OPTIMIZERS: dict[str, tuple[str, ...]] = {
+    "critic_1_optimizer": ("critic_1",),
+    "critic_2_optimizer": ("critic_2",),
+    "actor_optimizer": ("actor",),
+}
+"""TD3's other form: one optimiser per critic (Tianshou's ``critic_optim`` and ``critic2_optim``),
+for a step that declares ``critic_1_optimizer`` and ``critic_2_optimizer``."""
+
+
+def optimizers_of(case: StepCase) -> dict[str, tuple[str, ...]]:
+    """The optimisers ``case``'s step receives, and the networks each owns: :data:`OPTIMIZERS`, or
+    for a TD3 case with ``critic_optimizers = 2``, :data:`TD3_CRITIC_OPTIMIZERS`."""
+    if case.critic_optimizers == 2:
+        return TD3_CRITIC_OPTIMIZERS
+    return OPTIMIZERS[case.algorithm]
+
+
+def critic_optimizer_of(case: StepCase, critic: str) -> str:
+    """The optimiser that owns ``critic`` in ``case``."""
+    return next(name for name, owned in optimizers_of(case).items() if critic in owned)
 
 
 def owned_networks(algorithm: Algorithm) -> tuple[str, ...]:
@@ -139,6 +163,9 @@ class StepCase:
     """TD3: the bound ``c`` of the smoothing noise."""
     policy_delay: int | None = None
     """TD3: the actor and the targets update on every ``policy_delay``-th call."""
+    critic_optimizers: int = 1
+    """TD3: one optimiser over both critics (``critic_optimizer``), or 2, one per critic
+    (``critic_1_optimizer``, ``critic_2_optimizer``): the form the step declares."""
 
     @property
     def batch_size(self) -> int:
@@ -245,6 +272,7 @@ def step_cases(
     max_features: int = 3,
     max_width: int = 4,
     calls: int = 2,
+    critic_optimizers: int = 1,
 ) -> StepCase:
     """Step cases for ``algorithm``: batches of 1 to ``max_batch`` rows (1 is drawn often: broadcast
     bugs hide there; and 3, since Hypothesis shrinks toward 1), 1 to ``max_features`` observation
@@ -257,13 +285,17 @@ def step_cases(
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    if critic_optimizers not in (1, 2) or (critic_optimizers == 2 and algorithm != "td3"):
+        raise ValueError(
+            f"critic_optimizers must be 1, or 2 for td3; got {critic_optimizers!r} for {algorithm!r}"
+        )
     B = draw(st.one_of(st.sampled_from([1, 3]), st.integers(1, max_batch)))
     F = draw(st.integers(1, max_features))
     width = draw(st.integers(0, max_width))
     hidden = [width] if width else []
     networks: dict[str, MLPParams]
     if algorithm == "td3":
-        return _td3_case(draw, B, F, hidden)
+        return replace(_td3_case(draw, B, F, hidden), critic_optimizers=critic_optimizers)
     if algorithm == "ddpg":
         A = draw(st.integers(1, 2))
         seeds = draw(_seeds(4))

@@ -399,6 +399,15 @@ _TD3 = [
         {"twin": "max"},
     ),
     StepBug(
+        "own_target_critic",
+        "trains each critic toward its own target critic: y_1 from critic_1_target, y_2 from "
+        "critic_2_target, with no minimum between them (two DDPG critics, not clipped double-Q)",
+        "compute one target y = r + γ·(1 − terminated)·min(critic_1_target(s', a'), "
+        "critic_2_target(s', a')) and regress both critics on it",
+        ("td3",),
+        {"twin": "own"},
+    ),
+    StepBug(
         "noise_not_clipped",
         "adds the smoothing noise to the target action without clipping it to [−noise_clip, "
         "noise_clip]",
@@ -466,6 +475,17 @@ _TD3 = [
         "soft-update critic_2_target from critic_2 as well",
         ("td3",),
         {"soft": "not_critic_2"},
+    ),
+    *(
+        StepBug(
+            "missing_zero_grad",
+            f"never clears critic_{k}'s gradients (one optimiser per critic): each of its steps "
+            "applies this batch's gradient plus what .grad held from the previous call",
+            f"call critic_{k}_optimizer.zero_grad() right before critic_{k}'s backward()",
+            ("td3",),
+            {"accumulate": {f"critic_{k}_optimizer"}},
+        )
+        for k in (1, 2)
     ),
 ]
 

@@ -38,6 +38,7 @@ from rlverify.registry.steps.cases import (
     BatchArrays,
     StepCase,
     actor_updates,
+    critic_optimizer_of,
     with_parameters,
 )
 
@@ -197,8 +198,9 @@ class Wiring:
     tau: float | None = None
     """The τ used; ``None`` is the argument."""
     # TD3
-    twin: Literal["min", "first", "max"] = "min"
-    """How the target critics' values combine: their minimum, the first alone, their maximum."""
+    twin: Literal["min", "first", "max", "own"] = "min"
+    """How the target critics' values combine: their minimum, the first alone, their maximum, or
+    not at all (``"own"``: each critic bootstraps from its own target critic)."""
     smoothing: Literal["clipped", "unclipped", "none"] = "clipped"
     """The smoothing noise on the target action: clipped to ``[-c, c]``, not clipped, left out."""
     action_clip: bool = True
@@ -587,9 +589,11 @@ def _td3_target(
     wiring: Wiring,
     actor: MLPParams,
     critics: list[MLPParams],
+    own: int = 0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """The TD3 target a step wired so computes on call ``index``: ``y``, the smoothed next actions,
-    and each row's bound on the size of the bootstrapped value (for the rounding tolerance)."""
+    and each row's bound on the size of the bootstrapped value (for the rounding tolerance); with
+    ``twin = "own"``, the target of critic ``own`` (0 or 1), from its own target critic alone."""
     batch = case.batches[index]
     assert case.noises is not None
     assert case.noise_clip is not None
@@ -602,6 +606,8 @@ def _td3_target(
     ]
     if wiring.twin == "first":
         target_critics = target_critics[:1]
+    elif wiring.twin == "own":
+        target_critics = [target_critics[own]]
     s_next = batch.next_observations if wiring.next_states == "next" else batch.observations
     reward = batch.rewards if wiring.reward == "reward" else np.zeros_like(batch.rewards)
     gamma = case.gamma if wiring.gamma is None else wiring.gamma
@@ -653,13 +659,17 @@ def _td3_call(
     batch = case.batches[index]
     actor = _network(case, call, "actor")
     critics = [_network(case, call, name) for name in ("critic_1", "critic_2")]
-    y, _, target_size = _td3_target(case, index, call, wiring, actor, critics)
+    names = ("critic_1", "critic_2")
+    targets_y = [_td3_target(case, index, call, wiring, actor, critics)]
+    if wiring.twin == "own":
+        targets_y.append(_td3_target(case, index, call, wiring, actor, critics, own=1))
     s, a = batch.observations, np.asarray(batch.actions, dtype=np.float64)
     B = batch.size
     critic_inputs = np.concatenate([s, a], axis=1)
-    critic_gradient: Arrays = []
-    critic_scale: Arrays = []
+    # Each critic's gradient of its own loss, with its rounding scale.
+    per_critic: list[tuple[Arrays, Arrays]] = []
     for k, critic in enumerate(critics):
+        y, _, target_size = targets_y[min(k, len(targets_y) - 1)]
         q = _forward(critic, critic_inputs)[:, 0]
         du = _loss_derivative(q, y, wiring.loss)
         sizes = (
@@ -667,16 +677,26 @@ def _td3_call(
         ) * _derivative_scale(wiring.loss, B)
         if k == 1 and not wiring.train_critic_2:
             du = np.zeros_like(du)
-        gradient, scale = _vjp(critic, critic_inputs, du[:, None], sizes[:, None])
-        critic_gradient += gradient
-        critic_scale += scale
-    names = ("critic_1", "critic_2")
-    if "critic_optimizer" in wiring.accumulate:
-        left = [x for name in names for x in _leftover(previous, name, call.start[name])]
-        critic_gradient = _add(critic_gradient, left)
-        critic_scale = _add(critic_scale, [np.abs(x) for x in left])
-    critic_gradient, critic_bound = _clip(critic_gradient, _tolerance(critic_scale), wiring.clip)
-    gradients = {"critic_optimizer": [Alternative("", critic_gradient, critic_bound)]}
+        per_critic.append(_vjp(critic, critic_inputs, du[:, None], sizes[:, None]))
+    gradients: dict[str, list[Alternative]] = {}
+    # One optimiser over both critics (critic_1's parameters first), or one per critic; a missing
+    # zero_grad of "critic_optimizer" is one of every critic optimiser.
+    groups = (
+        [("critic_optimizer", [0, 1])]
+        if case.critic_optimizers == 1
+        else [(critic_optimizer_of(case, name), [k]) for k, name in enumerate(names)]
+    )
+    for optimizer, members in groups:
+        critic_gradient = [g for k in members for g in per_critic[k][0]]
+        critic_scale = [x for k in members for x in per_critic[k][1]]
+        if optimizer in wiring.accumulate or "critic_optimizer" in wiring.accumulate:
+            left = [x for k in members for x in _leftover(previous, names[k], call.start[names[k]])]
+            critic_gradient = _add(critic_gradient, left)
+            critic_scale = _add(critic_scale, [np.abs(x) for x in left])
+        critic_gradient, critic_bound = _clip(
+            critic_gradient, _tolerance(critic_scale), wiring.clip
+        )
+        gradients[optimizer] = [Alternative("", critic_gradient, critic_bound)]
 
     delayed = actor_updates(case, index)
     if delayed:
@@ -686,7 +706,7 @@ def _td3_call(
             at = [
                 with_parameters(
                     case.networks[name],
-                    call.after("critic_optimizer", name)
+                    call.after(critic_optimizer_of(case, name), name)
                     if label == "updated"
                     else call.start[name],
                 )
@@ -707,7 +727,7 @@ def _td3_call(
     targets: dict[str, Alternative] = {}
     online: dict[str, Alternative] = {}
     for name in ("actor", "critic_1", "critic_2"):
-        optimizer = "actor_optimizer" if name == "actor" else "critic_optimizer"
+        optimizer = "actor_optimizer" if name == "actor" else critic_optimizer_of(case, name)
         new, old = call.after(optimizer, name), call.start[TARGET_OF[name]]
         skipped = wiring.soft == "none" or (wiring.soft == "not_critic_2" and name == "critic_2")
         if moves and not skipped:

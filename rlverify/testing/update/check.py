@@ -20,10 +20,11 @@ A failure is shrunk to a minimal case and diagnosed by the step hypotheses
 from __future__ import annotations
 
 import contextlib
+import inspect
 import math
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -34,12 +35,12 @@ from rlverify.errors import ConfigError
 from rlverify.registry.steps.cases import (
     ALGORITHMS,
     CONTINUOUS,
-    OPTIMIZERS,
     Algorithm,
     Arrays,
     BatchArrays,
     StepCase,
     actor_updates,
+    optimizers_of,
     step_cases,
 )
 from rlverify.registry.steps.hypotheses import STEP_CONTRACT_BUGS, step_bugs
@@ -105,6 +106,35 @@ CONTRACT: dict[Algorithm, tuple[str, ...]] = {
     ),
 }
 """The keyword arguments each algorithm's step receives, after the batch."""
+
+TD3_TWO_CRITIC_OPTIMIZERS: tuple[str, ...] = tuple(
+    name
+    for keyword in CONTRACT["td3"]
+    for name in (
+        ("critic_1_optimizer", "critic_2_optimizer")
+        if keyword == "critic_optimizer"
+        else (keyword,)
+    )
+)
+"""TD3's other form: ``critic_1_optimizer`` and ``critic_2_optimizer`` (one optimiser per critic, as
+Tianshou's) in place of ``critic_optimizer``."""
+
+
+def critic_optimizers(algorithm: Algorithm, step: Callable[..., Any]) -> int:
+    """The TD3 form ``step`` declares: 2 if its signature names ``critic_1_optimizer`` or
+    ``critic_2_optimizer`` (one optimiser per critic), else 1 (one over both critics; also for a
+    step that takes ``**kwargs`` only, and for every other algorithm)."""
+    if algorithm != "td3":
+        return 1
+    try:
+        parameters = inspect.signature(step).parameters
+    except (TypeError, ValueError):
+        return 1
+    return 2 if {"critic_1_optimizer", "critic_2_optimizer"} & set(parameters) else 1
+
+
+def _contract_of(algorithm: Algorithm, optimizers: int) -> tuple[str, ...]:
+    return TD3_TWO_CRITIC_OPTIMIZERS if optimizers == 2 else CONTRACT[algorithm]
 
 
 @dataclass(frozen=True)
@@ -357,7 +387,7 @@ def _delay(case: StepCase, run: Run) -> _Problem | None:
 
 
 def _structure(case: StepCase, run: Run) -> _Problem | None:
-    optimizers = OPTIMIZERS[case.algorithm]
+    optimizers = optimizers_of(case)
     if case.policy_delay is not None:
         delay = _delay(case, run)
         if delay is not None:
@@ -447,7 +477,7 @@ def _judge_call(
 ) -> _Problem | None:
     where = f"call {index + 1}"
     for optimizer, alternatives in prediction.gradients.items():
-        networks = OPTIMIZERS[case.algorithm][optimizer]
+        networks = optimizers_of(case)[optimizer]
         network = " and ".join(networks)
         event = call.event(optimizer)
         assert event is not None
@@ -586,6 +616,7 @@ class _Options:
     wiring: Wiring
     optimizer: OptimizerFactory
     conventions: Conventions
+    critic_optimizers: int = 1
 
     def run(self, case: StepCase) -> tuple[Run, _Verdict]:
         run = run_step(case, self.step, optimizer=self.optimizer, conventions=self.conventions)
@@ -616,7 +647,7 @@ def _search(options: _Options, max_examples: int, started: float, shrink: bool) 
     phases = [Phase.explicit, Phase.generate, *([Phase.shrink] if shrink else [])]
 
     @_settings(max_examples, phases)
-    @given(step_cases(options.algorithm))
+    @given(step_cases(options.algorithm, critic_optimizers=options.critic_optimizers))
     def check(case: StepCase) -> None:
         run, verdict = options.run(case)
         search.examples += 1
@@ -644,11 +675,11 @@ def _search(options: _Options, max_examples: int, started: float, shrink: bool) 
     return search
 
 
-def _samples(algorithm: Algorithm, count: int) -> list[StepCase]:
+def _samples(algorithm: Algorithm, count: int, critic_optimizers: int = 1) -> list[StepCase]:
     drawn: list[StepCase] = []
 
     @_settings(count, [Phase.generate])
-    @given(step_cases(algorithm))
+    @given(step_cases(algorithm, critic_optimizers=critic_optimizers))
     def collect(case: StepCase) -> None:
         drawn.append(case)
 
@@ -685,7 +716,7 @@ def _diagnose(
                 case, options.step, optimizer=options.optimizer, conventions=options.conventions
             ),
         )
-        for case in _samples(options.algorithm, DIAGNOSIS_SAMPLES)
+        for case in _samples(options.algorithm, DIAGNOSIS_SAMPLES, options.critic_optimizers)
     ]
     usable = [
         (case, run) for case, run in runs if run.crash is None and _structure(case, run) is None
@@ -713,12 +744,17 @@ def _diagnose(
     return found, None
 
 
-def _checks_done(algorithm: Algorithm, wiring: Wiring) -> tuple[str, ...]:
+def _checks_done(algorithm: Algorithm, wiring: Wiring, optimizers: int = 1) -> tuple[str, ...]:
     loss = "Huber (δ = 1)" if wiring.loss == "huber" else "mean squared"
     stepped = "each optimiser stepped once per call, and no other optimiser"
     if algorithm == "td3":
+        critic = (
+            "critic_1_optimizer and critic_2_optimizer each"
+            if optimizers == 2
+            else "critic_optimizer"
+        )
         stepped = (
-            "critic_optimizer stepped once per call, actor_optimizer once on each delayed call "
+            f"{critic} stepped once per call, actor_optimizer once on each delayed call "
             "and never in between, and no other optimiser"
         )
     checks = [
@@ -748,7 +784,8 @@ def _checks_done(algorithm: Algorithm, wiring: Wiring) -> tuple[str, ...]:
 
 
 def _step_signature(algorithm: Algorithm, step: Callable[..., Any]) -> SignatureMismatch | None:
-    return signature_mismatch(step, ("batch",), CONTRACT[algorithm], adapter_name="step")
+    contract = _contract_of(algorithm, critic_optimizers(algorithm, step))
+    return signature_mismatch(step, ("batch",), contract, adapter_name="step")
 
 
 def _warm_up() -> None:
@@ -800,7 +837,10 @@ def check_update(
       actor step on ``−Q_1(s, π(s)).mean()`` and the soft update of the three targets. ``noise``
       is the smoothing noise ``σ·N(0, 1)``, ``[B, A]``, drawn by the kit (use it where the step
       would call ``randn``); ``n_updates`` counts the calls from 1, as Stable-Baselines3's
-      ``_n_updates``. The kit calls a TD3 step ``2 · policy_delay`` times.
+      ``_n_updates``. The kit calls a TD3 step ``2 · policy_delay`` times. A TD3 step that
+      declares ``critic_1_optimizer`` and ``critic_2_optimizer`` in place of
+      ``critic_optimizer`` gets one optimiser per critic (Tianshou's form; read from the
+      signature), each judged on its own critic's loss.
 
     ``batch`` is a :class:`~rlverify.testing.Batch`; the networks are ordinary
     :class:`torch.nn.Module`\\ s (a Q-network maps ``[B, F]`` to ``[B, A]``, an actor ``[B, F]`` to
@@ -858,7 +898,8 @@ def check_update(
             conventions=layout.describe(),
         )
     wiring = Wiring(loss=loss, clip=max_grad_norm)
-    options = _Options(name, step, wiring, optimizer or default_optimizer, layout)
+    forms = critic_optimizers(name, step)
+    options = _Options(name, step, wiring, optimizer or default_optimizer, layout, forms)
     with _single_threaded():
         search = _search(options, max_examples, started, shrink)
         if search.minimal:
@@ -887,7 +928,7 @@ def check_update(
         algorithm=name,
         examples=search.examples,
         seconds=time.perf_counter() - started,
-        checks=_checks_done(name, wiring),
+        checks=_checks_done(name, wiring, forms),
         conventions=layout.describe(),
         order=_order(search.verdicts),
         actor_gradient_at=_actor_at(search.verdicts) if name in CONTINUOUS else None,
@@ -928,6 +969,8 @@ def check_on_case(
             conventions=layout,
         )
     wiring = Wiring(loss=loss, clip=max_grad_norm)
+    forms = critic_optimizers(name, step)
+    case = replace(case, critic_optimizers=forms)
     with _single_threaded():
         run = run_step(case, step, optimizer=optimizer or default_optimizer, batches=batches)
         verdict = _judge(case, run, wiring)
@@ -937,7 +980,7 @@ def check_on_case(
             algorithm=name,
             examples=1,
             seconds=time.perf_counter() - started,
-            checks=_checks_done(name, wiring),
+            checks=_checks_done(name, wiring, forms),
             conventions=layout,
             order=_order([verdict]),
             actor_gradient_at=_actor_at([verdict]) if name in CONTINUOUS else None,

@@ -28,10 +28,10 @@ from torch.optim.optimizer import (
 from rlverify.registry.steps.cases import (
     CONTINUOUS,
     NETWORKS,
-    OPTIMIZERS,
     TARGET_OF,
     Arrays,
     StepCase,
+    optimizers_of,
     owned_networks,
 )
 from rlverify.registry.steps.model import CallRecord, StepEvent, Trajectory
@@ -120,7 +120,7 @@ def run_step(
     modules = build_networks(case)
     owned = {
         name: [p for network in networks for p in modules[network].parameters()]
-        for name, networks in OPTIMIZERS[case.algorithm].items()
+        for name, networks in optimizers_of(case).items()
     }
     optimizers = {name: optimizer(parameters) for name, parameters in owned.items()}
     names = {id(opt): name for name, opt in optimizers.items()}
