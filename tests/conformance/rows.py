@@ -223,6 +223,20 @@ ROWS: tuple[Row, ...] = (
         declared="Huber loss",
     ),
     Row(
+        "Tianshou",
+        "tianshou",
+        "algorithm.TD3",
+        "td3 step",
+        _step(_adapter("tianshou", "td3")),
+        "deviates",
+        ("target_action_not_clipped",),
+        declared="one optimiser per critic (critic_1_optimizer, critic_2_optimizer); the kit's "
+        "noise in place of its torch.randn draw; its actor counter _cnt set to n_updates",
+        why="its _target_q_compute_action adds the clipped noise to the lagged actor's action and "
+        "does not clip the sum to the action bounds [−1, 1]; with that one change the kit's "
+        "hypothesis reproduces every gradient and every network of its update",
+    ),
+    Row(
         "TorchRL",
         "torchrl",
         "objectives.SoftUpdate",
@@ -278,6 +292,27 @@ ROWS: tuple[Row, ...] = (
         ("no_target_actor",),
         why="the default keeps no target actor: the critic's target uses the online actor, and "
         "only the critic's target is soft-updated",
+    ),
+    Row(
+        "TorchRL",
+        "torchrl",
+        "objectives.TD3Loss(loss_function='l2') + SoftUpdate",
+        "td3 step",
+        _step(_adapter("torchrl", "td3")),
+        "agrees",
+        declared="its stacked [2, ...] critic parameters loaded from the kit's two critics, their "
+        "gradients handed to the kit's critic_optimizer; the kit's noise for randn_like",
+        why="as TorchRL's own TD3 script runs it: the actor loss and SoftUpdate when n_updates % "
+        "policy_delay == 0 (the delay is the loop's in TorchRL)",
+    ),
+    Row(
+        "TorchRL",
+        "torchrl",
+        "objectives.TD3Loss() (loss_function='smooth_l1', the default) + SoftUpdate",
+        "td3 step",
+        _step(_adapter("torchrl", "td3", loss_function="smooth_l1")),
+        "agrees",
+        declared="Huber loss; stacked critic parameters as above",
     ),
     Row(
         "CleanRL",

@@ -6,9 +6,10 @@ Each library's adapters live in their own module and import that library when th
 - :mod:`rlverify.testing.adapters.sb3`: Stable-Baselines3's ``polyak_update``, and the ``train`` of
   its real ``DQN``, ``DDPG`` and ``TD3`` classes (``TD3`` as a ``"td3"`` step, with the kit's
   smoothing noise);
-- :mod:`rlverify.testing.adapters.tianshou`: Tianshou's ``polyak_parameter_update``;
+- :mod:`rlverify.testing.adapters.tianshou`: Tianshou's ``polyak_parameter_update``, and one update
+  of its real ``DQN`` and ``TD3`` (``TD3`` in the kit's one-optimiser-per-critic form);
 - :mod:`rlverify.testing.adapters.torchrl`: TorchRL's ``SoftUpdate``, and one optimiser step of its
-  ``DQNLoss`` and ``DDPGLoss``;
+  ``DQNLoss``, ``DDPGLoss`` and ``TD3Loss``;
 - :mod:`rlverify.testing.adapters.cleanrl`: CleanRL's DQN and DDPG update blocks, written out as a
   worked example (CleanRL is a set of scripts, not a package).
 

@@ -1,5 +1,5 @@
 """Tianshou (tested with 2.1.0): ``polyak_parameter_update`` for ``check_equation``, and one update
-of its real ``DQN`` algorithm for ``check_update``.
+of its real ``DQN`` and ``TD3`` algorithms for ``check_update``.
 
 Tianshou's target updates take *modules*, target first; the adapter gives it modules whose
 parameters share the kit's tensors. Its DQN keeps its own copy of the target network (a "lagged
@@ -11,11 +11,20 @@ Tianshou's conventions are declared in the adapter: Double DQN is its default (`
 its first update copies the online network into the target (``_iter % target_update_freq == 0`` at
 ``_iter = 0``); the adapter starts the counter at 1 so that a gradient step leaves the target alone,
 as the step contract says (the copy is the loop's job).
+
+Its ``TD3`` has one optimiser per critic (``critic_optim``, ``critic2_optim``): the adapter is a
+``"td3"`` step in the kit's two-optimiser form (``critic_1_optimizer``, ``critic_2_optimizer``). It
+builds the algorithm the same way around the kit's actor and critics, loads the kit's three targets
+into its lagged copies (and writes them back after the update), sets its actor-update counter
+``_cnt`` to the kit's ``n_updates`` (its ``_cnt % update_actor_freq == 0``, with
+``update_actor_freq = policy_delay``, is then the contract's delay), and hands it the kit's
+smoothing noise in place of its ``torch.randn`` draw (``policy_noise = 1``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -26,7 +35,7 @@ from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.conventions import tensor_module
 from rlverify.testing.update import Batch
 
-__all__ = ["dqn", "soft_update"]
+__all__ = ["dqn", "soft_update", "td3"]
 
 
 def _tianshou() -> Any:
@@ -135,3 +144,149 @@ def dqn(*, is_double: bool = False, huber_loss_delta: float | None = None) -> St
         step,
         {"loss": "huber"} if huber_loss_delta is not None else {},
     )
+
+
+def _as_tensor(x: Any) -> Tensor:
+    if isinstance(x, Tensor):
+        return x.to(torch.float32)
+    return torch.as_tensor(np.asarray(x), dtype=torch.float32)
+
+
+class _Actor(nn.Module):
+    """The kit's actor as a Tianshou actor: ``(actions, state)`` out, bounded by ``max_action``."""
+
+    max_action = 1.0
+
+    def __init__(self, network: nn.Module) -> None:
+        super().__init__()
+        self.network = network
+
+    def forward(self, obs: Any, state: Any = None, info: Any = None) -> tuple[Tensor, Any]:  # noqa: ARG002
+        out: Tensor = self.network(_as_tensor(obs))
+        return out, state
+
+
+class _Critic(nn.Module):
+    """The kit's critic as a Tianshou critic: ``critic(obs, act)``, NumPy or torch in."""
+
+    def __init__(self, network: nn.Module) -> None:
+        super().__init__()
+        self.network = network
+
+    def forward(self, obs: Any, act: Any = None, info: Any = None) -> Tensor:  # noqa: ARG002
+        out: Tensor = self.network(_as_tensor(obs), _as_tensor(act))
+        return out
+
+
+@contextlib.contextmanager
+def _kit_noise(noise: Tensor) -> Iterator[None]:
+    """While the update runs, ``torch.randn`` of the noise's shape returns the kit's noise:
+    Tianshou's TD3 draws its target policy noise as ``torch.randn(size=act_.shape) *
+    policy_noise``. Any other ``randn`` is left to torch."""
+    original = torch.randn
+
+    def randn(*args: Any, **kwargs: Any) -> Tensor:
+        size = kwargs.get("size", args[0] if len(args) == 1 else args)
+        if isinstance(size, (tuple, list, torch.Size)) and tuple(size) == tuple(noise.shape):
+            return noise.clone()
+        return original(*args, **kwargs)
+
+    setattr(torch, "randn", randn)  # noqa: B010 (a torch function, put back below)
+    try:
+        yield
+    finally:
+        setattr(torch, "randn", original)  # noqa: B010
+
+
+def _copy(source: nn.Module, destination: nn.Module) -> None:
+    with torch.no_grad():
+        for d, p in zip(destination.parameters(), source.parameters(), strict=True):
+            d.copy_(p)
+
+
+def td3() -> StepAdapter:
+    """One update of ``tianshou.algorithm.TD3`` (two critics, one optimiser each) as a ``"td3"``
+    step in the two-optimiser form, with the kit's noise, delay, γ, τ and noise clip."""
+    tianshou = _tianshou()
+    import gymnasium as gym
+    from tianshou.algorithm import TD3
+    from tianshou.algorithm.modelfree.ddpg import ContinuousDeterministicPolicy
+    from tianshou.algorithm.optim import OptimizerFactory
+    from tianshou.data import Batch as TianshouBatch
+    from tianshou.data import ReplayBuffer
+    from tianshou.utils.torch_utils import policy_within_training_step
+
+    class _Given(OptimizerFactory):  # type: ignore[misc]
+        def __init__(self, optimizer: torch.optim.Optimizer) -> None:
+            super().__init__()
+            self.optimizer = optimizer
+
+        def _create_optimizer_for_params(self, params: Any) -> torch.optim.Optimizer:  # noqa: ARG002
+            return self.optimizer
+
+    def step(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        actor_target: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        actor_optimizer: torch.optim.Optimizer,
+        critic_1_optimizer: torch.optim.Optimizer,
+        critic_2_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        noise: Tensor,
+        noise_clip: float,
+        policy_delay: int,
+        n_updates: int,
+    ) -> None:
+        A = int(batch.actions.shape[1])
+        policy = ContinuousDeterministicPolicy(
+            actor=_Actor(actor), action_space=gym.spaces.Box(-1.0, 1.0, (A,), dtype=np.float32)
+        )
+        algorithm = TD3(
+            policy=policy,
+            policy_optim=_Given(actor_optimizer),
+            critic=_Critic(critic_1),
+            critic_optim=_Given(critic_1_optimizer),
+            critic2=_Critic(critic_2),
+            critic2_optim=_Given(critic_2_optimizer),
+            tau=tau,
+            gamma=gamma,
+            policy_noise=1.0,
+            update_actor_freq=policy_delay,
+            noise_clip=noise_clip,
+        )
+        algorithm._cnt = n_updates  # see the module docstring
+        lagged = (
+            (algorithm.actor_old.module.network, actor_target),
+            (algorithm.critic_old.module.network, critic_1_target),
+            (algorithm.critic2_old.module.network, critic_2_target),
+        )
+        for copy, target in lagged:
+            _copy(target, copy)
+        B = len(batch)
+        buffer = ReplayBuffer(size=B)
+        for i in range(B):  # one transition at a time, as a collector adds them
+            terminated, truncated = bool(batch.terminated[i]), bool(batch.truncated[i])
+            buffer.add(
+                TianshouBatch(
+                    obs=batch.observations[i].numpy(),
+                    act=batch.actions[i].numpy(),
+                    rew=float(batch.rewards[i]),
+                    terminated=terminated,
+                    truncated=truncated,
+                    done=terminated or truncated,
+                    obs_next=batch.next_observations[i].numpy(),
+                    info={},
+                )
+            )
+        with policy_within_training_step(policy), _kit_noise(noise):
+            algorithm.update(buffer=buffer, sample_size=0)
+        for copy, target in lagged:
+            _copy(copy, target)
+
+    return StepAdapter(f"tianshou {tianshou.__version__}", "td3", step, {})

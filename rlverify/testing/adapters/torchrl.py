@@ -1,5 +1,5 @@
 """TorchRL (tested with 0.15.0): ``SoftUpdate`` for ``check_equation``, and one optimiser step of
-its ``DQNLoss`` and ``DDPGLoss`` for ``check_update``.
+its ``DQNLoss``, ``DDPGLoss`` and ``TD3Loss`` for ``check_update``.
 
 TorchRL's losses are modules that hold the online parameters (shared with the network they wrap)
 and their own copy of the target parameters, and read a TensorDict batch (``"observation"``,
@@ -11,11 +11,22 @@ target parameters back into the kit's target networks. What the library computes
 set by ``make_value_estimator(ValueEstimators.TD0, gamma=...)``, DQN's actions go in one-hot, and
 DDPG follows TorchRL's recipe of one backward through the summed losses (the actor loss reads the
 critic through detached parameters, so the actor's gradient is the one at the old critic).
+
+``TD3Loss`` keeps its two critics as one stacked copy of the critic's parameters (``[2, ...]``,
+its ``num_qvalue_nets = 2``), not as the kit's two modules: for each call the TD3 adapter loads
+the kit's ``critic_1`` and ``critic_2`` into rows 0 and 1 of it (and their targets into the target
+rows), runs the library's ``value_loss``, hands the gradient of each row to the kit's critic
+parameters and steps the kit's one ``critic_optimizer``, then loads the stepped critics back. The
+rest follows TorchRL's own TD3 script: the actor loss (``actor_loss``, on row 0, through detached
+critic parameters) after the critic step and ``SoftUpdate``, both only when ``n_updates %
+policy_delay == 0`` (the delay is the training loop's in TorchRL); the smoothing noise is the
+kit's in place of its ``torch.randn_like`` draw (``policy_noise = 1``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import torch
@@ -24,7 +35,7 @@ from torch import Tensor, nn
 from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.update import Batch
 
-__all__ = ["ddpg", "dqn", "soft_update"]
+__all__ = ["ddpg", "dqn", "soft_update", "td3"]
 
 
 def _torchrl() -> Any:
@@ -196,3 +207,111 @@ def ddpg(*, delay_actor: bool = True) -> StepAdapter:
 
     deviations = () if delay_actor else ("no target actor: the target uses the online actor",)
     return StepAdapter(f"torchrl {torchrl.__version__}", "ddpg", step, {}, deviations)
+
+
+@contextlib.contextmanager
+def _kit_noise(noise: Tensor) -> Iterator[None]:
+    """While the loss runs, ``torch.randn_like`` of a tensor of the noise's shape returns the kit's
+    noise (``TD3Loss.value_loss`` draws ``torch.randn_like(action) * policy_noise``)."""
+    original = torch.randn_like
+
+    def randn_like(tensor: Tensor, *args: Any, **kwargs: Any) -> Tensor:
+        if tuple(tensor.shape) != tuple(noise.shape):
+            return original(tensor, *args, **kwargs)
+        return noise.to(tensor.dtype).clone()
+
+    setattr(torch, "randn_like", randn_like)  # noqa: B010 (a torch function, put back below)
+    try:
+        yield
+    finally:
+        setattr(torch, "randn_like", original)  # noqa: B010
+
+
+def _load_rows(params: Any, modules: Sequence[nn.Module]) -> None:
+    """Copy each module's parameters into its row of a stacked parameter TensorDict."""
+    leaves = list(params.values(include_nested=True, leaves_only=True))
+    with torch.no_grad():
+        for row, module in enumerate(modules):
+            for leaf, p in zip(leaves, module.parameters(), strict=True):
+                leaf[row].copy_(p)
+
+
+def _store_rows(params: Any, modules: Sequence[nn.Module]) -> None:
+    leaves = list(params.values(include_nested=True, leaves_only=True))
+    with torch.no_grad():
+        for row, module in enumerate(modules):
+            for leaf, p in zip(leaves, module.parameters(), strict=True):
+                p.copy_(leaf[row])
+
+
+def td3(*, loss_function: str = "l2") -> StepAdapter:
+    """One update of ``torchrl.objectives.TD3Loss(actor, critic, bounds=(-1, 1), delay_actor=True,
+    delay_qvalue=True)`` as a ``"td3"`` step (one critic optimiser over both critics), as TorchRL's
+    own TD3 script runs it (``loss_function="l2"`` there; TD3Loss's default ``"smooth_l1"`` is
+    declared as Huber)."""
+    torchrl = _torchrl()
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import ValueOperator
+    from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
+
+    def step(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        actor_target: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        actor_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        noise: Tensor,
+        noise_clip: float,
+        policy_delay: int,
+        n_updates: int,
+    ) -> None:
+        policy = TensorDictModule(actor, in_keys=["observation"], out_keys=["action"])
+        value = ValueOperator(_Critic(critic_1), in_keys=["observation", "action"])
+        loss = TD3Loss(
+            policy,
+            value,
+            bounds=(-1.0, 1.0),
+            num_qvalue_nets=2,
+            policy_noise=1.0,
+            noise_clip=noise_clip,
+            loss_function=loss_function,
+            delay_actor=True,
+            delay_qvalue=True,
+        )
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+        updater = SoftUpdate(loss, tau=tau)
+        critics, targets = (critic_1, critic_2), (critic_1_target, critic_2_target)
+        _load(loss.target_actor_network_params, actor_target)
+        _load_rows(loss.qvalue_network_params, critics)
+        _load_rows(loss.target_qvalue_network_params, targets)
+        td = _td(batch, batch.actions)
+        with _kit_noise(noise):
+            q_loss, *_ = loss.value_loss(td)
+        q_loss.backward()
+        critic_optimizer.zero_grad()
+        leaves = list(loss.qvalue_network_params.values(include_nested=True, leaves_only=True))
+        for row, critic in enumerate(critics):
+            for leaf, p in zip(leaves, critic.parameters(), strict=True):
+                p.grad = None if leaf.grad is None else leaf.grad[row].clone()
+        critic_optimizer.step()
+        _load_rows(loss.qvalue_network_params, critics)
+        if n_updates % policy_delay == 0:
+            actor_loss, *_ = loss.actor_loss(td)
+            actor_optimizer.zero_grad()
+            actor_loss.backward()
+            actor_optimizer.step()
+            updater.step()
+        _store(loss.target_actor_network_params, actor_target)
+        _store_rows(loss.target_qvalue_network_params, targets)
+
+    huber = loss_function == "smooth_l1"
+    return StepAdapter(
+        f"torchrl {torchrl.__version__}", "td3", step, {"loss": "huber"} if huber else {}
+    )

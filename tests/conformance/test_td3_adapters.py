@@ -1,0 +1,43 @@
+"""The Tianshou and TorchRL TD3 adapters hand the libraries' real updates to check_update in the
+form each fits: Tianshou's two critic optimisers, TorchRL's one (nox -s conformance)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytestmark = [pytest.mark.conformance, pytest.mark.needs_torch]
+
+
+def test_tianshou_td3_is_checked_in_the_two_optimiser_form_and_deviates_only_in_the_action_clip() -> (
+    None
+):
+    pytest.importorskip("tianshou")
+    from rlverify.testing import UpdateMismatch
+    from rlverify.testing.adapters import tianshou
+    from rlverify.testing.update.check import critic_optimizers
+
+    adapter = tianshou.td3()
+    assert adapter.algorithm == "td3"
+    assert critic_optimizers("td3", adapter.step) == 2
+    with pytest.raises(UpdateMismatch) as caught:
+        adapter.check(max_examples=30, shrink=False)
+    error = caught.value
+    assert error.kind == "value"
+    assert "critic_1_optimizer applied to critic_1" in error.problem
+    assert error.bugs == ("target_action_not_clipped",)
+    assert "reproduces every gradient and every network" in error.diagnosis[0].evidence
+
+
+def test_torchrl_td3loss_agrees_in_the_one_optimiser_form_with_the_actor_at_the_updated_critic() -> (
+    None
+):
+    pytest.importorskip("torchrl")
+    from rlverify.testing.adapters import torchrl
+    from rlverify.testing.update.check import critic_optimizers
+
+    adapter = torchrl.td3()
+    assert critic_optimizers("td3", adapter.step) == 1
+    report = adapter.check(max_examples=30)
+    assert report.order == "critic_optimizer; or critic_optimizer, then actor_optimizer"
+    assert report.actor_gradient_at == "the updated critic"
+    assert torchrl.td3(loss_function="smooth_l1").options == {"loss": "huber"}
