@@ -341,8 +341,8 @@ def _call_hand_case(backend: tuple[str, str], **changes: Any) -> Any:
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_bad_gamma_and_misbehaving_networks_are_named(backend: tuple[str, str]) -> None:
     """γ outside [0, 1], a target actor that loses the batch, and the second of two target critics
-    returning [B, 2] (or, in the reference, values that are not finite) are each refused, naming the
-    argument (``target_critics[1]``: which critic)."""
+    returning [B, 2] (or, in the reference, values that are not finite or not real numbers) are each
+    refused, naming the argument (``target_critics[1]``: which critic)."""
     y = _call_hand_case(backend)
     assert close(np.asarray(y), [6.0, 6.0, 6.0], backend[1])  # the good call: y = 1 + ½·10
     for gamma in (1.5, -0.25):
@@ -360,6 +360,13 @@ def test_bad_gamma_and_misbehaving_networks_are_named(backend: tuple[str, str]) 
         critics = [lambda s, a: 10 * a[:, 0], lambda s, a: np.full(len(s), np.inf)]
         with pytest.raises(
             ValueError, match=r"^target_critics\[1\]\(states, actions\) must be finite"
+        ):
+            _call_hand_case(backend, target_critics=critics)
+        # ... and values that are not real numbers: a mask is not a Q-value
+        critics = [lambda s, a: 10 * a[:, 0], lambda s, a: a[:, 0] > 0]
+        with pytest.raises(
+            ValueError,
+            match=r"^target_critics\[1\]\(states, actions\) must hold real numbers, got dtype bool",
         ):
             _call_hand_case(backend, target_critics=critics)
 
