@@ -350,9 +350,10 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
 
         The thread count is torch's, which this leaves alone: ``rlverify train`` sets one thread,
         and from Python ``torch.set_num_threads(1)`` is the faster choice for networks as small
-        as the presets' (on the project's two-core machine, 20,000 steps of CartPole's preset take
-        21.3 s on one thread and 28.0 s on two; Pendulum's 15,000 take 16.2 s and 25.8 s), where
-        handing tiny products and the Adam step to a second thread costs more than it saves.
+        as the presets' (on the project's two-core machine, 20,000 steps of CartPole's earlier
+        preset, a gradient step every step, take 21.3 s on one thread and 28.0 s on two; Pendulum's
+        15,000 take 16.2 s and 25.8 s), where handing tiny products and the Adam step to a second
+        thread costs more than it saves.
 
         Raises:
             TrainingDiverged: a loss became NaN or infinite; the message names the step.

@@ -302,14 +302,15 @@ def test_set_overrides_train_with_the_values_and_record_them(
     """--set FIELD=VALUE reaches the agent: summary.json's config and the checkpoint's carry it,
     and summary.json's overrides name the fields that differ from the preset."""
     out = tmp_path / "run"
+    # learning_rate=0.002 is the preset's own value: set, but not an override.
     code, _, _ = _short_run(
-        capsys, out, "--set", "gamma=0.9", "--set", "learning_rate=0.0005",
+        capsys, out, "--set", "gamma=0.9", "--set", "learning_rate=0.002",
         "--set", "hidden_sizes=32,16", "--set", "max_grad_norm=None", "--set", "loss=huber",
     )  # fmt: skip
     assert code == 0
     summary = _summary(out)
     config = summary["config"]
-    assert (config["gamma"], config["learning_rate"]) == (0.9, 0.0005)
+    assert (config["gamma"], config["learning_rate"]) == (0.9, 0.002)
     assert (config["hidden_sizes"], config["max_grad_norm"], config["loss"]) == (
         [32, 16],
         None,
@@ -486,7 +487,7 @@ def test_presets_lists_the_four_presets(capsys: pytest.CaptureFixture[str]) -> N
     code, out, _ = _run(capsys, "presets")
     assert code == 0
     lines = out.splitlines()
-    assert lines[1].split() == ["dqn", "CartPole-v1", "475", "100000"]
+    assert lines[1].split() == ["dqn", "CartPole-v1", "475", "60000"]
     assert [line.split()[:2] for line in lines[1:5]] == [
         ["dqn", "CartPole-v1"], ["dqn", "Acrobot-v1"], ["ddpg", "Pendulum-v1"],
         ["ddpg", "MountainCarContinuous-v0"],

@@ -172,7 +172,7 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(
     touches nothing; the first goes on and its run is whole."""
     first = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
                    "--no-progress")  # fmt: skip
-    first.wait_for("training DQN on CartPole-v1 (seed 0) to step 100000 in run")
+    first.wait_for("training DQN on CartPole-v1 (seed 0) to step 60000 in run")
     code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--seed", "1", "--out",
                         str(tmp_path / "run"), "--steps", "50", "--no-progress")  # fmt: skip
     line = _one_line_error(code, err)
@@ -221,7 +221,7 @@ def test_an_unusable_out_is_refused_before_training(
     line = _one_line_error(code, err)
     assert "file" in line or "cannot make the run folder" in line
     assert "training" not in out_text
-    assert time.monotonic() - started < 60  # refused up front, not after 100,000 steps
+    assert time.monotonic() - started < 60  # refused up front, not after 60,000 steps
 
 
 def test_a_disk_without_room_is_refused_before_training(
@@ -322,7 +322,7 @@ def test_signals_during_the_save_wait_for_it(
     temporary file is left."""
     child = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
                    "--no-progress")  # fmt: skip
-    child.wait_for("training DQN on CartPole-v1 (seed 0) to step 100000 in run")
+    child.wait_for("training DQN on CartPole-v1 (seed 0) to step 60000 in run")
     child.signal(first)
     child.wait_for("saving")
     child.signal(*during_save)
@@ -338,7 +338,7 @@ def test_signals_during_the_save_wait_for_it(
     agent = DQN.load(tmp_path / "run" / CHECKPOINT)
     # Zero is a whole run too: on a loaded machine the signal can arrive between the start line and
     # the first step (seen once in a fast tier at load ~7), and the checkpoint then holds step 0.
-    assert 0 <= agent.num_timesteps < 100_000
+    assert 0 <= agent.num_timesteps < 60_000
     assert not [p for p in (tmp_path / "run").iterdir() if ".tmp-" in p.name]
 
 
