@@ -4,8 +4,8 @@ Every preset trains for a fixed number of steps; none stops early or looks at an
 training. The regression tier (``tests/regression``: one ``rlverify sweep presets --seeds 0-4``)
 checks seeds 0-4 against :data:`THRESHOLDS` (mean of 20 deterministic episodes, reset seeds
 10000-10019); the other three presets were also run on seeds 3-7 (MountainCarContinuous-v0 on
-3-11), with the returns listed in the agents' closing report, CartPole-v1's on seeds 200-209 (see its
-comment).
+3-11), with the returns listed in the agents' closing report, CartPole-v1's on seeds 200-209 and
+300-309 (see its comment).
 """
 
 from __future__ import annotations
@@ -17,15 +17,15 @@ DQN_PRESETS: dict[str, DQNConfig] = {
     # 128-unit layers. With hard copies every 100 steps (50k steps) the greedy policy fell back to
     # ~230-260 late in the run on two seeds of eight (a slow drift off the track); with 64-unit
     # layers and batches of 64 it collapsed to ~110 on two others. One gradient step (batch 256)
-    # every 4 environment steps at 2e-3, for 60k steps, costs ~0.7 ms of CPU per step on the
-    # project's loaded two-core VM (the preset before, one step of 128 every step at 5e-4 for 100k
-    # steps: 123-207 s of CPU a run). gamma 0.995 and ε ending at 0.05 keep the policy from falling
-    # back once it solves: at gamma 0.99 and ε 0.02 seed 4 reached 500, then ended at 357.75; at
-    # gamma 0.98 with a Huber loss it fell to ~120 (the cart drifts off the track, a cost too far
-    # ahead at 0.98). Seeds 0-4 (`rlverify train --eval-every 2000`, the run a sweep trial makes):
-    # 5/5, 500.00 each; unnamed seeds 200-209 (`rlverify sweep dqn CartPole-v1 --eval-every 2000`):
-    # 10/10, lowest 483.45. Median time to 475: 30k and 29k steps, 21.8 and 21.0 s of CPU at a load
-    # average of 3.5-6.5.
+    # every 4 environment steps at 2e-3, for 60k steps, costs ~0.7 ms of CPU per step; gamma 0.995
+    # and ε ending at 0.05 make late fall-backs rarer (at gamma 0.99 and ε 0.02 seed 4 reached
+    # 500, then ended at 357.75). No DQN preset measured here holds on every seed: each one's
+    # failures reach 475 first, then fall back late. This one, with `--eval-every 2000`: seeds 0-4
+    # 5/5; unnamed seeds 200-209 10/10 and 300-309 9/10 (seed 303 ended at 424.30), so 19/20
+    # unnamed, median time to 475 23.4 s on 300-309 (quiet machine, one trial at a time). The one
+    # it replaced (100k steps, one step of 128 every step at 5e-4, gamma 0.99, ε 0.02): 0-4 5/5,
+    # 200-209 10/10, 600-609 6/10 (606-609 ended at 128.45-413.45), so 16/20 unnamed, median
+    # 57.2 s to 475 on 600-609 (quiet).
     "CartPole-v1": DQNConfig(
         total_timesteps=60_000,
         learning_rate=2e-3,
