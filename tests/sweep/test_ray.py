@@ -40,7 +40,7 @@ from tests.agents.test_commands import _metrics  # noqa: E402
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
-FAST = ("learning_starts=200",)  # gradient steps from step 200, so a short run learns something
+FAST = ("learning_starts=255",)  # learning from step 256 (a batch of 256), so a short run learns
 
 
 def _reference(tmp_path: Path, seed: int, steps: int, eval_every: int | None) -> Path:
