@@ -24,7 +24,7 @@ smoothing noise in place of its ``torch.randn`` draw (``policy_noise = 1``).
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -57,6 +57,43 @@ def soft_update(target: Sequence[Tensor], online: Sequence[Tensor], *, tau: floa
     polyak_parameter_update(tensor_module(target), tensor_module(online), tau)
 
 
+def _given(optimizer: torch.optim.Optimizer) -> Any:
+    """A Tianshou optimiser factory that hands the algorithm the kit's own ``optimizer``."""
+    from tianshou.algorithm.optim import OptimizerFactory
+
+    class Given(OptimizerFactory):  # type: ignore[misc]
+        def _create_optimizer_for_params(self, params: Any) -> torch.optim.Optimizer:  # noqa: ARG002
+            return optimizer
+
+    return Given()
+
+
+def _buffer(batch: Batch, action: Callable[[Tensor], Any]) -> Any:
+    """The kit's batch as a Tianshou ``ReplayBuffer`` holding exactly its transitions, added one at
+    a time as a collector adds them; ``action`` turns one row of ``batch.actions`` into Tianshou's
+    ``act``."""
+    from tianshou.data import Batch as TianshouBatch
+    from tianshou.data import ReplayBuffer
+
+    B = len(batch)
+    buffer = ReplayBuffer(size=B)
+    for i in range(B):
+        terminated, truncated = bool(batch.terminated[i]), bool(batch.truncated[i])
+        buffer.add(
+            TianshouBatch(
+                obs=batch.observations[i].numpy(),
+                act=action(batch.actions[i]),
+                rew=float(batch.rewards[i]),
+                terminated=terminated,
+                truncated=truncated,
+                done=terminated or truncated,
+                obs_next=batch.next_observations[i].numpy(),
+                info={},
+            )
+        )
+    return buffer
+
+
 class _Model(nn.Module):
     """The kit's Q-network as a Tianshou model: NumPy observations in, ``(values, state)`` out."""
 
@@ -77,21 +114,10 @@ def dqn(*, is_double: bool = False, huber_loss_delta: float | None = None) -> St
     import gymnasium as gym
     from tianshou.algorithm import DQN
     from tianshou.algorithm.modelfree.dqn import DiscreteQLearningPolicy
-    from tianshou.algorithm.optim import OptimizerFactory
-    from tianshou.data import Batch as TianshouBatch
-    from tianshou.data import ReplayBuffer
     from tianshou.utils.torch_utils import policy_within_training_step
 
     if huber_loss_delta not in (None, 1.0):
         raise ValueError("the kit's Huber loss has δ = 1: give huber_loss_delta=1.0 or None")
-
-    class _Given(OptimizerFactory):  # type: ignore[misc]
-        def __init__(self, optimizer: torch.optim.Optimizer) -> None:
-            super().__init__()
-            self.optimizer = optimizer
-
-        def _create_optimizer_for_params(self, params: Any) -> torch.optim.Optimizer:  # noqa: ARG002
-            return self.optimizer
 
     def step(
         batch: Batch,
@@ -107,7 +133,7 @@ def dqn(*, is_double: bool = False, huber_loss_delta: float | None = None) -> St
         )
         algorithm = DQN(
             policy=policy,
-            optim=_Given(optimizer),
+            optim=_given(optimizer),
             gamma=gamma,
             target_update_freq=2**31,
             is_double=is_double,
@@ -115,26 +141,8 @@ def dqn(*, is_double: bool = False, huber_loss_delta: float | None = None) -> St
         )
         algorithm._iter = 1  # see the module docstring: no copy into the target on update 0
         assert algorithm.model_old is not None
-        lagged = algorithm.model_old.module.network
-        with torch.no_grad():
-            for copy, p in zip(lagged.parameters(), target_network.parameters(), strict=True):
-                copy.copy_(p)
-        B = len(batch)
-        buffer = ReplayBuffer(size=B)
-        for i in range(B):  # one transition at a time, as a collector adds them
-            terminated, truncated = bool(batch.terminated[i]), bool(batch.truncated[i])
-            buffer.add(
-                TianshouBatch(
-                    obs=batch.observations[i].numpy(),
-                    act=int(batch.actions[i]),
-                    rew=float(batch.rewards[i]),
-                    terminated=terminated,
-                    truncated=truncated,
-                    done=terminated or truncated,
-                    obs_next=batch.next_observations[i].numpy(),
-                    info={},
-                )
-            )
+        _copy(target_network, algorithm.model_old.module.network)
+        buffer = _buffer(batch, int)
         with policy_within_training_step(policy):
             algorithm.update(buffer=buffer, sample_size=0)
 
@@ -211,18 +219,7 @@ def td3() -> StepAdapter:
     import gymnasium as gym
     from tianshou.algorithm import TD3
     from tianshou.algorithm.modelfree.ddpg import ContinuousDeterministicPolicy
-    from tianshou.algorithm.optim import OptimizerFactory
-    from tianshou.data import Batch as TianshouBatch
-    from tianshou.data import ReplayBuffer
     from tianshou.utils.torch_utils import policy_within_training_step
-
-    class _Given(OptimizerFactory):  # type: ignore[misc]
-        def __init__(self, optimizer: torch.optim.Optimizer) -> None:
-            super().__init__()
-            self.optimizer = optimizer
-
-        def _create_optimizer_for_params(self, params: Any) -> torch.optim.Optimizer:  # noqa: ARG002
-            return self.optimizer
 
     def step(
         batch: Batch,
@@ -249,11 +246,11 @@ def td3() -> StepAdapter:
         )
         algorithm = TD3(
             policy=policy,
-            policy_optim=_Given(actor_optimizer),
+            policy_optim=_given(actor_optimizer),
             critic=_Critic(critic_1),
-            critic_optim=_Given(critic_1_optimizer),
+            critic_optim=_given(critic_1_optimizer),
             critic2=_Critic(critic_2),
-            critic2_optim=_Given(critic_2_optimizer),
+            critic2_optim=_given(critic_2_optimizer),
             tau=tau,
             gamma=gamma,
             policy_noise=1.0,
@@ -268,22 +265,7 @@ def td3() -> StepAdapter:
         )
         for copy, target in lagged:
             _copy(target, copy)
-        B = len(batch)
-        buffer = ReplayBuffer(size=B)
-        for i in range(B):  # one transition at a time, as a collector adds them
-            terminated, truncated = bool(batch.terminated[i]), bool(batch.truncated[i])
-            buffer.add(
-                TianshouBatch(
-                    obs=batch.observations[i].numpy(),
-                    act=batch.actions[i].numpy(),
-                    rew=float(batch.rewards[i]),
-                    terminated=terminated,
-                    truncated=truncated,
-                    done=terminated or truncated,
-                    obs_next=batch.next_observations[i].numpy(),
-                    info={},
-                )
-            )
+        buffer = _buffer(batch, Tensor.numpy)
         with policy_within_training_step(policy), _kit_noise(noise):
             algorithm.update(buffer=buffer, sample_size=0)
         for copy, target in lagged:
