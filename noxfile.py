@@ -177,8 +177,9 @@ def conformance(session: nox.Session) -> None:
 
 @nox.session
 def docs(session: nox.Session) -> None:
-    """Build the Sphinx site; every warning is an error."""
-    _install_project(session, "docs")
+    """Build the Sphinx site; every warning is an error. Then read the built pages: a directive
+    whose text reaches a page as prose is no Sphinx warning (tests/docs/test_built_pages.py)."""
+    _install_project(session, "docs", extra=("pytest>=8",))
     session.run(
         "sphinx-build",
         "-W",
@@ -189,6 +190,13 @@ def docs(session: nox.Session) -> None:
         "docs",
         "docs/_build/html",
         *session.posargs,
+    )
+    session.run(
+        "pytest",
+        "tests/docs/test_built_pages.py",
+        "-p",
+        "no:xdist",
+        env={"RLVERIFY_DOCS_HTML": os.path.abspath("docs/_build/html")},
     )
 
 

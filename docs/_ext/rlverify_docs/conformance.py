@@ -3,6 +3,9 @@
 ``nox -s conformance`` runs every row of ``tests/conformance/rows.py`` (each library's real code
 through :mod:`rlverify.testing.adapters`) and fails when the committed JSON is not what those
 versions give; this directive only renders it.
+
+The table is built as docutils nodes, not as reStructuredText text: a directive's text handed to
+``nested_parse`` on a MyST page is read as Markdown, and a ``list-table`` came out as a paragraph.
 """
 
 from __future__ import annotations
@@ -12,50 +15,61 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from docutils import nodes
-from docutils.statemachine import StringList
 from sphinx.util.docutils import SphinxDirective
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from sphinx.application import Sphinx
     from sphinx.util.typing import ExtensionMetadata
 
 TABLE = "conformance.json"
 
+HEADER = ("Library", "Component", "Checked as", "Result", "Declared to the check; why")
+WIDTHS = (14, 26, 12, 16, 32)
 
-def _cell(text: str) -> str:
-    return text.replace("|", "\\|") if text else ""
 
-
-def _result(entry: dict[str, Any]) -> str:
+def _result(entry: dict[str, Any]) -> list[nodes.Node]:
     if entry["verdict"] == "agrees":
-        return "agrees"
-    named = ", ".join(f"``{bug}``" for bug in entry["named"])
-    return f"deviates (the kit names {named})" if named else "deviates"
+        return [nodes.Text("agrees")]
+    if not entry["named"]:
+        return [nodes.Text("deviates")]
+    parts: list[nodes.Node] = [nodes.Text("deviates (the kit names ")]
+    for i, bug in enumerate(entry["named"]):
+        if i:
+            parts.append(nodes.Text(", "))
+        parts.append(nodes.literal(bug, bug))
+    parts.append(nodes.Text(")"))
+    return parts
 
 
-def table_lines(entries: list[dict[str, Any]]) -> list[str]:
-    """The entries as a reStructuredText list table."""
-    lines = [
-        ".. list-table::",
-        "   :header-rows: 1",
-        "   :widths: 14 26 12 16 32",
-        "",
-        "   * - Library",
-        "     - Component",
-        "     - Checked as",
-        "     - Result",
-        "     - Declared to the check; why",
-    ]
+def _row(cells: Sequence[Sequence[nodes.Node]]) -> nodes.row:
+    row = nodes.row()
+    for content in cells:
+        row += nodes.entry("", nodes.paragraph("", "", *content))
+    return row
+
+
+def table_node(entries: list[dict[str, Any]]) -> nodes.table:
+    """The entries as a docutils table: one row per entry under :data:`HEADER`."""
+    group = nodes.tgroup(cols=len(HEADER))
+    for width in WIDTHS:
+        group += nodes.colspec(colwidth=width)
+    group += nodes.thead("", _row([[nodes.Text(title)] for title in HEADER]))
+    body = nodes.tbody()
     for entry in entries:
         notes = "; ".join(part for part in (entry["declared"], entry["why"]) if part)
-        lines += [
-            f"   * - {_cell(entry['library'])} {_cell(entry['version'])}",
-            f"     - ``{entry['component']}``",
-            f"     - {_cell(entry['checked_as'])}",
-            f"     - {_result(entry)}",
-            f"     - {_cell(notes)}",
-        ]
-    return lines
+        body += _row(
+            [
+                [nodes.Text(f"{entry['library']} {entry['version']}")],
+                [nodes.literal(entry["component"], entry["component"])],
+                [nodes.Text(entry["checked_as"])],
+                _result(entry),
+                [nodes.Text(notes)],
+            ]
+        )
+    group += body
+    return nodes.table("", group, classes=["rlverify-conformance"])
 
 
 class ConformanceTable(SphinxDirective):
@@ -66,9 +80,7 @@ class ConformanceTable(SphinxDirective):
         path = Path(self.env.srcdir) / TABLE
         self.env.note_dependency(str(path))
         entries = json.loads(path.read_text(encoding="utf-8"))
-        container = nodes.container()
-        self.state.nested_parse(StringList(table_lines(entries), str(path)), 0, container)
-        return list(container.children)
+        return [table_node(entries)]
 
 
 def setup(app: Sphinx) -> ExtensionMetadata:
