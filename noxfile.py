@@ -2,7 +2,7 @@
 
 ``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
 name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``, ``docs``, ``bench``,
-``mutation``.
+``mutation``, ``preset-timings``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
@@ -197,6 +197,17 @@ def docs(session: nox.Session) -> None:
         "-p",
         "no:xdist",
         env={"RLVERIFY_DOCS_HTML": os.path.abspath("docs/_build/html")},
+    )
+
+
+@nox.session(name="preset-timings")
+def preset_timings(session: nox.Session) -> None:
+    """Train each preset once (seed 0, one thread) and rewrite docs/preset-timings.json, the
+    source of the README's and the docs' preset tables (minutes; then update the tables, which
+    tests/docs/test_preset_timings.py checks against it)."""
+    _install_project(session)
+    session.run(
+        "python", "-m", "rlverify_docs.timings", *session.posargs, env={"PYTHONPATH": "docs/_ext"}
     )
 
 

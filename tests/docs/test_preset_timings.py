@@ -83,7 +83,79 @@ def test_the_source_says_how_and_on_what_machine_its_figures_were_made() -> None
     source = _source()
     assert "rlverify train" in source["command"]
     assert "train_cpu_seconds" in source["command"]
-    assert "two-core" in source["machine"]
+    assert re.search(r"\b(two|\d+)-core\b", source["machine"])
+
+
+def _tutorial_summaries() -> list[dict[str, Any]]:
+    """The ``summary.json`` each tutorial shows of its preset run (abridged, still JSON)."""
+    found = []
+    for name in ("dqn-cartpole-acrobot.md", "ddpg-pendulum-mountaincar.md"):
+        text = (ROOT / "docs" / "tutorials" / name).read_text("utf-8")
+        found += [
+            json.loads(block)
+            for block in re.findall(r"^```json\n(.*?)^```$", text, re.MULTILINE | re.DOTALL)
+            if '"eval_mean_return"' in block
+        ]
+    return found
+
+
+def test_the_tutorials_runs_give_the_sources_rows() -> None:
+    """The runs the tutorials show, CartPole-v1's and Pendulum-v1's, are the source's figures for
+    them (Pendulum's summary predates ``train_cpu_seconds``: its steps, threshold and score)."""
+    from rlverify_docs.timings import entry
+
+    rows = {row["env_id"]: row for row in _source()["presets"]}
+    summaries = _tutorial_summaries()
+    assert {summary["env_id"] for summary in summaries} == {"CartPole-v1", "Pendulum-v1"}
+    assert any("train_cpu_seconds" in summary for summary in summaries)
+    for summary in summaries:
+        row = dict(rows[summary["env_id"]])
+        row.pop("measured_in", None)
+        shown = {"train_cpu_seconds": row["cpu_seconds"], **summary}
+        assert entry(shown) == row
+
+
+def test_the_session_writes_a_source_the_tables_can_be_checked_against(tmp_path: Path) -> None:
+    pytest.importorskip("torch")
+    from rlverify_docs.timings import main
+
+    from rlverify.agents.presets import THRESHOLDS
+
+    runs: list[list[str]] = []
+
+    def fake_train(argv: list[str]) -> None:
+        runs.append(argv)
+        algo, env_id, out = argv[2], argv[3], Path(argv[argv.index("--out") + 1])
+        out.mkdir(parents=True)
+        summary = {
+            "algo": algo,
+            "env_id": env_id,
+            "total_timesteps": 1000,
+            "train_cpu_seconds": 12.6,
+            "threshold": THRESHOLDS[(algo, env_id)],
+            "eval_mean_return": -1.5,
+            "eval_std_return": 0.25,
+        }
+        (out / "summary.json").write_text(json.dumps(summary), "utf-8")
+
+    written = tmp_path / "timings.json"
+    assert main(["--out", str(written)], run=fake_train) == 0
+    assert [run[:4] for run in runs] == [["rlverify", "train", *key] for key in THRESHOLDS]
+    data = json.loads(written.read_text("utf-8"))
+    assert re.search(r"\b\d+-core\b", data["machine"])
+    header = ["agent", "environment", "steps", "CPU time, one core", "threshold", "seed 0 scored"]
+    rows = [
+        [
+            algo.upper(),
+            env_id,
+            "1,000",
+            "13 s",
+            f"≥ {_number(int(THRESHOLDS[(algo, env_id)]))}",
+            "−1.50 ± 0.25",
+        ]
+        for algo, env_id in THRESHOLDS
+    ]
+    assert mismatches([header, *rows], data) == []
 
 
 def test_the_source_is_the_presets_steps_and_thresholds() -> None:
