@@ -2,7 +2,7 @@
 
 ``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
 name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``, ``docs``, ``bench``,
-``mutation``.
+``mutation``, ``preset-timings``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
@@ -177,8 +177,9 @@ def conformance(session: nox.Session) -> None:
 
 @nox.session
 def docs(session: nox.Session) -> None:
-    """Build the Sphinx site; every warning is an error."""
-    _install_project(session, "docs")
+    """Build the Sphinx site; every warning is an error. Then read the built pages: a directive
+    whose text reaches a page as prose is no Sphinx warning (tests/docs/test_built_pages.py)."""
+    _install_project(session, "docs", extra=("pytest>=8",))
     session.run(
         "sphinx-build",
         "-W",
@@ -189,6 +190,24 @@ def docs(session: nox.Session) -> None:
         "docs",
         "docs/_build/html",
         *session.posargs,
+    )
+    session.run(
+        "pytest",
+        "tests/docs/test_built_pages.py",
+        "-p",
+        "no:xdist",
+        env={"RLVERIFY_DOCS_HTML": os.path.abspath("docs/_build/html")},
+    )
+
+
+@nox.session(name="preset-timings")
+def preset_timings(session: nox.Session) -> None:
+    """Train each preset once (seed 0, one thread) and rewrite docs/preset-timings.json, the
+    source of the README's and the docs' preset tables (minutes; then update the tables, which
+    tests/docs/test_preset_timings.py checks against it)."""
+    _install_project(session)
+    session.run(
+        "python", "-m", "rlverify_docs.timings", *session.posargs, env={"PYTHONPATH": "docs/_ext"}
     )
 
 
