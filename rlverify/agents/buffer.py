@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import numbers
 import os
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from rlverify.errors import CheckpointError, ConfigError
+
+if TYPE_CHECKING:
+    from rlverify.agents.checkpoint import FieldReader
 
 
 class Batch(NamedTuple):
@@ -262,3 +265,34 @@ class ReplayBuffer:
             getattr(self, name)[:size] = array
         self._size = size
         self._position = position
+
+    def load_checked(
+        self,
+        value: object,
+        fields: FieldReader,
+        *,
+        steps: int,
+        discrete_actions: int | None,
+    ) -> None:
+        """The checkpoint's ``buffer`` field, loaded by :meth:`load_state_dict`, then checked
+        against the run: as many transitions as ``steps`` taken leave, each action what the agent
+        stores (an index below ``discrete_actions``, or without it a normalised action in
+        ``[-1, 1]``)."""
+        try:
+            self.load_state_dict(fields.mapping(value, "buffer"))
+        except CheckpointError as error:
+            fields.fail("buffer", f"does not fit: {error}")
+        actions = self.actions[: len(self)]
+        if discrete_actions is not None:
+            if actions.size and (actions.min() < 0 or actions.max() >= discrete_actions):
+                fields.fail("buffer.actions", f"holds indices outside [0, {discrete_actions - 1}]")
+        elif not (np.isfinite(actions).all() and (np.abs(actions) <= 1.0).all()):
+            fields.fail("buffer.actions", "holds actions outside [-1, 1]")
+        if len(self) != min(steps, self.capacity) or (
+            self.capacity and self.position != steps % self.capacity
+        ):
+            fields.fail(
+                "buffer",
+                f"holds {len(self)} transitions at position {self.position}, which does "
+                f"not fit {steps} steps taken",
+            )

@@ -211,29 +211,21 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         if config.max_grad_norm is not None:
             rlt.clip_grad_norm(gradients(self._actor_parameters), max_norm=config.max_grad_norm)
         self.actor_optimizer.step()
-
-        for target_tensors, online_tensors in self._target_pairs:
-            rlt.soft_update(target_tensors, online_tensors, tau=config.tau)
         return value, actor_value
+
+    def _update_targets(self) -> None:
+        for target_tensors, online_tensors in self._target_pairs:
+            rlt.soft_update(target_tensors, online_tensors, tau=self.config.tau)
 
     # -- checkpoints
 
-    def _modules_state(self) -> dict[str, Any]:
+    def _module_parts(self) -> dict[str, Any]:
         return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
-            "noise": self.noise.state_dict(),
+            "actor": self.actor,
+            "critic": self.critic,
+            "actor_target": self.actor_target,
+            "critic_target": self.critic_target,
+            "actor_optimizer": self.actor_optimizer,
+            "critic_optimizer": self.critic_optimizer,
+            "noise": self.noise,
         }
-
-    def _load_modules_state(self, state: dict[str, Any]) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.actor_target.load_state_dict(state["actor_target"])
-        self.critic_target.load_state_dict(state["critic_target"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
-        self.noise.load_state_dict(state["noise"])

@@ -128,8 +128,9 @@ class DQN(OffPolicyAgent[DQNConfig]):
             config.learning_rate, config.learning_rate_end, self._schedule_total, step
         )
 
-    def _target_update_due(self, step: int) -> bool:
-        return step % self.config.target_update_interval == 0
+    @property
+    def target_update_interval(self) -> int:
+        return self.config.target_update_interval
 
     def _update_targets(self) -> None:
         if self.config.tau >= 1.0:
@@ -182,14 +183,9 @@ class DQN(OffPolicyAgent[DQNConfig]):
 
     # -- checkpoints
 
-    def _modules_state(self) -> dict[str, Any]:
+    def _module_parts(self) -> dict[str, Any]:
         return {
-            "q_network": self.q_network.state_dict(),
-            "target_network": self.target_network.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
+            "q_network": self.q_network,
+            "target_network": self.target_network,
+            "optimizer": self.optimizer,
         }
-
-    def _load_modules_state(self, state: dict[str, Any]) -> None:
-        self.q_network.load_state_dict(state["q_network"])
-        self.target_network.load_state_dict(state["target_network"])
-        self.optimizer.load_state_dict(state["optimizer"])

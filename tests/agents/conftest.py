@@ -113,6 +113,6 @@ def agent_state(agent: Any) -> dict[str, Any]:
         "torch": agent._torch_rng.get_state(),
         "env": dict(agent.env.unwrapped.np_random.bit_generator.state),
         "counters": [agent.num_timesteps, agent.num_episodes, agent.num_updates],
-        "observation": agent._observation,
+        "observation": agent.episode.observation,
         "log": log,
     }

@@ -28,7 +28,7 @@ def test_dqn_resume_equals_uninterrupted(tmp_path: Path, tiny_dqn: DQNConfig, st
     whole = DQN("CartPole-v1", tiny_dqn, seed=4).learn(600)
     part = DQN("CartPole-v1", tiny_dqn, seed=4).learn(600, callback=_stop_at(stop))
     assert part.num_timesteps == stop
-    assert part._episode_length > 0  # the stop fell inside an episode: the env state is replayed
+    assert part.episode.length > 0  # the stop fell inside an episode: the env state is replayed
     part.save(tmp_path / "run.pt")
     resumed = DQN.load(tmp_path / "run.pt").learn(600)
     assert state_equal(agent_state(resumed), agent_state(whole))

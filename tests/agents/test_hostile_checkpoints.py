@@ -46,7 +46,7 @@ def _mid_episode_dqn(tmp_path: Path, tiny_dqn: DQNConfig) -> Path:
     """A DQN checkpoint stopped inside an episode, after some gradient steps."""
     agent = DQN("CartPole-v1", tiny_dqn, seed=1)
     agent.learn(600, callback=lambda current: current.num_timesteps < 237)
-    assert agent._episode_length > 0
+    assert agent.episode.length > 0
     folder = tmp_path / "run"
     folder.mkdir()
     agent.save(folder / CHECKPOINT)

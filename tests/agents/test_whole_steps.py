@@ -108,17 +108,17 @@ def _reference(algo: str) -> _Reference:
 
 def _comparable(agent: OffPolicyAgent[Any]) -> dict[str, Any]:
     state = agent_state(agent)
-    if agent.num_timesteps == 0 and agent._observation is None:
+    if agent.num_timesteps == 0 and agent.episode.observation is None:
         # Before the first reset the env's generator is unseeded (gymnasium seeds it from the OS
         # when first asked); that reset seeds it from the agent's seed, so it does not matter.
         del state["env"]
     state["action_space"] = agent.env.action_space.np_random.bit_generator.state
     state["episode"] = [
-        list(agent._episode_actions),
-        agent._episode_return,
-        agent._episode_length,
-        list(agent._episode_loss_sums),
-        agent._episode_loss_count,
+        list(agent.episode.actions),
+        agent.episode.total_return,
+        agent.episode.length,
+        list(agent.episode.loss_sums),
+        agent.episode.loss_count,
         agent._last_losses,
     ]
     return state
@@ -367,7 +367,9 @@ def test_a_target_update_writes_only_what_its_copy_holds(tau: float) -> None:
     copy, or a take-back would leave it changed."""
     agent = DQN("CartPole-v1", dataclasses.replace(SPARSE_DQN_CONFIG, tau=tau), seed=3)
     agent.learn(62)  # optimiser state exists; step 63 is a target update alone
-    assert agent._target_update_due(63) and not agent._updates_due(63)
+    config = agent.config  # as rlverify.agents.loop decides: a target update, no gradient step
+    assert 63 % agent.target_update_interval == 0
+    assert not (config.learning_starts < 63 and 63 % config.train_freq == 0)
     before = _every_tensor(agent)
     agent._update_targets()
     live = _live(agent)
