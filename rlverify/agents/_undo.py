@@ -5,9 +5,8 @@ agent at its last whole step when a step raises part-way (Ctrl-C, an env that fa
 loop copies those tensors just before the first of them a step writes (its target update or its
 first gradient step; a step that writes none copies nothing; a step with a target update and no
 gradient step copies the target networks alone, in a second snapshot) and writes them back on failure. The
-copy is one ``torch.cat`` into a preallocated buffer per dtype (60 µs for SB3 zoo's CartPole DQN,
-320 µs for its 400-300 DDPG networks with their Adam state), rebuilt only when the set of tensors
-changes: an optimiser that creates its state on its first step, or one whose state was loaded.
+copy is one ``torch.cat`` into a preallocated buffer per dtype, to keep it cheap beside a step
+(evidence: docs/presets.md); the buffer is rebuilt only when the set of tensors changes: an optimiser that creates its state on its first step, or one whose state was loaded.
 """
 
 from __future__ import annotations

@@ -8,8 +8,6 @@ prints how to resume; ``--resume`` continues the run, ending exactly as if it ha
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import signal
 import sys
@@ -24,10 +22,24 @@ import torch
 from rlverify._version import __version__
 from rlverify.agents import checkpoint
 from rlverify.agents._env import make_env
-from rlverify.agents.base import KEEP_BEST_SEED, OffPolicyAgent, check_seed, check_steps
+from rlverify.agents.base import OffPolicyAgent, check_seed, check_steps
 from rlverify.agents.config import DDPGConfig, DQNConfig, config_to_dict
 from rlverify.agents.ddpg import DDPG
 from rlverify.agents.dqn import DQN
+from rlverify.agents.keep_best import KEEP_BEST_SEED
+from rlverify.agents.outputs import (
+    CHECKPOINT,
+    CURVE,
+    EVALUATION_COLUMNS,
+    EVALUATIONS,
+    METRICS,
+    SUMMARY,
+    read_evaluations,
+    time_to_threshold,
+    write_curve,
+    write_evaluations,
+    write_metrics,
+)
 from rlverify.agents.overrides import (
     apply_overrides,
     check_matches,
@@ -39,13 +51,25 @@ from rlverify.agents.presets import THRESHOLDS
 from rlverify.agents.runfolder import RunFolder, checkpoint_bytes, say, signal_name, write_text
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
 
-CHECKPOINT = "checkpoint.pt"
-METRICS = "metrics.csv"
-CURVE = "learning_curve.png"
-SUMMARY = "summary.json"
-EVALUATIONS = "evaluations.csv"
-EVALUATION_COLUMNS = ("step", "train_seconds", "train_cpu_seconds", "mean_return", "std_return")
-"""Columns of ``evaluations.csv``: one row per greedy evaluation (``--eval-every``), the final one last."""
+__all__ = [
+    "CHECKPOINT",
+    "CHECKPOINT_EVERY",
+    "CURVE",
+    "EVALUATIONS",
+    "EVALUATION_COLUMNS",
+    "METRICS",
+    "SUMMARY",
+    "default_out",
+    "evaluate_command",
+    "load_agent",
+    "presets_command",
+    "read_evaluations",
+    "time_to_threshold",
+    "train_command",
+    "write_curve",
+    "write_metrics",
+]  # fmt: skip
+
 EVAL_EPISODES = 20
 EVAL_SEED = 10_000
 CHECKPOINT_EVERY = 10_000
@@ -100,86 +124,6 @@ class _StopOnSignal:
     def __exit__(self, *exc: object) -> None:
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)
-
-
-def write_metrics(agent: OffPolicyAgent[Any], path: Path) -> None:
-    """One row per finished episode; floats written with ``repr`` so the file is exact."""
-    columns = list(agent.episode_log)
-    rows = zip(*(agent.episode_log[name] for name in columns), strict=True)
-    handle = io.StringIO()
-    writer = csv.writer(handle)
-    writer.writerow(columns)
-    for row in rows:
-        writer.writerow([repr(v) for v in row])
-    write_text(path, handle.getvalue())  # atomic: a kill leaves the previous file whole
-
-
-def write_curve(agent: OffPolicyAgent[Any], path: Path, threshold: float | None) -> None:
-    """Episode returns against environment steps, with a 10-episode moving mean (and, for a run
-    that kept its best networks, the step they come from)."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:  # pragma: no cover - the train extra installs it
-        raise ConfigError(
-            "learning_curve.png needs matplotlib: pip install 'rlverify[train]'"
-        ) from None
-    steps = agent.episode_log["step"]
-    returns = agent.episode_log["return"]
-    window = 10
-    smooth = [
-        sum(returns[max(0, i - window + 1) : i + 1]) / (i + 1 - max(0, i - window + 1))
-        for i in range(len(returns))
-    ]
-    figure, axes = plt.subplots(figsize=(7, 4), dpi=100)
-    axes.plot(steps, returns, color="0.7", linewidth=0.8, label="episode return")
-    axes.plot(steps, smooth, color="C0", linewidth=1.6, label=f"mean of last {window}")
-    if threshold is not None:
-        axes.axhline(threshold, color="C3", linestyle="--", linewidth=1, label="threshold")
-    if agent.keep_best is not None:
-        axes.axvline(
-            agent.keep_best.step, color="C2", linestyle=":", linewidth=1.4,
-            label=f"networks kept (step {agent.keep_best.step})",
-        )  # fmt: skip
-    axes.set_xlabel("environment step")
-    axes.set_ylabel("return")
-    axes.set_title(f"{agent.algo.upper()} on {agent.env_id} (seed {agent.seed})")
-    axes.legend(loc="best", fontsize="small")
-    figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
-
-
-def read_evaluations(path: Path) -> list[dict[str, float]]:
-    """The rows of ``evaluations.csv``: ``step``, ``train_seconds``, ``mean_return``, ``std_return``."""
-    if not path.is_file():
-        return []
-    with path.open(newline="") as handle:
-        return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(handle)]
-
-
-def _write_evaluations(path: Path, rows: list[dict[str, float]]) -> None:
-    handle = io.StringIO()
-    writer = csv.writer(handle)
-    writer.writerow(EVALUATION_COLUMNS)
-    for row in rows:
-        writer.writerow([repr(row[name]) for name in EVALUATION_COLUMNS])
-    write_text(path, handle.getvalue())
-
-
-def time_to_threshold(
-    evaluations: list[dict[str, float]], threshold: float | None
-) -> tuple[int | None, float | None, float | None]:
-    """Steps, training seconds (wall clock) and training CPU seconds at the first evaluation at or
-    above ``threshold``; ``None`` for each if there is none."""
-    if threshold is None:
-        return None, None, None
-    for row in evaluations:
-        if row["mean_return"] >= threshold:
-            return int(row["step"]), row["train_seconds"], row["train_cpu_seconds"]
-    return None, None, None
 
 
 def _differences(config: DQNConfig | DDPGConfig, preset: DQNConfig | DDPGConfig) -> dict[str, Any]:
@@ -295,7 +239,7 @@ def _train_in(
         total = steps if steps is not None else agent.config.total_timesteps
     # The checkpoint is written to a temporary file beside the last one: room for two.
     folder.check_space(2 * checkpoint_bytes(agent), "its checkpoints")
-    _write_evaluations(directory / EVALUATIONS, evaluations)
+    write_evaluations(directory / EVALUATIONS, evaluations)
 
     last_saved = agent.num_timesteps if fresh is None else None
     stopper = _StopOnSignal(agent)
@@ -331,7 +275,7 @@ def _train_in(
                 "std_return": std,
             }
         )
-        _write_evaluations(directory / EVALUATIONS, evaluations)
+        write_evaluations(directory / EVALUATIONS, evaluations)
         return mean, std
 
     def periodic(current: OffPolicyAgent[Any]) -> None:

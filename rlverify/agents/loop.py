@@ -76,7 +76,7 @@ def learn(
     agent._start_clocks()
     shown = agent.num_timesteps
     # Adam's second-moment estimates decay into subnormal floats, which CPUs process tens of
-    # times slower; flushing them to zero keeps the optimiser step fast.
+    # times slower (evidence: docs/presets.md).
     torch.set_flush_denormal(True)
     interrupts = _signals.HeldInterrupt.install(agent)
     try:

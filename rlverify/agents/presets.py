@@ -5,9 +5,8 @@ greedy policy while it trains and ends with its best networks (``keep_best_every
 20000 and up; no preset sees the evaluation that judges it (reset seeds 10000-10019). The
 regression tier (``tests/regression``: one ``rlverify sweep presets --seeds 0-4``) checks seeds 0-4
 against :data:`THRESHOLDS` (mean of 20 deterministic episodes, reset seeds 10000-10019); the other
-three presets were also run on seeds 3-7 (MountainCarContinuous-v0 on 3-11), with the returns listed
-in the agents' closing report, CartPole-v1's on seeds 1000-1019 and the hard seeds of earlier
-tuning (see its comment).
+seeds each preset was run on are listed with their returns in the docs (evidence:
+docs/presets.md).
 """
 
 from __future__ import annotations
@@ -15,23 +14,9 @@ from __future__ import annotations
 from rlverify.agents.config import DDPGConfig, DQNConfig
 
 DQN_PRESETS: dict[str, DQNConfig] = {
-    # Soft (Polyak) target updates after every step, a learning rate annealed towards zero, and
-    # 128-unit layers. With hard copies every 100 steps (50k steps) the greedy policy fell back to
-    # ~230-260 late in the run on two seeds of eight (a slow drift off the track); with 64-unit
-    # layers and batches of 64 it collapsed to ~110 on two others. One gradient step (batch 256)
-    # every 4 environment steps at 2e-3, for 60k steps, costs ~0.7 ms of CPU per step; gamma 0.995
-    # makes late fall-backs rarer. No setting tried removed them: each failing run reached 500
-    # first, then fell back, and the annealed learning rate froze it there. Hence keep-best: every
-    # 5k steps the greedy policy plays 10 episodes (reset seeds 20000-20009) and the run ends with
-    # the best-scoring networks (the training is identical with and without it). With keep-best,
-    # τ = 0.01 and ε ending at 0.1 (the earlier τ 0.005 and ε 0.05) learn faster. Measured with
-    # `rlverify sweep dqn CartPole-v1 --seeds 1000-1019 --eval-every 2000 --max-concurrent 2` on
-    # the two-core AMD EPYC machine: 20/20 end at 475 or more (all at 500 but one at 499.25),
-    # first at 475 after a median of 16.2 s of training (20k steps); τ 0.005 and ε 0.05 on the
-    # same seeds: 20/20, 22.1 s (26k steps). Seeds 0-4 and the hard seeds 303, 405, 414 also end
-    # at 500. Without keep-best, τ 0.01 and ε 0.1 lost one seed in 15 on the earlier machine (405:
-    # 500 from step 24k to 46k, then 95.05); with it, here, 405 ends with the networks of step 35k,
-    # at 500.
+    # Soft target updates, an annealed learning rate and keep-best, because late fall-backs from
+    # 500 were not removed by any setting tried and keep-best ends on the networks before them
+    # (evidence: docs/presets.md).
     "CartPole-v1": DQNConfig(
         total_timesteps=60_000,
         learning_rate=2e-3,
@@ -91,11 +76,9 @@ DDPG_PRESETS: dict[str, DDPGConfig] = {
         noise="ou",
         noise_sigma=0.5,
     ),
-    # Pendulum's preset with gamma 0.99, run for 100k steps with both learning rates falling linearly to
-    # a tenth. At 50k steps and a constant rate, seeds 5 and 6 (of 0-7) ended at 88.1 and 88.2: the
-    # policy still swings between good and poor as late as step 75k on some seeds (seed 8 fell to -80
-    # there). Annealing alone at 50k left seed 1, which first reaches the flag at step 21k, at 61.4;
-    # annealing the noise as well stopped exploration (0 on seeds 5 and 6).
+    # Pendulum's preset with gamma 0.99, run longer with annealed learning rates, because shorter or
+    # constant-rate runs still swung between good and poor late on some seeds (evidence:
+    # docs/presets.md).
     "MountainCarContinuous-v0": DDPGConfig(
         total_timesteps=100_000,
         actor_learning_rate=1e-3,
