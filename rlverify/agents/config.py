@@ -87,18 +87,13 @@ def _check_replay(owner: str, config: DQNConfig | DDPGConfig) -> None:
         )
 
 
-@dataclass(frozen=True)
-class DQNConfig:
-    """Hyperparameters of :class:`~rlverify.agents.DQN`; step counts are environment steps."""
+@dataclass(frozen=True, kw_only=True)
+class OffPolicyConfig:
+    """The hyperparameters DQN and DDPG share: the run, the replay, the rhythm of the updates and
+    keep-best; step counts are environment steps. Each agent's config adds its own."""
 
     total_timesteps: int = 100_000
     """Length of a training run when none is given (``rlverify train`` without ``--steps``)."""
-
-    learning_rate: float = 1e-3
-    """Adam's learning rate at the start of the run."""
-
-    learning_rate_end: float | None = None
-    """If set, the learning rate falls linearly to this over the run; ``None`` keeps it constant."""
 
     buffer_size: int = 100_000
     """Capacity of the replay buffer in transitions; the oldest are overwritten."""
@@ -110,13 +105,44 @@ class DQNConfig:
     """Discount factor ``γ``."""
 
     learning_starts: int = 1_000
-    """Steps of uniformly random actions before the first gradient step."""
+    """Steps of uniformly random actions (the warm-up) before the first gradient step."""
 
     train_freq: int = 1
     """Environment steps between two rounds of gradient steps."""
 
     gradient_steps: int = 1
     """Gradient steps per round."""
+
+    keep_best_every: int | None = None
+    """If set, the greedy policy is scored every that many steps and at the run's last step, by the
+    mean return of :attr:`keep_best_episodes` deterministic episodes from reset seeds 20000, 20001,
+    ... (never the evaluation's 10000-10019), and the run ends with the networks of the best-scoring
+    point (the later one on a tie); the optimisers keep their state. The scoring counts as training
+    time and draws none of the run's randomness. ``None`` ends with the last networks."""
+
+    keep_best_episodes: int = 10
+    """Deterministic episodes per keep-best score (:attr:`keep_best_every`)."""
+
+    hidden_precision: Literal["float32", "bfloat16"] = "float32"
+    """``"bfloat16"`` runs the products between two hidden layers in bfloat16 (as ``torch.autocast``
+    would): a few times faster on CPUs with AMX or AVX-512 BF16 units, slower on CPUs without. The
+    input and output layers, the parameters, the optimiser state, targets and losses stay float32. It
+    pays for wide networks only (measured on 400×300, not on the 64- or 128-wide presets: DQN's usual
+    networks are too narrow to gain from it) and leaves a single-hidden-layer network unchanged."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class DQNConfig(OffPolicyConfig):
+    """Hyperparameters of :class:`~rlverify.agents.DQN`; step counts are environment steps.
+
+    The fields it shares with :class:`DDPGConfig` (the run, the replay, the update rhythm,
+    keep-best) are those of :class:`OffPolicyConfig`."""
+
+    learning_rate: float = 1e-3
+    """Adam's learning rate at the start of the run."""
+
+    learning_rate_end: float | None = None
+    """If set, the learning rate falls linearly to this over the run; ``None`` keeps it constant."""
 
     target_update_interval: int = 500
     """Environment steps between two target-network updates."""
@@ -144,21 +170,6 @@ class DQNConfig:
 
     max_grad_norm: float | None = 10.0
     """Clip the global gradient norm to this value before each step; ``None`` does not clip."""
-
-    keep_best_every: int | None = None
-    """If set, the greedy policy is scored every that many steps and at the run's last step, by the
-    mean return of :attr:`keep_best_episodes` deterministic episodes from reset seeds 20000, 20001,
-    ... (never the evaluation's 10000-10019), and the run ends with the networks of the best-scoring
-    point (the later one on a tie); the optimisers keep their state. The scoring counts as training
-    time and draws none of the run's randomness. ``None`` ends with the last networks."""
-
-    keep_best_episodes: int = 10
-    """Episodes per keep-best score (:attr:`keep_best_every`)."""
-
-    hidden_precision: Literal["float32", "bfloat16"] = "float32"
-    """``"bfloat16"``: the Q-network and its target multiply between hidden layers in bfloat16, the
-    rest in float32, as :attr:`DDPGConfig.hidden_precision` describes. DQN's usual networks are too
-    narrow to gain from it; it is here for wide ones."""
 
     def __post_init__(self) -> None:
         owner = "DQNConfig"
@@ -197,16 +208,24 @@ class DQNConfig:
             _integer(owner, "keep_best_every", self.keep_best_every, 1)
 
 
-@dataclass(frozen=True)
-class DDPGConfig:
+@dataclass(frozen=True, kw_only=True)
+class DDPGConfig(OffPolicyConfig):
     """Hyperparameters of :class:`~rlverify.agents.DDPG`; step counts are environment steps.
 
     Actions are learnt in ``[-1, 1]`` per dimension (the actor ends in ``tanh``) and scaled to the
-    environment's Box bounds; the noise scales are in that normalised space.
+    environment's Box bounds; the noise scales are in that normalised space. The fields it shares
+    with :class:`DQNConfig` are those of :class:`OffPolicyConfig`.
     """
 
+    # The shared fields whose defaults differ, documented again where Sphinx renders them.
     total_timesteps: int = 50_000
     """Length of a training run when none is given (``rlverify train`` without ``--steps``)."""
+
+    buffer_size: int = 1_000_000
+    """Capacity of the replay buffer in transitions; the oldest are overwritten."""
+
+    batch_size: int = 256
+    """Transitions per gradient step."""
 
     actor_learning_rate: float = 1e-3
     """Adam's learning rate for the actor."""
@@ -217,26 +236,8 @@ class DDPGConfig:
     learning_rate_end_fraction: float | None = None
     """If set, both learning rates fall linearly over the run to this fraction of their start."""
 
-    buffer_size: int = 1_000_000
-    """Capacity of the replay buffer in transitions; the oldest are overwritten."""
-
-    batch_size: int = 256
-    """Transitions per gradient step."""
-
-    gamma: float = 0.99
-    """Discount factor ``γ``."""
-
     tau: float = 0.005
     """Soft target update rate ``τ`` of both target networks, applied after every gradient step."""
-
-    learning_starts: int = 1_000
-    """Steps of uniformly random actions (the warm-up) before the first gradient step."""
-
-    train_freq: int = 1
-    """Environment steps between two rounds of gradient steps."""
-
-    gradient_steps: int = 1
-    """Gradient steps per round."""
 
     actor_hidden_sizes: tuple[int, ...] = (64, 64)
     """Widths of the actor's hidden ReLU layers."""
@@ -261,20 +262,6 @@ class DDPGConfig:
 
     max_grad_norm: float | None = None
     """Clip each network's gradient norm to this value before its step; ``None`` does not clip."""
-
-    keep_best_every: int | None = None
-    """If set, the run ends with the best-scoring networks of those scored every that many steps
-    and at its last step, as :attr:`DQNConfig.keep_best_every` describes; ``None``: the last."""
-
-    keep_best_episodes: int = 10
-    """Deterministic episodes per keep-best score."""
-
-    hidden_precision: Literal["float32", "bfloat16"] = "float32"
-    """``"bfloat16"`` runs the products between two hidden layers in bfloat16 (as ``torch.autocast``
-    would): a few times faster on CPUs with AMX or AVX-512 BF16 units, slower on CPUs without. The
-    input and output layers, the parameters, the optimiser state, targets and losses stay float32. It
-    pays for wide networks only (measured on 400×300, not on the 64- or 128-wide presets) and leaves a
-    single-hidden-layer network unchanged."""
 
     def __post_init__(self) -> None:
         owner = "DDPGConfig"

@@ -156,7 +156,15 @@ def check_matches(config: DQNConfig | DDPGConfig, values: dict[str, Any], where:
 
 
 def field_docs(cls: type[DQNConfig] | type[DDPGConfig]) -> dict[str, str]:
-    """The first sentence of each field's docstring (the string literal under the field)."""
+    """The first sentence of each field's docstring (the string literal under the field), from
+    the class or the nearest base that documents it."""
+    docs: dict[str, str] = {}
+    for owner in reversed([c for c in cls.__mro__ if dataclasses.is_dataclass(c)]):
+        docs.update(_own_field_docs(owner))
+    return docs
+
+
+def _own_field_docs(cls: type) -> dict[str, str]:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0]
     assert isinstance(body, ast.ClassDef)

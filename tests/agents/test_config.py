@@ -26,15 +26,30 @@ from rlverify.errors import ConfigError
 
 @pytest.mark.parametrize("cls", [DQNConfig, DDPGConfig])
 def test_every_field_has_a_docstring(cls: type[Any]) -> None:
-    """Each field is followed by its own string literal, the attribute docstring Sphinx renders."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body  # type: ignore[attr-defined]
+    """Each field is followed by its own string literal, the attribute docstring Sphinx renders, in
+    the class or in the shared base that declares it (and where a class gives a shared field
+    another default, there too)."""
     documented = set()
-    for node, following in itertools.pairwise(body):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            is_doc = isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
-            if is_doc and isinstance(following.value.value, str) and following.value.value.strip():
-                documented.add(node.target.id)
+    for owner in [c for c in cls.__mro__ if dataclasses.is_dataclass(c)]:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(owner)))
+        body = tree.body[0].body  # type: ignore[attr-defined]
+        declared = set()
+        for node, following in itertools.pairwise([*body, None]):
+            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                declared.add(node.target.id)
+                is_doc = isinstance(following, ast.Expr) and isinstance(
+                    following.value, ast.Constant
+                )
+                if (
+                    is_doc
+                    and isinstance(following.value.value, str)
+                    and following.value.value.strip()
+                ):
+                    documented.add(node.target.id)
+        if owner is cls:
+            assert declared <= documented, (
+                f"undocumented in {cls.__name__}: {declared - documented}"
+            )
     assert documented == {field.name for field in dataclasses.fields(cls)}
 
 
