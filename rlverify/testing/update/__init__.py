@@ -1,8 +1,10 @@
 """Checking whole update steps: :func:`check_update`, the :class:`Batch` a step receives, and the
 :class:`Conventions` of other libraries' batch layouts."""
 
-from rlverify.testing.update.batch import Batch, Conventions
-from rlverify.testing.update.check import StepDiagnosis, UpdateMismatch, UpdateReport, check_update
+from rlverify.testing.conventions import Conventions
+from rlverify.testing.update.batch import Batch
+from rlverify.testing.update.check import check_update
+from rlverify.testing.update.report import StepDiagnosis, UpdateMismatch, UpdateReport
 
 __all__ = [
     "Batch",

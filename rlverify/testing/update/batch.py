@@ -1,16 +1,14 @@
-"""The replay batch a user's update step receives, and the layouts it can come in."""
+"""The replay batch a user's update step receives (its layouts: :class:`~rlverify.testing.Conventions`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from rlverify.testing.conventions import Conventions
-
 if TYPE_CHECKING:
     from torch import Tensor
 
-__all__ = ["Batch", "Conventions"]
+__all__ = ["Batch"]
 
 
 @dataclass(frozen=True)

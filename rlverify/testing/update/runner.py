@@ -25,18 +25,11 @@ from torch.optim.optimizer import (
     register_optimizer_step_pre_hook,
 )
 
-from rlverify.registry.steps.cases import (
-    CONTINUOUS,
-    NETWORKS,
-    TARGET_OF,
-    Arrays,
-    StepCase,
-    optimizers_of,
-    owned_networks,
-)
-from rlverify.registry.steps.model import CallRecord, StepEvent, Trajectory
+from rlverify.registry.steps.cases import Arrays, StepCase
+from rlverify.registry.steps.record import StepAlgorithm
+from rlverify.registry.steps.trajectory import CallRecord, StepEvent, Trajectory
+from rlverify.testing.conventions import Conventions
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
-from rlverify.testing.update.batch import Conventions
 
 __all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
 
@@ -85,13 +78,16 @@ def _gradients(parameters: Iterable[Tensor]) -> tuple[Arrays, tuple[int, ...]]:
     return grads, tuple(missing)
 
 
-def build_networks(case: StepCase, dtype: torch.dtype = torch.float32) -> dict[str, nn.Module]:
+def build_networks(
+    record: StepAlgorithm, case: StepCase, dtype: torch.dtype = torch.float32
+) -> dict[str, nn.Module]:
+    """The case's networks as torch modules: critics, the record's actors, Q-networks."""
     modules: dict[str, nn.Module] = {}
-    for name in NETWORKS[case.algorithm]:
+    for name in record.networks:
         params = case.networks[name]
         if params.is_critic:
             modules[name] = torch_critic(params, dtype)
-        elif case.algorithm in CONTINUOUS:
+        elif name in record.actors:
             modules[name] = torch_actor(params, dtype)
         else:
             modules[name] = torch_mlp(params, dtype)
@@ -106,6 +102,7 @@ def _settings(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
 
 
 def run_step(
+    record: StepAlgorithm,
     case: StepCase,
     step: Callable[..., Any],
     *,
@@ -117,10 +114,10 @@ def run_step(
     record every call (see the module docstring). ``batches`` replaces the batches the step is
     given (one per call, as the user stored them); the case's stay the truth they are judged by."""
     conventions = conventions or Conventions()
-    modules = build_networks(case)
+    modules = build_networks(record, case)
     owned = {
         name: [p for network in networks for p in modules[network].parameters()]
-        for name, networks in optimizers_of(case).items()
+        for name, networks in record.forms[case.form].optimizers.items()
     }
     optimizers = {name: optimizer(parameters) for name, parameters in owned.items()}
     names = {id(opt): name for name, opt in optimizers.items()}
@@ -141,17 +138,14 @@ def run_step(
     def post_hook(_opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
         current[-1].events[-1].after = snapshot()
 
-    keywords: dict[str, Any] = dict(modules) | optimizers | {"gamma": case.gamma}
-    if case.tau is not None:
-        keywords["tau"] = case.tau
-    if case.noise_clip is not None:
-        keywords["noise_clip"] = case.noise_clip
-    if case.policy_delay is not None:
-        keywords["policy_delay"] = case.policy_delay
+    networks: dict[str, Any] = dict(modules) | optimizers
     for index, arrays in enumerate(case.batches):
-        if case.noises is not None:
-            keywords["noise"] = torch.tensor(case.noises[index], dtype=torch.float32)
-            keywords["n_updates"] = index + 1
+        keywords = networks | {
+            key: torch.tensor(value, dtype=torch.float32)
+            if isinstance(value, np.ndarray)
+            else value
+            for key, value in record.keywords(case, index).items()
+        }
         batch = conventions.batch(arrays) if batches is None else batches[index]
         fields = {f: torch.as_tensor(getattr(batch, f)).clone() for f in _BATCH_FIELDS}
         before_settings = {name: _settings(opt) for name, opt in optimizers.items()}
@@ -170,11 +164,11 @@ def run_step(
             post.remove()
         run.warned += [f"{w.category.__name__}: {w.message}" for w in caught]
         call.end = snapshot()
-        for network in owned_networks(case.algorithm):
+        for network in record.owned():
             call.leftover[network] = _gradients(modules[network].parameters())[0]
         call.target_grads = tuple(
             target
-            for target in (TARGET_OF[n] for n in owned_networks(case.algorithm))
+            for target in (record.targets[n] for n in record.owned())
             if any(p.grad is not None for p in modules[target].parameters())
         )
         run.trajectory.calls.append(call)

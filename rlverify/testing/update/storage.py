@@ -9,30 +9,16 @@ from typing import Any
 import numpy as np
 
 from rlverify.errors import ConfigError
-from rlverify.registry.steps.cases import (
-    ALGORITHMS,
-    CONTINUOUS,
-    GRID,
-    Algorithm,
-    BatchArrays,
-    StepCase,
-    seeded_mlp,
-)
-from rlverify.testing.update.check import UpdateMismatch, UpdateReport, check_on_case
+from rlverify.registry.steps.algorithms import step_algorithm
+from rlverify.registry.steps.cases import BatchArrays
+from rlverify.testing.update.check import check_on_case
+from rlverify.testing.update.report import UpdateMismatch, UpdateReport
 
 __all__ = ["run_on_stored"]
 
-GAMMA = 0.9
-TAU = 0.37
-"""γ and τ for the end-to-end run: values no library uses as a default, so that a step reading its
-own default instead of the argument shows."""
-WIDTH = 4
-NOISE_CLIP = 0.3
-"""TD3's noise bound for the end-to-end run (the noise is drawn in [-1, 1], so some of it is
-clipped); its policy delay is 2, so that the second of the two calls updates the actor."""
 
-
-def _case(algorithm: Algorithm, truths: Sequence[Any], continuous: bool) -> StepCase:
+def _arrays(truths: Sequence[Any], continuous: bool) -> BatchArrays:
+    """The true transitions as one batch, in the kit's layout."""
     observations = np.stack([np.asarray(t.observation, dtype=np.float64) for t in truths])
     if continuous:
         actions: Any = np.stack(
@@ -40,7 +26,7 @@ def _case(algorithm: Algorithm, truths: Sequence[Any], continuous: bool) -> Step
         )
     else:
         actions = np.array([int(t.action) for t in truths], dtype=np.int64)
-    arrays = BatchArrays(
+    return BatchArrays(
         observations=observations,
         actions=actions,
         rewards=np.array([t.reward for t in truths], dtype=np.float64),
@@ -50,44 +36,6 @@ def _case(algorithm: Algorithm, truths: Sequence[Any], continuous: bool) -> Step
         terminated=np.array([t.terminated for t in truths], dtype=np.bool_),
         truncated=np.array([t.truncated for t in truths], dtype=np.bool_),
     )
-    F = observations.shape[1]
-    if algorithm == "td3":
-        A = actions.shape[1]
-        actor, critic = [F, WIDTH, A], [F + A, WIDTH, 1]
-        networks = {
-            "actor": seeded_mlp(1, actor, output_activation="tanh"),
-            "critic_1": seeded_mlp(2, critic, state_features=F),
-            "critic_2": seeded_mlp(3, critic, state_features=F),
-            "actor_target": seeded_mlp(4, actor, output_activation="tanh"),
-            "critic_1_target": seeded_mlp(5, critic, state_features=F),
-            "critic_2_target": seeded_mlp(6, critic, state_features=F),
-        }
-        rng = np.random.default_rng(7)
-        noise = np.round(rng.uniform(-1.0, 1.0, (len(truths), A)) * GRID) / GRID
-        return StepCase(
-            algorithm,
-            (arrays, arrays),
-            networks,
-            GAMMA,
-            TAU,
-            noises=(noise, noise),
-            noise_clip=NOISE_CLIP,
-            policy_delay=2,
-        )
-    if algorithm == "ddpg":
-        A = actions.shape[1]
-        networks = {
-            "actor": seeded_mlp(1, [F, WIDTH, A], output_activation="tanh"),
-            "critic": seeded_mlp(2, [F + A, WIDTH, 1], state_features=F),
-            "actor_target": seeded_mlp(3, [F, WIDTH, A], output_activation="tanh"),
-            "critic_target": seeded_mlp(4, [F + A, WIDTH, 1], state_features=F),
-        }
-        return StepCase(algorithm, (arrays, arrays), networks, GAMMA, TAU)
-    networks = {
-        "q_network": seeded_mlp(1, [F, WIDTH, 2]),
-        "target_network": seeded_mlp(2, [F, WIDTH, 2]),
-    }
-    return StepCase(algorithm, (arrays, arrays), networks, GAMMA, None)
 
 
 def run_on_stored(
@@ -99,15 +47,13 @@ def run_on_stored(
     options: Mapping[str, Any],
 ) -> tuple[UpdateReport | None, UpdateMismatch | None]:
     """Run ``step`` twice on ``batch`` (as stored) and judge it against the true transitions
-    ``truths`` (one per stored row); ``(None, None)`` when some rows match no transition."""
-    if algorithm not in ALGORITHMS:
-        raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}; got {algorithm!r}")
+    ``truths`` (one per stored row), on the case the algorithm's record builds from them;
+    ``(None, None)`` when some rows match no transition."""
+    record = step_algorithm(algorithm)
     if truths is None:
         return None, None
     continuous = any(getattr(env, "continuous", False) for env in envs)
-    if continuous != (algorithm in CONTINUOUS):
-        raise ConfigError(
-            f"a {algorithm} step needs ScriptedEnv(continuous={algorithm in CONTINUOUS})"
-        )
-    case = _case(algorithm, truths, continuous)
+    if continuous != record.continuous:
+        raise ConfigError(f"a {algorithm} step needs ScriptedEnv(continuous={record.continuous})")
+    case = record.stored_case(_arrays(truths, continuous))
     return check_on_case(algorithm, step, case, [batch, batch], **options)

@@ -1,0 +1,281 @@
+"""DQN's update step (Mnih et al. 2015): the record the kit checks a DQN step by.
+
+``step(batch, *, q_network, target_network, optimizer, gamma)``: one gradient step of the mean
+squared TD error ``(Q(s, a) − y)²`` with ``y = r + γ(1 − terminated)·max_a' Q'(s', a')`` from the
+target network; the target network is not updated inside the step. Everything the kit knows about
+this step is here: the networks and the optimiser, the wiring and its prediction, the bugs with
+their fixes, what is checked, and the cases. Double DQN (:mod:`rlverify.registry.steps.double_dqn`)
+is this step with another bootstrap action.
+
+This module uses NumPy only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+
+from rlverify import reference
+from rlverify.registry.steps.cases import (
+    STORED_GAMMA,
+    STORED_WIDTH,
+    BatchArrays,
+    Shape,
+    StepCase,
+    batches,
+    coefficients,
+    distinct_seeds,
+    seeded_mlp,
+    stored_networks,
+)
+from rlverify.registry.steps.common import StepBug
+from rlverify.registry.steps.model import (
+    Alternative,
+    CallPrediction,
+    abs_forward,
+    add,
+    clip_gradient,
+    derivative_scale,
+    forward,
+    leftover,
+    loss_derivative,
+    mask_flags,
+    network_at,
+    tolerance,
+    vjp,
+    zero_bound,
+)
+from rlverify.registry.steps.record import StepAlgorithm, StepForm, with_common
+from rlverify.registry.steps.trajectory import CallRecord
+from rlverify.registry.steps.wiring import Wiring
+
+__all__ = ["DQN", "DQNWiring", "draw_dqn_case", "predict_dqn_call"]
+
+NETWORKS = ("q_network", "target_network")
+TARGETS = {"q_network": "target_network"}
+FORMS = (StepForm({"optimizer": ("q_network",)}),)
+
+
+@dataclass(frozen=True)
+class DQNWiring(Wiring):
+    """How a DQN step makes its target and its prediction."""
+
+    evaluator: Literal["target", "online"] = "target"
+    """Which network's next-state values make the target."""
+    selector: Literal["evaluator", "online_next", "target_next", "online_current"] = "evaluator"
+    """Which network picks the bootstrap action: the evaluator's own max (DQN), the online network
+    at ``s'`` (Double DQN), the target network at ``s'``, or the online network at ``s``."""
+    value: Literal["max", "argmax", "global_max"] = "max"
+    """What is bootstrapped: the value of the picked action, its index, or one max over the batch."""
+    prediction: Literal["taken", "max"] = "taken"
+    """What the target is regressed against: Q of the action taken, or the max over actions."""
+    dqn_target: Literal["unchanged", "hard"] = "unchanged"
+    """What a DQN step does to the target network: nothing, or a copy of the updated online one."""
+
+
+def predict_dqn_call(
+    case: StepCase,
+    index: int,
+    call: CallRecord,
+    previous: CallRecord | None,
+    wiring: DQNWiring,
+) -> CallPrediction:
+    """One call of a DQN (or Double DQN) step wired as ``wiring``: the optimiser's gradient of the
+    loss to the reference's target, and the target network left alone (or copied)."""
+    batch = case.batches[index]
+    online = network_at(case, call, "q_network")
+    target = network_at(case, call, "target_network")
+    evaluator = target if wiring.evaluator == "target" else online
+    s = batch.observations
+    s_next = batch.next_observations if wiring.next_states == "next" else s
+    next_q = forward(evaluator, s_next)
+    selector = wiring.selector
+    if selector == "evaluator":
+        picked = np.argmax(next_q, axis=1)
+    else:
+        chooser, at = {
+            "online_next": (online, s_next),
+            "target_next": (target, s_next),
+            "online_current": (online, s),
+        }[selector]
+        picked = np.argmax(forward(chooser, at), axis=1)
+    rows = np.arange(batch.size)
+    values: NDArray[np.float64] = next_q[rows, picked]
+    if wiring.value == "argmax":
+        values = picked.astype(np.float64)
+    elif wiring.value == "global_max":
+        values = np.full(batch.size, float(np.max(next_q)))
+    reward = batch.rewards if wiring.reward == "reward" else np.zeros_like(batch.rewards)
+    gamma = case.gamma if wiring.gamma is None else wiring.gamma
+    flags = mask_flags(batch, wiring.mask)
+    # The reference's target, fed the values the wiring bootstraps from (the max of one column is
+    # its entry).
+    y = reference.dqn_td_target(reward, values[:, None], flags, gamma=gamma)
+
+    q_all = forward(online, s)
+    chosen = np.asarray(batch.actions, dtype=np.int64)
+    if wiring.prediction == "max":
+        chosen = np.argmax(q_all, axis=1)
+    q = q_all[rows, chosen]
+    du = loss_derivative(q, y, wiring.loss)
+    upstream = np.zeros_like(q_all)
+    upstream[rows, chosen] = du
+    # The size of what each row's loss derivative is computed from: the prediction's and the
+    # target's sums (their absolute forward passes), so that its float32 rounding is bounded.
+    mask = 1.0 - flags.astype(np.float64)
+    sizes = (
+        np.abs(q - y)
+        + abs_forward(online, s)[rows, chosen]
+        + np.abs(reward)
+        + gamma * mask * np.max(abs_forward(evaluator, s_next), axis=1)
+    ) * derivative_scale(wiring.loss, batch.size)
+    weights = np.zeros_like(q_all)
+    weights[rows, chosen] = sizes
+    gradient, scale = vjp(online, s, upstream, weights)
+    if wiring.target_gradient and wiring.evaluator == "online" and wiring.value == "max":
+        back = np.zeros_like(next_q)
+        back[rows, picked] = -du * gamma * mask
+        if wiring.loss == "broadcast":  # ∂L/∂y_j = −(2/B²) Σ_i (q_i − y_j)
+            back[rows, picked] = -2.0 * (np.mean(q) - y) / batch.size * gamma * mask
+        back_sizes = np.zeros_like(next_q)
+        back_sizes[rows, picked] = sizes * gamma * mask
+        through, through_scale = vjp(online, s_next, back, back_sizes)
+        gradient, scale = add(gradient, through), add(scale, through_scale)
+    if "optimizer" in wiring.accumulate:  # added before clipping, as clip_grad_norm_ sees .grad
+        left = leftover(previous, "q_network", gradient)
+        gradient, scale = add(gradient, left), add(scale, [np.abs(x) for x in left])
+    gradient, bound = clip_gradient(gradient, tolerance(scale), wiring.clip)
+
+    online_after = call.after("optimizer", "q_network")
+    target_start = call.start["target_network"]
+    target_end = online_after if wiring.dqn_target == "hard" else target_start
+    return CallPrediction(
+        gradients={"optimizer": [Alternative("", gradient, bound)]},
+        targets={"target_network": Alternative("", target_end, zero_bound(target_end))},
+        online={"q_network": Alternative("", online_after, zero_bound(online_after))},
+    )
+
+
+MISSING_ZERO_GRAD = StepBug(
+    "missing_zero_grad",
+    "never clears the gradients: each optimizer.step() applies this batch's gradient plus "
+    "everything left in .grad by the previous call",
+    "call optimizer.zero_grad() before loss.backward()",
+    {"accumulate": {"optimizer"}},
+)
+
+TARGET_FROM_ONLINE_NETWORK = StepBug(
+    "target_from_online_network",
+    "computes the target with the online network instead of the target network",
+    "evaluate next_observations with target_network, under torch.no_grad()",
+    {"evaluator": "online"},
+)
+
+TARGET_WITH_GRADIENT = StepBug(
+    "target_with_gradient",
+    "computes the target with the online network and back-propagates through it: the "
+    "semi-gradient becomes a full gradient",
+    "compute the target with target_network under torch.no_grad() (or .detach() it)",
+    {"evaluator": "online", "target_gradient": True},
+)
+
+SELECTS_WITH_TARGET_NETWORK = StepBug(
+    "selects_with_target_network",
+    "picks the next action with the target network: that is DQN's target, not Double DQN's",
+    "argmax over q_network(next_observations), valued by target_network",
+    {"selector": "target_next"},
+)
+
+SELECTS_AT_CURRENT_STATE = StepBug(
+    "selects_at_current_state",
+    "picks the bootstrap action by the online network at the current observations s "
+    "instead of the next ones s'",
+    "argmax over q_network(batch.next_observations)",
+    {"selector": "online_current"},
+)
+
+EVALUATES_WITH_ONLINE_NETWORK = StepBug(
+    "evaluates_with_online_network",
+    "values the picked next action with the online network instead of the target network",
+    "value the action with target_network(next_observations)",
+    {"evaluator": "online"},
+)
+
+ARGMAX_AS_MAX = StepBug(
+    "argmax_as_max",
+    "bootstraps from the index of the best next action (argmax) instead of its value (max)",
+    "use .max(dim=1).values, not .argmax(dim=1)",
+    {"value": "argmax"},
+)
+
+GLOBAL_MAX = StepBug(
+    "global_max",
+    "bootstraps every row from one maximum over the whole batch (.max() without a dim)",
+    "take the maximum over actions only: .max(dim=1).values",
+    {"value": "global_max"},
+)
+
+MAX_INSTEAD_OF_TAKEN = StepBug(
+    "max_instead_of_taken",
+    "regresses the maximum Q over actions toward the target instead of Q of the action taken",
+    "gather the taken action: q_network(obs).gather(1, actions.unsqueeze(1)).squeeze(1)",
+    {"prediction": "max"},
+)
+
+HARD_COPY_EVERY_STEP = StepBug(
+    "hard_copy_every_step",
+    "copies the online network into the target network at every step",
+    "leave the target network alone in the gradient step; copy it every N steps, outside",
+    {"dqn_target": "hard"},
+)
+
+VALUE_BUGS = (ARGMAX_AS_MAX, GLOBAL_MAX, MAX_INSTEAD_OF_TAKEN, HARD_COPY_EVERY_STEP)
+"""The bugs of what a DQN or Double DQN step bootstraps, regresses and copies."""
+
+
+def draw_dqn_case(draw: st.DrawFn, shape: Shape, algorithm: str = "dqn") -> StepCase:
+    """A DQN case: 2 to 4 actions (one makes every max and argmax trivial), online and target
+    Q-networks from distinct seeds."""
+    B, F, hidden = shape.batch, shape.features, shape.hidden
+    n = draw(st.integers(2, 4))
+    seeds = draw(distinct_seeds(2))
+    q, target = (seeded_mlp(s, [F, *hidden, n]) for s in seeds)
+    networks = {"q_network": q, "target_network": target}
+    drawn = tuple(draw(batches(B, F, actions=n, action_dim=None)) for _ in range(shape.calls))
+    return StepCase(algorithm, drawn, networks, draw(coefficients()), None)
+
+
+def stored_dqn_case(arrays: BatchArrays, algorithm: str = "dqn") -> StepCase:
+    """The case a stored batch of two-action transitions is judged on."""
+    F = arrays.observations.shape[1]
+    layers = {name: [F, STORED_WIDTH, 2] for name in NETWORKS}
+    networks = stored_networks(layers, actors=(), features=F)
+    return StepCase(algorithm, (arrays, arrays), networks, STORED_GAMMA, None)
+
+
+def keywords(case: StepCase, index: int) -> Mapping[str, Any]:  # noqa: ARG001 (one per call)
+    return {"gamma": case.gamma}
+
+
+DQN = StepAlgorithm(
+    name="dqn",
+    networks=NETWORKS,
+    targets=TARGETS,
+    forms=FORMS,
+    hyperparameters=("gamma",),
+    keywords=keywords,
+    wiring=DQNWiring,
+    predict_call=predict_dqn_call,
+    bugs=with_common(
+        MISSING_ZERO_GRAD, TARGET_FROM_ONLINE_NETWORK, TARGET_WITH_GRADIENT, *VALUE_BUGS
+    ),
+    checks=("the target network left alone",),
+    draw_case=draw_dqn_case,
+    stored_case=stored_dqn_case,
+)
+"""DQN's step."""
