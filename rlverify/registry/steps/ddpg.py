@@ -72,7 +72,6 @@ SoftUpdate = Literal[
     "critic_only",
     "swapped",
     "into_online",
-    "not_critic_2",
 ]
 
 
@@ -93,8 +92,7 @@ class DDPGWiring(Wiring):
     soft: SoftUpdate = "after"
     """The soft update of both targets: after both optimiser steps (right); before them (from the
     old online parameters); a hard copy; none; of one target only; with τ and 1 − τ swapped; or the
-    blend written into the online network (TD3: ``"not_critic_2"``, every target but the second
-    critic's)."""
+    blend written into the online network."""
     tau: float | None = None
     """The τ used; ``None`` is the argument."""
 

@@ -158,7 +158,7 @@ CRITIC_2_TARGET_NOT_UPDATED = StepBug(
     "critic_2_target_not_updated",
     "soft-updates the actor's and the first critic's targets but not the second critic's",
     "soft-update critic_2_target from critic_2 as well",
-    {"soft": "not_critic_2"},
+    {"critic_2_target": False},
 )
 
 CRITIC_K_ZERO_GRAD: tuple[StepBug, ...] = tuple(

@@ -107,6 +107,8 @@ class TD3Wiring(DDPGWiring):
     """The critic loss includes the second critic's."""
     delayed_targets: bool = True
     """The targets move only when the actor does (``False``: after every call)."""
+    critic_2_target: bool = True
+    """The soft update includes the second critic's target."""
 
 
 def critic_optimizer_of(case: StepCase, critic: str) -> str:
@@ -262,7 +264,7 @@ def predict_td3_call(
     for name in ("actor", "critic_1", "critic_2"):
         optimizer = "actor_optimizer" if name == "actor" else critic_optimizer_of(case, name)
         new, old = call.after(optimizer, name), call.start[TARGETS[name]]
-        skipped = wiring.soft == "none" or (wiring.soft == "not_critic_2" and name == "critic_2")
+        skipped = wiring.soft == "none" or (not wiring.critic_2_target and name == "critic_2")
         if moves and not skipped:
             end = blend(new, old, tau)
             targets[TARGETS[name]] = Alternative("", end, blend_bound(new, old))

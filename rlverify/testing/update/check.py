@@ -108,7 +108,7 @@ def _check(
     algorithm: str,
     step: Callable[..., Any],
     *,
-    loss: str,
+    loss: Literal["mse", "huber"],
     max_grad_norm: float | None,
     layout: str,
     explore: Explore,
@@ -133,7 +133,7 @@ def _check(
             seconds=time.perf_counter() - started,
             conventions=layout,
         )
-    wiring = record.wiring(loss=loss, clip=max_grad_norm)  # type: ignore[arg-type]
+    wiring = record.wiring(loss=loss, clip=max_grad_norm)
     with _single_threaded():
         outcome = explore(record, form, wiring, started)
     problem = outcome.problem
