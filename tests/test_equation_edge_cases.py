@@ -336,27 +336,26 @@ def test_check_pairs_refuses_what_the_updates_refuse(
 
 
 @pytest.mark.parametrize("name", UPDATES)
-def test_only_the_two_sides_of_one_checked_pair_skip_the_checks(
+def test_the_updates_check_again_what_check_pairs_returned(
     name: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The checks are skipped for the target and online of one ``check_pairs`` call, passed that
-    way round; sides of two calls, the two swapped, or one side with a plain list are checked as
-    always (here: refused, as those pairs would update each tensor with itself)."""
+    """``check_pairs`` returns plain tuples and the updates check them again on every call, so
+    sides of two calls, the two swapped, or one side with a plain list are refused as any lists
+    are (here: those pairs would update each tensor with itself)."""
     from rlverify.torch import target_update
     from rlverify.torch.target_update import check_pairs
 
     a, b = _network_tensors(1), _network_tensors(2)
     a_target, b_online = check_pairs(a, b)
     b_target, a_online = check_pairs(b, a)
+    assert type(a_target) is tuple and list(a_target) == a
     pairs = [(a_target, a_online), (b_target, b_online), (a_target, a), (a, a_online)]
     for target, online in pairs:  # each a tensor list with itself
         with pytest.raises(ValueError, match=r"^tensor 0 is the same tensor in target and online"):
             _update("torch", name, target, online)
 
-    def refuse(*_: Any) -> None:
-        raise AssertionError("checked again")
-
-    monkeypatch.setattr(target_update, "_pairs", refuse)
-    _update("torch", name, a_target, b_online)  # checked once: not again
-    with pytest.raises(AssertionError, match="checked again"):
-        _update("torch", name, b_online, a_target)  # swapped: checked
+    checked: list[object] = []
+    real = target_update.check_pairs
+    monkeypatch.setattr(target_update, "check_pairs", lambda t, o: checked.append(t) or real(t, o))
+    _update("torch", name, a_target, b_online)
+    assert checked == [a_target]  # checked again

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numbers
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -43,20 +42,9 @@ def epsilon_greedy(q_values: Tensor, *, epsilon: float, rng: torch.Generator | N
     # No torch.no_grad() needed: argmax, rand and randint make integer or fresh tensors that
     # autograd never tracks, whatever q_values requires.
     greedy = q_values.argmax(dim=1)
-    draws = torch.rand(B, generator=rng, device=device)
+    explore = torch.rand(B, generator=rng, device=device) < epsilon
     uniform = torch.randint(A, (B,), generator=rng, device=device)
-    if B == 1 and device.type == "cpu" and draws.dtype == torch.float32:
-        # One row on the host (an agent acting on one observation): choose there, with the same
-        # float32 comparison as ``draws < epsilon``, instead of two more tensor ops. (The draw is
-        # float32 unless torch's default dtype was changed; then the tensor comparison decides.)
-        return uniform if _below(draws.item(), epsilon) else greedy
-    return torch.where(draws < epsilon, uniform, greedy)
-
-
-def _below(draw: float, epsilon: float) -> bool:
-    """``draw < epsilon`` as torch compares a float32 tensor with a Python float: both in float32
-    (``epsilon`` rounded to the nearest float32 first), not in double precision."""
-    return bool(np.float32(draw) < np.float32(epsilon))
+    return torch.where(explore, uniform, greedy)
 
 
 def linear_schedule(start: float, end: float, duration: int, step: int) -> float:

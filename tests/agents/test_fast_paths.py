@@ -1,10 +1,11 @@
-"""The agents' fast paths train bit for bit as the plain public-API paths they stand for.
+"""The agents' fast paths train bit for bit as the plain paths they stand for.
 
-Each fast path (target tensors checked once with ``check_pairs``, the copy of the target networks
-alone on a step with a target update and no gradient step, ε-greedy's choice on the host for one
-row) is switched back to the plain path in a second agent of the same seed, in the same process;
-after a run with gradient steps and target updates both agents are the same, bit for bit. Two code
-paths compared in one process, not a digest pinned to one build of torch.
+The fast path (the copy of the target networks alone on a step with a target update and no
+gradient step, for the take-back) is switched back to the plain path (every tensor copied) in a
+second agent of the same seed, in the same process, which also passes its target tensors as plain
+lists instead of ``check_pairs``' tuples; after a run with gradient steps and target updates both
+agents are the same, bit for bit. Two code paths compared in one process, not a digest pinned to
+one build of torch.
 """
 
 from __future__ import annotations
@@ -14,51 +15,25 @@ import pickle
 from typing import Any
 
 import pytest
-import torch
 
-import rlverify.torch as rlt
 from rlverify.agents import DDPG, DQN
 from tests.agents.conftest import agent_state, state_equal
 
 
-def _plain_epsilon_greedy(q_values: torch.Tensor, *, epsilon: float, rng: Any) -> torch.Tensor:
-    """The batch formula, for any number of rows: where(rand < ε, randint, argmax)."""
-    B, A = q_values.shape
-    greedy = q_values.argmax(dim=1)
-    explore = torch.rand(B, generator=rng, device=q_values.device) < epsilon
-    uniform = torch.randint(A, (B,), generator=rng, device=q_values.device)
-    return torch.where(explore, uniform, greedy)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("tau", [0.005, 1.0], ids=["soft", "hard"])
-def test_dqn_fast_paths_train_as_the_plain_paths(
-    tau: float, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_dqn_fast_paths_train_as_the_plain_paths(tau: float) -> None:
     """The CartPole-v1 preset for 1,600 steps (150 gradient steps, a target update every step or
-    every 10th), with and without the fast paths."""
+    every 10th), with and without the fast path."""
     overrides = {"tau": tau, "target_update_interval": 1 if tau < 1 else 10}
     fast = DQN.from_preset("CartPole-v1", seed=4, **overrides)
     plain = DQN.from_preset("CartPole-v1", seed=4, **overrides)
-    plain._target_tensors = list(plain._target_tensors)  # plain lists: checked on every call
+    plain._target_tensors = list(plain._target_tensors)
     plain._online_tensors = list(plain._online_tensors)
     plain._target_snapshot = plain._snapshot  # every tensor copied on target-only steps too
     fast.learn(1_600)
-    monkeypatch.setattr(rlt, "epsilon_greedy", _plain_epsilon_greedy)
     plain.learn(1_600)
     assert fast.num_updates == plain.num_updates == 150
-    assert state_equal(agent_state(fast), agent_state(plain))
-
-
-@pytest.mark.slow
-def test_ddpg_fast_paths_train_as_the_plain_paths() -> None:
-    """The Pendulum-v1 preset for 1,300 steps (300 gradient steps and soft updates)."""
-    fast = DDPG.from_preset("Pendulum-v1", seed=4)
-    plain = DDPG.from_preset("Pendulum-v1", seed=4)
-    plain._target_pairs = [(list(t), list(o)) for t, o in plain._target_pairs]
-    fast.learn(1_300)
-    plain.learn(1_300)
-    assert fast.num_updates == plain.num_updates == 300
     assert state_equal(agent_state(fast), agent_state(plain))
 
 

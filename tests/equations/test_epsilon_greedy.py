@@ -251,9 +251,9 @@ def test_torch_draws_on_the_device_of_q_values_and_refuses_a_generator_elsewhere
 @pytest.mark.parametrize("default_dtype", ["float32", "float64"])
 @pytest.mark.parametrize("A", [1, 2, 5])
 def test_torch_one_row_on_the_host_acts_as_the_batch_formula(A: int, default_dtype: str) -> None:
-    """One row on the CPU (an agent acting on one observation) is chosen on the host; it must
-    give what the batch formula ``where(rand < ε, randint, argmax)`` gives from the same generator,
-    and leave the generator in the same state. ε runs over the row's own draw and values a hair
+    """One row on the CPU (an agent acting on one observation) gives what the batch formula
+    ``where(rand < ε, randint, argmax)`` gives from the same generator, and leaves the generator
+    in the same state. ε runs over the row's own draw and values a hair
     (1e-12) either side of it, which round to that draw in float32: torch compares the draw with
     ε in float32, so ε a hair above the draw does not explore (a comparison in double would).
     With torch's default dtype set to float64 the draws are float64 and compared in double."""

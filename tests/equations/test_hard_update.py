@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -147,139 +146,69 @@ def test_torch_records_no_graph_and_restores_grad_mode(grad_enabled: bool) -> No
             assert torch.is_grad_enabled() is grad_enabled
 
 
-def _break_multi_tensor_op(torch: Any, monkeypatch: pytest.MonkeyPatch, how: str) -> None:
-    """Make torch's private multi-tensor ops fail the updates' self-check in one way."""
-    real_lerp = torch._foreach_lerp_
-    if how == "lerp missing":
-        monkeypatch.delattr(torch, "_foreach_lerp_")
-    elif how == "copy missing":
-        monkeypatch.delattr(torch, "_foreach_copy_")
-    elif how == "lerp signature changed":
-        monkeypatch.setattr(torch, "_foreach_lerp_", lambda targets, weight: None)
-    elif how == "lerp result changed":  # a rounding that differs from Tensor.lerp_ in the last bit
-        monkeypatch.setattr(
-            torch, "_foreach_lerp_", lambda t, o, w: real_lerp(t, o, w * (1 + 2**-20))
-        )
-    elif how.startswith("lerp result changed "):  # only on one side of ½ or for one dtype
-        wrong: Callable[[Any, float], bool] = {
-            "lerp result changed below a weight of 1/2": lambda t, w: w < 0.5,
-            "lerp result changed from a weight of 1/2": lambda t, w: w >= 0.5,
-            "lerp result changed for float64": lambda t, w: t.dtype == torch.float64,
-            "lerp result changed for float32": lambda t, w: t.dtype == torch.float32,
-        }[how]
-
-        def lerp(targets: list[Any], onlines: list[Any], w: float) -> None:
-            for t, o in zip(targets, onlines):
-                real_lerp([t], [o], w * (1 + 2**-20) if wrong(t, w) else w)
-
-        monkeypatch.setattr(torch, "_foreach_lerp_", lerp)
-    else:  # "copy result changed"
-        monkeypatch.setattr(torch, "_foreach_copy_", lambda t, o: None)
-
-
-@pytest.fixture
-def fresh_self_check() -> Iterator[Callable[[], Any]]:
-    """The updates' once-per-process choice of list operations, forgotten before and after."""
-    from rlverify.torch.target_update import _writes
-
-    _writes.cache_clear()
-    yield _writes
-    _writes.cache_clear()
-
-
-@pytest.mark.verifies(NAME, "soft_update")
-@needs_torch
-def test_torch_takes_the_multi_tensor_ops_that_pass_their_self_check(
-    fresh_self_check: Callable[[], Any],
-) -> None:
-    """On the torch versions this project tests, torch's multi-tensor ops write what the public
-    per-tensor ops write, so the updates use them, and say nothing."""
-    import torch
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        writes = fresh_self_check()
-    assert writes.multi_tensor
-    assert writes.lerp is torch._foreach_lerp_
-    assert writes.copy is torch._foreach_copy_
-
-
-@pytest.mark.verifies(NAME, "soft_update")
-@needs_torch
-@pytest.mark.parametrize(
-    "how",
-    [
-        "lerp missing",
-        "copy missing",
-        "lerp signature changed",
-        "lerp result changed",
-        "lerp result changed below a weight of 1/2",
-        "lerp result changed from a weight of 1/2",
-        "lerp result changed for float64",
-        "lerp result changed for float32",
-        "copy result changed",
-    ],
-)
-def test_torch_falls_back_to_per_tensor_ops_once_warned(
-    monkeypatch: pytest.MonkeyPatch, fresh_self_check: Callable[[], Any], how: str
-) -> None:
-    """A torch whose multi-tensor op is gone, takes other arguments or writes other bits makes the
-    updates go tensor by tensor, with one warning per process, and give the same targets as on the
-    multi-tensor path, bit for bit. Other bits are seen wherever they are written: below and above
-    a weight of ½ (where ``Tensor.lerp_`` changes formula) and in float32 and float64 tensors (the
-    self-check probes both weights and both dtypes)."""
-    import torch
-
+def _updates() -> list[Callable[[list[Any], list[Any]], None]]:
     from rlverify.torch import hard_update, soft_update
 
-    def nets() -> tuple[torch.nn.Module, torch.nn.Module]:
-        torch.manual_seed(3)
-        return torch.nn.Linear(3, 5), torch.nn.Linear(3, 5)
-
-    expected_soft, online = nets()
-    soft_update(expected_soft, online, tau=0.3)
-    expected_hard = [t.clone() for t in online.parameters()]
-
-    _break_multi_tensor_op(torch, monkeypatch, how)
-    fresh_self_check.cache_clear()  # type: ignore[attr-defined]
-    target, online = nets()
-    with pytest.warns(RuntimeWarning, match=r"failed their self-check .* tensor by tensor"):
-        soft_update(target, online, tau=0.3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # once per process: the later updates say nothing
-        hard_update(nets()[0], online)
-        soft_update(target, online, tau=0.0)  # τ = 0 leaves the target as it is
-    assert not fresh_self_check().multi_tensor
-    assert all(torch.equal(a, b) for a, b in zip(target.parameters(), expected_soft.parameters()))
-    copied, _ = nets()
-    hard_update(copied, online)
-    assert all(torch.equal(a, b) for a, b in zip(copied.parameters(), expected_hard))
+    return [lambda t, o: soft_update(t, o, tau=0.5), hard_update]
 
 
-@verifies
+@pytest.mark.verifies(NAME, "soft_update")
 @needs_torch
-@pytest.mark.parametrize(
-    ("how", "reason"),
-    [
-        ("lerp missing", r"AttributeError: .*'_foreach_lerp_'\)"),
-        (
-            "lerp result changed",
-            r"AssertionError: its lerp differs from Tensor\.lerp_ at weight 0\.005\)",
-        ),
-        (
-            "lerp result changed from a weight of 1/2",
-            r"AssertionError: its lerp differs from Tensor\.lerp_ at weight 0\.7\)",
-        ),
-        ("copy result changed", r"AssertionError: its copy differs from Tensor\.copy_\)"),
-    ],
-)
-def test_torch_self_check_warning_says_what_failed(
-    monkeypatch: pytest.MonkeyPatch, fresh_self_check: Callable[[], Any], how: str, reason: str
-) -> None:
-    """The fallback's warning names the error and what differed (which op, at which weight), so a
-    torch upgrade that slows the updates down says why."""
+def test_torch_refuses_a_target_that_overlaps_itself_before_writing() -> None:
+    """A target tensor two of whose elements lie at one address (a stride of 0 from ``expand``, or
+    strides that fold a view onto itself) would have those elements written more than once: it is
+    refused with a ``ValueError`` naming its position, before the tensors ahead of it are written."""
     import torch
 
-    _break_multi_tensor_op(torch, monkeypatch, how)
-    with pytest.warns(RuntimeWarning, match=rf"self-check \({reason}; updating tensor by tensor"):
-        fresh_self_check()
+    folded = torch.zeros(3).as_strided((2, 2), (1, 1))  # offsets 0, 1, 1, 2
+    for overlapping in (torch.zeros(1).expand(3), torch.zeros(2, 1).expand(2, 4), folded):
+        for update in _updates():
+            first = torch.zeros(2)
+            online = [torch.ones(2), torch.ones(overlapping.shape)]
+            with pytest.raises(ValueError, match=r"^target\[1\] overlaps itself \(shape "):
+                update([first, overlapping], online)
+            assert torch.equal(first, torch.zeros(2))
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+def test_torch_updates_strided_targets_that_do_not_overlap_themselves() -> None:
+    """A transposed matrix, a slice with a step, and strides that interleave without meeting
+    (offsets 0, 3, 2, 5, 4, 7) are targets like any other: each element is written once."""
+    import torch
+
+    for update, expected in zip(_updates(), (0.5, 1.0)):
+        storage = torch.zeros(8)
+        targets = [
+            torch.zeros(3, 4).T,
+            torch.zeros(10)[::3],
+            storage.as_strided((3, 2), (2, 3)),
+        ]
+        online = [torch.ones(t.shape) for t in targets]
+        update(targets, online)
+        for t in targets:
+            assert torch.equal(t, torch.full(t.shape, expected))
+        assert storage.tolist() == [expected, 0.0, expected, expected, expected, expected, 0.0,
+                                    expected]  # fmt: skip
+
+
+@pytest.mark.verifies(NAME, "soft_update")
+@needs_torch
+def test_torch_writes_nothing_when_a_later_pair_is_refused() -> None:
+    """Every pair is checked before the first tensor is written: a mismatch in the last pair (of
+    shape, dtype, device or memory) leaves the first target as it was, not half updated."""
+    import torch
+
+    buffer = torch.zeros(4)
+    last_pairs: list[tuple[Any, Any, str]] = [
+        (torch.zeros(2), torch.ones(3), r"^tensor 1: target \(2,\)"),
+        (torch.zeros(2), torch.ones(2, dtype=torch.float64), r"^tensor 1: .* does not match"),
+        (torch.zeros(2), torch.ones(2, device="meta"), r"^tensor 1: target is on cpu but online"),
+        (buffer[1:3], buffer[2:4], r"^target\[1\] shares memory with online\[1\]"),
+    ]
+    for last_target, last_online, message in last_pairs:
+        for update in _updates():
+            first = torch.zeros(2)
+            with pytest.raises(ValueError, match=message):
+                update([first, last_target], [torch.ones(2), last_online])
+            assert torch.equal(first, torch.zeros(2))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -119,7 +121,7 @@ def test_torch_walks_a_module_as_parameters_then_buffers() -> None:
     A walk that differs from torch's own order would average mismatched tensors."""
     import torch
 
-    from rlverify.torch.target_update import _module_tensors
+    from rlverify.torch.target_update import check_pairs
 
     shared = torch.nn.Linear(2, 2)
     tied = torch.nn.Linear(2, 2, bias=False)
@@ -130,7 +132,7 @@ def test_torch_walks_a_module_as_parameters_then_buffers() -> None:
     net.head = torch.nn.Linear(2, 2)
     net.head.weight = shared.weight  # one parameter in two modules
     expected = [*net.parameters(), *net.buffers()]
-    walked = _module_tensors(net)
+    walked, _ = check_pairs(net, copy.deepcopy(net))
     assert len(walked) == len(expected) == 12
     assert all(w is e for w, e in zip(walked, expected))
 
@@ -231,9 +233,8 @@ def test_reference_names_the_parameter_that_is_not_finite(which: str) -> None:
 @verifies
 @needs_torch
 def test_torch_checks_again_for_overlaps_whenever_the_tensors_change() -> None:
-    """The overlap check is skipped only for the very tensors of the last call that passed it: a
-    list of another length, or as many other tensors, is checked again (an aliased target is
-    refused after a clean update of as many tensors)."""
+    """Every call checks its own tensors: a list of another length, or as many other tensors, is
+    checked again (an aliased target is refused after a clean update of as many tensors)."""
     import torch
 
     from rlverify.torch import soft_update
