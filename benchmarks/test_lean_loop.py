@@ -11,10 +11,10 @@ of the agent's that CleanRL does not make (``lean-fused``: Adam's fused kernel, 
 backward pass into the actor's parameters alone, both public torch), so that the agent is compared
 with a loop doing the same arithmetic. Stable-Baselines3 runs the same config beside them.
 
-Each test runs the three one after another, in a rotating order, ``ROUNDS`` times, with one torch
+Each test runs the four one after another, in a rotating order, ``ROUNDS`` times, with one torch
 thread, and reports each one's median CPU time (the process's, which other jobs on a shared machine
-move less than wall time), each one's ratio to the lean loop (of the medians, and the median of
-the per-round ratios), and the spread of the lean loop's times. No time is asserted:
+move less than wall time) and spread ((max - min) / median), and each one's ratio to both lean
+loops (of the medians, and the median of the per-round ratios). No time is asserted:
 the figures are for reading. ``RLVERIFY_BENCH_QUICK=1`` shortens every run; ``RLVERIFY_LEAN_ROUNDS``
 sets the number of rounds.
 """
@@ -51,6 +51,7 @@ from benchmarks.test_agents_throughput import (  # noqa: E402
 from rlverify.agents import DDPG, DQN  # noqa: E402
 
 ROUNDS = int(os.environ.get("RLVERIFY_LEAN_ROUNDS", "3"))
+BASELINES = ("lean", "lean-fused")
 
 
 def _mlp(sizes: list[int], output_activation: nn.Module | None = None) -> nn.Sequential:
@@ -260,28 +261,35 @@ def _interleaved(
     benchmark.group = group
     benchmark.pedantic(one_round, rounds=ROUNDS, iterations=1)
     median = {name: statistics.median(values) for name, values in seconds.items()}
-    per_round = {
-        name: statistics.median(a / b for a, b in zip(seconds[name], seconds["lean"]))
-        for name in names
-        if name != "lean"
-    }
-    spread = (max(seconds["lean"]) - min(seconds["lean"])) / median["lean"]
-    benchmark.extra_info.update({
-        "cpu_seconds": seconds,
-        "gradient_steps": gradient_steps,
-        "ratio_to_lean_of_medians": {n: median[n] / median["lean"] for n in per_round},
-        "ratio_to_lean_per_round_median": per_round,
-        "lean_spread": spread,
-    })  # fmt: skip
-    lines = [f"{group}, {ROUNDS} rounds, one thread (CPU seconds, median):"]
+    spread = {name: (max(v) - min(v)) / median[name] for name, v in seconds.items()}
+    ratios: dict[str, dict[str, tuple[float, float]]] = {}
+    """``ratios[baseline][name]``: the ratio of the medians, and the median of the round ratios."""
+    for baseline in BASELINES:
+        ratios[baseline] = {
+            name: (
+                median[name] / median[baseline],
+                statistics.median(a / b for a, b in zip(seconds[name], seconds[baseline])),
+            )
+            for name in names
+            if name != baseline
+        }
+    benchmark.extra_info.update(
+        {"cpu_seconds": seconds, "gradient_steps": gradient_steps, "spread": spread,
+         "ratios": ratios}
+    )  # fmt: skip
+    lines = [f"{group}, {ROUNDS} rounds, one thread: CPU seconds (median [each round])"]
     for name in names:
         values = ", ".join(f"{v:.2f}" for v in seconds[name])
-        ratio = "" if name == "lean" else (
-            f"; {median[name] / median['lean']:.3f}x the lean loop "
-            f"(per-round median {per_round[name]:.3f}x)"
-        )  # fmt: skip
-        lines.append(f"  {name}: {median[name]:.2f} s [{values}]{ratio}")
-    lines.append(f"  lean loop spread (max - min) / median: {spread:.1%}")
+        steps = gradient_steps[name]
+        counted = "" if steps is None else f", {steps} gradient steps"
+        lines.append(
+            f"  {name}: {median[name]:.2f} s [{values}], spread {spread[name]:.0%}{counted}"
+        )
+    for baseline, against in ratios.items():
+        lines.append(
+            f"  / {baseline}: "
+            + "; ".join(f"{n} {m:.3f}x (by round {r:.3f}x)" for n, (m, r) in against.items())
+        )
     with capsys.disabled():
         print("\n" + "\n".join(lines), flush=True)
 
@@ -296,7 +304,7 @@ def test_dqn_cartpole_agent_against_lean_loop(
         return int(model.num_updates)
 
     def sb3() -> None:
-        _sb3_dqn(0).learn(ZOO_DQN_STEPS)
+        _sb3_dqn(0).learn(ZOO_DQN_STEPS)  # counts no gradient steps for us
 
     runs = {
         "agent": agent,
