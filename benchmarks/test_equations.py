@@ -73,8 +73,9 @@ def _mlp_pair() -> tuple[Any, Any]:
 @pytest.mark.parametrize("style", ["lists", "modules"])
 @pytest.mark.parametrize("impl", ["rlverify", "sb3"])
 def test_soft_update_against_stable_baselines3(benchmark: Any, impl: str, style: str) -> None:
-    """rlverify.torch.soft_update (one fused lerp) against SB3's polyak_update (a Python loop of mul_
-    and add_ per tensor) on the same 3-400-300-1 MLP, τ = 0.005. Goal: ≥ 2× faster.
+    """rlverify.torch.soft_update (its checks, then one ``lerp_`` per tensor) against SB3's
+    polyak_update (a Python loop of ``mul_`` and ``add_`` per tensor, unchecked) on the same
+    3-400-300-1 MLP, τ = 0.005. Goal: not slower than SB3's.
 
     ``lists``: both get pre-gathered parameter lists. ``modules``: each called the way its users
     call it, rlverify on the modules, SB3 on ``.parameters()`` generators.
