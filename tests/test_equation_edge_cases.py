@@ -356,6 +356,11 @@ def test_the_updates_check_again_what_check_pairs_returned(
 
     checked: list[object] = []
     real = target_update.check_pairs
-    monkeypatch.setattr(target_update, "check_pairs", lambda t, o: checked.append(t) or real(t, o))
+
+    def counting(target: Any, online: Any) -> Any:
+        checked.append(target)
+        return real(target, online)
+
+    monkeypatch.setattr(target_update, "check_pairs", counting)
     _update("torch", name, a_target, b_online)
     assert checked == [a_target]  # checked again

@@ -57,7 +57,7 @@ def hard_update(target: Parameters, online: Parameters) -> None:
 
 def check_pairs(
     target: Parameters, online: Parameters
-) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...]]:
+) -> tuple[Sequence[Tensor], Sequence[Tensor]]:
     """``target`` and ``online`` as tuples of tensors (a module's parameters, then its buffers),
     checked as :func:`soft_update` and :func:`hard_update` check them, with the same errors.
 
