@@ -3,10 +3,18 @@ holds its equations' records with their input strategies and bug hypotheses."""
 
 from __future__ import annotations
 
-from rlverify.registry.equations import ddpg, dqn, exploration, gradients, q_learning, target_update
+from rlverify.registry.equations import (
+    ddpg,
+    dqn,
+    exploration,
+    gradients,
+    policy_gradient,
+    q_learning,
+    target_update,
+)
 from rlverify.registry.record import Equation
 
-TOPICS = (q_learning, dqn, ddpg, target_update, exploration, gradients)
+TOPICS = (q_learning, dqn, ddpg, policy_gradient, target_update, exploration, gradients)
 """The topic modules, in the order of the handout (the equations added beyond it come with their
 topic, or last)."""
 

@@ -1,13 +1,18 @@
-"""What several records share: common symbols, the handout's two errata, a tolerance scale."""
+"""What several records share: common symbols, the handout's two errata, a tolerance scale, and the
+actor-critic inputs of the DDPG and TD3 records."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from hypothesis import strategies as st
+from numpy.typing import NDArray
 
-from rlverify.registry.cases import Case
+from rlverify.registry.cases import Case, MLPParams, bench_mlp
 from rlverify.registry.record import Symbol
+from rlverify.registry.strategies import batch_sizes
 from rlverify.registry.tolerance import UlpTolerance, scale_of
 
 GAMMA = Symbol(r"\gamma", "gamma", "discount factor, in [0, 1]")
@@ -43,4 +48,27 @@ def mse_loss_tolerance() -> UlpTolerance:
         4,
         mse_scale("q_values", "target"),
         "B squared differences summed: the rounding error grows with B times the largest square.",
+    )
+
+
+def state_action_sizes() -> st.SearchStrategy[tuple[int, int, int]]:
+    """A batch size, a number of state features and of action dimensions."""
+    return st.tuples(batch_sizes(16), st.integers(1, 4), st.integers(1, 3))
+
+
+def critic_values(
+    params: MLPParams, states: Any, actions: Any, *, swapped: bool = False
+) -> NDArray[np.float64]:
+    """A critic's values at (states, actions), [B]; ``swapped`` calls it as Q(actions, states)."""
+    first, second = (actions, states) if swapped else (states, actions)
+    x = np.concatenate(
+        [np.asarray(first, dtype=np.float64), np.asarray(second, dtype=np.float64)], axis=1
+    )
+    return np.asarray(params.numpy_network().forward(x)[:, 0], dtype=np.float64)
+
+
+def bench_actor_critic(rng: np.random.Generator) -> tuple[MLPParams, MLPParams]:
+    """An actor 3 → 32 → 32 → 1 and a critic [3 + 1] → 32 → 32 → 1."""
+    return bench_mlp(rng, [3, 32, 32, 1], tanh_out=True), bench_mlp(
+        rng, [4, 32, 32, 1], critic_state=3
     )

@@ -1,18 +1,16 @@
-"""The DDPG critic target, losses and policy gradient (handout §3.4): records, input strategies
-and bugs."""
+"""The DDPG and TD3 critic targets and the critic loss (handout §3.4.1): one section per
+equation, with its input strategy, bugs, tolerance, benchmark inputs and record."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from rlverify import reference
 from rlverify.registry.bugs import BugHypothesis, bootstrap, loss_bugs, target_bugs
-from rlverify.registry.cases import Case, MLPParams, bench_mlp, bench_normal
+from rlverify.registry.cases import Case, bench_mlp, bench_normal
 from rlverify.registry.equations._shared import (
     DONE,
     GAMMA,
@@ -20,7 +18,10 @@ from rlverify.registry.equations._shared import (
     MISPLACED_SQUARE,
     NO_TERMINAL,
     REWARD,
+    bench_actor_critic,
+    critic_values,
     mse_loss_tolerance,
+    state_action_sizes,
 )
 from rlverify.registry.record import Benchmark, Contract, Equation, GradientCheck, Symbol
 from rlverify.registry.strategies import (
@@ -33,24 +34,15 @@ from rlverify.registry.strategies import (
 )
 from rlverify.registry.tolerance import Outputs, UlpTolerance, network_scale, scale_of, sum_scale
 
-__all__ = [
-    "actor_loss_cases",
-    "critic_loss_cases",
-    "ddpg_target_cases",
-    "dpg_cases",
-    "td3_target_cases",
-]
-
-# --- inputs -------------------------------------------------------------------------------
+__all__ = ["critic_loss_cases", "ddpg_target_cases", "td3_target_cases"]
 
 
-def _state_action_sizes() -> st.SearchStrategy[tuple[int, int, int]]:
-    return st.tuples(batch_sizes(16), st.integers(1, 4), st.integers(1, 3))
+# --- ddpg_critic_target --------------------------------------------------------------------------
 
 
 @st.composite
 def ddpg_target_cases(draw: st.DrawFn) -> Case:
-    B, F, A = draw(_state_action_sizes())
+    B, F, A = draw(state_action_sizes())
     return {
         "reward": draw(float_arrays(B, -10.0, 10.0)),
         "next_state": draw(float_arrays((B, F), -2.0, 2.0)),
@@ -61,57 +53,6 @@ def ddpg_target_cases(draw: st.DrawFn) -> Case:
     }
 
 
-@st.composite
-def critic_loss_cases(draw: st.DrawFn) -> Case:
-    B = draw(batch_sizes())
-    return {"q_values": draw(float_arrays(B)), "target": draw(float_arrays(B))}
-
-
-@st.composite
-def actor_loss_cases(draw: st.DrawFn) -> Case:
-    B, F, A = draw(_state_action_sizes())
-    return {
-        "states": draw(float_arrays((B, F), -2.0, 2.0)),
-        "actor": draw(mlp_params(F, A, output_activation="tanh")),
-        "critic": draw(mlp_params(F + A, 1, state_features=F)),
-    }
-
-
-dpg_cases = actor_loss_cases
-"""The deterministic policy gradient takes the same inputs as the actor loss."""
-
-
-@st.composite
-def td3_target_cases(draw: st.DrawFn) -> Case:
-    """A TD3 target case: one to three target critics, noise up to twice the clip (so both the noise
-    clip and the action clip are reached), ``noise_clip`` 0, ½ or any float32 in [0, 1]."""
-    B, F, A = draw(_state_action_sizes())
-    critics = draw(st.integers(1, 3))
-    return {
-        "reward": draw(float_arrays(B, -10.0, 10.0)),
-        "next_state": draw(float_arrays((B, F), -2.0, 2.0)),
-        "terminated": draw(bool_arrays(B)),
-        "noise": draw(float_arrays((B, A), -2.0, 2.0)),
-        "target_actor": draw(mlp_params(F, A, output_activation="tanh")),
-        "target_critics": [draw(mlp_params(F + A, 1, state_features=F)) for _ in range(critics)],
-        "gamma": draw(unit_interval()),
-        "noise_clip": draw(st.one_of(st.sampled_from([0.0, 0.5]), floats(0.0, 1.0))),
-    }
-
-
-# --- bugs ---------------------------------------------------------------------------------
-
-
-def _critic_at(
-    params: MLPParams, states: Any, actions: Any, *, swapped: bool = False
-) -> NDArray[np.float64]:
-    first, second = (actions, states) if swapped else (states, actions)
-    x = np.concatenate(
-        [np.asarray(first, dtype=np.float64), np.asarray(second, dtype=np.float64)], axis=1
-    )
-    return np.asarray(params.numpy_network().forward(x)[:, 0], dtype=np.float64)
-
-
 def _ddpg_values(
     case: Case, *, swapped: bool = False, zero_action: bool = False
 ) -> NDArray[np.float64]:
@@ -119,10 +60,10 @@ def _ddpg_values(
     actions = case["target_actor"].numpy_actor()(s2)
     if zero_action:
         actions = np.zeros_like(actions)
-    return _critic_at(case["target_critic"], s2, actions, swapped=swapped)
+    return critic_values(case["target_critic"], s2, actions, swapped=swapped)
 
 
-DDPG_CRITIC_TARGET: tuple[BugHypothesis, ...] = (
+DDPG_CRITIC_TARGET_BUGS: tuple[BugHypothesis, ...] = (
     *target_bugs(_ddpg_values),
     BugHypothesis(
         "critic_arguments_swapped",
@@ -140,69 +81,79 @@ DDPG_CRITIC_TARGET: tuple[BugHypothesis, ...] = (
 )
 
 
-CRITIC_LOSS: tuple[BugHypothesis, ...] = tuple(
-    loss_bugs(lambda c: np.asarray(c["q_values"], dtype=np.float64), all_actions=False)
+def _bench_ddpg_critic_target(B: int) -> Case:
+    rng = np.random.default_rng(0)
+    actor, critic = bench_actor_critic(rng)
+    return {
+        "reward": bench_normal(rng, B),
+        "next_state": bench_normal(rng, (B, 3)),
+        "terminated": rng.random(B) < 0.1,
+        "target_actor": actor,
+        "target_critic": critic,
+        "gamma": 0.99,
+    }
+
+
+def _critic_target_scale(case: Case) -> float:
+    return scale_of([case["reward"]]) + network_scale("target_critic", "target_actor")(case)
+
+
+DDPG_CRITIC_TARGET = Equation(
+    name="ddpg_critic_target",
+    title="DDPG critic target",
+    section="3.4.1",
+    formula=r"y_i = r_i + \gamma (1 - d_i)\, Q'\bigl(s'_i, \pi'(s'_i; \theta^{\pi'});"
+    r" \theta^{Q'}\bigr)",
+    handout_formula=r"r + \gamma Q(s', \pi(s'; \theta^{\pi'}); \theta^{Q'})",
+    erratum=NO_TERMINAL,
+    symbols=(
+        REWARD,
+        Symbol("s'", "next_state", "next states, [B, F]"),
+        DONE,
+        Symbol(r"\pi'", "target_actor", "target actor, states [B, F] → actions [B, A]"),
+        Symbol("Q'", "target_critic", "target critic, (states, actions) → [B] or [B, 1]"),
+        GAMMA,
+    ),
+    citation="Lillicrap et al. (2016), Continuous control with deep RL, Algorithm 1",
+    cases=ddpg_target_cases,
+    positional=("reward", "next_state", "terminated"),
+    columns=("reward", "terminated"),
+    keyword=("target_actor", "target_critic", "gamma"),
+    tolerance=UlpTolerance(
+        16,
+        _critic_target_scale,
+        "two small networks in float32: each layer's rounding is amplified by at most "
+        "1 + Σ|W| + |b| of every later layer.",
+    ),
+    contract=Contract(
+        result_without_gradient=True,
+        grad_untouched=("target_actor", "target_critic"),
+        critic_at=("target_critic", "target_actor", "next_state"),
+    ),
+    bugs=DDPG_CRITIC_TARGET_BUGS,
+    benchmark=Benchmark(_bench_ddpg_critic_target),
 )
 
 
-def _actor_values(case: Case, *, swapped: bool = False) -> NDArray[np.float64]:
-    states = case["states"]
-    return _critic_at(case["critic"], states, case["actor"].numpy_actor()(states), swapped=swapped)
+# --- td3_critic_target ---------------------------------------------------------------------------
 
 
-ACTOR_LOSS: tuple[BugHypothesis, ...] = (
-    BugHypothesis(
-        "sign_flipped",
-        "returns +mean Q instead of −mean Q: minimising it would make the policy worse",
-        "the actor loss is -critic(states, actor(states)).mean()",
-        lambda c: [np.array(float(np.mean(_actor_values(c))))],
-    ),
-    BugHypothesis(
-        "sum_instead_of_mean",
-        "sums over the batch instead of averaging",
-        "use .mean(), not .sum()",
-        lambda c: [np.array(-float(np.sum(_actor_values(c))))],
-    ),
-    BugHypothesis(
-        "critic_arguments_swapped",
-        "calls the critic as Q(π(s), s): the state and action arguments are swapped "
-        "(a wrong action)",
-        "critic(states, actor(states))",
-        lambda c: [np.array(-float(np.mean(_actor_values(c, swapped=True))))],
-    ),
-)
-
-
-def _dpg(case: Case) -> Outputs:
-    return list(
-        reference.deterministic_policy_gradient(
-            case["states"], actor=case["actor"].numpy_actor(), critic=case["critic"].numpy_critic()
-        )
-    )
-
-
-DETERMINISTIC_POLICY_GRADIENT: tuple[BugHypothesis, ...] = (
-    BugHypothesis(
-        "sign_flipped",
-        "returns the gradient of the actor loss, ∇θ(−mean Q), instead of the ascent direction "
-        "∇θ mean Q: the sign is flipped",
-        "negate it, or differentiate mean Q rather than the loss",
-        lambda c: [-g for g in _dpg(c)],
-    ),
-    BugHypothesis(
-        "sum_instead_of_mean",
-        "sums the per-sample gradients instead of averaging them",
-        "divide by the batch size (differentiate a mean, not a sum)",
-        lambda c: [g * np.shape(c["states"])[0] for g in _dpg(c)],
-    ),
-    BugHypothesis(
-        "no_gradient",
-        "returns zeros: the action was detached before the critic, so no gradient reaches "
-        "the actor",
-        "do not detach actor(states) before passing it to the critic",
-        lambda c: [np.zeros_like(g) for g in _dpg(c)],
-    ),
-)
+@st.composite
+def td3_target_cases(draw: st.DrawFn) -> Case:
+    """A TD3 target case: one to three target critics, noise up to twice the clip (so both the noise
+    clip and the action clip are reached), ``noise_clip`` 0, ½ or any float32 in [0, 1]."""
+    B, F, A = draw(state_action_sizes())
+    critics = draw(st.integers(1, 3))
+    return {
+        "reward": draw(float_arrays(B, -10.0, 10.0)),
+        "next_state": draw(float_arrays((B, F), -2.0, 2.0)),
+        "terminated": draw(bool_arrays(B)),
+        "noise": draw(float_arrays((B, A), -2.0, 2.0)),
+        "target_actor": draw(mlp_params(F, A, output_activation="tanh")),
+        "target_critics": [draw(mlp_params(F + A, 1, state_features=F)) for _ in range(critics)],
+        "gamma": draw(unit_interval()),
+        "noise_clip": draw(st.one_of(st.sampled_from([0.0, 0.5]), floats(0.0, 1.0))),
+    }
 
 
 def _td3_values(
@@ -224,11 +175,11 @@ def _td3_values(
         action = action + (np.clip(noise, -c, c) if clip_noise else noise)
     if clip_action:
         action = np.clip(action, -bound, bound)
-    q = np.stack([_critic_at(critic, s2, action) for critic in case["target_critics"]])
+    q = np.stack([critic_values(critic, s2, action) for critic in case["target_critics"]])
     return np.asarray(reduce(q), dtype=np.float64)
 
 
-TD3_CRITIC_TARGET: tuple[BugHypothesis, ...] = (
+TD3_CRITIC_TARGET_BUGS: tuple[BugHypothesis, ...] = (
     *target_bugs(_td3_values),
     BugHypothesis(
         "no_target_smoothing",
@@ -276,69 +227,13 @@ TD3_CRITIC_TARGET: tuple[BugHypothesis, ...] = (
 )
 
 
-# --- tolerances, expected gradients, benchmark inputs -------------------------------------
-
-
-def _bench_networks(rng: np.random.Generator) -> tuple[MLPParams, MLPParams]:
-    """An actor 3 → 32 → 32 → 1 and a critic [3 + 1] → 32 → 32 → 1."""
-    return bench_mlp(rng, [3, 32, 32, 1], tanh_out=True), bench_mlp(
-        rng, [4, 32, 32, 1], critic_state=3
-    )
-
-
-def _bench_ddpg_critic_target(B: int) -> Case:
-    rng = np.random.default_rng(0)
-    actor, critic = _bench_networks(rng)
-    return {
-        "reward": bench_normal(rng, B),
-        "next_state": bench_normal(rng, (B, 3)),
-        "terminated": rng.random(B) < 0.1,
-        "target_actor": actor,
-        "target_critic": critic,
-        "gamma": 0.99,
-    }
-
-
-def _bench_critic_loss(B: int) -> Case:
-    rng = np.random.default_rng(0)
-    return {"q_values": bench_normal(rng, B), "target": bench_normal(rng, B)}
-
-
-def _bench_actor_loss(B: int) -> Case:
-    rng = np.random.default_rng(0)
-    actor, critic = _bench_networks(rng)
-    return {"states": bench_normal(rng, (B, 3)), "actor": actor, "critic": critic}
-
-
-def _bench_deterministic_policy_gradient(B: int) -> Case:
-    return _bench_actor_loss(B)
-
-
-def _critic_target_scale(case: Case) -> float:
-    return scale_of([case["reward"]]) + network_scale("target_critic", "target_actor")(case)
-
-
-def _critic_loss_gradient(case: Case) -> Outputs:
-    """∂L/∂Q_i = 2/B (Q_i − y_i)."""
-    q, y = case["q_values"], case["target"]
-    return [2.0 / q.shape[0] * (q - y)]
-
-
-def _actor_loss_gradient(case: Case) -> Outputs:
-    """∇θ L_actor = −Δθ, the negated deterministic policy gradient of the reference."""
-    dpg = reference.deterministic_policy_gradient(
-        case["states"], actor=case["actor"].numpy_actor(), critic=case["critic"].numpy_critic()
-    )
-    return [-g for g in dpg]
-
-
 def _td3_target_scale(case: Case) -> float:
     return scale_of([case["reward"]]) + network_scale("target_critics", "target_actor")(case)
 
 
 def _bench_td3_critic_target(B: int) -> Case:
     rng = np.random.default_rng(0)
-    actor, critic = _bench_networks(rng)
+    actor, critic = bench_actor_critic(rng)
     second = bench_mlp(rng, [4, 32, 32, 1], critic_state=3)
     return {
         "reward": bench_normal(rng, B),
@@ -352,197 +247,113 @@ def _bench_td3_critic_target(B: int) -> Case:
     }
 
 
-# --- the records -------------------------------------------------------------------------
-
-EQUATIONS: tuple[Equation, ...] = (
-    Equation(
-        name="ddpg_critic_target",
-        title="DDPG critic target",
-        section="3.4.1",
-        formula=r"y_i = r_i + \gamma (1 - d_i)\, Q'\bigl(s'_i, \pi'(s'_i; \theta^{\pi'});"
-        r" \theta^{Q'}\bigr)",
-        handout_formula=r"r + \gamma Q(s', \pi(s'; \theta^{\pi'}); \theta^{Q'})",
-        erratum=NO_TERMINAL,
-        symbols=(
-            REWARD,
-            Symbol("s'", "next_state", "next states, [B, F]"),
-            DONE,
-            Symbol(r"\pi'", "target_actor", "target actor, states [B, F] → actions [B, A]"),
-            Symbol("Q'", "target_critic", "target critic, (states, actions) → [B] or [B, 1]"),
-            GAMMA,
+TD3_CRITIC_TARGET = Equation(
+    name="td3_critic_target",
+    title="TD3 critic target (clipped double Q, target policy smoothing)",
+    section=None,
+    formula=r"y_i = r_i + \gamma (1 - d_i) \min_k Q'_k\bigl(s'_i, \tilde a_i\bigr), \quad"
+    r" \tilde a_i = \operatorname{clip}\bigl(\pi'(s'_i) + \operatorname{clip}(\varepsilon_i, -c, c),"
+    r" -1, 1\bigr)",
+    symbols=(
+        REWARD,
+        Symbol("s'", "next_state", "next states, [B, F]"),
+        DONE,
+        Symbol(r"\varepsilon", "noise", "target policy noise before clipping, [B, A]"),
+        Symbol(r"\pi'", "target_actor", "target actor, states [B, F] → actions [B, A] in [−1, 1]"),
+        Symbol(
+            "Q'_k",
+            "target_critics",
+            "one or more target critics, each (states, actions) → [B] or [B, 1]",
         ),
-        citation="Lillicrap et al. (2016), Continuous control with deep RL, Algorithm 1",
-        cases=ddpg_target_cases,
-        positional=("reward", "next_state", "terminated"),
-        columns=("reward", "terminated"),
-        keyword=("target_actor", "target_critic", "gamma"),
-        tolerance=UlpTolerance(
-            16,
-            _critic_target_scale,
-            "two small networks in float32: each layer's rounding is amplified by at most "
-            "1 + Σ|W| + |b| of every later layer.",
-        ),
-        contract=Contract(
-            result_without_gradient=True,
-            grad_untouched=("target_actor", "target_critic"),
-            critic_at=("target_critic", "target_actor", "next_state"),
-        ),
-        bugs=DDPG_CRITIC_TARGET,
-        benchmark=Benchmark(_bench_ddpg_critic_target),
+        GAMMA,
+        Symbol("c", "noise_clip", "bound of the noise, ≥ 0"),
     ),
-    Equation(
-        name="td3_critic_target",
-        title="TD3 critic target (clipped double Q, target policy smoothing)",
-        section=None,
-        formula=r"y_i = r_i + \gamma (1 - d_i) \min_k Q'_k\bigl(s'_i, \tilde a_i\bigr), \quad"
-        r" \tilde a_i = \operatorname{clip}\bigl(\pi'(s'_i) + \operatorname{clip}(\varepsilon_i, -c, c),"
-        r" -1, 1\bigr)",
-        symbols=(
-            REWARD,
-            Symbol("s'", "next_state", "next states, [B, F]"),
-            DONE,
-            Symbol(r"\varepsilon", "noise", "target policy noise before clipping, [B, A]"),
-            Symbol(
-                r"\pi'", "target_actor", "target actor, states [B, F] → actions [B, A] in [−1, 1]"
-            ),
-            Symbol(
-                "Q'_k",
-                "target_critics",
-                "one or more target critics, each (states, actions) → [B] or [B, 1]",
-            ),
-            GAMMA,
-            Symbol("c", "noise_clip", "bound of the noise, ≥ 0"),
-        ),
-        citation="Fujimoto, van Hoof & Meger (2018), Addressing function approximation error in "
-        "actor-critic methods, Algorithm 1; Stable-Baselines3's TD3 (actions in [−1, 1])",
-        cases=td3_target_cases,
-        positional=("reward", "next_state", "terminated", "noise"),
-        columns=("reward", "terminated"),
-        keyword=("target_actor", "target_critics", "gamma", "noise_clip"),
-        tolerance=UlpTolerance(
-            16,
-            _td3_target_scale,
-            "an actor and up to three critics in float32: each layer's rounding is amplified by at "
-            "most 1 + Σ|W| + |b| of every later layer; the two clips and the min add no error "
-            "(they are 1-Lipschitz).",
-        ),
-        notes=(
-            "The noise comes in as an argument, unclipped, so the target is deterministic and "
-            "checkable; the agent draws it (Fujimoto et al. use σ = 0.2, c = 0.5).",
-            "With one critic and a noise clip of 0 this is the DDPG target with actions clipped "
-            "to [−1, 1].",
-        ),
-        related=("ddpg_critic_target",),
-        contract=Contract(
-            result_without_gradient=True,
-            grad_untouched=("target_actor", "target_critics"),
-            critics=("target_critics",),
-        ),
-        bugs=TD3_CRITIC_TARGET,
-        benchmark=Benchmark(_bench_td3_critic_target),
+    citation="Fujimoto, van Hoof & Meger (2018), Addressing function approximation error in "
+    "actor-critic methods, Algorithm 1; Stable-Baselines3's TD3 (actions in [−1, 1])",
+    cases=td3_target_cases,
+    positional=("reward", "next_state", "terminated", "noise"),
+    columns=("reward", "terminated"),
+    keyword=("target_actor", "target_critics", "gamma", "noise_clip"),
+    tolerance=UlpTolerance(
+        16,
+        _td3_target_scale,
+        "an actor and up to three critics in float32: each layer's rounding is amplified by at "
+        "most 1 + Σ|W| + |b| of every later layer; the two clips and the min add no error "
+        "(they are 1-Lipschitz).",
     ),
-    Equation(
-        name="critic_loss",
-        title="DDPG critic loss (mean squared Bellman error)",
-        section="3.4.1",
-        formula=r"\mathcal{L}_{critic}(\theta^Q) = \frac{1}{N} \sum_i \bigl(Q(s_i, a_i; \theta^Q) -"
-        r" y_i\bigr)^2",
-        handout_formula=r"\mathcal{L}_{critic}(\theta^Q) = \frac{1}{N} \sum_{i} \left(Q(s, a; "
-        r"\theta^Q) - (r + \gamma Q(s', \pi(s'; \theta^{\pi'}); \theta^{Q'}))^2 \right)",
-        erratum=MISPLACED_SQUARE.format(printed="(Q − (r + γ Q')²)"),
-        symbols=(
-            Symbol(r"Q(s, a; \theta^Q)", "q_values", "critic values of the taken actions, [B]"),
-            Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
-        ),
-        citation="Lillicrap et al. (2016), Algorithm 1",
-        cases=critic_loss_cases,
-        positional=("q_values", "target"),
-        columns=("q_values", "target"),
-        keyword=(),
-        tolerance=mse_loss_tolerance(),
-        related=("ddpg_critic_target",),
-        contract=Contract(
-            no_gradient_into=("target",),
-            gradient=GradientCheck(
-                "q_values",
-                _critic_loss_gradient,
-                UlpTolerance(8, sum_scale("q_values", "target"), LOSS_GRADIENT_WHY),
-            ),
-        ),
-        bugs=CRITIC_LOSS,
-        benchmark=Benchmark(_bench_critic_loss),
+    notes=(
+        "The noise comes in as an argument, unclipped, so the target is deterministic and "
+        "checkable; the agent draws it (Fujimoto et al. use σ = 0.2, c = 0.5).",
+        "With one critic and a noise clip of 0 this is the DDPG target with actions clipped "
+        "to [−1, 1].",
     ),
-    Equation(
-        name="actor_loss",
-        title="DDPG actor loss",
-        section="3.4.2",
-        formula=r"\mathcal{L}_{actor}(\theta^\pi) = -\frac{1}{N} \sum_i Q\bigl(s_i, \pi(s_i;"
-        r" \theta^\pi); \theta^Q\bigr)",
-        symbols=(
-            Symbol("s", "states", "states, [B, F]"),
-            Symbol(r"\pi", "actor", "actor, states [B, F] → actions [B, A]"),
-            Symbol("Q", "critic", "critic, (states, actions) → [B] or [B, 1]"),
-        ),
-        citation="Silver et al. (2014), Deterministic policy gradient algorithms, Theorem 1",
-        cases=actor_loss_cases,
-        positional=("states",),
-        keyword=("actor", "critic"),
-        tolerance=UlpTolerance(
-            16,
-            network_scale("critic", "actor"),
-            "actor and critic in float32, then a mean: rounding amplified by both networks.",
-        ),
-        notes=(
-            "The handout gives the actor update as a gradient (§3.4.2); this is the loss whose "
-            "negative gradient it is. Minimising it with an optimiser over the actor's parameters "
-            "performs the update.",
-        ),
-        related=("deterministic_policy_gradient",),
-        contract=Contract(
-            gradient=GradientCheck(
-                "actor",
-                _actor_loss_gradient,
-                UlpTolerance(
-                    64,
-                    network_scale("critic", "actor", "states"),
-                    "float32 backpropagation against the reference's explicit chain rule.",
-                ),
-            ),
-            grad_untouched=("actor", "critic"),
-            critic_at=("critic", "actor", "states"),
-        ),
-        bugs=ACTOR_LOSS,
-        benchmark=Benchmark(_bench_actor_loss),
+    related=("ddpg_critic_target",),
+    contract=Contract(
+        result_without_gradient=True,
+        grad_untouched=("target_actor", "target_critics"),
+        critics=("target_critics",),
     ),
-    Equation(
-        name="deterministic_policy_gradient",
-        title="Deterministic policy gradient",
-        section="3.4.2",
-        formula=r"\Delta \theta^{\pi} = \frac{1}{N} \sum_{i} \nabla_{a} Q(s_i, a; \theta^{Q})"
-        r"\big|_{a = \pi(s_i; \theta^{\pi})} \nabla_{\theta^{\pi}} \pi(s_i; \theta^{\pi})",
-        symbols=(
-            Symbol("s", "states", "states, [B, F]"),
-            Symbol(r"\pi", "actor", "actor; its parameters are θ^π"),
-            Symbol("Q", "critic", "critic"),
-            Symbol(r"\Delta\theta^\pi", "(result)", "one array per actor parameter"),
-        ),
-        citation="Silver et al. (2014), Theorem 1; Lillicrap et al. (2016), eq. 6",
-        cases=dpg_cases,
-        positional=("states",),
-        keyword=("actor", "critic"),
-        tolerance=UlpTolerance(
-            64,
-            network_scale("critic", "actor", "states"),
-            "float32 backpropagation through both networks against an explicit float64 chain rule: "
-            "each factor of the chain rounds, amplified by the networks' magnitudes.",
-        ),
-        notes=(
-            "The reference multiplies explicit Jacobians (∇_a Q from the critic, ∇_θ π from the "
-            "actor); the torch implementation differentiates actor_loss with autograd.",
-        ),
-        related=("actor_loss",),
-        contract=Contract(grad_untouched=("critic",), critic_at=("critic", "actor", "states")),
-        bugs=DETERMINISTIC_POLICY_GRADIENT,
-        benchmark=Benchmark(_bench_deterministic_policy_gradient),
-    ),
+    bugs=TD3_CRITIC_TARGET_BUGS,
+    benchmark=Benchmark(_bench_td3_critic_target),
 )
+
+
+# --- critic_loss ---------------------------------------------------------------------------------
+
+
+@st.composite
+def critic_loss_cases(draw: st.DrawFn) -> Case:
+    B = draw(batch_sizes())
+    return {"q_values": draw(float_arrays(B)), "target": draw(float_arrays(B))}
+
+
+CRITIC_LOSS_BUGS: tuple[BugHypothesis, ...] = tuple(
+    loss_bugs(lambda c: np.asarray(c["q_values"], dtype=np.float64), all_actions=False)
+)
+
+
+def _bench_critic_loss(B: int) -> Case:
+    rng = np.random.default_rng(0)
+    return {"q_values": bench_normal(rng, B), "target": bench_normal(rng, B)}
+
+
+def _critic_loss_gradient(case: Case) -> Outputs:
+    """∂L/∂Q_i = 2/B (Q_i − y_i)."""
+    q, y = case["q_values"], case["target"]
+    return [2.0 / q.shape[0] * (q - y)]
+
+
+CRITIC_LOSS = Equation(
+    name="critic_loss",
+    title="DDPG critic loss (mean squared Bellman error)",
+    section="3.4.1",
+    formula=r"\mathcal{L}_{critic}(\theta^Q) = \frac{1}{N} \sum_i \bigl(Q(s_i, a_i; \theta^Q) -"
+    r" y_i\bigr)^2",
+    handout_formula=r"\mathcal{L}_{critic}(\theta^Q) = \frac{1}{N} \sum_{i} \left(Q(s, a; "
+    r"\theta^Q) - (r + \gamma Q(s', \pi(s'; \theta^{\pi'}); \theta^{Q'}))^2 \right)",
+    erratum=MISPLACED_SQUARE.format(printed="(Q − (r + γ Q')²)"),
+    symbols=(
+        Symbol(r"Q(s, a; \theta^Q)", "q_values", "critic values of the taken actions, [B]"),
+        Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
+    ),
+    citation="Lillicrap et al. (2016), Algorithm 1",
+    cases=critic_loss_cases,
+    positional=("q_values", "target"),
+    columns=("q_values", "target"),
+    keyword=(),
+    tolerance=mse_loss_tolerance(),
+    related=("ddpg_critic_target",),
+    contract=Contract(
+        no_gradient_into=("target",),
+        gradient=GradientCheck(
+            "q_values",
+            _critic_loss_gradient,
+            UlpTolerance(8, sum_scale("q_values", "target"), LOSS_GRADIENT_WHY),
+        ),
+    ),
+    bugs=CRITIC_LOSS_BUGS,
+    benchmark=Benchmark(_bench_critic_loss),
+)
+
+
+EQUATIONS: tuple[Equation, ...] = (DDPG_CRITIC_TARGET, TD3_CRITIC_TARGET, CRITIC_LOSS)

@@ -40,7 +40,8 @@ from rlverify.registry.tolerance import Outputs, UlpTolerance, sum_scale
 
 __all__ = ["double_dqn_target_cases", "dqn_loss_cases", "dqn_target_cases", "huber_loss_cases"]
 
-# --- inputs -------------------------------------------------------------------------------
+
+# --- dqn_td_target -------------------------------------------------------------------------------
 
 
 @st.composite
@@ -54,43 +55,11 @@ def dqn_target_cases(draw: st.DrawFn) -> Case:
     }
 
 
-@st.composite
-def double_dqn_target_cases(draw: st.DrawFn) -> Case:
-    B, A = draw(batch_sizes()), draw(action_counts())
-    return {
-        "reward": draw(float_arrays(B, -10.0, 10.0)),
-        "next_q_online": draw(float_arrays((B, A), ties=True)),
-        "next_q_target": draw(float_arrays((B, A))),
-        "terminated": draw(bool_arrays(B)),
-        "gamma": draw(unit_interval()),
-    }
-
-
-@st.composite
-def dqn_loss_cases(draw: st.DrawFn) -> Case:
-    B, A = draw(batch_sizes()), draw(action_counts())
-    return {
-        "q_values": draw(float_arrays((B, A))),
-        "action": draw(index_arrays(B, A)),
-        "target": draw(float_arrays(B)),
-    }
-
-
-@st.composite
-def huber_loss_cases(draw: st.DrawFn) -> Case:
-    """A DQN loss case and a ``delta``: 1 (torch's ``smooth_l1_loss``) or any float32 value in
-    [0.01, 100], so TD errors (up to 200) fall on both sides of it."""
-    return {**draw(dqn_loss_cases()), "delta": draw(st.one_of(st.just(1.0), floats(0.01, 100.0)))}
-
-
-# --- bugs ---------------------------------------------------------------------------------
-
-
 def _q(case: Case, name: str) -> NDArray[np.float64]:
     return np.asarray(case[name], dtype=np.float64)
 
 
-DQN_TD_TARGET: tuple[BugHypothesis, ...] = (
+DQN_TD_TARGET_BUGS: tuple[BugHypothesis, ...] = (
     *target_bugs(lambda c: _q(c, "next_q_values").max(axis=1)),
     BugHypothesis(
         "max_wrong_axis",
@@ -120,13 +89,68 @@ DQN_TD_TARGET: tuple[BugHypothesis, ...] = (
 )
 
 
+def _bench_dqn_td_target(B: int) -> Case:
+    rng = np.random.default_rng(0)
+    return {
+        "reward": bench_normal(rng, B),
+        "next_q_values": bench_normal(rng, (B, 4)),
+        "terminated": rng.random(B) < 0.1,
+        "gamma": 0.99,
+    }
+
+
+DQN_TD_TARGET = Equation(
+    name="dqn_td_target",
+    title="DQN target with a target network",
+    section="2.4.2",
+    formula=r"y_i = r_i + \gamma (1 - d_i) \max_{a'} Q(s'_i, a'; \theta^-)",
+    handout_formula=r"r + \gamma \max_{a'} Q(s', a'; \theta^{-})",
+    erratum=NO_TERMINAL,
+    symbols=(
+        REWARD,
+        Symbol(r"Q(s', \cdot; \theta^-)", "next_q_values", "target-network values, [B, A]"),
+        DONE,
+        GAMMA,
+    ),
+    citation="Mnih et al. (2015), Human-level control through deep RL, Algorithm 1",
+    cases=dqn_target_cases,
+    positional=("reward", "next_q_values", "terminated"),
+    columns=("reward", "terminated"),
+    keyword=("gamma",),
+    tolerance=UlpTolerance(
+        4,
+        sum_scale("reward", "next_q_values"),
+        "one multiply and one add, each rounded once (γ itself rounds to float32): a few ulps "
+        "of |r| + |max Q|.",
+    ),
+    contract=Contract(result_without_gradient=True),
+    bugs=DQN_TD_TARGET_BUGS,
+    benchmark=Benchmark(_bench_dqn_td_target),
+)
+
+
+# --- double_dqn_td_target ------------------------------------------------------------------------
+
+
+@st.composite
+def double_dqn_target_cases(draw: st.DrawFn) -> Case:
+    B, A = draw(batch_sizes()), draw(action_counts())
+    return {
+        "reward": draw(float_arrays(B, -10.0, 10.0)),
+        "next_q_online": draw(float_arrays((B, A), ties=True)),
+        "next_q_target": draw(float_arrays((B, A))),
+        "terminated": draw(bool_arrays(B)),
+        "gamma": draw(unit_interval()),
+    }
+
+
 def _double(case: Case, select: str, evaluate: str) -> NDArray[np.float64]:
     chosen = _q(case, select).argmax(axis=1)
     values = _q(case, evaluate)
     return np.asarray(values[np.arange(values.shape[0]), chosen], dtype=np.float64)
 
 
-DOUBLE_DQN_TD_TARGET: tuple[BugHypothesis, ...] = (
+DOUBLE_DQN_TD_TARGET_BUGS: tuple[BugHypothesis, ...] = (
     *target_bugs(lambda c: _double(c, "next_q_online", "next_q_target")),
     BugHypothesis(
         "selects_with_target_network",
@@ -152,7 +176,125 @@ DOUBLE_DQN_TD_TARGET: tuple[BugHypothesis, ...] = (
 )
 
 
-DQN_LOSS: tuple[BugHypothesis, ...] = tuple(loss_bugs(taken, all_actions=True))
+def _bench_double_dqn_td_target(B: int) -> Case:
+    rng = np.random.default_rng(0)
+    return {
+        "reward": bench_normal(rng, B),
+        "next_q_online": bench_normal(rng, (B, 4)),
+        "next_q_target": bench_normal(rng, (B, 4)),
+        "terminated": rng.random(B) < 0.1,
+        "gamma": 0.99,
+    }
+
+
+DOUBLE_DQN_TD_TARGET = Equation(
+    name="double_dqn_td_target",
+    title="Double DQN target",
+    section="2.2 (variants)",
+    formula=r"y_i = r_i + \gamma (1 - d_i)\, Q\bigl(s'_i, \arg\max_{a'} Q(s'_i, a'; \theta);"
+    r" \theta^-\bigr)",
+    symbols=(
+        REWARD,
+        Symbol(r"Q(s', \cdot; \theta)", "next_q_online", "online-network values, [B, A]"),
+        Symbol(r"Q(s', \cdot; \theta^-)", "next_q_target", "target-network values, [B, A]"),
+        DONE,
+        GAMMA,
+    ),
+    citation="van Hasselt, Guez & Silver (2016), Deep RL with Double Q-learning, eq. 4",
+    cases=double_dqn_target_cases,
+    positional=("reward", "next_q_online", "next_q_target", "terminated"),
+    columns=("reward", "terminated"),
+    keyword=("gamma",),
+    tolerance=UlpTolerance(
+        4,
+        sum_scale("reward", "next_q_target"),
+        "the argmax is exact (float32 inputs are exact in float64, ties go to the lowest index); "
+        "then one multiply and one add.",
+    ),
+    notes=("The handout names Double DQN among the variants of DQN (§2.2, item 8).",),
+    related=("dqn_td_target",),
+    contract=Contract(result_without_gradient=True),
+    bugs=DOUBLE_DQN_TD_TARGET_BUGS,
+    benchmark=Benchmark(_bench_double_dqn_td_target),
+)
+
+
+# --- dqn_loss ------------------------------------------------------------------------------------
+
+
+@st.composite
+def dqn_loss_cases(draw: st.DrawFn) -> Case:
+    B, A = draw(batch_sizes()), draw(action_counts())
+    return {
+        "q_values": draw(float_arrays((B, A))),
+        "action": draw(index_arrays(B, A)),
+        "target": draw(float_arrays(B)),
+    }
+
+
+DQN_LOSS_BUGS: tuple[BugHypothesis, ...] = tuple(loss_bugs(taken, all_actions=True))
+
+
+def _bench_dqn_loss(B: int) -> Case:
+    rng = np.random.default_rng(0)
+    return {
+        "q_values": bench_normal(rng, (B, 4)),
+        "action": rng.integers(0, 4, B),
+        "target": bench_normal(rng, B),
+    }
+
+
+def _dqn_loss_gradient(case: Case) -> Outputs:
+    """∂L/∂Q(s_i, a) = 2/B (Q(s_i, a_i) − y_i) where a = a_i, zero elsewhere."""
+    q, a, y = case["q_values"], case["action"], case["target"]
+    B = q.shape[0]
+    grad = np.zeros_like(q, dtype=np.float64)
+    rows = np.arange(B)
+    grad[rows, a] = 2.0 / B * (q[rows, a] - y)
+    return [grad]
+
+
+DQN_LOSS = Equation(
+    name="dqn_loss",
+    title="DQN loss (mean squared TD error)",
+    section="2.4.2",
+    formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_i \bigl(Q(s_i, a_i; \theta) - y_i\bigr)^2",
+    handout_formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_{i} \left(Q(s, a; \theta) - (r + "
+    r"\gamma \max_{a'} Q(s', a'; \theta^{-}))^2 \right)",
+    erratum=MISPLACED_SQUARE.format(printed="(Q − (r + γ max Q')²)"),
+    symbols=(
+        Symbol(r"Q(s, \cdot; \theta)", "q_values", "online-network values, [B, A]"),
+        Symbol("a", "action", "actions taken, integers [B]"),
+        Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
+    ),
+    citation="Mnih et al. (2015), eq. 2",
+    cases=dqn_loss_cases,
+    positional=("q_values", "action", "target"),
+    columns=("action", "target"),
+    keyword=(),
+    tolerance=mse_loss_tolerance(),
+    related=("dqn_td_target",),
+    contract=Contract(
+        no_gradient_into=("target",),
+        gradient=GradientCheck(
+            "q_values",
+            _dqn_loss_gradient,
+            UlpTolerance(8, sum_scale("q_values", "target"), LOSS_GRADIENT_WHY),
+        ),
+    ),
+    bugs=DQN_LOSS_BUGS,
+    benchmark=Benchmark(_bench_dqn_loss),
+)
+
+
+# --- huber_td_loss -------------------------------------------------------------------------------
+
+
+@st.composite
+def huber_loss_cases(draw: st.DrawFn) -> Case:
+    """A DQN loss case and a ``delta``: 1 (torch's ``smooth_l1_loss``) or any float32 value in
+    [0.01, 100], so TD errors (up to 200) fall on both sides of it."""
+    return {**draw(dqn_loss_cases()), "delta": draw(st.one_of(st.just(1.0), floats(0.01, 100.0)))}
 
 
 def _huber_mean(case: Case, *, delta: float | None = None, how: str = "huber") -> Outputs:
@@ -168,7 +310,7 @@ def _huber_mean(case: Case, *, delta: float | None = None, how: str = "huber") -
     return [np.array(float(np.mean(per_entry)))]
 
 
-HUBER_TD_LOSS: tuple[BugHypothesis, ...] = (
+HUBER_TD_LOSS_BUGS: tuple[BugHypothesis, ...] = (
     BugHypothesis(
         "squared_error",
         "uses the squared TD error (the handout's loss) instead of the Huber loss",
@@ -243,51 +385,8 @@ HUBER_TD_LOSS: tuple[BugHypothesis, ...] = (
 )
 
 
-# --- tolerances, expected gradients, benchmark inputs -------------------------------------
-
-
-def _bench_dqn_td_target(B: int) -> Case:
-    rng = np.random.default_rng(0)
-    return {
-        "reward": bench_normal(rng, B),
-        "next_q_values": bench_normal(rng, (B, 4)),
-        "terminated": rng.random(B) < 0.1,
-        "gamma": 0.99,
-    }
-
-
-def _bench_double_dqn_td_target(B: int) -> Case:
-    rng = np.random.default_rng(0)
-    return {
-        "reward": bench_normal(rng, B),
-        "next_q_online": bench_normal(rng, (B, 4)),
-        "next_q_target": bench_normal(rng, (B, 4)),
-        "terminated": rng.random(B) < 0.1,
-        "gamma": 0.99,
-    }
-
-
-def _bench_dqn_loss(B: int) -> Case:
-    rng = np.random.default_rng(0)
-    return {
-        "q_values": bench_normal(rng, (B, 4)),
-        "action": rng.integers(0, 4, B),
-        "target": bench_normal(rng, B),
-    }
-
-
 def _bench_huber_td_loss(B: int) -> Case:
     return {**_bench_dqn_loss(B), "delta": 1.0}
-
-
-def _dqn_loss_gradient(case: Case) -> Outputs:
-    """∂L/∂Q(s_i, a) = 2/B (Q(s_i, a_i) − y_i) where a = a_i, zero elsewhere."""
-    q, a, y = case["q_values"], case["action"], case["target"]
-    B = q.shape[0]
-    grad = np.zeros_like(q, dtype=np.float64)
-    rows = np.arange(B)
-    grad[rows, a] = 2.0 / B * (q[rows, a] - y)
-    return [grad]
 
 
 def _huber_scale(case: Case) -> float:
@@ -307,140 +406,50 @@ def _huber_loss_gradient(case: Case) -> Outputs:
     return [grad]
 
 
-# --- the records -------------------------------------------------------------------------
-
-EQUATIONS: tuple[Equation, ...] = (
-    Equation(
-        name="dqn_td_target",
-        title="DQN target with a target network",
-        section="2.4.2",
-        formula=r"y_i = r_i + \gamma (1 - d_i) \max_{a'} Q(s'_i, a'; \theta^-)",
-        handout_formula=r"r + \gamma \max_{a'} Q(s', a'; \theta^{-})",
-        erratum=NO_TERMINAL,
-        symbols=(
-            REWARD,
-            Symbol(r"Q(s', \cdot; \theta^-)", "next_q_values", "target-network values, [B, A]"),
-            DONE,
-            GAMMA,
-        ),
-        citation="Mnih et al. (2015), Human-level control through deep RL, Algorithm 1",
-        cases=dqn_target_cases,
-        positional=("reward", "next_q_values", "terminated"),
-        columns=("reward", "terminated"),
-        keyword=("gamma",),
-        tolerance=UlpTolerance(
-            4,
-            sum_scale("reward", "next_q_values"),
-            "one multiply and one add, each rounded once (γ itself rounds to float32): a few ulps "
-            "of |r| + |max Q|.",
-        ),
-        contract=Contract(result_without_gradient=True),
-        bugs=DQN_TD_TARGET,
-        benchmark=Benchmark(_bench_dqn_td_target),
+HUBER_TD_LOSS = Equation(
+    name="huber_td_loss",
+    title="Huber TD loss",
+    section=None,
+    formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_i h_\delta\bigl(Q(s_i, a_i; \theta) - y_i\bigr),"
+    r" \quad h_\delta(x) = \begin{cases} \tfrac12 x^2 & |x| \le \delta \\"
+    r" \delta\,(|x| - \tfrac12 \delta) & \text{otherwise} \end{cases}",
+    symbols=(
+        Symbol(r"Q(s, \cdot; \theta)", "q_values", "online-network values, [B, A]"),
+        Symbol("a", "action", "actions taken, integers [B]"),
+        Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
+        Symbol(r"\delta", "delta", "where the loss turns from quadratic to linear, > 0"),
     ),
-    Equation(
-        name="double_dqn_td_target",
-        title="Double DQN target",
-        section="2.2 (variants)",
-        formula=r"y_i = r_i + \gamma (1 - d_i)\, Q\bigl(s'_i, \arg\max_{a'} Q(s'_i, a'; \theta);"
-        r" \theta^-\bigr)",
-        symbols=(
-            REWARD,
-            Symbol(r"Q(s', \cdot; \theta)", "next_q_online", "online-network values, [B, A]"),
-            Symbol(r"Q(s', \cdot; \theta^-)", "next_q_target", "target-network values, [B, A]"),
-            DONE,
-            GAMMA,
-        ),
-        citation="van Hasselt, Guez & Silver (2016), Deep RL with Double Q-learning, eq. 4",
-        cases=double_dqn_target_cases,
-        positional=("reward", "next_q_online", "next_q_target", "terminated"),
-        columns=("reward", "terminated"),
-        keyword=("gamma",),
-        tolerance=UlpTolerance(
-            4,
-            sum_scale("reward", "next_q_target"),
-            "the argmax is exact (float32 inputs are exact in float64, ties go to the lowest index); "
-            "then one multiply and one add.",
-        ),
-        notes=("The handout names Double DQN among the variants of DQN (§2.2, item 8).",),
-        related=("dqn_td_target",),
-        contract=Contract(result_without_gradient=True),
-        bugs=DOUBLE_DQN_TD_TARGET,
-        benchmark=Benchmark(_bench_double_dqn_td_target),
+    citation="Huber (1964), Robust estimation of a location parameter; the loss of "
+    "Stable-Baselines3's and Tianshou's DQN (Mnih et al. (2015) clip the error's derivative "
+    "to [−1, 1], which is its gradient at δ = 1)",
+    cases=huber_loss_cases,
+    positional=("q_values", "action", "target"),
+    columns=("action", "target"),
+    keyword=("delta",),
+    tolerance=UlpTolerance(
+        4,
+        _huber_scale,
+        "B terms summed, each at most min(δ, |x|)·|x| with a slope of at most δ: the rounding "
+        "grows with B times min(δ, s)·s, s = |Q| + |y|.",
     ),
-    Equation(
-        name="dqn_loss",
-        title="DQN loss (mean squared TD error)",
-        section="2.4.2",
-        formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_i \bigl(Q(s_i, a_i; \theta) - y_i\bigr)^2",
-        handout_formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_{i} \left(Q(s, a; \theta) - (r + "
-        r"\gamma \max_{a'} Q(s', a'; \theta^{-}))^2 \right)",
-        erratum=MISPLACED_SQUARE.format(printed="(Q − (r + γ max Q')²)"),
-        symbols=(
-            Symbol(r"Q(s, \cdot; \theta)", "q_values", "online-network values, [B, A]"),
-            Symbol("a", "action", "actions taken, integers [B]"),
-            Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
-        ),
-        citation="Mnih et al. (2015), eq. 2",
-        cases=dqn_loss_cases,
-        positional=("q_values", "action", "target"),
-        columns=("action", "target"),
-        keyword=(),
-        tolerance=mse_loss_tolerance(),
-        related=("dqn_td_target",),
-        contract=Contract(
-            no_gradient_into=("target",),
-            gradient=GradientCheck(
-                "q_values",
-                _dqn_loss_gradient,
-                UlpTolerance(8, sum_scale("q_values", "target"), LOSS_GRADIENT_WHY),
-            ),
-        ),
-        bugs=DQN_LOSS,
-        benchmark=Benchmark(_bench_dqn_loss),
+    notes=(
+        "δ = 1 is torch's smooth_l1_loss; for another δ, smooth_l1_loss(beta=δ) is this loss "
+        "divided by δ.",
+        "Its gradient is the TD error clipped to [−δ, δ], divided by B: a large error pulls no "
+        "harder than δ.",
     ),
-    Equation(
-        name="huber_td_loss",
-        title="Huber TD loss",
-        section=None,
-        formula=r"\mathcal{L}(\theta) = \frac{1}{N} \sum_i h_\delta\bigl(Q(s_i, a_i; \theta) - y_i\bigr),"
-        r" \quad h_\delta(x) = \begin{cases} \tfrac12 x^2 & |x| \le \delta \\"
-        r" \delta\,(|x| - \tfrac12 \delta) & \text{otherwise} \end{cases}",
-        symbols=(
-            Symbol(r"Q(s, \cdot; \theta)", "q_values", "online-network values, [B, A]"),
-            Symbol("a", "action", "actions taken, integers [B]"),
-            Symbol("y", "target", "regression targets, [B]; no gradient flows into them"),
-            Symbol(r"\delta", "delta", "where the loss turns from quadratic to linear, > 0"),
+    related=("dqn_loss",),
+    contract=Contract(
+        no_gradient_into=("target",),
+        gradient=GradientCheck(
+            "q_values",
+            _huber_loss_gradient,
+            UlpTolerance(8, sum_scale("q_values", "target"), LOSS_GRADIENT_WHY),
         ),
-        citation="Huber (1964), Robust estimation of a location parameter; the loss of "
-        "Stable-Baselines3's and Tianshou's DQN (Mnih et al. (2015) clip the error's derivative "
-        "to [−1, 1], which is its gradient at δ = 1)",
-        cases=huber_loss_cases,
-        positional=("q_values", "action", "target"),
-        columns=("action", "target"),
-        keyword=("delta",),
-        tolerance=UlpTolerance(
-            4,
-            _huber_scale,
-            "B terms summed, each at most min(δ, |x|)·|x| with a slope of at most δ: the rounding "
-            "grows with B times min(δ, s)·s, s = |Q| + |y|.",
-        ),
-        notes=(
-            "δ = 1 is torch's smooth_l1_loss; for another δ, smooth_l1_loss(beta=δ) is this loss "
-            "divided by δ.",
-            "Its gradient is the TD error clipped to [−δ, δ], divided by B: a large error pulls no "
-            "harder than δ.",
-        ),
-        related=("dqn_loss",),
-        contract=Contract(
-            no_gradient_into=("target",),
-            gradient=GradientCheck(
-                "q_values",
-                _huber_loss_gradient,
-                UlpTolerance(8, sum_scale("q_values", "target"), LOSS_GRADIENT_WHY),
-            ),
-        ),
-        bugs=HUBER_TD_LOSS,
-        benchmark=Benchmark(_bench_huber_td_loss),
     ),
+    bugs=HUBER_TD_LOSS_BUGS,
+    benchmark=Benchmark(_bench_huber_td_loss),
 )
+
+
+EQUATIONS: tuple[Equation, ...] = (DQN_TD_TARGET, DOUBLE_DQN_TD_TARGET, DQN_LOSS, HUBER_TD_LOSS)

@@ -23,7 +23,8 @@ from rlverify.registry.tolerance import BinomialTolerance, Outputs, UlpTolerance
 
 __all__ = ["epsilon_greedy_cases", "linear_schedule_cases"]
 
-# --- inputs -------------------------------------------------------------------------------
+
+# --- epsilon_greedy ------------------------------------------------------------------------------
 
 
 @st.composite
@@ -34,19 +35,6 @@ def epsilon_greedy_cases(draw: st.DrawFn) -> Case:
         "epsilon": draw(unit_interval()),
         "seed": draw(st.integers(0, 2**32 - 1)),
     }
-
-
-@st.composite
-def linear_schedule_cases(draw: st.DrawFn) -> Case:
-    return {
-        "start": draw(floats(-10.0, 10.0)),
-        "end": draw(floats(-10.0, 10.0)),
-        "duration": draw(st.integers(1, 10_000)),
-        "step": draw(st.integers(0, 20_000)),
-    }
-
-
-# --- bugs ---------------------------------------------------------------------------------
 
 
 def _greedy_mix(case: Case, *, explore: float, greedy: NDArray[np.float64]) -> Outputs:
@@ -82,7 +70,7 @@ def _random_ties(case: Case) -> NDArray[np.float64]:
     return np.asarray(best / best.sum(axis=1, keepdims=True), dtype=np.float64)
 
 
-EPSILON_GREEDY: tuple[BugHypothesis, ...] = (
+EPSILON_GREEDY_BUGS: tuple[BugHypothesis, ...] = (
     BugHypothesis(
         "inverted_epsilon",
         "explores with probability 1 − ε and exploits with probability ε",
@@ -126,75 +114,10 @@ EPSILON_GREEDY: tuple[BugHypothesis, ...] = (
 )
 
 
-def _schedule(case: Case, how: str) -> Outputs:
-    start, end, T, t = case["start"], case["end"], case["duration"], case["step"]
-    if how in ("one_ahead", "one_behind"):
-        shifted = t + 1 if how == "one_ahead" else max(t - 1, 0)
-        return [np.array(start + (end - start) * min(shifted / T, 1.0))]
-    if how == "no_clip":
-        return [np.array(start + (end - start) * t / T)]
-    if how == "integer_division":
-        return [np.array(start + (end - start) * min(t // T, 1))]
-    return [np.array(end + (start - end) * min(t / T, 1.0))]  # swapped ends
-
-
-def _shifted(how: str) -> Callable[[Case], Outputs]:
-    return lambda case: _schedule(case, how)
-
-
-LINEAR_SCHEDULE: tuple[BugHypothesis, ...] = (
-    BugHypothesis(
-        "no_clip",
-        "keeps going past the end of the ramp: the fraction t/T is not clipped at 1",
-        "fraction = min(step / duration, 1)",
-        lambda c: _schedule(c, "no_clip"),
-    ),
-    BugHypothesis(
-        "integer_division",
-        "divides with // : the fraction is 0 until the end of the ramp, then 1",
-        "use true division, step / duration",
-        lambda c: _schedule(c, "integer_division"),
-    ),
-    *(
-        BugHypothesis(
-            "off_by_one_step",
-            "is one step off: the value of step + 1 or step − 1 (a counter incremented before "
-            "the schedule is read, or steps counted from 1)",
-            "read the schedule at the step the action is taken in, counting from 0 (ε₀ at step 0)",
-            _shifted(how),
-        )
-        for how in ("one_ahead", "one_behind")
-    ),
-    BugHypothesis(
-        "start_end_swapped",
-        "runs from end to start: the two ends are swapped",
-        "start + fraction · (end − start)",
-        lambda c: _schedule(c, "swapped"),
-    ),
-)
-
-
-# --- tolerances, expected gradients, benchmark inputs -------------------------------------
-
-
 def _bench_epsilon_greedy(B: int) -> Case:
     # One draw per row (the cross-check draws EPSILON_GREEDY_DRAWS of each).
     rng = np.random.default_rng(0)
     return {"q_values": bench_normal(rng, (B, 4)), "epsilon": 0.1, "seed": 0, "draws": 1}
-
-
-def _bench_linear_schedule(B: int) -> Case:
-    return {"start": 1.0, "end": 0.05, "duration": 10_000, "step": B}
-
-
-SCHEDULE_ULPS = 9.0
-"""The linear schedule's tolerance in ulps of ``max(|start|, |end|)``: the 5.5 of a rearranged
-form plus the reference's 3.5 (the record's reason derives them)."""
-
-
-def _schedule_scale(case: Case) -> float:
-    """``max(|start|, |end|)``: what the ramp's roundings are relative to."""
-    return max(abs(float(case["start"])), abs(float(case["end"])))
 
 
 EPSILON_GREEDY_DRAWS = 2000
@@ -257,76 +180,152 @@ def _epsilon_greedy_distribution(case: Case) -> Outputs:
     return [p]
 
 
-# --- the records -------------------------------------------------------------------------
-
-EQUATIONS: tuple[Equation, ...] = (
-    Equation(
-        name="epsilon_greedy",
-        title="ε-greedy action selection",
-        section="2.1.7",
-        formula=r"a = \begin{cases} \arg\max_{a'} Q(s, a') & \text{w.p. } 1 - \epsilon \\"
-        r" \mathrm{Uniform}\{0, \dots, A - 1\} & \text{w.p. } \epsilon \end{cases}",
-        symbols=(
-            Symbol("Q(s, ·)", "q_values", "action values, [B, A]"),
-            Symbol(r"\epsilon", "epsilon", "exploration rate, in [0, 1]"),
-            Symbol("—", "rng", "NumPy Generator (reference) or torch.Generator (torch)"),
-        ),
-        citation="Sutton & Barto (2018), §2.2; Mnih et al. (2015)",
-        cases=epsilon_greedy_cases,
-        positional=("q_values",),
-        keyword=("epsilon", "rng"),
-        tolerance=BinomialTolerance(
-            EPSILON_GREEDY_DRAWS,
-            6.0,
-            "a sampler cannot match another sampler draw for draw; each row is sampled 2000 times "
-            "and every action's frequency must lie within 6 standard errors of its exact probability "
-            "(a false alarm about once in 10⁹ frequencies).",
-        ),
-        oracle=_epsilon_greedy_distribution,
-        prepare=_epsilon_greedy_prepare,
-        collect=_epsilon_greedy_collect,
-        repeated_calls=RepeatedCalls(EPSILON_GREEDY_DRAWS, _one_call, _over_calls),
-        notes=(
-            "The greedy action is taken with probability 1 − ε + ε/A; ties go to the lowest index.",
-        ),
-        bugs=EPSILON_GREEDY,
-        benchmark=Benchmark(_bench_epsilon_greedy),
+EPSILON_GREEDY = Equation(
+    name="epsilon_greedy",
+    title="ε-greedy action selection",
+    section="2.1.7",
+    formula=r"a = \begin{cases} \arg\max_{a'} Q(s, a') & \text{w.p. } 1 - \epsilon \\"
+    r" \mathrm{Uniform}\{0, \dots, A - 1\} & \text{w.p. } \epsilon \end{cases}",
+    symbols=(
+        Symbol("Q(s, ·)", "q_values", "action values, [B, A]"),
+        Symbol(r"\epsilon", "epsilon", "exploration rate, in [0, 1]"),
+        Symbol("—", "rng", "NumPy Generator (reference) or torch.Generator (torch)"),
     ),
-    Equation(
-        name="linear_schedule",
-        title="Linear ε schedule",
-        section="2.1.7",
-        formula=r"\epsilon_t = \epsilon_0 + \min\!\left(\tfrac{t}{T}, 1\right) (\epsilon_{end} -"
-        r" \epsilon_0)",
-        symbols=(
-            Symbol(r"\epsilon_0", "start", "value at step 0"),
-            Symbol(r"\epsilon_{end}", "end", "value from step T on"),
-            Symbol("T", "duration", "steps of the ramp, ≥ 1"),
-            Symbol("t", "step", "current step, ≥ 0"),
-        ),
-        citation="Mnih et al. (2015), Methods: ε annealed linearly from 1 to 0.1",
-        cases=linear_schedule_cases,
-        positional=("start", "end", "duration", "step"),
-        keyword=(),
-        dtypes=("float64",),
-        tolerance=UlpTolerance(
-            SCHEDULE_ULPS,
-            _schedule_scale,
-            "float64 arithmetic, conditioned by the ends, not by the result: with "
-            "M = max(|ε₀|, |ε_end|), every value a form of the ramp computes (t/T ≤ 1, 1 − t/T, "
-            "ε_end − ε₀, the fraction times it, (1 − t/T)·ε₀, the sum) is at most 2M, and each "
-            "later operation carries an earlier error forward by a factor of at most 1; so each "
-            "rounding adds at most ½ ulp of 2M. The longest correct forms (1 − (1 − t/T) as "
-            "Stable-Baselines3's get_linear_fn writes it, or (1 − f)·ε₀ + f·ε_end) round 5.5 times, "
-            "at most 5.5 ulps of M from the exact value, the reference's ε₀ + f·(ε_end − ε₀) 3.5: "
-            "any two differ by at most 9 ulps of M. Relative to M, not to max(1, M): ends near "
-            "zero are judged at their own scale.",
-        ),
-        notes=(
-            "For a decaying schedule this is max(ε_end, ε_0 + t(ε_end − ε_0)/T); the clipped "
-            "fraction also serves a rising one.",
-        ),
-        bugs=LINEAR_SCHEDULE,
-        benchmark=Benchmark(_bench_linear_schedule),
+    citation="Sutton & Barto (2018), §2.2; Mnih et al. (2015)",
+    cases=epsilon_greedy_cases,
+    positional=("q_values",),
+    keyword=("epsilon", "rng"),
+    tolerance=BinomialTolerance(
+        EPSILON_GREEDY_DRAWS,
+        6.0,
+        "a sampler cannot match another sampler draw for draw; each row is sampled 2000 times "
+        "and every action's frequency must lie within 6 standard errors of its exact probability "
+        "(a false alarm about once in 10⁹ frequencies).",
+    ),
+    oracle=_epsilon_greedy_distribution,
+    prepare=_epsilon_greedy_prepare,
+    collect=_epsilon_greedy_collect,
+    repeated_calls=RepeatedCalls(EPSILON_GREEDY_DRAWS, _one_call, _over_calls),
+    notes=(
+        "The greedy action is taken with probability 1 − ε + ε/A; ties go to the lowest index.",
+    ),
+    bugs=EPSILON_GREEDY_BUGS,
+    benchmark=Benchmark(_bench_epsilon_greedy),
+)
+
+
+# --- linear_schedule -----------------------------------------------------------------------------
+
+
+@st.composite
+def linear_schedule_cases(draw: st.DrawFn) -> Case:
+    return {
+        "start": draw(floats(-10.0, 10.0)),
+        "end": draw(floats(-10.0, 10.0)),
+        "duration": draw(st.integers(1, 10_000)),
+        "step": draw(st.integers(0, 20_000)),
+    }
+
+
+def _schedule(case: Case, how: str) -> Outputs:
+    start, end, T, t = case["start"], case["end"], case["duration"], case["step"]
+    if how in ("one_ahead", "one_behind"):
+        shifted = t + 1 if how == "one_ahead" else max(t - 1, 0)
+        return [np.array(start + (end - start) * min(shifted / T, 1.0))]
+    if how == "no_clip":
+        return [np.array(start + (end - start) * t / T)]
+    if how == "integer_division":
+        return [np.array(start + (end - start) * min(t // T, 1))]
+    return [np.array(end + (start - end) * min(t / T, 1.0))]  # swapped ends
+
+
+def _shifted(how: str) -> Callable[[Case], Outputs]:
+    return lambda case: _schedule(case, how)
+
+
+LINEAR_SCHEDULE_BUGS: tuple[BugHypothesis, ...] = (
+    BugHypothesis(
+        "no_clip",
+        "keeps going past the end of the ramp: the fraction t/T is not clipped at 1",
+        "fraction = min(step / duration, 1)",
+        lambda c: _schedule(c, "no_clip"),
+    ),
+    BugHypothesis(
+        "integer_division",
+        "divides with // : the fraction is 0 until the end of the ramp, then 1",
+        "use true division, step / duration",
+        lambda c: _schedule(c, "integer_division"),
+    ),
+    *(
+        BugHypothesis(
+            "off_by_one_step",
+            "is one step off: the value of step + 1 or step − 1 (a counter incremented before "
+            "the schedule is read, or steps counted from 1)",
+            "read the schedule at the step the action is taken in, counting from 0 (ε₀ at step 0)",
+            _shifted(how),
+        )
+        for how in ("one_ahead", "one_behind")
+    ),
+    BugHypothesis(
+        "start_end_swapped",
+        "runs from end to start: the two ends are swapped",
+        "start + fraction · (end − start)",
+        lambda c: _schedule(c, "swapped"),
     ),
 )
+
+
+def _bench_linear_schedule(B: int) -> Case:
+    return {"start": 1.0, "end": 0.05, "duration": 10_000, "step": B}
+
+
+SCHEDULE_ULPS = 9.0
+"""The linear schedule's tolerance in ulps of ``max(|start|, |end|)``: the 5.5 of a rearranged
+form plus the reference's 3.5 (the record's reason derives them)."""
+
+
+def _schedule_scale(case: Case) -> float:
+    """``max(|start|, |end|)``: what the ramp's roundings are relative to."""
+    return max(abs(float(case["start"])), abs(float(case["end"])))
+
+
+LINEAR_SCHEDULE = Equation(
+    name="linear_schedule",
+    title="Linear ε schedule",
+    section="2.1.7",
+    formula=r"\epsilon_t = \epsilon_0 + \min\!\left(\tfrac{t}{T}, 1\right) (\epsilon_{end} -"
+    r" \epsilon_0)",
+    symbols=(
+        Symbol(r"\epsilon_0", "start", "value at step 0"),
+        Symbol(r"\epsilon_{end}", "end", "value from step T on"),
+        Symbol("T", "duration", "steps of the ramp, ≥ 1"),
+        Symbol("t", "step", "current step, ≥ 0"),
+    ),
+    citation="Mnih et al. (2015), Methods: ε annealed linearly from 1 to 0.1",
+    cases=linear_schedule_cases,
+    positional=("start", "end", "duration", "step"),
+    keyword=(),
+    dtypes=("float64",),
+    tolerance=UlpTolerance(
+        SCHEDULE_ULPS,
+        _schedule_scale,
+        "float64 arithmetic, conditioned by the ends, not by the result: with "
+        "M = max(|ε₀|, |ε_end|), every value a form of the ramp computes (t/T ≤ 1, 1 − t/T, "
+        "ε_end − ε₀, the fraction times it, (1 − t/T)·ε₀, the sum) is at most 2M, and each "
+        "later operation carries an earlier error forward by a factor of at most 1; so each "
+        "rounding adds at most ½ ulp of 2M. The longest correct forms (1 − (1 − t/T) as "
+        "Stable-Baselines3's get_linear_fn writes it, or (1 − f)·ε₀ + f·ε_end) round 5.5 times, "
+        "at most 5.5 ulps of M from the exact value, the reference's ε₀ + f·(ε_end − ε₀) 3.5: "
+        "any two differ by at most 9 ulps of M. Relative to M, not to max(1, M): ends near "
+        "zero are judged at their own scale.",
+    ),
+    notes=(
+        "For a decaying schedule this is max(ε_end, ε_0 + t(ε_end − ε_0)/T); the clipped "
+        "fraction also serves a rising one.",
+    ),
+    bugs=LINEAR_SCHEDULE_BUGS,
+    benchmark=Benchmark(_bench_linear_schedule),
+)
+
+
+EQUATIONS: tuple[Equation, ...] = (EPSILON_GREEDY, LINEAR_SCHEDULE)

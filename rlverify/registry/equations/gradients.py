@@ -15,7 +15,8 @@ from rlverify.registry.tolerance import Outputs, UlpTolerance, scale_of
 
 __all__ = ["clip_grad_norm_cases"]
 
-# --- inputs -------------------------------------------------------------------------------
+
+# --- clip_grad_norm ------------------------------------------------------------------------------
 
 
 @st.composite
@@ -24,9 +25,6 @@ def clip_grad_norm_cases(draw: st.DrawFn) -> Case:
         "gradients": draw(gradient_lists()),
         "max_norm": draw(st.one_of(st.sampled_from([1.0, math.inf]), floats(1e-3, 100.0))),
     }
-
-
-# --- bugs ---------------------------------------------------------------------------------
 
 
 def _clip(case: Case, how: str) -> Outputs:
@@ -48,7 +46,7 @@ def _clip(case: Case, how: str) -> Outputs:
     return [g_k * coefficient for g_k in g]
 
 
-CLIP_GRAD_NORM: tuple[BugHypothesis, ...] = (
+CLIP_GRAD_NORM_BUGS: tuple[BugHypothesis, ...] = (
     BugHypothesis(
         "per_tensor_norm",
         "clips each gradient by its own norm instead of by the norm of all of them together",
@@ -83,9 +81,6 @@ CLIP_GRAD_NORM: tuple[BugHypothesis, ...] = (
 )
 
 
-# --- tolerances, expected gradients, benchmark inputs -------------------------------------
-
-
 def _bench_clip_grad_norm(B: int) -> Case:
     # B plays the part of the layer width; the norm is above the cap, so every gradient is scaled.
     rng = np.random.default_rng(0)
@@ -99,44 +94,43 @@ def _clip_scale(case: Case) -> float:
     return (entries + 4) * scale_of(case["gradients"])
 
 
-# --- the records -------------------------------------------------------------------------
-
-EQUATIONS: tuple[Equation, ...] = (
-    Equation(
-        name="clip_grad_norm",
-        title="Gradient clipping by global norm",
-        section=None,
-        formula=r"g_k \leftarrow g_k \min\Bigl(1, \frac{c}{\lVert g \rVert_2 + \varepsilon}\Bigr),"
-        r" \quad \lVert g \rVert_2 = \sqrt{\textstyle\sum_k \lVert g_k \rVert_2^2}",
-        symbols=(
-            Symbol(
-                "g_k",
-                "gradients",
-                "the gradients, arrays of any shapes; torch scales them in place",
-            ),
-            Symbol("c", "max_norm", "the largest global norm let through, > 0 (inf: no clipping)"),
-            Symbol(r"\varepsilon", "(constant)", "10⁻⁶, torch's, keeps the coefficient finite"),
+CLIP_GRAD_NORM = Equation(
+    name="clip_grad_norm",
+    title="Gradient clipping by global norm",
+    section=None,
+    formula=r"g_k \leftarrow g_k \min\Bigl(1, \frac{c}{\lVert g \rVert_2 + \varepsilon}\Bigr),"
+    r" \quad \lVert g \rVert_2 = \sqrt{\textstyle\sum_k \lVert g_k \rVert_2^2}",
+    symbols=(
+        Symbol(
+            "g_k",
+            "gradients",
+            "the gradients, arrays of any shapes; torch scales them in place",
         ),
-        citation="Pascanu, Mikolov & Bengio (2013), On the difficulty of training recurrent neural "
-        "networks, Algorithm 1; torch.nn.utils.clip_grad_norm_",
-        cases=clip_grad_norm_cases,
-        positional=("gradients",),
-        keyword=("max_norm",),
-        in_place="gradients",
-        tolerance=UlpTolerance(
-            4,
-            _clip_scale,
-            "the norm sums the squares of every entry, so it and the coefficient round by up to "
-            "about n ulps for n entries; the coefficient is at most 1.",
-        ),
-        notes=(
-            "The reference returns new arrays; the torch implementation scales the tensors in place "
-            "and returns the total norm before clipping, as torch.nn.utils.clip_grad_norm_ does, "
-            "with the same gradients bit for bit.",
-            "One coefficient scales every gradient, so the direction of the whole gradient is kept; "
-            "gradients within the cap are left as they are.",
-        ),
-        bugs=CLIP_GRAD_NORM,
-        benchmark=Benchmark(_bench_clip_grad_norm),
+        Symbol("c", "max_norm", "the largest global norm let through, > 0 (inf: no clipping)"),
+        Symbol(r"\varepsilon", "(constant)", "10⁻⁶, torch's, keeps the coefficient finite"),
     ),
+    citation="Pascanu, Mikolov & Bengio (2013), On the difficulty of training recurrent neural "
+    "networks, Algorithm 1; torch.nn.utils.clip_grad_norm_",
+    cases=clip_grad_norm_cases,
+    positional=("gradients",),
+    keyword=("max_norm",),
+    in_place="gradients",
+    tolerance=UlpTolerance(
+        4,
+        _clip_scale,
+        "the norm sums the squares of every entry, so it and the coefficient round by up to "
+        "about n ulps for n entries; the coefficient is at most 1.",
+    ),
+    notes=(
+        "The reference returns new arrays; the torch implementation scales the tensors in place "
+        "and returns the total norm before clipping, as torch.nn.utils.clip_grad_norm_ does, "
+        "with the same gradients bit for bit.",
+        "One coefficient scales every gradient, so the direction of the whole gradient is kept; "
+        "gradients within the cap are left as they are.",
+    ),
+    bugs=CLIP_GRAD_NORM_BUGS,
+    benchmark=Benchmark(_bench_clip_grad_norm),
 )
+
+
+EQUATIONS: tuple[Equation, ...] = (CLIP_GRAD_NORM,)

@@ -21,7 +21,8 @@ from rlverify.registry.tolerance import Outputs, UlpTolerance, scale_of
 
 __all__ = ["q_learning_cases"]
 
-# --- inputs -------------------------------------------------------------------------------
+
+# --- q_learning_update ---------------------------------------------------------------------------
 
 
 @st.composite
@@ -41,9 +42,6 @@ def q_learning_cases(draw: st.DrawFn, max_states: int = 6, max_transitions: int 
         "alpha": draw(unit_interval()),
         "gamma": draw(unit_interval()),
     }
-
-
-# --- bugs ---------------------------------------------------------------------------------
 
 
 def _tabular(
@@ -90,7 +88,7 @@ def _tabular(
     return [Q]
 
 
-Q_LEARNING_UPDATE: tuple[BugHypothesis, ...] = (
+Q_LEARNING_UPDATE_BUGS: tuple[BugHypothesis, ...] = (
     BugHypothesis(
         "no_terminal_mask",
         "bootstraps through terminal states: the target lacks the factor (1 − d)",
@@ -144,9 +142,6 @@ Q_LEARNING_UPDATE: tuple[BugHypothesis, ...] = (
 )
 
 
-# --- tolerances, expected gradients, benchmark inputs -------------------------------------
-
-
 def _bench_q_learning_update(B: int) -> Case:
     rng, (S, A) = np.random.default_rng(0), (16, 4)
     return {
@@ -167,42 +162,39 @@ def _q_learning_scale(case: Case) -> float:
     return N * (scale_of([case["q_table"]]) + N * scale_of([case["reward"]]))
 
 
-# --- the records -------------------------------------------------------------------------
-
-EQUATIONS: tuple[Equation, ...] = (
-    Equation(
-        name="q_learning_update",
-        title="Tabular Q-learning update",
-        section="2.4.1",
-        formula=r"Q(s, a) \leftarrow Q(s, a) + \alpha \bigl(r + \gamma (1 - d) \max_{a'} Q(s', a')"
-        r" - Q(s, a)\bigr)",
-        handout_formula=r"Q(s, a) \leftarrow Q(s, a) + \alpha \left(r + \gamma \max_{a'} Q(s', a')"
-        r" - Q(s, a)\right)",
-        erratum=NO_TERMINAL,
-        symbols=(
-            Symbol("Q", "q_table", "table of action values, [S, A]"),
-            Symbol("s", "state", "state index, scalar or [N]"),
-            Symbol("a", "action", "action index, scalar or [N]"),
-            REWARD,
-            Symbol("s'", "next_state", "next-state index, scalar or [N]"),
-            DONE,
-            Symbol(r"\alpha", "alpha", "learning rate, in [0, 1]"),
-            GAMMA,
-        ),
-        citation="Watkins & Dayan (1992), Q-learning; Sutton & Barto (2018), eq. 6.8",
-        cases=q_learning_cases,
-        positional=("q_table", "state", "action", "reward", "next_state", "terminated"),
-        keyword=("alpha", "gamma"),
-        tolerance=UlpTolerance(
-            8,
-            _q_learning_scale,
-            "N sequential updates each round once per operation on values of size up to "
-            "|Q| + N|r|; the errors of the N steps add up.",
-        ),
-        notes=(
-            "Transitions are applied in order: a later one sees the values an earlier one wrote.",
-        ),
-        bugs=Q_LEARNING_UPDATE,
-        benchmark=Benchmark(_bench_q_learning_update),
+Q_LEARNING_UPDATE = Equation(
+    name="q_learning_update",
+    title="Tabular Q-learning update",
+    section="2.4.1",
+    formula=r"Q(s, a) \leftarrow Q(s, a) + \alpha \bigl(r + \gamma (1 - d) \max_{a'} Q(s', a')"
+    r" - Q(s, a)\bigr)",
+    handout_formula=r"Q(s, a) \leftarrow Q(s, a) + \alpha \left(r + \gamma \max_{a'} Q(s', a')"
+    r" - Q(s, a)\right)",
+    erratum=NO_TERMINAL,
+    symbols=(
+        Symbol("Q", "q_table", "table of action values, [S, A]"),
+        Symbol("s", "state", "state index, scalar or [N]"),
+        Symbol("a", "action", "action index, scalar or [N]"),
+        REWARD,
+        Symbol("s'", "next_state", "next-state index, scalar or [N]"),
+        DONE,
+        Symbol(r"\alpha", "alpha", "learning rate, in [0, 1]"),
+        GAMMA,
     ),
+    citation="Watkins & Dayan (1992), Q-learning; Sutton & Barto (2018), eq. 6.8",
+    cases=q_learning_cases,
+    positional=("q_table", "state", "action", "reward", "next_state", "terminated"),
+    keyword=("alpha", "gamma"),
+    tolerance=UlpTolerance(
+        8,
+        _q_learning_scale,
+        "N sequential updates each round once per operation on values of size up to "
+        "|Q| + N|r|; the errors of the N steps add up.",
+    ),
+    notes=("Transitions are applied in order: a later one sees the values an earlier one wrote.",),
+    bugs=Q_LEARNING_UPDATE_BUGS,
+    benchmark=Benchmark(_bench_q_learning_update),
 )
+
+
+EQUATIONS: tuple[Equation, ...] = (Q_LEARNING_UPDATE,)

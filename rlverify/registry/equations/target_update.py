@@ -17,7 +17,8 @@ from rlverify.registry.tolerance import Outputs, UlpTolerance, scale_of
 
 __all__ = ["target_update_cases"]
 
-# --- inputs -------------------------------------------------------------------------------
+
+# --- soft_update ---------------------------------------------------------------------------------
 
 
 @st.composite
@@ -27,9 +28,6 @@ def target_update_cases(draw: st.DrawFn, *, with_tau: bool = True) -> Case:
     if with_tau:
         case["tau"] = draw(unit_interval())
     return case
-
-
-# --- bugs ---------------------------------------------------------------------------------
 
 
 def _params(case: Case) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
@@ -63,7 +61,8 @@ FIXED_TAUS = (0.005, 0.001, 0.01, 0.02, 0.05, 0.1)
 """The τ a soft update hard-codes when it reads a default or an attribute (SB3, CleanRL and
 Tianshou default to 0.005)."""
 
-SOFT_UPDATE: tuple[BugHypothesis, ...] = (
+
+SOFT_UPDATE_BUGS: tuple[BugHypothesis, ...] = (
     BugHypothesis(
         "tau_swapped",
         "swaps τ and 1 − τ: θ′ ← (1 − τ)θ + τθ′, so the target jumps almost onto the online "
@@ -102,19 +101,6 @@ SOFT_UPDATE: tuple[BugHypothesis, ...] = (
 )
 
 
-HARD_UPDATE: tuple[BugHypothesis, ...] = (
-    BugHypothesis(
-        "partial_update",
-        "copies only the first tensor (a return or break inside the loop?)",
-        "copy every pair of tensors",
-        lambda c: _soft(c, "first"),
-    ),
-)
-
-
-# --- tolerances, expected gradients, benchmark inputs -------------------------------------
-
-
 def _bench_soft_update(B: int) -> Case:
     return {**_bench_hard_update(B), "tau": 0.005}
 
@@ -132,49 +118,62 @@ def _update_scale(case: Case) -> float:
     return scale_of(case["target"]) + scale_of(case["online"])
 
 
-# --- the records -------------------------------------------------------------------------
-
-EQUATIONS: tuple[Equation, ...] = (
-    Equation(
-        name="soft_update",
-        title="Soft (Polyak) target update",
-        section="3.4.3",
-        formula=r"\theta' \leftarrow \tau \theta + (1 - \tau)\, \theta'",
-        symbols=(
-            Symbol(r"\theta'", "target", "target parameters; torch updates them in place"),
-            Symbol(r"\theta", "online", "online parameters, same shapes"),
-            Symbol(r"\tau", "tau", "soft update rate, in [0, 1]; Spinning Up's ρ is 1 − τ"),
-        ),
-        citation="Lillicrap et al. (2016), Algorithm 1",
-        cases=target_update_cases,
-        positional=("target", "online"),
-        keyword=("tau",),
-        in_place="target",
-        tolerance=UlpTolerance(
-            2,
-            _update_scale,
-            "an interpolation θ' + τ(θ − θ'), rounded a couple of times in float32.",
-        ),
-        bugs=SOFT_UPDATE,
-        benchmark=Benchmark(_bench_soft_update),
+SOFT_UPDATE = Equation(
+    name="soft_update",
+    title="Soft (Polyak) target update",
+    section="3.4.3",
+    formula=r"\theta' \leftarrow \tau \theta + (1 - \tau)\, \theta'",
+    symbols=(
+        Symbol(r"\theta'", "target", "target parameters; torch updates them in place"),
+        Symbol(r"\theta", "online", "online parameters, same shapes"),
+        Symbol(r"\tau", "tau", "soft update rate, in [0, 1]; Spinning Up's ρ is 1 − τ"),
     ),
-    Equation(
-        name="hard_update",
-        title="Hard target update (copy)",
-        section="2.3, step 9",
-        formula=r"\theta^- \leftarrow \theta",
-        symbols=(
-            Symbol(r"\theta^-", "target", "target parameters; torch updates them in place"),
-            Symbol(r"\theta", "online", "online parameters, same shapes"),
-        ),
-        citation="Mnih et al. (2015), Algorithm 1: every C steps reset the target network",
-        cases=lambda: target_update_cases(with_tau=False),
-        positional=("target", "online"),
-        keyword=(),
-        in_place="target",
-        tolerance=UlpTolerance(0, _update_scale, "a copy is exact."),
-        related=("soft_update",),
-        bugs=HARD_UPDATE,
-        benchmark=Benchmark(_bench_hard_update),
+    citation="Lillicrap et al. (2016), Algorithm 1",
+    cases=target_update_cases,
+    positional=("target", "online"),
+    keyword=("tau",),
+    in_place="target",
+    tolerance=UlpTolerance(
+        2,
+        _update_scale,
+        "an interpolation θ' + τ(θ − θ'), rounded a couple of times in float32.",
+    ),
+    bugs=SOFT_UPDATE_BUGS,
+    benchmark=Benchmark(_bench_soft_update),
+)
+
+
+# --- hard_update ---------------------------------------------------------------------------------
+
+HARD_UPDATE_BUGS: tuple[BugHypothesis, ...] = (
+    BugHypothesis(
+        "partial_update",
+        "copies only the first tensor (a return or break inside the loop?)",
+        "copy every pair of tensors",
+        lambda c: _soft(c, "first"),
     ),
 )
+
+
+HARD_UPDATE = Equation(
+    name="hard_update",
+    title="Hard target update (copy)",
+    section="2.3, step 9",
+    formula=r"\theta^- \leftarrow \theta",
+    symbols=(
+        Symbol(r"\theta^-", "target", "target parameters; torch updates them in place"),
+        Symbol(r"\theta", "online", "online parameters, same shapes"),
+    ),
+    citation="Mnih et al. (2015), Algorithm 1: every C steps reset the target network",
+    cases=lambda: target_update_cases(with_tau=False),
+    positional=("target", "online"),
+    keyword=(),
+    in_place="target",
+    tolerance=UlpTolerance(0, _update_scale, "a copy is exact."),
+    related=("soft_update",),
+    bugs=HARD_UPDATE_BUGS,
+    benchmark=Benchmark(_bench_hard_update),
+)
+
+
+EQUATIONS: tuple[Equation, ...] = (SOFT_UPDATE, HARD_UPDATE)
