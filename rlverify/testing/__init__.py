@@ -19,7 +19,8 @@
 The kit sits on the registry (:mod:`rlverify.registry`), which knows nothing of it, and imports in
 any order. Importing it loads no torch: the function-level checker imports torch when a check runs
 on the torch backend, and the step checker (``rlverify.testing.update``, torch throughout) and the
-storage check (``rlverify.testing.scripted_env``) load on first use of one of their names.
+storage check (``rlverify.testing.scripted_env``, ``rlverify.testing.storage_check``) load on first
+use of one of their names.
 """
 
 from __future__ import annotations
@@ -33,13 +34,11 @@ from rlverify.testing.conventions import Conventions
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure
 
 if TYPE_CHECKING:
-    from rlverify.testing.scripted_env import (
-        Episode,
-        ScriptedEnv,
+    from rlverify.testing.scripted_env import Episode, ScriptedEnv, Transition
+    from rlverify.testing.storage_check import (
         StorageMismatch,
         StorageProblem,
         StorageReport,
-        Transition,
         check_storage,
     )
     from rlverify.testing.update import (
@@ -53,11 +52,11 @@ if TYPE_CHECKING:
 _LAZY = {
     "Episode": "rlverify.testing.scripted_env",
     "ScriptedEnv": "rlverify.testing.scripted_env",
-    "StorageMismatch": "rlverify.testing.scripted_env",
-    "StorageProblem": "rlverify.testing.scripted_env",
+    "StorageMismatch": "rlverify.testing.storage_check",
+    "StorageProblem": "rlverify.testing.storage_check",
     "Transition": "rlverify.testing.scripted_env",
-    "StorageReport": "rlverify.testing.scripted_env",
-    "check_storage": "rlverify.testing.scripted_env",
+    "StorageReport": "rlverify.testing.storage_check",
+    "check_storage": "rlverify.testing.storage_check",
     "Batch": "rlverify.testing.update",
     "StepDiagnosis": "rlverify.testing.update",
     "UpdateMismatch": "rlverify.testing.update",

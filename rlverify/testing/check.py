@@ -10,9 +10,10 @@ fed in both layouts the contract allows, ``[B]`` and ``[B, 1]``, and batches of 
 Each distinct way the implementation fails (wrong values, a wrong shape, a crash; a broken contract
 when the values are right) is shrunk to its own minimal input, and the kit names the bug where it can
 (:mod:`rlverify.testing.diagnosis`). The pieces: :mod:`rlverify.testing.results` (what a check
-returns or raises), :mod:`rlverify.testing.runner` (one run against the contract),
-:mod:`rlverify.testing.search` (the Hypothesis driver, shared with ``rlverify verify``),
-:mod:`rlverify.testing.formatting`.
+returns or raises), :mod:`rlverify.testing.runner` (one run) and
+:mod:`rlverify.testing.contract` (how it is judged), :mod:`rlverify.testing.search` (the Hypothesis
+driver, shared with ``rlverify verify``), :mod:`rlverify.testing.formatting`, on the core both kits
+share (:mod:`rlverify.testing._core`).
 """
 
 from __future__ import annotations
@@ -26,18 +27,12 @@ from typing import Any
 from rlverify.errors import ConfigError
 from rlverify.registry import Backend, DType, Equation, get_equation
 from rlverify.registry.cases import Case
+from rlverify.testing._core import single_threaded
+from rlverify.testing.contract import Hazards, checks_done, contract_diagnosis, equation_inputs
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.diagnosis import ABSENCES, diagnose
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure, Layout
-from rlverify.testing.runner import (
-    Hazards,
-    Outcome,
-    Runner,
-    checks_done,
-    contract_diagnosis,
-    equation_inputs,
-    single_threaded,
-)
+from rlverify.testing.runner import Outcome, Runner
 from rlverify.testing.search import Search, drive
 from rlverify.testing.signature import signature_mismatch
 
@@ -143,7 +138,7 @@ def check_equation(
             seconds=0.0,
         )
     runner = Runner(equation, implementation, backend, hazards, layout)
-    with single_threaded(backend):
+    with single_threaded(backend == "torch"):
         return _check(equation, runner, backend, chosen, max_examples, shrink)
 
 

@@ -9,8 +9,9 @@ import numpy as np
 from rlverify.registry import DType, Equation, Outputs
 from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case
+from rlverify.testing.contract import equation_inputs, within
 from rlverify.testing.results import Diagnosis, Layout
-from rlverify.testing.runner import Outcome, Runner, equation_inputs, within
+from rlverify.testing.runner import Outcome, Runner
 from rlverify.testing.search import samples
 
 DIAGNOSIS_SAMPLES = 20

@@ -1,15 +1,25 @@
-"""How the kit writes inputs and outputs: one line per argument, arrays on one line."""
+"""How the equation kit writes inputs and outputs: one line per argument, arrays on one line
+(:func:`array_text`, :func:`warned` and :func:`shape_list` are the shared core's)."""
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rlverify.registry import Equation, Outputs
 from rlverify.registry.cases import Case, MLPParams
+from rlverify.testing._core import array_text, shape_list, warned
+
+__all__ = [
+    "array_text",
+    "format_case",
+    "format_failure",
+    "format_outputs",
+    "format_value",
+    "shape_list",
+    "warned",
+]
 
 if TYPE_CHECKING:
     from rlverify.testing.results import Failure, Layout
@@ -37,24 +47,6 @@ def format_failure(equation: Equation, failure: Failure) -> list[str]:
         for d in failure.diagnosis:
             lines += [f"  [{d.bug}] {d.title}", f"    evidence: {d.evidence}", f"    fix: {d.fix}"]
     return lines
-
-
-def array_text(value: Any, *, exact: bool = False) -> str:
-    """``value`` on one line, to 6 significant digits, or (``exact``) to as many as tell it apart
-    from every other float of its dtype."""
-    array = np.asarray(value)
-    if array.ndim >= 2:  # one line, not one line per row
-        return "[" + ", ".join(array_text(row, exact=exact) for row in array) + "]"
-    if exact:
-        return np.array2string(
-            array,
-            precision=17,
-            floatmode="unique",
-            separator=", ",
-            threshold=64,
-            max_line_width=10_000,
-        )
-    return np.array2string(array, precision=6, separator=", ", threshold=64, max_line_width=10_000)
 
 
 def format_value(value: Any) -> str:
@@ -94,14 +86,3 @@ def format_outputs(outputs: Outputs, listed: bool = False, *, exact: bool = Fals
     if len(outputs) == 1 and not listed:
         return array_text(outputs[0], exact=exact)
     return "[" + ", ".join(array_text(o, exact=exact) for o in outputs) + "]"
-
-
-def warned(caught: Sequence[warnings.WarningMessage]) -> str:
-    if not caught:
-        return ""
-    first = caught[0]
-    return f" (it warned: {first.category.__name__}: {first.message})"
-
-
-def shape_list(shapes: list[tuple[int, ...]]) -> str:
-    return ", ".join(str(list(s)) for s in shapes) if len(shapes) != 1 else str(list(shapes[0]))

@@ -9,6 +9,7 @@ from typing import Literal
 from rlverify._formula_text import to_unicode
 from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
+from rlverify.testing._core import Diagnosis
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.formatting import format_failure
 
@@ -16,17 +17,6 @@ __all__ = ["CheckReport", "Diagnosis", "EquationMismatch", "Failure", "Layout"]
 
 Layout = Literal["[B, 1]", "[B]"]
 """The layout the critics of a failing input returned values in."""
-
-
-@dataclass(frozen=True)
-class Diagnosis:
-    """A known bug that explains a failure."""
-
-    bug: str
-    """Identifier, as in :mod:`rlverify.testing.bugs`."""
-    title: str
-    fix: str
-    evidence: str
 
 
 @dataclass(frozen=True)

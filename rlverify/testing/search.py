@@ -14,9 +14,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings
+from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from hypothesis.errors import Flaky
+
+from rlverify.testing._core import Counterexample, counterexamples, kind_classes, search_settings
 
 __all__ = ["KINDS", "Counterexample", "Search", "drive", "samples"]
 
@@ -26,21 +28,13 @@ KINDS = ("value", "shape", "contract", "crash")
 """The kinds of failure, in the order a report lists them."""
 
 
-class Counterexample(AssertionError):
-    """A failing input, raised inside the Hypothesis test; one subclass per kind of failure, so that
-    Hypothesis shrinks each kind on its own."""
-
-    kind = "value"
-
-    def __init__(self, drawn: Any, detail: Any) -> None:
-        super().__init__(f"{self.kind} failure")
-        self.drawn = drawn
-        self.detail = detail
+_BY_KIND = kind_classes(KINDS)
 
 
-_BY_KIND: dict[str, type[Counterexample]] = {
-    kind: type(f"{kind.title()}Counterexample", (Counterexample,), {"kind": kind}) for kind in KINDS
-}
+def _settings(max_examples: int, phases: Sequence[Phase], derandomize: bool) -> settings:
+    # Hypothesis seeds a derandomised search from the test function's source, decorators included:
+    # the decorator lines below keep this spelling so that every search draws what it drew before.
+    return search_settings(max_examples, phases, derandomize=derandomize)
 
 
 @dataclass
@@ -57,29 +51,6 @@ class Search(Generic[T]):
     """The shrunk counterexample of each kind that occurred, in :data:`KINDS` order."""
     flaky: bool = False
     """A failure did not reproduce when Hypothesis replayed it."""
-
-
-def _settings(max_examples: int, phases: Sequence[Phase], derandomize: bool) -> settings:
-    return settings(
-        max_examples=max_examples,
-        deadline=None,
-        database=None,
-        derandomize=derandomize,
-        phases=phases,
-        suppress_health_check=list(HealthCheck),
-        print_blob=False,
-        report_multiple_bugs=True,
-        verbosity=Verbosity.quiet,
-    )
-
-
-def _counterexamples(error: BaseException) -> list[Counterexample]:
-    if isinstance(error, Counterexample):
-        return [error]
-    found: list[Counterexample] = []
-    for inner in getattr(error, "exceptions", ()):  # an exception group, one per distinct failure
-        found += _counterexamples(inner)
-    return found
 
 
 def drive(
@@ -118,7 +89,7 @@ def drive(
     try:
         test()
     except Exception as error:
-        found = _counterexamples(error)
+        found = counterexamples(error)
         if isinstance(error, Flaky):
             search.flaky = True
             if not found and search.failing:

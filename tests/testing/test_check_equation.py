@@ -340,6 +340,8 @@ def test_a_non_callable_is_a_config_error() -> None:
     [
         "rlverify.testing",
         "rlverify.testing.check",
+        "rlverify.testing._core",
+        "rlverify.testing.runner",
         "rlverify.equations",
         "rlverify.registry",
         "rlverify.registry.equations.dqn",
@@ -501,12 +503,12 @@ def test_a_signature_that_differs_is_reported_before_any_value_with_the_adapter(
 
 
 def test_the_write_watch_passes_its_self_check_on_this_torch() -> None:
-    from rlverify.testing import runner
+    from rlverify.testing._core import writes
 
-    runner._WATCH_WORKS.clear()
+    writes._WATCH_WORKS.clear()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert runner._writes_can_be_watched()
+        assert writes.writes_can_be_watched()
 
 
 def test_a_write_watch_that_fails_its_self_check_warns_and_the_values_still_decide(
@@ -514,7 +516,7 @@ def test_a_write_watch_that_fails_its_self_check_warns_and_the_values_still_deci
 ) -> None:
     import torch.overrides
 
-    from rlverify.testing import runner
+    from rlverify.testing._core import writes
     from tests.testing.catalogue import soft_mixes_target_with_itself
 
     class Blind:  # a function mode whose hook is never called: it sees no write
@@ -525,10 +527,10 @@ def test_a_write_watch_that_fails_its_self_check_warns_and_the_values_still_deci
             return None
 
     monkeypatch.setattr(torch.overrides, "TorchFunctionMode", Blind)
-    monkeypatch.setattr(runner, "_WATCH_WORKS", [])
+    monkeypatch.setattr(writes, "_WATCH_WORKS", [])
     with pytest.warns(RuntimeWarning, match="cannot watch in-place writes"):
-        assert not runner._writes_can_be_watched()
-    assert runner._Writes.on([torch.zeros(2)]) is None
+        assert not writes.writes_can_be_watched()
+    assert writes.WriteWatch.on([torch.zeros(2)]) is None
     check_equation("soft_update", rlverify.torch.soft_update, max_examples=20)  # no false alarm
     with pytest.raises(EquationMismatch) as caught:  # still a failure, by its values
         check_equation("soft_update", soft_mixes_target_with_itself, max_examples=20)
