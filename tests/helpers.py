@@ -1,8 +1,10 @@
-"""Helpers shared by the equation tests: run an equation on a case in any backend."""
+"""Helpers shared by the equation tests: each implementation of an equation, called on a case."""
 
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -30,10 +32,63 @@ TORCH_DTYPES = [
 EPS = {"float32": float(np.finfo(np.float32).eps), "float64": float(np.finfo(np.float64).eps)}
 
 
-def run(name: str, backend: tuple[str, str], case: Case) -> list[NDArray[np.float64]]:
-    """The outputs of ``name``'s implementation in ``backend`` = (library, dtype) on ``case``."""
+class Implementation:
+    """One implementation of an equation, the function itself (:attr:`function`): the NumPy
+    reference, or the torch function in one dtype.
+
+    A test parametrised with :func:`implementations` names its parameter after the function, so
+    the call under test reads as one: ``(y,) = dqn_td_target(case)`` calls ``function`` with the
+    case's arguments converted to its library and dtype (by the registry record) and gives its
+    outputs as float64 arrays.
+    """
+
+    def __init__(self, name: str, library: str, dtype: str) -> None:
+        self.name = name
+        self.library = library
+        self.dtype = dtype
+
+    @cached_property
+    def function(self) -> Callable[..., Any]:
+        """``rlverify.reference.<name>`` or ``rlverify.torch.<name>`` (imported on first use, so
+        that collecting the tests needs no torch)."""
+        return get_equation(self.name).implementation(self.library)  # type: ignore[arg-type]
+
+    def __call__(self, case: Case) -> list[NDArray[np.float64]]:
+        equation = get_equation(self.name)
+        return equation.run(self.function, case, self.library, self.dtype)  # type: ignore[arg-type]
+
+    def __repr__(self) -> str:
+        return f"rlverify.{'reference' if self.library == 'numpy' else 'torch'}.{self.name}"
+
+
+def implementations(name: str) -> list[Any]:
+    """The parameters of a test over every implementation of ``name``: the reference, and torch in
+    both dtypes (marked ``needs_torch``), with the ids of :data:`BACKENDS`."""
+    return [
+        pytest.param(Implementation(name, "numpy", "float64"), id="reference"),
+        pytest.param(
+            Implementation(name, "torch", "float32"), id="torch-float32", marks=needs_torch
+        ),
+        pytest.param(
+            Implementation(name, "torch", "float64"), id="torch-float64", marks=needs_torch
+        ),
+    ]
+
+
+Backendish = tuple[str, str] | Implementation
+"""A (library, dtype) pair, or an :class:`Implementation` (its library and dtype)."""
+
+
+def library_and_dtype(backend: Backendish) -> tuple[str, str]:
+    if isinstance(backend, Implementation):
+        return backend.library, backend.dtype
+    return backend
+
+
+def run(name: str, backend: Backendish, case: Case) -> list[NDArray[np.float64]]:
+    """The outputs of ``name``'s implementation in ``backend`` (a library and dtype) on ``case``."""
     equation = get_equation(name)
-    library, dtype = backend
+    library, dtype = library_and_dtype(backend)
     impl = equation.reference if library == "numpy" else equation.torch
     return equation.run(impl, case, library, dtype)  # type: ignore[arg-type]
 
@@ -60,7 +115,7 @@ def taken_values(case: Case) -> NDArray[np.float64]:
     return taken
 
 
-def assert_zero_exactly_on_target(name: str, backend: tuple[str, str], case: Case) -> None:
+def assert_zero_exactly_on_target(name: str, backend: Backendish, case: Case) -> None:
     """A loss on the taken actions is 0 with y_i = Q(s_i, a_i), and positive on ``case`` unless
     every TD error is 0 (or so small that its square underflows in float32)."""
     (on_target,) = run(name, backend, {**case, "target": taken_values(case)})
@@ -74,7 +129,7 @@ def assert_zero_exactly_on_target(name: str, backend: tuple[str, str], case: Cas
 
 
 def assert_untaken_actions_do_not_matter(
-    name: str, backend: tuple[str, str], case: Case, value: float
+    name: str, backend: Backendish, case: Case, value: float
 ) -> None:
     """A loss on the taken actions is the same after every untaken action's value is set to
     ``value``."""
@@ -99,10 +154,10 @@ def _named(argument: str) -> str:
     return rf"(?<![A-Za-z0-9_]){re.escape(argument)}(?![A-Za-z0-9_])"
 
 
-def _call_raw(name: str, backend: tuple[str, str], case: Case, replace: dict[str, Any]) -> None:
+def _call_raw(name: str, backend: Backendish, case: Case, replace: dict[str, Any]) -> None:
     """Call ``name`` with the case's converted arguments, some replaced by raw values."""
     equation = get_equation(name)
-    library, dtype = backend
+    library, dtype = library_and_dtype(backend)
     args, kwargs = equation.arguments(case, library, dtype)  # type: ignore[arg-type]
     for argument, value in replace.items():
         if argument in equation.positional:
@@ -114,7 +169,7 @@ def _call_raw(name: str, backend: tuple[str, str], case: Case, replace: dict[str
 
 def assert_bad_arguments_are_named(
     name: str,
-    backend: tuple[str, str],
+    backend: Backendish,
     case: Case,
     *,
     batch: tuple[str, ...] = (),
@@ -127,7 +182,7 @@ def assert_bad_arguments_are_named(
     argument the error must name when the whole batch is empty (losses, which take a mean).
     """
     equation = get_equation(name)
-    library = backend[0]
+    library = library_and_dtype(backend)[0]
     arrays = [
         argument
         for argument in (*equation.positional, *equation.keyword)
@@ -160,3 +215,11 @@ def assert_bad_arguments_are_named(
                 TypeError, match=_named(argument) + " must be a torch.Tensor, got list"
             ):
                 _call_raw(name, backend, case, {argument: case[argument].tolist()})
+
+
+def meta_tensor(shape: tuple[int, ...], dtype: Any = None) -> Any:
+    """A tensor on torch's meta device, which stands in for an accelerator (it holds no values:
+    any read of one raises)."""
+    import torch
+
+    return torch.zeros(shape, dtype=dtype or torch.float32, device="meta")

@@ -1,10 +1,12 @@
-"""Equation edge cases where the two backends used to disagree or fail without naming the argument:
-aliased target updates, losses beyond float64's range, tensors on different devices."""
+"""Edge cases of the target updates and of epsilon_greedy where the two backends used to disagree
+or fail without naming the argument: aliased target updates, a generator on another device.
+
+The other equations' edge cases (losses beyond float64's range, tensors on different devices,
+indices on an accelerator) live in their own test files, tests/equations/test_<name>.py."""
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -190,34 +192,6 @@ def test_disjoint_views_of_one_buffer_are_updated(name: str, backend: str) -> No
             np.testing.assert_array_equal(array, [expected, expected])
 
 
-# -- losses beyond float64's range ---------------------------------------------------------------
-
-LOSSES: dict[str, Callable[[Any, Any, Any, Any], Any]] = {
-    "dqn_loss": lambda m, q, a, y: m.dqn_loss(q, a, y),
-    "huber_td_loss": lambda m, q, a, y: m.huber_td_loss(q, a, y, delta=1.0),
-    "critic_loss": lambda m, q, a, y: m.critic_loss(q[:, 0], y),
-}
-
-
-@pytest.mark.parametrize("name", list(LOSSES))
-@pytest.mark.parametrize("scale", [1e200, 1e308])
-def test_a_loss_beyond_float64_is_inf_in_both_backends(name: str, scale: float) -> None:
-    """Finite inputs whose squared (or differenced) TD error exceeds float64's range: both
-    backends return what IEEE arithmetic gives, what torch computes (inf for a squared error; the
-    Huber loss is linear there, and finite until the difference itself overflows), with no
-    OverflowError and no warning."""
-    q = np.array([[scale, 0.0], [0.0, 1.0]])
-    a = np.array([0, 1])
-    y = np.array([-scale, 1.0])
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        got_reference = LOSSES[name](reference, q, a, y)
-        got_torch = LOSSES[name](rlt, torch.tensor(q), torch.tensor(a), torch.tensor(y))
-    assert got_reference == float(got_torch)
-    huber_finite = name == "huber_td_loss" and scale == 1e200
-    assert got_reference == (2e200 / 2 if huber_finite else float("inf"))
-
-
 # -- tensors on different devices ------------------------------------------------------------------
 
 
@@ -226,52 +200,6 @@ def _meta(shape: tuple[int, ...], dtype: Any = None) -> Any:
 
 
 B, A = 3, 2
-
-
-def _never(*args: Any) -> Any:
-    raise AssertionError("the networks are not called: the devices are refused first")
-
-
-CPU_Q = torch.zeros(B, A)
-CPU_R = torch.zeros(B)
-DONE = torch.zeros(B, dtype=torch.bool)
-ACTION = torch.zeros(B, dtype=torch.long)
-
-
-@pytest.mark.parametrize(
-    ("call", "names"),
-    [
-        (lambda: rlt.dqn_td_target(CPU_R, _meta((B, A)), DONE, gamma=0.9),
-         "reward on cpu, terminated on cpu, next_q_values on meta"),
-        (lambda: rlt.double_dqn_td_target(CPU_R, CPU_Q, _meta((B, A)), DONE, gamma=0.9),
-         "next_q_target on meta"),
-        (lambda: rlt.dqn_loss(_meta((B, A)), ACTION, CPU_R),
-         "q_values on meta, action on cpu, target on cpu"),
-        (lambda: rlt.huber_td_loss(CPU_Q, ACTION, _meta((B,))), "target on meta"),
-        (lambda: rlt.critic_loss(CPU_R, _meta((B,))), "q_values on cpu, target on meta"),
-        (lambda: rlt.ddpg_critic_target(CPU_R, _meta((B, 4)), DONE, target_actor=_never,
-                                        target_critic=_never, gamma=0.9),
-         "next_state on meta"),
-    ],
-    ids=["dqn_td_target", "double_dqn_td_target", "dqn_loss", "huber_td_loss", "critic_loss",
-         "ddpg_critic_target"],
-)  # fmt: skip
-def test_tensors_on_different_devices_are_named(call: Callable[[], Any], names: str) -> None:
-    """The meta device stands in for an accelerator: the error names each argument's device,
-    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
-    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
-        call()
-    assert names in str(error.value)
-
-
-@pytest.mark.parametrize("name", ["dqn_loss", "huber_td_loss"])
-def test_indices_on_an_accelerator_are_not_read_back_to_check_their_range(name: str) -> None:
-    """Index ranges are checked only on CPU tensors; on an accelerator (meta stands in) reading
-    them back would synchronise, so the call goes through without it and gives a result on the
-    device (meta tensors hold no values: any read of one raises)."""
-    action = torch.zeros(B, dtype=torch.long, device="meta")
-    loss = getattr(rlt, name)(_meta((B, A)), action, _meta((B,)))
-    assert loss.device.type == "meta" and loss.shape == ()
 
 
 def test_epsilon_greedy_names_a_generator_on_another_device() -> None:

@@ -10,13 +10,13 @@ from hypothesis import given
 
 from rlverify.testing.strategies import Case, actor_loss_cases
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    implementations,
     needs_torch,
-    run,
 )
 
 NAME = "actor_loss"
@@ -31,21 +31,21 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("actor_loss", implementations(NAME))
 @given(case=actor_loss_cases())
 def test_is_minus_the_mean_critic_value_of_the_actors_actions(
-    backend: tuple[str, str], case: Case
+    actor_loss: Implementation, case: Case
 ) -> None:
     """L = −mean_i Q(s_i, π(s_i)): evaluated by hand with the reference networks.
 
     The sign makes minimising the loss the same as maximising the critic's value (gradient
     ascent on Q, as the handout's §3.4.2 asks).
     """
-    (loss,) = run(NAME, backend, case)
+    (loss,) = actor_loss(case)
     actor, critic = case["actor"].numpy_actor(), case["critic"].numpy_critic()
     expected = -np.mean(critic(case["states"], actor(case["states"])))
     scale = case["critic"].magnitude() * case["actor"].magnitude()
-    assert close(loss, expected, backend[1], scale, ulps=16)
+    assert close(loss, expected, actor_loss.dtype, scale, ulps=16)
 
 
 @verifies
@@ -70,15 +70,14 @@ def test_torch_gradient_flows_into_the_actor_through_the_critic() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("actor_loss", implementations(NAME))
 def test_rejects_an_actor_returning_one_action_for_the_whole_batch(
-    backend: tuple[str, str],
+    actor_loss: Implementation,
 ) -> None:
     """An actor whose output is not [B, A] is refused, naming the actor and the shape it returned."""
-    from rlverify.equations import get_equation
 
-    library, dtype = backend
-    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
+    library, dtype = actor_loss.library, actor_loss.dtype
+    impl = actor_loss.function
     if library == "torch":
         import torch
 
@@ -90,22 +89,21 @@ def test_rejects_an_actor_returning_one_action_for_the_whole_batch(
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("actor_loss", implementations(NAME))
 @given(case=actor_loss_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(actor_loss: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
-    assert_bad_arguments_are_named(NAME, backend, case, batch=("states",), empty="states")
+    assert_bad_arguments_are_named(NAME, actor_loss, case, batch=("states",), empty="states")
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_a_critic_returning_a_matrix(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("actor_loss", implementations(NAME))
+def test_rejects_a_critic_returning_a_matrix(actor_loss: Implementation) -> None:
     """A critic whose output is [B, B] (a broadcast accident) is refused, naming the critic."""
-    from rlverify.equations import get_equation
 
-    library, dtype = backend
-    impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
+    library, dtype = actor_loss.library, actor_loss.dtype
+    impl = actor_loss.function
     if library == "torch":
         import torch
 

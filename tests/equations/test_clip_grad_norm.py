@@ -12,7 +12,14 @@ from hypothesis import strategies as st
 
 from rlverify import reference
 from rlverify.testing.strategies import Case, clip_grad_norm_cases, floats
-from tests.helpers import BACKENDS, EPS, TORCH_DTYPES, assert_cross_check, needs_torch, run
+from tests.helpers import (
+    EPS,
+    TORCH_DTYPES,
+    Implementation,
+    assert_cross_check,
+    implementations,
+    needs_torch,
+)
 
 NAME = "clip_grad_norm"
 verifies = pytest.mark.verifies(NAME)
@@ -40,45 +47,45 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @given(case=clip_grad_norm_cases())
-def test_the_clipped_norm_is_at_most_the_cap(backend: tuple[str, str], case: Case) -> None:
+def test_the_clipped_norm_is_at_most_the_cap(clip_grad_norm: Implementation, case: Case) -> None:
     """‖clip(g)‖₂ ≤ c.
 
     The coefficient is at most c / (‖g‖ + ε), so the clipped norm is at most c‖g‖/(‖g‖ + ε) < c.
     Clipping each gradient on its own, or each entry to [−c, c], lets the whole norm exceed c.
     """
-    clipped = run(NAME, backend, case)
-    assert _norm(clipped) <= case["max_norm"] * (1 + _rounding(case, backend[1]))
+    clipped = clip_grad_norm(case)
+    assert _norm(clipped) <= case["max_norm"] * (1 + _rounding(case, clip_grad_norm.dtype))
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @given(case=clip_grad_norm_cases())
 def test_gradients_within_the_cap_are_returned_unchanged(
-    backend: tuple[str, str], case: Case
+    clip_grad_norm: Implementation, case: Case
 ) -> None:
     """If ‖g‖ + ε ≤ c, every gradient comes back exactly as it was.
 
     The coefficient min(1, c / (‖g‖ + ε)) is then 1: clipping never scales a gradient up.
     """
     norm = _norm(case["gradients"])
-    cap = (norm + 1e-6) * (1 + _rounding(case, backend[1])) * 2
-    clipped = run(NAME, backend, {**case, "max_norm": cap})
+    cap = (norm + 1e-6) * (1 + _rounding(case, clip_grad_norm.dtype)) * 2
+    clipped = clip_grad_norm({**case, "max_norm": cap})
     for got, given_gradient in zip(clipped, case["gradients"], strict=True):
         np.testing.assert_array_equal(got, given_gradient)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @given(case=clip_grad_norm_cases())
-def test_one_coefficient_scales_every_gradient(backend: tuple[str, str], case: Case) -> None:
+def test_one_coefficient_scales_every_gradient(clip_grad_norm: Implementation, case: Case) -> None:
     """clip(g)_k = λ g_k for one λ in [0, 1] shared by every k: the direction of the whole gradient
     is kept.
 
     The formula multiplies every g_k by the same min(1, c / (‖g‖ + ε)).
     """
-    clipped = run(NAME, backend, case)
+    clipped = clip_grad_norm(case)
     flat = np.concatenate([np.ravel(g) for g in case["gradients"]])
     got = np.concatenate([np.ravel(g) for g in clipped])
     largest = int(np.argmax(np.abs(flat)))
@@ -87,14 +94,16 @@ def test_one_coefficient_scales_every_gradient(backend: tuple[str, str], case: C
         return
     coefficient = got[largest] / flat[largest]
     assert 0.0 <= coefficient <= 1.0
-    bound = 4 * EPS[backend[1]] * np.abs(flat[largest])
+    bound = 4 * EPS[clip_grad_norm.dtype] * np.abs(flat[largest])
     np.testing.assert_allclose(got, coefficient * flat, rtol=0, atol=bound)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @given(case=clip_grad_norm_cases())
-def test_gradients_above_the_cap_come_out_with_norm_c(backend: tuple[str, str], case: Case) -> None:
+def test_gradients_above_the_cap_come_out_with_norm_c(
+    clip_grad_norm: Implementation, case: Case
+) -> None:
     """If ‖g‖ > c, the clipped norm is c‖g‖/(‖g‖ + ε): c up to the tiny ε.
 
     Scaling by c / (‖g‖ + ε) multiplies the norm by that factor. A norm without its square root,
@@ -104,46 +113,48 @@ def test_gradients_above_the_cap_come_out_with_norm_c(backend: tuple[str, str], 
     cap = case["max_norm"]
     if not norm > cap:
         return
-    clipped = run(NAME, backend, case)
+    clipped = clip_grad_norm(case)
     expected = cap * norm / (norm + 1e-6)
-    assert math.isclose(_norm(clipped), expected, rel_tol=_rounding(case, backend[1]))
+    assert math.isclose(_norm(clipped), expected, rel_tol=_rounding(case, clip_grad_norm.dtype))
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_worked_example(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
+def test_worked_example(clip_grad_norm: Implementation) -> None:
     """g = ([3], [[4, 0]]) has ‖g‖ = 5; with c = 1 every entry is multiplied by 1/(5 + 10⁻⁶), and
     with c = 10 nothing changes."""
     case: Case = {"gradients": [np.array([3.0]), np.array([[4.0, 0.0]])], "max_norm": 1.0}
-    first, second = run(NAME, backend, case)
+    first, second = clip_grad_norm(case)
     coefficient = 1.0 / (5.0 + 1e-6)
-    dtype = np.float32 if backend[1] == "float32" else np.float64
+    dtype = np.float32 if clip_grad_norm.dtype == "float32" else np.float64
     np.testing.assert_allclose(first, [3.0 * coefficient], rtol=4 * np.finfo(dtype).eps)
     np.testing.assert_allclose(second, [[4.0 * coefficient, 0.0]], rtol=4 * np.finfo(dtype).eps)
-    first, second = run(NAME, backend, {**case, "max_norm": 10.0})
+    first, second = clip_grad_norm({**case, "max_norm": 10.0})
     assert first.tolist() == [3.0]
     assert second.tolist() == [[4.0, 0.0]]
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_zero_gradients_stay_zero_and_the_epsilon_caps_tiny_ones(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
+def test_zero_gradients_stay_zero_and_the_epsilon_caps_tiny_ones(
+    clip_grad_norm: Implementation,
+) -> None:
     """Zero gradients stay zero (ε keeps c / (0 + ε) finite); a norm far below ε is scaled by
     c / (‖g‖ + ε) only if that is below 1, which it is for c < ε."""
     zeros: Case = {"gradients": [np.zeros(3), np.zeros((2, 2))], "max_norm": 1.0}
-    for got in run(NAME, backend, zeros):
+    for got in clip_grad_norm(zeros):
         assert not got.any()
     tiny: Case = {"gradients": [np.array([2.0**-30])], "max_norm": 1e-7}
-    (got,) = run(NAME, backend, tiny)
+    (got,) = clip_grad_norm(tiny)
     expected = 2.0**-30 * 1e-7 / (2.0**-30 + 1e-6)
-    assert math.isclose(float(got[0]), expected, rel_tol=8 * EPS[backend[1]])
+    assert math.isclose(float(got[0]), expected, rel_tol=8 * EPS[clip_grad_norm.dtype])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_no_gradients_give_no_gradients(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
+def test_no_gradients_give_no_gradients(clip_grad_norm: Implementation) -> None:
     """An empty sequence of gradients is clipped to an empty one."""
-    assert run(NAME, backend, {"gradients": [], "max_norm": 1.0}) == []
+    assert clip_grad_norm({"gradients": [], "max_norm": 1.0}) == []
 
 
 @verifies
@@ -256,7 +267,7 @@ def test_torch_leaves_autograd_out_of_it() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @pytest.mark.parametrize(
     ("max_norm", "pattern"),
     [
@@ -268,12 +279,12 @@ def test_torch_leaves_autograd_out_of_it() -> None:
     ],
 )
 def test_rejects_a_cap_that_is_not_positive(
-    backend: tuple[str, str], max_norm: object, pattern: str
+    clip_grad_norm: Implementation, max_norm: object, pattern: str
 ) -> None:
     """The cap must be a positive number (inf allowed); the error names ``max_norm`` and the
     value."""
     with pytest.raises(ValueError, match=pattern):
-        run(NAME, backend, {"gradients": [np.ones(2)], "max_norm": max_norm})
+        clip_grad_norm({"gradients": [np.ones(2)], "max_norm": max_norm})
 
 
 @verifies
@@ -307,29 +318,34 @@ def test_torch_rejects_gradients_that_are_not_float_tensors() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @given(case=clip_grad_norm_cases(), factor=floats(1.5, 4.0))
-def test_a_larger_cap_never_clips_more(backend: tuple[str, str], case: Case, factor: float) -> None:
+def test_a_larger_cap_never_clips_more(
+    clip_grad_norm: Implementation, case: Case, factor: float
+) -> None:
     """Raising the cap never shrinks a clipped gradient: min(1, c/(‖g‖ + ε)) grows with c."""
-    low = run(NAME, backend, case)
-    high = run(NAME, backend, {**case, "max_norm": case["max_norm"] * factor})
-    assert _norm(high) >= _norm(low) * (1 - _rounding(case, backend[1]))
+    low = clip_grad_norm(case)
+    high = clip_grad_norm({**case, "max_norm": case["max_norm"] * factor})
+    assert _norm(high) >= _norm(low) * (1 - _rounding(case, clip_grad_norm.dtype))
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("clip_grad_norm", implementations(NAME))
 @given(case=clip_grad_norm_cases(), data=st.data())
 def test_order_of_the_gradients_does_not_matter(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    clip_grad_norm: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """Permuting the gradients permutes the result: the global norm is a sum over k."""
     order = data.draw(st.permutations(range(len(case["gradients"]))))
-    clipped = run(NAME, backend, case)
-    permuted = run(NAME, backend, {**case, "gradients": [case["gradients"][k] for k in order]})
+    clipped = clip_grad_norm(case)
+    permuted = clip_grad_norm({**case, "gradients": [case["gradients"][k] for k in order]})
     for k, got in zip(order, permuted, strict=True):
         scale = float(np.abs(clipped[k]).max(initial=0.0))
         np.testing.assert_allclose(
-            got, clipped[k], rtol=0, atol=2 * _rounding(case, backend[1]) * max(scale, 1e-30)
+            got,
+            clipped[k],
+            rtol=0,
+            atol=2 * _rounding(case, clip_grad_norm.dtype) * max(scale, 1e-30),
         )
 
 

@@ -13,11 +13,15 @@ from rlverify.testing.strategies import Case, ddpg_target_cases
 from tests.helpers import (
     BACKENDS,
     TORCH_DTYPES,
+    Backendish,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    implementations,
+    library_and_dtype,
+    meta_tensor,
     needs_torch,
-    run,
 )
 
 NAME = "ddpg_critic_target"
@@ -32,28 +36,28 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 @given(case=ddpg_target_cases())
-def test_terminated_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+def test_terminated_target_is_the_reward(ddpg_critic_target: Implementation, case: Case) -> None:
     """A terminated transition's target is exactly its reward: (1 − d) = 0 removes Q'."""
-    (y,) = run(NAME, backend, {**case, "terminated": np.ones_like(case["terminated"])})
+    (y,) = ddpg_critic_target({**case, "terminated": np.ones_like(case["terminated"])})
     np.testing.assert_array_equal(y, case["reward"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 @given(case=ddpg_target_cases())
-def test_zero_discount_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+def test_zero_discount_target_is_the_reward(ddpg_critic_target: Implementation, case: Case) -> None:
     """With γ = 0 the target is the reward: the whole bootstrap term is multiplied by γ."""
-    (y,) = run(NAME, backend, {**case, "gamma": 0.0})
+    (y,) = ddpg_critic_target({**case, "gamma": 0.0})
     np.testing.assert_array_equal(y, case["reward"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 @given(case=ddpg_target_cases())
 def test_bootstrap_is_the_target_critic_at_the_target_actors_action(
-    backend: tuple[str, str], case: Case
+    ddpg_critic_target: Implementation, case: Case
 ) -> None:
     """For a live transition, y − r = γ Q'(s', π'(s')): the target critic scores the action the
     target actor takes in the next state (not the stored action, not the online actor's).
@@ -61,13 +65,13 @@ def test_bootstrap_is_the_target_critic_at_the_target_actors_action(
     Computed here from the two target networks of the reference, evaluated by hand.
     """
     case = {**case, "terminated": np.zeros_like(case["terminated"])}
-    (y,) = run(NAME, backend, case)
+    (y,) = ddpg_critic_target(case)
     actor = case["target_actor"].numpy_actor()
     critic = case["target_critic"].numpy_critic()
     next_action = actor(case["next_state"])
     expected = case["reward"] + case["gamma"] * critic(case["next_state"], next_action)
     scale = 10.0 + case["target_critic"].magnitude() * case["target_actor"].magnitude()
-    assert close(y, expected, backend[1], scale, ulps=16)
+    assert close(y, expected, ddpg_critic_target.dtype, scale, ulps=16)
 
 
 class _Spy:
@@ -129,10 +133,10 @@ def test_torch_passes_the_target_actors_action_and_builds_no_graph() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 @given(case=ddpg_target_cases())
 def test_column_and_flat_critic_outputs_give_the_same_target(
-    backend: tuple[str, str], case: Case
+    ddpg_critic_target: Implementation, case: Case
 ) -> None:
     """A critic returning [B, 1] and one returning [B] give the same [B] target.
 
@@ -141,22 +145,22 @@ def test_column_and_flat_critic_outputs_give_the_same_target(
     from rlverify.equations import get_equation
 
     equation = get_equation(NAME)
-    library, dtype = backend
+    library, dtype = ddpg_critic_target.library, ddpg_critic_target.dtype
     args, kwargs = equation.arguments(case, library, dtype)  # type: ignore[arg-type]
     column = kwargs["target_critic"]
-    impl = equation.implementation(library)  # type: ignore[arg-type]
+    impl = ddpg_critic_target.function
     flat = impl(*args, **{**kwargs, "target_critic": lambda s, a: column(s, a).reshape(-1)})
     col = impl(*args, **{**kwargs, "target_critic": lambda s, a: column(s, a).reshape(-1, 1)})
     np.testing.assert_array_equal(np.asarray(flat.tolist()), np.asarray(col.tolist()))
     assert np.shape(flat.tolist()) == (len(case["reward"]),)
 
 
-def _target_of_three(backend: tuple[str, str], *, target_actor: Any, target_critic: Any) -> Any:
+def _target_of_three(backend: Backendish, *, target_actor: Any, target_critic: Any) -> Any:
     """The backend's ddpg_critic_target on three zero rewards from two-feature states (γ = 0.9),
     with the given networks."""
     from rlverify.equations import get_equation
 
-    library, dtype = backend
+    library, dtype = library_and_dtype(backend)
     impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
     if library == "torch":
         import torch
@@ -177,20 +181,20 @@ def _target_of_three(backend: tuple[str, str], *, target_actor: Any, target_crit
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 def test_rejects_a_critic_output_that_is_not_one_value_per_transition(
-    backend: tuple[str, str],
+    ddpg_critic_target: Implementation,
 ) -> None:
     """A critic returning [B, B] (the classic broadcast accident) or [B, 2] is refused, naming the
     critic and its output shape."""
     for bad in [lambda s, a: a @ a.T, lambda s, a: s[:, :2]]:
         with pytest.raises(ValueError, match=r"target_critic must return values of shape \[B\]"):
-            _target_of_three(backend, target_actor=lambda s: s[:, :1], target_critic=bad)
+            _target_of_three(ddpg_critic_target, target_actor=lambda s: s[:, :1], target_critic=bad)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_mismatched_batches_and_bad_gamma(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
+def test_rejects_mismatched_batches_and_bad_gamma(ddpg_critic_target: Implementation) -> None:
     """A next-state batch of another size, or γ outside [0, 1], is refused by name."""
     from rlverify.testing.strategies import MLPParams
 
@@ -205,32 +209,34 @@ def test_rejects_mismatched_batches_and_bad_gamma(backend: tuple[str, str]) -> N
         "gamma": 0.9,
     }
     with pytest.raises(ValueError, match=r"batch sizes differ: reward \(3,\), next_state \(4, 2\)"):
-        run(NAME, backend, {**good, "next_state": np.zeros((4, 2))})
+        ddpg_critic_target({**good, "next_state": np.zeros((4, 2))})
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\], got -1"):
-        run(NAME, backend, {**good, "gamma": -1})
+        ddpg_critic_target({**good, "gamma": -1})
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 @given(case=ddpg_target_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(ddpg_critic_target: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("reward", "next_state", "terminated")
+        NAME, ddpg_critic_target, case, batch=("reward", "next_state", "terminated")
     )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_a_target_actor_that_loses_the_batch(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
+def test_rejects_a_target_actor_that_loses_the_batch(ddpg_critic_target: Implementation) -> None:
     """A target actor returning one action for the whole batch, or [B] instead of [B, A], is
     refused, naming the target actor and the shape it returned."""
     for bad, shape in [(lambda s: s[0], r"\(2,\)"), (lambda s: s[:, 0], r"\(3,\)")]:
         with pytest.raises(
             ValueError, match=r"^target_actor must map states .*returned shape " + shape
         ):
-            _target_of_three(backend, target_actor=bad, target_critic=lambda s, a: a[:, 0])
+            _target_of_three(
+                ddpg_critic_target, target_actor=bad, target_critic=lambda s, a: a[:, 0]
+            )
 
 
 @verifies
@@ -286,3 +292,32 @@ def test_torch_rejects_networks_that_return_something_other_than_a_tensor() -> N
         ddpg_critic_target(
             *args, target_actor=lambda s: s, target_critic=lambda s, a: as_array(a), gamma=0.5
         )
+
+
+# --- edge cases (moved from tests/test_equation_edge_cases.py) ----------------------------------
+
+
+@verifies
+@needs_torch
+def test_tensors_on_different_devices_are_named() -> None:
+    """The meta device stands in for an accelerator: the error names each argument's device,
+    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B = 3
+
+    def never(*args: object) -> object:
+        raise AssertionError("the networks are not called: the devices are refused first")
+
+    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
+        rlt.ddpg_critic_target(
+            torch.zeros(B),
+            meta_tensor((B, 4)),
+            torch.zeros(B, dtype=torch.bool),
+            target_actor=never,
+            target_critic=never,
+            gamma=0.9,
+        )
+    assert "next_state on meta" in str(error.value)

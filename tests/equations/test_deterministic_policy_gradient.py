@@ -15,10 +15,11 @@ from rlverify import reference
 from rlverify.reference.networks import Activation
 from rlverify.testing.strategies import Case, dpg_cases, float_arrays
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
+    implementations,
     needs_torch,
 )
 
@@ -243,12 +244,16 @@ def test_torch_rejects_an_actor_that_is_not_a_module() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("deterministic_policy_gradient", implementations(NAME))
 @given(case=dpg_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(
+    deterministic_policy_gradient: Implementation, case: Case
+) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
-    assert_bad_arguments_are_named(NAME, backend, case, batch=("states",), empty="states")
+    assert_bad_arguments_are_named(
+        NAME, deterministic_policy_gradient, case, batch=("states",), empty="states"
+    )
 
 
 # --- the reference's networks: the Jacobians the chain rule multiplies --------------------------

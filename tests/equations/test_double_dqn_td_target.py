@@ -9,11 +9,13 @@ from hypothesis import strategies as st
 
 from rlverify.testing.strategies import Case, double_dqn_target_cases
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    implementations,
+    meta_tensor,
     needs_torch,
     run,
 )
@@ -34,25 +36,27 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @pytest.mark.verifies(NAME, "dqn_td_target")
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
 @given(case=double_dqn_target_cases())
-def test_equals_dqn_target_when_online_is_target(backend: tuple[str, str], case: Case) -> None:
+def test_equals_dqn_target_when_online_is_target(
+    double_dqn_td_target: Implementation, case: Case
+) -> None:
     """When the online and target networks agree, Double DQN is DQN.
 
     Q(s', argmax_a' Q(s', a')) = max_a' Q(s', a') when one network both selects and evaluates.
     """
     q = case["next_q_target"]
-    (double,) = run(NAME, backend, {**case, "next_q_online": q})
+    (double,) = double_dqn_td_target({**case, "next_q_online": q})
     dqn_case = {k: case[k] for k in ("reward", "terminated", "gamma")}
-    (single,) = run("dqn_td_target", backend, {**dqn_case, "next_q_values": q})
+    (single,) = run("dqn_td_target", double_dqn_td_target, {**dqn_case, "next_q_values": q})
     np.testing.assert_array_equal(double, single)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
 @given(case=double_dqn_target_cases(), data=st.data())
 def test_online_network_selects_target_network_evaluates(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    double_dqn_td_target: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """The target values the action that the *online* network ranks highest.
 
@@ -64,40 +68,42 @@ def test_online_network_selects_target_network_evaluates(
     online = np.zeros((B, A))
     online[np.arange(B), k] = 1.0
     case = {**case, "next_q_online": online, "terminated": np.zeros(B, dtype=bool)}
-    (y,) = run(NAME, backend, case)
+    (y,) = double_dqn_td_target(case)
     expected = case["reward"] + case["gamma"] * case["next_q_target"][np.arange(B), k]
-    assert close(y, expected, backend[1], 110.0)
+    assert close(y, expected, double_dqn_td_target.dtype, 110.0)
 
 
 @pytest.mark.verifies(NAME, "dqn_td_target")
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
 @given(case=double_dqn_target_cases())
-def test_never_above_the_dqn_target(backend: tuple[str, str], case: Case) -> None:
+def test_never_above_the_dqn_target(double_dqn_td_target: Implementation, case: Case) -> None:
     """Double DQN's target is at most DQN's: Q(s', a*; θ⁻) ≤ max_a' Q(s', a'; θ⁻) for any a*.
 
     That is the over-estimation the variant removes; with γ(1 − d) ≥ 0 the inequality carries
     over to the targets.
     """
-    (double,) = run(NAME, backend, case)
+    (double,) = double_dqn_td_target(case)
     dqn_case = {k: case[k] for k in ("reward", "terminated", "gamma")}
-    (single,) = run("dqn_td_target", backend, {**dqn_case, "next_q_values": case["next_q_target"]})
+    (single,) = run(
+        "dqn_td_target", double_dqn_td_target, {**dqn_case, "next_q_values": case["next_q_target"]}
+    )
     assert np.all(double <= single)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
 @given(case=double_dqn_target_cases())
-def test_terminated_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+def test_terminated_target_is_the_reward(double_dqn_td_target: Implementation, case: Case) -> None:
     """A terminated transition's target is exactly its reward: the factor (1 − d) is 0."""
-    (y,) = run(NAME, backend, {**case, "terminated": np.ones_like(case["terminated"])})
+    (y,) = double_dqn_td_target({**case, "terminated": np.ones_like(case["terminated"])})
     np.testing.assert_array_equal(y, case["reward"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
 @given(case=double_dqn_target_cases(), power=st.integers(-3, 3))
 def test_online_values_matter_only_through_their_ranking(
-    backend: tuple[str, str], case: Case, power: int
+    double_dqn_td_target: Implementation, case: Case, power: int
 ) -> None:
     """Rescaling the online values by a positive factor does not change the target.
 
@@ -105,14 +111,14 @@ def test_online_values_matter_only_through_their_ranking(
     (a power of two keeps it exactly, ties included, in floating point).
     """
     scaled = case["next_q_online"] * 2.0**power
-    (y,) = run(NAME, backend, case)
-    (y_scaled,) = run(NAME, backend, {**case, "next_q_online": scaled})
+    (y,) = double_dqn_td_target(case)
+    (y_scaled,) = double_dqn_td_target({**case, "next_q_online": scaled})
     np.testing.assert_array_equal(y, y_scaled)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_worked_example(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
+def test_worked_example(double_dqn_td_target: Implementation) -> None:
     """Online prefers action 1, target values it at 2: y = 1 + 0.5·2 = 2, not 1 + 0.5·10.
 
     DQN would have taken the target's own maximum, 10.
@@ -124,7 +130,7 @@ def test_worked_example(backend: tuple[str, str]) -> None:
         "terminated": np.array([False]),
         "gamma": 0.5,
     }
-    (y,) = run(NAME, backend, case)
+    (y,) = double_dqn_td_target(case)
     np.testing.assert_array_equal(y, [2.0])
 
 
@@ -145,8 +151,10 @@ def test_torch_target_carries_no_gradient() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_online_and_target_of_different_shapes(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
+def test_rejects_online_and_target_of_different_shapes(
+    double_dqn_td_target: Implementation,
+) -> None:
     """Online and target values must cover the same actions: [B, A] both, or a ValueError naming
     both shapes."""
     case: Case = {
@@ -157,12 +165,12 @@ def test_rejects_online_and_target_of_different_shapes(backend: tuple[str, str])
         "gamma": 0.9,
     }
     with pytest.raises(ValueError, match=r"next_q_online \(2, 3\), next_q_target \(2, 4\)"):
-        run(NAME, backend, case)
+        double_dqn_td_target(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_gamma_above_one(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
+def test_rejects_gamma_above_one(double_dqn_td_target: Implementation) -> None:
     """γ > 1 is refused, naming γ and its value."""
     case: Case = {
         "reward": np.zeros(1),
@@ -172,15 +180,42 @@ def test_rejects_gamma_above_one(backend: tuple[str, str]) -> None:
         "gamma": 1.01,
     }
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\], got 1.01"):
-        run(NAME, backend, case)
+        double_dqn_td_target(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("double_dqn_td_target", implementations(NAME))
 @given(case=double_dqn_target_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(double_dqn_td_target: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("reward", "next_q_online", "next_q_target", "terminated")
+        NAME,
+        double_dqn_td_target,
+        case,
+        batch=("reward", "next_q_online", "next_q_target", "terminated"),
     )
+
+
+# --- edge cases (moved from tests/test_equation_edge_cases.py) ----------------------------------
+
+
+@verifies
+@needs_torch
+def test_tensors_on_different_devices_are_named() -> None:
+    """The meta device stands in for an accelerator: the error names each argument's device,
+    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B, A = 3, 2
+    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
+        rlt.double_dqn_td_target(
+            torch.zeros(B),
+            torch.zeros(B, A),
+            meta_tensor((B, A)),
+            torch.zeros(B, dtype=torch.bool),
+            gamma=0.9,
+        )
+    assert "next_q_target on meta" in str(error.value)

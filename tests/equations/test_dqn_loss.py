@@ -10,15 +10,16 @@ from hypothesis import strategies as st
 from rlverify import reference
 from rlverify.testing.strategies import Case, dqn_loss_cases, floats
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     assert_untaken_actions_do_not_matter,
     assert_zero_exactly_on_target,
     close,
+    implementations,
+    meta_tensor,
     needs_torch,
-    run,
     taken_values,
 )
 
@@ -35,49 +36,49 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
 @given(case=dqn_loss_cases())
 def test_zero_exactly_when_predictions_hit_the_targets(
-    backend: tuple[str, str], case: Case
+    dqn_loss: Implementation, case: Case
 ) -> None:
     """The loss is zero when Q(s_i, a_i) = y_i for every i, and positive otherwise.
 
     A mean of squares is zero iff every square is, i.e. iff every TD error is zero.
     """
-    assert_zero_exactly_on_target(NAME, backend, case)
+    assert_zero_exactly_on_target(NAME, dqn_loss, case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
 @given(case=dqn_loss_cases(), data=st.data())
 def test_actions_not_taken_do_not_matter(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    dqn_loss: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """Changing the value of an action that was not taken leaves the loss unchanged.
 
     Only Q(s_i, a_i) enters the sum.
     """
-    assert_untaken_actions_do_not_matter(NAME, backend, case, data.draw(floats(-100.0, 100.0)))
+    assert_untaken_actions_do_not_matter(NAME, dqn_loss, case, data.draw(floats(-100.0, 100.0)))
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
 @given(case=dqn_loss_cases())
-def test_is_a_mean_not_a_sum(backend: tuple[str, str], case: Case) -> None:
+def test_is_a_mean_not_a_sum(dqn_loss: Implementation, case: Case) -> None:
     """Repeating the batch twice leaves the loss unchanged: it is a mean over transitions.
 
     1/(2N) Σ over two copies = 1/N Σ over one; a sum would double.
     """
     twice = {key: np.concatenate([value, value]) for key, value in case.items()}
-    (loss,) = run(NAME, backend, case)
-    (loss_twice,) = run(NAME, backend, twice)
+    (loss,) = dqn_loss(case)
+    (loss_twice,) = dqn_loss(twice)
     scale = (np.abs(case["q_values"]).max() + np.abs(case["target"]).max()) ** 2
-    assert close(loss, loss_twice, backend[1], scale, ulps=4 * len(case["target"]) + 8)
+    assert close(loss, loss_twice, dqn_loss.dtype, scale, ulps=4 * len(case["target"]) + 8)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_worked_example(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
+def test_worked_example(dqn_loss: Implementation) -> None:
     """Q(s, a) = [1, 5], y = [3, 4]: L = ((1 − 3)² + (5 − 4)²) / 2 = 2.5 — the squared *difference*,
     not Q − y² as the handout prints it (which would give ((1 − 9) + (5 − 16)) / 2 = −9.5)."""
     case: Case = {
@@ -85,7 +86,7 @@ def test_worked_example(backend: tuple[str, str]) -> None:
         "action": np.array([0, 1]),
         "target": np.array([3.0, 4.0]),
     }
-    (loss,) = run(NAME, backend, case)
+    (loss,) = dqn_loss(case)
     assert loss == 2.5
 
 
@@ -153,7 +154,7 @@ def test_torch_lets_no_gradient_into_the_target() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
 @pytest.mark.parametrize(
     ("action", "error", "pattern"),
     [
@@ -169,18 +170,18 @@ def test_torch_lets_no_gradient_into_the_target() -> None:
     ],
 )
 def test_rejects_bad_actions(
-    backend: tuple[str, str], action: np.ndarray, error: type[Exception], pattern: str
+    dqn_loss: Implementation, action: np.ndarray, error: type[Exception], pattern: str
 ) -> None:
     """Actions outside [0, A), non-integer actions and mis-shaped actions are refused, naming
     ``action`` and the value."""
     case: Case = {"q_values": np.zeros((2, 3)), "action": action, "target": np.zeros(2)}
     with pytest.raises(error, match=pattern):
-        run(NAME, backend, case)
+        dqn_loss(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_a_column_target(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
+def test_rejects_a_column_target(dqn_loss: Implementation) -> None:
     """A [B, 1] target is refused: Q(s, a) [B] − y [B, 1] would broadcast to a [B, B] matrix."""
     case: Case = {
         "q_values": np.zeros((2, 3)),
@@ -188,12 +189,12 @@ def test_rejects_a_column_target(backend: tuple[str, str]) -> None:
         "target": np.zeros((2, 1)),
     }
     with pytest.raises(ValueError, match=r"target must have 1 dimension.*\(2, 1\)"):
-        run(NAME, backend, case)
+        dqn_loss(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_an_empty_batch(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
+def test_rejects_an_empty_batch(dqn_loss: Implementation) -> None:
     """The mean over zero transitions is undefined: an empty batch is refused."""
     case: Case = {
         "q_values": np.zeros((0, 3)),
@@ -201,17 +202,17 @@ def test_rejects_an_empty_batch(backend: tuple[str, str]) -> None:
         "target": np.zeros(0),
     }
     with pytest.raises(ValueError, match="empty batch"):
-        run(NAME, backend, case)
+        dqn_loss(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_loss", implementations(NAME))
 @given(case=dqn_loss_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(dqn_loss: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("q_values", "action", "target"), empty="q_values"
+        NAME, dqn_loss, case, batch=("q_values", "action", "target"), empty="q_values"
     )
 
 
@@ -224,3 +225,63 @@ def test_reference_rejects_values_that_are_not_numbers() -> None:
         reference.dqn_loss([[1.0]], [0], ["a"])
     with pytest.raises(ValueError, match=r"^target must hold real numbers, got dtype bool"):
         reference.dqn_loss([[1.0]], [0], [True])
+
+
+# --- edge cases (moved from tests/test_equation_edge_cases.py) ----------------------------------
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("scale", [1e200, 1e308])
+def test_a_loss_beyond_float64_is_inf_in_both_backends(scale: float) -> None:
+    """Finite inputs whose squared (or differenced) TD error exceeds float64's range: both
+    backends return what IEEE arithmetic gives, what torch computes (inf for a squared error; the
+    Huber loss is linear there, and finite until the difference itself overflows), with no
+    OverflowError and no warning."""
+    import warnings
+
+    import torch
+
+    from rlverify import reference
+    from rlverify import torch as rlt
+
+    q = np.array([[scale, 0.0], [0.0, 1.0]])
+    a = np.array([0, 1])
+    y = np.array([-scale, 1.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got_reference = reference.dqn_loss(q, a, y)
+        got_torch = rlt.dqn_loss(torch.tensor(q), torch.tensor(a), torch.tensor(y))
+    assert got_reference == float(got_torch)
+    assert got_reference == float("inf")
+
+
+@verifies
+@needs_torch
+def test_tensors_on_different_devices_are_named() -> None:
+    """The meta device stands in for an accelerator: the error names each argument's device,
+    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B, A = 3, 2
+    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
+        rlt.dqn_loss(meta_tensor((B, A)), torch.zeros(B, dtype=torch.long), torch.zeros(B))
+    assert "q_values on meta, action on cpu, target on cpu" in str(error.value)
+
+
+@verifies
+@needs_torch
+def test_indices_on_an_accelerator_are_not_read_back_to_check_their_range() -> None:
+    """Index ranges are checked only on CPU tensors; on an accelerator (meta stands in) reading
+    them back would synchronise, so the call goes through without it and gives a result on the
+    device (meta tensors hold no values: any read of one raises)."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B, A = 3, 2
+    action = torch.zeros(B, dtype=torch.long, device="meta")
+    loss = rlt.dqn_loss(meta_tensor((B, A)), action, meta_tensor((B,)))
+    assert loss.device.type == "meta" and loss.shape == ()

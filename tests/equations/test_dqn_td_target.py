@@ -10,13 +10,14 @@ from hypothesis import strategies as st
 from rlverify import reference
 from rlverify.testing.strategies import Case, dqn_target_cases, floats
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    implementations,
+    meta_tensor,
     needs_torch,
-    run,
 )
 
 NAME = "dqn_td_target"
@@ -34,34 +35,34 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases())
-def test_terminated_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+def test_terminated_target_is_the_reward(dqn_td_target: Implementation, case: Case) -> None:
     """A terminated transition's target is exactly its reward.
 
     With d = 1 the bootstrap term γ(1 − d) max Q vanishes, whatever the next-state values are.
     """
     case = {**case, "terminated": np.ones_like(case["terminated"])}
-    (y,) = run(NAME, backend, case)
+    (y,) = dqn_td_target(case)
     np.testing.assert_array_equal(y, case["reward"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases())
-def test_zero_discount_target_is_the_reward(backend: tuple[str, str], case: Case) -> None:
+def test_zero_discount_target_is_the_reward(dqn_td_target: Implementation, case: Case) -> None:
     """With γ = 0 the target is the reward, terminated or not.
 
     The whole bootstrap term is multiplied by γ.
     """
-    (y,) = run(NAME, backend, {**case, "gamma": 0.0})
+    (y,) = dqn_td_target({**case, "gamma": 0.0})
     np.testing.assert_array_equal(y, case["reward"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases())
-def test_truncated_transition_bootstraps(backend: tuple[str, str], case: Case) -> None:
+def test_truncated_transition_bootstraps(dqn_td_target: Implementation, case: Case) -> None:
     """A transition that did not terminate (for instance one cut by a time limit) bootstraps:
     y − r = γ max_a' Q(s', a').
 
@@ -69,18 +70,18 @@ def test_truncated_transition_bootstraps(backend: tuple[str, str], case: Case) -
     bootstrap term in full.
     """
     case = {**case, "terminated": np.zeros_like(case["terminated"])}
-    (y,) = run(NAME, backend, case)
+    (y,) = dqn_td_target(case)
     bootstrap = case["gamma"] * case["next_q_values"].max(axis=1)
     assert close(
-        y, case["reward"] + bootstrap, backend[1], np.abs(case["next_q_values"]).max() + 10
+        y, case["reward"] + bootstrap, dqn_td_target.dtype, np.abs(case["next_q_values"]).max() + 10
     )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases(), data=st.data())
 def test_invariant_to_permuting_actions(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    dqn_td_target: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """Reordering the action axis leaves the target unchanged.
 
@@ -88,15 +89,17 @@ def test_invariant_to_permuting_actions(
     """
     A = case["next_q_values"].shape[1]
     order = data.draw(st.permutations(range(A)))
-    (y,) = run(NAME, backend, case)
-    (y_permuted,) = run(NAME, backend, {**case, "next_q_values": case["next_q_values"][:, order]})
+    (y,) = dqn_td_target(case)
+    (y_permuted,) = dqn_td_target({**case, "next_q_values": case["next_q_values"][:, order]})
     np.testing.assert_array_equal(y, y_permuted)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases(), data=st.data())
-def test_rows_are_independent(backend: tuple[str, str], case: Case, data: st.DataObject) -> None:
+def test_rows_are_independent(
+    dqn_td_target: Implementation, case: Case, data: st.DataObject
+) -> None:
     """Permuting the batch permutes the targets the same way.
 
     Each y_i depends only on transition i: the maximum runs over actions, never over the batch.
@@ -109,16 +112,16 @@ def test_rows_are_independent(backend: tuple[str, str], case: Case, data: st.Dat
         "next_q_values": case["next_q_values"][order],
         "terminated": case["terminated"][order],
     }
-    (y,) = run(NAME, backend, case)
-    (y_permuted,) = run(NAME, backend, permuted)
+    (y,) = dqn_td_target(case)
+    (y_permuted,) = dqn_td_target(permuted)
     np.testing.assert_array_equal(y[order], y_permuted)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases(), data=st.data())
 def test_monotone_in_next_state_values(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    dqn_td_target: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """Raising any next-state value never lowers a target.
 
@@ -129,14 +132,14 @@ def test_monotone_in_next_state_values(
     i, a = data.draw(st.integers(0, B - 1)), data.draw(st.integers(0, A - 1))
     higher = case["next_q_values"].copy()
     higher[i, a] += raise_by
-    (y,) = run(NAME, backend, case)
-    (y_higher,) = run(NAME, backend, {**case, "next_q_values": higher})
+    (y,) = dqn_td_target(case)
+    (y_higher,) = dqn_td_target({**case, "next_q_values": higher})
     assert np.all(y_higher >= y)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_worked_example(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
+def test_worked_example(dqn_td_target: Implementation) -> None:
     """On a hand-computed batch: y = [1 + 0.5·3, 2 (terminal), −1 + 0.5·(−2)] = [2.5, 2, −2].
 
     The maximum of each row is 3, 5 and −2; the second transition is terminal.
@@ -147,7 +150,7 @@ def test_worked_example(backend: tuple[str, str]) -> None:
         "terminated": np.array([False, True, False]),
         "gamma": 0.5,
     }
-    (y,) = run(NAME, backend, case)
+    (y,) = dqn_td_target(case)
     np.testing.assert_array_equal(y, [2.5, 2.0, -2.0])
 
 
@@ -199,16 +202,16 @@ def _good() -> dict[str, np.ndarray]:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @pytest.mark.parametrize("gamma", [-0.1, 1.5, float("nan"), True, "0.9"])
-def test_rejects_gamma_outside_unit_interval(backend: tuple[str, str], gamma: object) -> None:
+def test_rejects_gamma_outside_unit_interval(dqn_td_target: Implementation, gamma: object) -> None:
     """γ outside [0, 1] (or not a number) is refused with a message naming γ and its value."""
     with pytest.raises(ValueError, match=r"gamma .*" + (r"nan" if gamma != gamma else "")):
-        run(NAME, backend, {**_good(), "gamma": gamma})
+        dqn_td_target({**_good(), "gamma": gamma})
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @pytest.mark.parametrize(
     ("argument", "value", "pattern"),
     [
@@ -221,12 +224,12 @@ def test_rejects_gamma_outside_unit_interval(backend: tuple[str, str], gamma: ob
     ],
 )
 def test_rejects_shapes_that_do_not_fit(
-    backend: tuple[str, str], argument: str, value: np.ndarray, pattern: str
+    dqn_td_target: Implementation, argument: str, value: np.ndarray, pattern: str
 ) -> None:
     """Shapes that do not fit [B], [B, A], [B] are refused, naming the argument and the shape;
     a [B, 1] reward would otherwise broadcast the target to [B, B]."""
     with pytest.raises(ValueError, match=pattern):
-        run(NAME, backend, {**_good(), argument: value, "gamma": 0.9})
+        dqn_td_target({**_good(), argument: value, "gamma": 0.9})
 
 
 @verifies
@@ -239,13 +242,13 @@ def test_reference_rejects_non_finite_values() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dqn_td_target", implementations(NAME))
 @given(case=dqn_target_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(dqn_td_target: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("reward", "next_q_values", "terminated")
+        NAME, dqn_td_target, case, batch=("reward", "next_q_values", "terminated")
     )
 
 
@@ -280,3 +283,23 @@ def test_reference_takes_float32_and_integer_inputs_as_real_numbers() -> None:
         got = reference.dqn_td_target(reward.astype(dtype), q.astype(dtype), done, gamma=0.5)
         assert got.dtype == np.float64
         np.testing.assert_array_equal(got, expected)
+
+
+# --- edge cases (moved from tests/test_equation_edge_cases.py) ----------------------------------
+
+
+@verifies
+@needs_torch
+def test_tensors_on_different_devices_are_named() -> None:
+    """The meta device stands in for an accelerator: the error names each argument's device,
+    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B, A = 3, 2
+    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
+        rlt.dqn_td_target(
+            torch.zeros(B), meta_tensor((B, A)), torch.zeros(B, dtype=torch.bool), gamma=0.9
+        )
+    assert "reward on cpu, terminated on cpu, next_q_values on meta" in str(error.value)

@@ -12,15 +12,16 @@ from hypothesis import strategies as st
 from rlverify import reference
 from rlverify.testing.strategies import Case, floats, huber_loss_cases
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     assert_untaken_actions_do_not_matter,
     assert_zero_exactly_on_target,
     close,
+    implementations,
+    meta_tensor,
     needs_torch,
-    run,
     taken_values,
 )
 
@@ -47,25 +48,27 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
 def test_is_half_the_squared_error_while_every_error_is_within_delta(
-    backend: tuple[str, str], case: Case
+    huber_td_loss: Implementation, case: Case
 ) -> None:
     """With δ at least every |x_i|, the loss is half the mean squared TD error, ½·dqn_loss.
 
     Every error then falls on the quadratic branch, h_δ(x) = ½x².
     """
     delta = float(np.abs(_errors(case)).max()) + 1.0
-    (loss,) = run(NAME, backend, {**case, "delta": delta})
+    (loss,) = huber_td_loss({**case, "delta": delta})
     half_mse = 0.5 * float(np.mean(_errors(case) ** 2))
-    assert close(loss, half_mse, backend[1], _scale(case), ulps=4 * len(case["target"]) + 8)
+    assert close(
+        loss, half_mse, huber_td_loss.dtype, _scale(case), ulps=4 * len(case["target"]) + 8
+    )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
-def test_is_linear_in_the_errors_beyond_delta(backend: tuple[str, str], case: Case) -> None:
+def test_is_linear_in_the_errors_beyond_delta(huber_td_loss: Implementation, case: Case) -> None:
     """With every |x_i| > δ, the loss is δ(mean |x_i| − ½δ).
 
     Every error then falls on the linear branch, h_δ(x) = δ(|x| − ½δ).
@@ -74,35 +77,39 @@ def test_is_linear_in_the_errors_beyond_delta(backend: tuple[str, str], case: Ca
     if smallest < 1e-6:
         return  # an error of 0 lies within every δ > 0 (and a tiny δ underflows in float32)
     delta = smallest / 2
-    (loss,) = run(NAME, backend, {**case, "delta": delta})
+    (loss,) = huber_td_loss({**case, "delta": delta})
     expected = delta * (float(np.mean(np.abs(_errors(case)))) - 0.5 * delta)
-    assert close(loss, expected, backend[1], _scale(case), ulps=4 * len(case["target"]) + 8)
+    assert close(
+        loss, expected, huber_td_loss.dtype, _scale(case), ulps=4 * len(case["target"]) + 8
+    )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
 def test_lies_below_both_the_square_and_the_absolute_error(
-    backend: tuple[str, str], case: Case
+    huber_td_loss: Implementation, case: Case
 ) -> None:
     """0 ≤ L ≤ ½ mean x² and L ≤ δ mean |x|.
 
     ½x² − h_δ(x) = ½(|x| − δ)² ≥ 0 beyond δ, and δ|x| − h_δ(x) is δ|x| − ½x² ≥ 0 within δ or ½δ²
     beyond it: the Huber loss is the smaller of the two shapes it joins.
     """
-    (loss,) = run(NAME, backend, case)
+    (loss,) = huber_td_loss(case)
     x = _errors(case)
-    slack = 8 * len(x) * np.finfo(np.float32 if backend[1] == "float32" else np.float64).eps
+    slack = (
+        8 * len(x) * np.finfo(np.float32 if huber_td_loss.dtype == "float32" else np.float64).eps
+    )
     tolerance = slack * _scale(case)
     assert -tolerance <= loss <= 0.5 * float(np.mean(x**2)) + tolerance
     assert loss <= case["delta"] * float(np.mean(np.abs(x))) + tolerance
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
 def test_scaling_errors_and_delta_by_two_scales_the_loss_by_four(
-    backend: tuple[str, str], case: Case
+    huber_td_loss: Implementation, case: Case
 ) -> None:
     """L(2Q, 2y; 2δ) = 4 L(Q, y; δ).
 
@@ -111,54 +118,58 @@ def test_scaling_errors_and_delta_by_two_scales_the_loss_by_four(
     A loss that ignores δ, or smooth_l1_loss(beta=δ) (h_δ/δ), scales differently.
     """
     doubled = {**case, "q_values": 2 * case["q_values"], "target": 2 * case["target"]}
-    (loss,) = run(NAME, backend, case)
-    (loss_doubled,) = run(NAME, backend, {**doubled, "delta": 2 * case["delta"]})
-    assert close(loss_doubled, 4 * loss, backend[1], _scale(case), ulps=1)
+    (loss,) = huber_td_loss(case)
+    (loss_doubled,) = huber_td_loss({**doubled, "delta": 2 * case["delta"]})
+    assert close(loss_doubled, 4 * loss, huber_td_loss.dtype, _scale(case), ulps=1)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
 def test_zero_exactly_when_predictions_hit_the_targets(
-    backend: tuple[str, str], case: Case
+    huber_td_loss: Implementation, case: Case
 ) -> None:
     """The loss is zero when Q(s_i, a_i) = y_i for every i, and positive otherwise.
 
     h_δ(x) = 0 only at x = 0, so a mean of them is zero iff every TD error is.
     """
-    assert_zero_exactly_on_target(NAME, backend, case)
+    assert_zero_exactly_on_target(NAME, huber_td_loss, case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases(), data=st.data())
 def test_actions_not_taken_do_not_matter(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    huber_td_loss: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """Changing the value of an action that was not taken leaves the loss unchanged.
 
     Only Q(s_i, a_i) enters the sum.
     """
-    assert_untaken_actions_do_not_matter(NAME, backend, case, data.draw(floats(-100.0, 100.0)))
+    assert_untaken_actions_do_not_matter(
+        NAME, huber_td_loss, case, data.draw(floats(-100.0, 100.0))
+    )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
-def test_is_a_mean_not_a_sum(backend: tuple[str, str], case: Case) -> None:
+def test_is_a_mean_not_a_sum(huber_td_loss: Implementation, case: Case) -> None:
     """Repeating the batch twice leaves the loss unchanged: it is a mean over transitions."""
     twice = {
         key: np.concatenate([value, value]) if isinstance(value, np.ndarray) else value
         for key, value in case.items()
     }
-    (loss,) = run(NAME, backend, case)
-    (loss_twice,) = run(NAME, backend, twice)
-    assert close(loss, loss_twice, backend[1], _scale(case), ulps=4 * len(case["target"]) + 8)
+    (loss,) = huber_td_loss(case)
+    (loss_twice,) = huber_td_loss(twice)
+    assert close(
+        loss, loss_twice, huber_td_loss.dtype, _scale(case), ulps=4 * len(case["target"]) + 8
+    )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_worked_example(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
+def test_worked_example(huber_td_loss: Implementation) -> None:
     """Errors x = [3, −0.5] with δ = 1: h = [1·(3 − ½), ½·0.25] = [2.5, 0.125], L = 1.3125; with
     δ = 4 both are quadratic, L = (4.5 + 0.125)/2 = 2.3125."""
     case: Case = {
@@ -167,9 +178,9 @@ def test_worked_example(backend: tuple[str, str]) -> None:
         "target": np.array([0.0, -0.5]),
         "delta": 1.0,
     }
-    (loss,) = run(NAME, backend, case)
+    (loss,) = huber_td_loss(case)
     assert loss == 1.3125
-    (loss,) = run(NAME, backend, {**case, "delta": 4.0})
+    (loss,) = huber_td_loss({**case, "delta": 4.0})
     assert loss == 2.3125
 
 
@@ -271,7 +282,7 @@ def test_torch_lets_no_gradient_into_the_target() -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @pytest.mark.parametrize(
     ("delta", "pattern"),
     [
@@ -284,7 +295,7 @@ def test_torch_lets_no_gradient_into_the_target() -> None:
     ],
 )
 def test_rejects_a_delta_that_is_not_positive(
-    backend: tuple[str, str], delta: object, pattern: str
+    huber_td_loss: Implementation, delta: object, pattern: str
 ) -> None:
     """δ must be a positive finite number; the error names ``delta`` and the value."""
     case: Case = {
@@ -294,12 +305,12 @@ def test_rejects_a_delta_that_is_not_positive(
         "delta": delta,
     }
     with pytest.raises(ValueError, match=pattern):
-        run(NAME, backend, case)
+        huber_td_loss(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_a_column_target(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
+def test_rejects_a_column_target(huber_td_loss: Implementation) -> None:
     """A [B, 1] target is refused: Q(s, a) [B] − y [B, 1] would broadcast to a [B, B] matrix."""
     case: Case = {
         "q_values": np.zeros((2, 3)),
@@ -308,12 +319,12 @@ def test_rejects_a_column_target(backend: tuple[str, str]) -> None:
         "delta": 1.0,
     }
     with pytest.raises(ValueError, match=r"target must have 1 dimension.*\(2, 1\)"):
-        run(NAME, backend, case)
+        huber_td_loss(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_rejects_actions_outside_the_table(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
+def test_rejects_actions_outside_the_table(huber_td_loss: Implementation) -> None:
     """An action index outside [0, A) is refused, naming ``action`` and the value."""
     case: Case = {
         "q_values": np.zeros((2, 3)),
@@ -322,17 +333,17 @@ def test_rejects_actions_outside_the_table(backend: tuple[str, str]) -> None:
         "delta": 1.0,
     }
     with pytest.raises(IndexError, match=r"action holds 3, outside the 3 actions of q_values"):
-        run(NAME, backend, case)
+        huber_td_loss(case)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("huber_td_loss", implementations(NAME))
 @given(case=huber_loss_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(huber_td_loss: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument; so is an empty batch."""
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("q_values", "action", "target"), empty="q_values"
+        NAME, huber_td_loss, case, batch=("q_values", "action", "target"), empty="q_values"
     )
 
 
@@ -350,3 +361,63 @@ def test_delta_defaults_to_one(backend: str) -> None:
         q = torch.tensor([[3.0, 0.0]], dtype=torch.float64)
         loss = float(huber_td_loss(q, torch.tensor([0]), torch.tensor([0.0], dtype=torch.float64)))
     assert loss == 2.5
+
+
+# --- edge cases (moved from tests/test_equation_edge_cases.py) ----------------------------------
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("scale", [1e200, 1e308])
+def test_a_loss_beyond_float64_is_inf_in_both_backends(scale: float) -> None:
+    """Finite inputs whose squared (or differenced) TD error exceeds float64's range: both
+    backends return what IEEE arithmetic gives, what torch computes (inf for a squared error; the
+    Huber loss is linear there, and finite until the difference itself overflows), with no
+    OverflowError and no warning."""
+    import warnings
+
+    import torch
+
+    from rlverify import reference
+    from rlverify import torch as rlt
+
+    q = np.array([[scale, 0.0], [0.0, 1.0]])
+    a = np.array([0, 1])
+    y = np.array([-scale, 1.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got_reference = reference.huber_td_loss(q, a, y, delta=1.0)
+        got_torch = rlt.huber_td_loss(torch.tensor(q), torch.tensor(a), torch.tensor(y), delta=1.0)
+    assert got_reference == float(got_torch)
+    assert got_reference == (2e200 / 2 if scale == 1e200 else float("inf"))
+
+
+@verifies
+@needs_torch
+def test_tensors_on_different_devices_are_named() -> None:
+    """The meta device stands in for an accelerator: the error names each argument's device,
+    where torch's own says only 'Tensor on device meta is not on the expected device cpu'."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B, A = 3, 2
+    with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:
+        rlt.huber_td_loss(torch.zeros(B, A), torch.zeros(B, dtype=torch.long), meta_tensor((B,)))
+    assert "target on meta" in str(error.value)
+
+
+@verifies
+@needs_torch
+def test_indices_on_an_accelerator_are_not_read_back_to_check_their_range() -> None:
+    """Index ranges are checked only on CPU tensors; on an accelerator (meta stands in) reading
+    them back would synchronise, so the call goes through without it and gives a result on the
+    device (meta tensors hold no values: any read of one raises)."""
+    import torch
+
+    from rlverify import torch as rlt
+
+    B, A = 3, 2
+    action = torch.zeros(B, dtype=torch.long, device="meta")
+    loss = rlt.huber_td_loss(meta_tensor((B, A)), action, meta_tensor((B,)))
+    assert loss.device.type == "meta" and loss.shape == ()

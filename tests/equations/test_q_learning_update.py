@@ -13,13 +13,13 @@ from hypothesis.extra import numpy as hnp
 from rlverify import reference
 from rlverify.testing.strategies import Case, float_arrays, floats, q_learning_cases, unit_interval
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    implementations,
     needs_torch,
-    run,
 )
 
 NAME = "q_learning_update"
@@ -104,48 +104,52 @@ def test_torch_host_loop_equals_the_tensor_loop(dtype: str, case: Case, values: 
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
 def test_zero_learning_rate_leaves_the_table_unchanged(
-    backend: tuple[str, str], case: Case
+    q_learning_update: Implementation, case: Case
 ) -> None:
     """With α = 0 the table does not move: every increment is α times a TD error."""
-    (table,) = run(NAME, backend, {**case, "alpha": 0.0})
+    (table,) = q_learning_update({**case, "alpha": 0.0})
     np.testing.assert_array_equal(table, case["q_table"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
-def test_unit_learning_rate_writes_the_target(backend: tuple[str, str], case: Case) -> None:
+def test_unit_learning_rate_writes_the_target(
+    q_learning_update: Implementation, case: Case
+) -> None:
     """With α = 1 the entry becomes the TD target r + γ(1 − d) max_a' Q(s', a').
 
     Q + 1·(y − Q) = y: the old value is forgotten.
     """
     one = _single(case)
-    (table,) = run(NAME, backend, {**one, "alpha": 1.0})
+    (table,) = q_learning_update({**one, "alpha": 1.0})
     Q = case["q_table"]
     s, a, s_next = int(one["state"]), int(one["action"]), int(one["next_state"])
     target = one["reward"] + one["gamma"] * (1.0 - bool(one["terminated"])) * Q[s_next].max()
-    assert close(table[s, a], target, backend[1], 20.0)
+    assert close(table[s, a], target, q_learning_update.dtype, 20.0)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
-def test_only_the_visited_entry_changes(backend: tuple[str, str], case: Case) -> None:
+def test_only_the_visited_entry_changes(q_learning_update: Implementation, case: Case) -> None:
     """One transition changes Q(s, a) and no other entry of the table."""
     one = _single(case)
-    (table,) = run(NAME, backend, one)
+    (table,) = q_learning_update(one)
     untouched = np.ones(case["q_table"].shape, dtype=bool)
     untouched[int(one["state"]), int(one["action"])] = False
     np.testing.assert_array_equal(table[untouched], case["q_table"][untouched])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
-def test_a_bellman_fixed_point_is_left_unchanged(backend: tuple[str, str], case: Case) -> None:
+def test_a_bellman_fixed_point_is_left_unchanged(
+    q_learning_update: Implementation, case: Case
+) -> None:
     """If Q(s, a) already equals r + γ(1 − d) max_a' Q(s', a'), the update leaves it there.
 
     The TD error is zero, so is the increment. The reward is chosen to make the drawn table a fixed
@@ -156,34 +160,34 @@ def test_a_bellman_fixed_point_is_left_unchanged(backend: tuple[str, str], case:
     s, a, s_next = int(one["state"]), int(one["action"]), int(one["next_state"])
     done = bool(one["terminated"])
     reward = Q[s, a] - one["gamma"] * (1.0 - done) * Q[s_next].max()
-    # Rounded to float32 so that every backend sees the same reward; the fixed point then holds
+    # Rounded to float32 so that every q_learning_update sees the same reward; the fixed point then holds
     # to float32 precision.
     reward = float(np.float32(reward))
-    (table,) = run(NAME, backend, {**one, "reward": np.array(reward)})
+    (table,) = q_learning_update({**one, "reward": np.array(reward)})
     assert close(table, Q, "float32", 40.0)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
 def test_a_batch_is_the_same_as_one_transition_after_another(
-    backend: tuple[str, str], case: Case
+    q_learning_update: Implementation, case: Case
 ) -> None:
     """Updating with N transitions at once equals N single updates in order.
 
     A later transition must see what an earlier one wrote (a simultaneous update would read the old
     table for all of them).
     """
-    (batched,) = run(NAME, backend, case)
+    (batched,) = q_learning_update(case)
     table = case["q_table"]
     for i in range(np.size(case["state"])):
-        (table,) = run(NAME, backend, {**_single(case, i), "q_table": table})
-    assert close(batched, table, backend[1], 100.0)
+        (table,) = q_learning_update({**_single(case, i), "q_table": table})
+    assert close(batched, table, q_learning_update.dtype, 100.0)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_second_transition_reads_the_first_ones_write(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
+def test_second_transition_reads_the_first_ones_write(q_learning_update: Implementation) -> None:
     """Two transitions through the same entry: the second bootstraps from the value the first wrote.
 
     From a zero table with α = 1, γ = 0.5: (s=0, a=0, r=1, s'=1) writes Q(0,0) = 1; then
@@ -199,7 +203,7 @@ def test_second_transition_reads_the_first_ones_write(backend: tuple[str, str]) 
         "alpha": 1.0,
         "gamma": 0.5,
     }
-    (table,) = run(NAME, backend, case)
+    (table,) = q_learning_update(case)
     np.testing.assert_array_equal(table, [[1.0], [0.5]])
 
 
@@ -214,10 +218,12 @@ def deterministic_mdps(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(mdp=deterministic_mdps(), alpha=st.sampled_from([1.0, 0.5]))
 def test_repeated_sweeps_converge_to_the_value_iteration_fixed_point(
-    backend: tuple[str, str], mdp: tuple[np.ndarray, np.ndarray, np.ndarray, float], alpha: float
+    q_learning_update: Implementation,
+    mdp: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    alpha: float,
 ) -> None:
     """Sweeping every (s, a) of a small deterministic MDP again and again converges to Q*.
 
@@ -242,22 +248,24 @@ def test_repeated_sweeps_converge_to_the_value_iteration_fixed_point(
     }
     table = np.zeros((S, A))
     for _ in range(300):
-        (table,) = run(NAME, backend, {**sweep, "q_table": table})
-    np.testing.assert_allclose(table, q_star, atol=1e-4 if backend[1] == "float32" else 1e-8)
+        (table,) = q_learning_update({**sweep, "q_table": table})
+    np.testing.assert_allclose(
+        table, q_star, atol=1e-4 if q_learning_update.dtype == "float32" else 1e-8
+    )
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
-def test_input_table_is_not_modified(backend: tuple[str, str], case: Case) -> None:
+def test_input_table_is_not_modified(q_learning_update: Implementation, case: Case) -> None:
     """The update returns a new table and leaves its input as it was."""
     from rlverify.equations import as_outputs, get_equation
 
     equation = get_equation(NAME)
-    library, dtype = backend
+    library, dtype = q_learning_update.library, q_learning_update.dtype
     args, kwargs = equation.arguments(case, library, dtype)  # type: ignore[arg-type]
     before = as_outputs(args[0])
-    equation.implementation(library)(*args, **kwargs)  # type: ignore[arg-type]
+    q_learning_update.function(*args, **kwargs)
     np.testing.assert_array_equal(as_outputs(args[0])[0], before[0])
 
 
@@ -278,7 +286,7 @@ def _good() -> Case:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @pytest.mark.parametrize(
     ("changes", "error", "pattern"),
     [
@@ -313,12 +321,12 @@ def _good() -> Case:
     ],
 )
 def test_rejects_bad_input(
-    backend: tuple[str, str], changes: Case, error: type[Exception], pattern: str
+    q_learning_update: Implementation, changes: Case, error: type[Exception], pattern: str
 ) -> None:
     """α or γ outside [0, 1], states and actions outside the table, non-boolean ``terminated`` and
     mis-shaped arguments are refused, naming the argument and the value."""
     with pytest.raises(error, match=pattern):
-        run(NAME, backend, {**_good(), **changes})
+        q_learning_update({**_good(), **changes})
 
 
 @verifies
@@ -341,14 +349,17 @@ def test_reference_accepts_python_scalars(alpha: float) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("q_learning_update", implementations(NAME))
 @given(case=q_learning_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(q_learning_update: Implementation, case: Case) -> None:
     """Any argument of the wrong rank, of the wrong batch length, not finite (reference) or not a
     tensor (torch) is refused with an error that names that argument."""
     assume(np.ndim(case["state"]) == 1)  # a scalar transition has no batch to mismatch
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("state", "action", "reward", "next_state", "terminated")
+        NAME,
+        q_learning_update,
+        case,
+        batch=("state", "action", "reward", "next_state", "terminated"),
     )
 
 

@@ -14,11 +14,14 @@ from hypothesis import strategies as st
 from rlverify import reference
 from rlverify.testing.strategies import Case, td3_target_cases
 from tests.helpers import (
-    BACKENDS,
     TORCH_DTYPES,
+    Backendish,
+    Implementation,
     assert_bad_arguments_are_named,
     assert_cross_check,
     close,
+    implementations,
+    library_and_dtype,
     needs_torch,
     run,
 )
@@ -49,40 +52,42 @@ def test_torch_matches_reference(dtype: str) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases())
-def test_terminal_transitions_get_the_reward(backend: tuple[str, str], case: Case) -> None:
+def test_terminal_transitions_get_the_reward(td3_critic_target: Implementation, case: Case) -> None:
     """y_i = r_i wherever d_i, and y = r for every i when γ = 0.
 
     The factor γ(1 − d_i) removes the bootstrap term: nothing of the critics remains.
     """
-    (y,) = run(NAME, backend, case)
+    (y,) = td3_critic_target(case)
     done = case["terminated"]
     np.testing.assert_array_equal(y[done], case["reward"][done])
-    (y,) = run(NAME, backend, {**case, "gamma": 0.0})
+    (y,) = td3_critic_target({**case, "gamma": 0.0})
     np.testing.assert_array_equal(y, case["reward"])
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases())
-def test_one_critic_without_noise_is_the_ddpg_target(backend: tuple[str, str], case: Case) -> None:
+def test_one_critic_without_noise_is_the_ddpg_target(
+    td3_critic_target: Implementation, case: Case
+) -> None:
     """With one critic and c = 0, the target is DDPG's, r + γ(1 − d) Q′(s′, π′(s′)).
 
     The noise is clipped to [0, 0], π′'s tanh actions already lie in [−1, 1], and the min over one
     critic is that critic.
     """
     critic = case["target_critics"][0]
-    (y,) = run(NAME, backend, {**case, "target_critics": [critic], "noise_clip": 0.0})
-    (ddpg,) = run("ddpg_critic_target", backend, {**case, "target_critic": critic})
+    (y,) = td3_critic_target({**case, "target_critics": [critic], "noise_clip": 0.0})
+    (ddpg,) = run("ddpg_critic_target", td3_critic_target, {**case, "target_critic": critic})
     np.testing.assert_array_equal(y, ddpg)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases(), data=st.data())
 def test_the_target_takes_the_smallest_critic(
-    backend: tuple[str, str], case: Case, data: st.DataObject
+    td3_critic_target: Implementation, case: Case, data: st.DataObject
 ) -> None:
     """Another critic can only lower the target where it bootstraps; the order of the critics does
     not matter, and a critic given twice counts once.
@@ -91,31 +96,37 @@ def test_the_target_takes_the_smallest_critic(
     repeats. A max, a mean or the first critic alone breaks one of these.
     """
     critics = case["target_critics"]
-    (y,) = run(NAME, backend, case)
+    (y,) = td3_critic_target(case)
     extra = data.draw(st.sampled_from(critics))
     order = data.draw(st.permutations(critics))
-    (more,) = run(NAME, backend, {**case, "target_critics": [*critics, extra]})
-    (permuted,) = run(NAME, backend, {**case, "target_critics": order})
+    (more,) = td3_critic_target({**case, "target_critics": [*critics, extra]})
+    (permuted,) = td3_critic_target({**case, "target_critics": order})
     np.testing.assert_array_equal(more, y)  # a repeated critic changes nothing
     np.testing.assert_array_equal(permuted, y)
-    (first,) = run(NAME, backend, {**case, "target_critics": critics[:1]})
+    (first,) = td3_critic_target({**case, "target_critics": critics[:1]})
     bootstraps = ~case["terminated"]
-    slack = 16 * np.finfo(np.float32 if backend[1] == "float32" else np.float64).eps * _scale(case)
+    slack = (
+        16
+        * np.finfo(np.float32 if td3_critic_target.dtype == "float32" else np.float64).eps
+        * _scale(case)
+    )
     assert np.all(y[bootstraps] <= first[bootstraps] + slack)
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases())
-def test_noise_beyond_the_clip_acts_as_the_clip(backend: tuple[str, str], case: Case) -> None:
+def test_noise_beyond_the_clip_acts_as_the_clip(
+    td3_critic_target: Implementation, case: Case
+) -> None:
     """Replacing the noise by clip(ε, −c, c) changes nothing, bit for bit.
 
     The formula clips the noise before it reaches the action: ε and its clipped value give the same
     ã. Noise added unclipped would move the action further.
     """
     c = case["noise_clip"]
-    (y,) = run(NAME, backend, case)
-    (clipped,) = run(NAME, backend, {**case, "noise": np.clip(case["noise"], -c, c)})
+    (y,) = td3_critic_target(case)
+    (clipped,) = td3_critic_target({**case, "noise": np.clip(case["noise"], -c, c)})
     np.testing.assert_array_equal(y, clipped)
 
 
@@ -171,7 +182,7 @@ def _hand_case(noise: float) -> Case:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @pytest.mark.parametrize(
     ("noise", "expected"),
     [
@@ -181,10 +192,10 @@ def _hand_case(noise: float) -> Case:
         (-2.0, 3.0),  # ε clipped to −½: ã = 0.4, min(4, 9) = 4, y = 1 + ½·4
     ],
 )
-def test_worked_example(backend: tuple[str, str], noise: float, expected: float) -> None:
+def test_worked_example(td3_critic_target: Implementation, noise: float, expected: float) -> None:
     """A transition worked by hand: the noise clip, the action clip and the min over two critics."""
     case = _hand_case(noise)
-    if backend[0] == "numpy":
+    if td3_critic_target.library == "numpy":
         y = reference.td3_critic_target(
             case["reward"],
             case["next_state"],
@@ -201,7 +212,7 @@ def test_worked_example(backend: tuple[str, str], noise: float, expected: float)
 
     from rlverify import torch as rlt
 
-    dtype = getattr(torch, backend[1])
+    dtype = getattr(torch, td3_critic_target.dtype)
     y_t = rlt.td3_critic_target(
         torch.tensor(case["reward"], dtype=dtype),
         torch.tensor(case["next_state"], dtype=dtype),
@@ -212,7 +223,7 @@ def test_worked_example(backend: tuple[str, str], noise: float, expected: float)
         gamma=0.5,
         noise_clip=0.5,
     )
-    assert close(y_t.numpy(), [expected], backend[1])
+    assert close(y_t.numpy(), [expected], td3_critic_target.dtype)
 
 
 @verifies
@@ -234,7 +245,7 @@ def test_torch_computes_the_target_without_gradient(case: Case) -> None:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @pytest.mark.parametrize(
     ("noise_clip", "pattern"),
     [
@@ -245,46 +256,48 @@ def test_torch_computes_the_target_without_gradient(case: Case) -> None:
     ],
 )
 def test_rejects_a_noise_clip_that_is_not_a_bound(
-    backend: tuple[str, str], noise_clip: object, pattern: str
+    td3_critic_target: Implementation, noise_clip: object, pattern: str
 ) -> None:
     """c must be a finite number ≥ 0; the error names ``noise_clip`` and the value."""
     case = {**_hand_case(0.0), "target_actor": _ONE_ACTOR, "target_critics": [_ONE_CRITIC]}
     with pytest.raises(ValueError, match=pattern):
-        run(NAME, backend, {**case, "noise_clip": noise_clip})
+        td3_critic_target({**case, "noise_clip": noise_clip})
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases())
 def test_rejects_critics_that_are_not_a_nonempty_sequence(
-    backend: tuple[str, str], case: Case
+    td3_critic_target: Implementation, case: Case
 ) -> None:
     """No critic at all, or one critic not in a sequence, is refused naming ``target_critics``."""
     with pytest.raises(ValueError, match=r"^target_critics is empty; give one critic or more$"):
-        run(NAME, backend, {**case, "target_critics": []})
+        td3_critic_target({**case, "target_critics": []})
     with pytest.raises(TypeError, match=r"^target_critics must be a sequence of critics, got "):
-        run(NAME, backend, {**case, "target_critics": case["target_critics"][0]})
+        td3_critic_target({**case, "target_critics": case["target_critics"][0]})
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases())
-def test_rejects_noise_that_does_not_fit_the_actions(backend: tuple[str, str], case: Case) -> None:
+def test_rejects_noise_that_does_not_fit_the_actions(
+    td3_critic_target: Implementation, case: Case
+) -> None:
     """Noise of another action dimension than π′'s actions is refused, naming ``noise`` and both
     shapes (a [B, 1] noise on [B, A] actions would broadcast)."""
     wider = np.concatenate([case["noise"], case["noise"][:, :1]], axis=1)
     with pytest.raises(ValueError, match=r"^noise has shape \(\d+, \d+\) but target_actor returns"):
-        run(NAME, backend, {**case, "noise": wider})
+        td3_critic_target({**case, "noise": wider})
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 @given(case=td3_target_cases())
-def test_every_bad_argument_is_named(backend: tuple[str, str], case: Case) -> None:
+def test_every_bad_argument_is_named(td3_critic_target: Implementation, case: Case) -> None:
     """Any array argument of the wrong rank, of the wrong batch length, not finite (reference) or
     not a tensor (torch) is refused with an error that names that argument."""
     assert_bad_arguments_are_named(
-        NAME, backend, case, batch=("reward", "next_state", "terminated", "noise")
+        NAME, td3_critic_target, case, batch=("reward", "next_state", "terminated", "noise")
     )
 
 
@@ -300,7 +313,7 @@ _ONE_ACTOR = _mlp_params([2, 1], None, tanh=True)
 _ONE_CRITIC = _mlp_params([3, 1], 2, tanh=False)
 
 
-def _call_hand_case(backend: tuple[str, str], **changes: Any) -> Any:
+def _call_hand_case(backend: Backendish, **changes: Any) -> Any:
     """:func:`td3_critic_target` on ``_hand_case(0.4)`` (three transitions of it, π′ ≡ 0.9,
     Q′(s, a) = 10a twice, γ = ½, c = ½), with ``changes`` to its keyword arguments; the networks in
     ``changes`` are given as functions of NumPy arrays and wrapped for torch."""
@@ -314,13 +327,14 @@ def _call_hand_case(backend: tuple[str, str], **changes: Any) -> Any:
         "noise_clip": 0.5,
         **changes,
     }
-    if backend[0] == "numpy":
+    library, dtype_name = library_and_dtype(backend)
+    if library == "numpy":
         return reference.td3_critic_target(*arrays.values(), **keywords)
     import torch
 
     from rlverify import torch as rlt
 
-    dtype = getattr(torch, backend[1])
+    dtype = getattr(torch, dtype_name)
     actor = keywords["target_actor"]
     keywords["target_actor"] = lambda s: torch.tensor(actor(s.numpy()), dtype=dtype)
 
@@ -338,37 +352,41 @@ def _call_hand_case(backend: tuple[str, str], **changes: Any) -> Any:
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_bad_gamma_and_misbehaving_networks_are_named(backend: tuple[str, str]) -> None:
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
+def test_bad_gamma_and_misbehaving_networks_are_named(td3_critic_target: Implementation) -> None:
     """γ outside [0, 1], a target actor that loses the batch, and the second of two target critics
     returning [B, 2] (or, in the reference, values that are not finite or not real numbers) are each
     refused, naming the argument (``target_critics[1]``: which critic)."""
-    y = _call_hand_case(backend)
-    assert close(np.asarray(y), [6.0, 6.0, 6.0], backend[1])  # the good call: y = 1 + ½·10
+    y = _call_hand_case(td3_critic_target)
+    assert close(
+        np.asarray(y), [6.0, 6.0, 6.0], td3_critic_target.dtype
+    )  # the good call: y = 1 + ½·10
     for gamma in (1.5, -0.25):
         with pytest.raises(ValueError, match=rf"^gamma must be in \[0, 1\], got {gamma}$"):
-            _call_hand_case(backend, gamma=gamma)
+            _call_hand_case(td3_critic_target, gamma=gamma)
     with pytest.raises(ValueError, match=r"^target_actor must map states .*returned shape \(1,\)$"):
-        _call_hand_case(backend, target_actor=lambda s: np.full(1, 0.9))
+        _call_hand_case(td3_critic_target, target_actor=lambda s: np.full(1, 0.9))
     wide: Any = lambda s, a: np.concatenate([a, a], axis=1)  # noqa: E731 ([B, 2], not [B])
     critics = [lambda s, a: 10 * a[:, 0], wide]
     with pytest.raises(ValueError, match=r"^target_critics\[1\] must return values of shape \[B\]"):
-        _call_hand_case(backend, target_critics=critics)
-    if backend[0] == "numpy":  # the reference also refuses values that are not finite, by name
+        _call_hand_case(td3_critic_target, target_critics=critics)
+    if (
+        td3_critic_target.library == "numpy"
+    ):  # the reference also refuses values that are not finite, by name
         with pytest.raises(ValueError, match=r"^target_actor\(states\) must be finite"):
-            _call_hand_case(backend, target_actor=lambda s: np.full((len(s), 1), np.nan))
+            _call_hand_case(td3_critic_target, target_actor=lambda s: np.full((len(s), 1), np.nan))
         critics = [lambda s, a: 10 * a[:, 0], lambda s, a: np.full(len(s), np.inf)]
         with pytest.raises(
             ValueError, match=r"^target_critics\[1\]\(states, actions\) must be finite"
         ):
-            _call_hand_case(backend, target_critics=critics)
+            _call_hand_case(td3_critic_target, target_critics=critics)
         # ... and values that are not real numbers: a mask is not a Q-value
         critics = [lambda s, a: 10 * a[:, 0], lambda s, a: a[:, 0] > 0]
         with pytest.raises(
             ValueError,
             match=r"^target_critics\[1\]\(states, actions\) must hold real numbers, got dtype bool",
         ):
-            _call_hand_case(backend, target_critics=critics)
+            _call_hand_case(td3_critic_target, target_critics=critics)
 
 
 class _CallableCritics(list[Any]):
@@ -379,9 +397,9 @@ class _CallableCritics(list[Any]):
 
 
 @verifies
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("td3_critic_target", implementations(NAME))
 def test_only_an_ordered_collection_that_is_not_itself_a_critic_is_taken_as_the_critics(
-    backend: tuple[str, str],
+    td3_critic_target: Implementation,
 ) -> None:
     """``target_critics`` must be a sequence and not callable: a set or a generator of critics (no
     order, or read once) is refused, and so is anything callable, even a sequence, since a critic
@@ -390,8 +408,8 @@ def test_only_an_ordered_collection_that_is_not_itself_a_critic_is_taken_as_the_
     for critics, kind in [({critic}, "set"), ((c for c in [critic]), "generator")]:
         pattern = rf"^target_critics must be a sequence of critics, got {kind}$"
         with pytest.raises(TypeError, match=pattern):
-            _call_hand_case(backend, target_critics=critics)
+            _call_hand_case(td3_critic_target, target_critics=critics)
     with pytest.raises(
         TypeError, match=r"^target_critics must be a sequence of critics, got _CallableCritics$"
     ):
-        _call_hand_case(backend, target_critics=_CallableCritics([critic]))
+        _call_hand_case(td3_critic_target, target_critics=_CallableCritics([critic]))
