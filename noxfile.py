@@ -2,7 +2,7 @@
 
 ``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
 name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``, ``docs``, ``bench``,
-``mutation``.
+``mutation``, and the scripts of ``tools/``: ``catalogue``, ``false_alarms``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
@@ -220,3 +220,19 @@ def mutation(session: nox.Session) -> None:
         "python", "-c", "import json; print(json.load(open('mutants/mutmut-cicd-stats.json')))"
     )
     session.run("mutmut", "results")
+
+
+@nox.session
+def catalogue(session: nox.Session) -> None:
+    """The catalogue run (tools/catalogue.py): the kit on every catalogued buggy implementation,
+    its detection rate and times; ``-- 50`` for fewer examples than the default 200."""
+    _install_project(session, "test")
+    session.run("python", "-m", "tools.catalogue", *session.posargs)
+
+
+@nox.session
+def false_alarms(session: nox.Session) -> None:
+    """The false-alarm run (tools/false_alarms.py): the kit on every correct implementation the
+    tests and the conformance rows hold, at 1000 examples; ``-- --only functions`` and the like."""
+    _install_project(session, "test")
+    session.run("python", "-m", "tools.false_alarms", *session.posargs)

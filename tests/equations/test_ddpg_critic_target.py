@@ -308,7 +308,7 @@ def test_tensors_on_different_devices_are_named() -> None:
 
     B = 3
 
-    def never(*args: object) -> object:
+    def never(*args: Any) -> Any:
         raise AssertionError("the networks are not called: the devices are refused first")
 
     with pytest.raises(ValueError, match=r"^tensors on different devices: ") as error:

@@ -535,3 +535,22 @@ def test_a_write_watch_that_fails_its_self_check_warns_and_the_values_still_deci
     with pytest.raises(EquationMismatch) as caught:  # still a failure, by its values
         check_equation("soft_update", soft_mixes_target_with_itself, max_examples=20)
     assert "target_mixed_with_itself" not in caught.value.bugs
+
+
+# --- the false-alarm run (tools/false_alarms.py, nox -s false_alarms) ----------------------------
+
+
+def test_the_false_alarm_run_checks_correct_code_and_counts_no_alarm(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The script behind ``nox -s false_alarms`` runs: here on one equation's two implementations
+    at a few examples (the session runs every correct implementation at 1000)."""
+    from tools import false_alarms
+
+    status = false_alarms.main(
+        ["--only", "functions", "--examples", "10", "--match", "rlverify.torch.dqn_td_target"]
+    )
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "rlverify.torch.dqn_td_target: ok" in out
+    assert "0 false alarms in 1 checks of correct code" in out

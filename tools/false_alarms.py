@@ -1,8 +1,8 @@
 """The false-alarm run: every correct implementation the kit's tests and conformance rows hold,
 checked at the thorough profile's example count.
 
-``python -m tests.testing.false_alarms [--examples N] [--step-examples N]`` checks, with
-``check_equation``: rlverify.torch and rlverify.reference for every equation, the independently
+``python -m tools.false_alarms [--examples N] [--step-examples N]`` (``nox -s false_alarms``), from
+the repository root, checks, with ``check_equation``: rlverify.torch and rlverify.reference for every equation, the independently
 written implementations (``tests/testing/independent.py``), the layouts of
 ``test_equation_conventions.py`` with their ``conventions=``, the rearranged linear schedules and
 one-coin-per-call ε-greedy; with ``check_update``: the correct steps of ``test_check_update.py``
@@ -123,7 +123,7 @@ def _step_checks(examples: int) -> Iterator[Check]:
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tests.testing.false_alarms")
+    parser = argparse.ArgumentParser(prog="python -m tools.false_alarms")
     parser.add_argument("--examples", type=int, default=1000, help="per function check and dtype")
     parser.add_argument("--step-examples", type=int, default=1000, help="per step check")
     parser.add_argument("--only", choices=("functions", "steps"), default=None)
