@@ -1,5 +1,5 @@
-"""The DQN targets and losses (handout §2.4.2, Double DQN, the Huber loss): records, input
-strategies and bugs."""
+"""The DQN targets and losses (handout §2.4.2, Double DQN, the Huber loss): one section per
+equation, with its input strategy, bugs, tolerance, benchmark inputs and record."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""ε-greedy and its linear schedule (handout §2.1.7): records, input strategies and bugs."""
+"""ε-greedy and its linear schedule (handout §2.1.7): one section per equation, with its input
+strategy, bugs, tolerance, benchmark inputs and record."""
 
 from __future__ import annotations
 

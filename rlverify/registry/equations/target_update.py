@@ -1,5 +1,5 @@
-"""The target-network updates (handout §2.3 step 9, §3.4.3): records, input strategy and
-bugs."""
+"""The target-network updates (handout §2.3 step 9, §3.4.3): one section per equation, with its
+input strategy, bugs, tolerance, benchmark inputs and record."""
 
 from __future__ import annotations
 
