@@ -18,7 +18,13 @@ from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from hypothesis.errors import Flaky
 
-from rlverify.testing._core import Counterexample, counterexamples, kind_classes, search_settings
+from rlverify.testing._core import (
+    Counterexample,
+    counterexamples,
+    kind_classes,
+    search_settings,
+    without_local_constants,
+)
 
 __all__ = ["KINDS", "Counterexample", "Search", "drive", "samples"]
 
@@ -87,7 +93,8 @@ def drive(
         raise _BY_KIND[kind](drawn, detail)
 
     try:
-        test()
+        with without_local_constants():
+            test()
     except Exception as error:
         found = counterexamples(error)
         if isinstance(error, Flaky):
@@ -115,5 +122,6 @@ def samples(strategy: st.SearchStrategy[T], count: int) -> list[T]:
     def collect(sample: T) -> None:
         drawn.append(sample)
 
-    collect()
+    with without_local_constants():
+        collect()
     return drawn

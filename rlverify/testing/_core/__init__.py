@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from rlverify.testing._core.failures import Counterexample, Diagnosis, counterexamples, kind_classes
 from rlverify.testing._core.formatting import array_text, shape_list, warned
-from rlverify.testing._core.search import search_settings, single_threaded
+from rlverify.testing._core.search import search_settings, single_threaded, without_local_constants
 from rlverify.testing._core.writes import WriteWatch, writes_can_be_watched
 
 __all__ = [
@@ -23,5 +23,6 @@ __all__ = [
     "shape_list",
     "single_threaded",
     "warned",
+    "without_local_constants",
     "writes_can_be_watched",
 ]

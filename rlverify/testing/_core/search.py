@@ -1,13 +1,15 @@
-"""How a kit's search runs: Hypothesis' settings, and torch on one thread meanwhile."""
+"""How a kit's search runs: Hypothesis' settings, its draws independent of what the process has
+imported, and torch on one thread meanwhile."""
 
 from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 from hypothesis import HealthCheck, Phase, Verbosity, settings
 
-__all__ = ["search_settings", "single_threaded"]
+__all__ = ["search_settings", "single_threaded", "without_local_constants"]
 
 
 def search_settings(
@@ -49,3 +51,37 @@ def single_threaded(torch_used: bool = True) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(threads)
+
+
+@contextlib.contextmanager
+def without_local_constants() -> Iterator[None]:
+    """Draw from the kit's strategies alone while searching.
+
+    Hypothesis (6.131 and later) draws a few values from the literals it finds in every *local*
+    module imported so far: the user's own code, an editable install, another test module. A
+    derandomised check would then draw other inputs, and may shrink to another minimal case, after
+    an unrelated import. The same code must get the same report, so while a search runs that pool is
+    empty. This reaches into Hypothesis' internals (there is no public switch); where they are not
+    as expected nothing is changed.
+    """
+    try:
+        from hypothesis.internal.conjecture import providers
+        from hypothesis.internal.constants_ast import Constants
+    except ImportError:  # pragma: no cover - a Hypothesis without the pool
+        yield
+        return
+    pool = getattr(providers, "_get_local_constants", None)
+    cache: Any = getattr(getattr(providers, "CONSTANTS_CACHE", None), "cache", None)
+    if pool is None or not hasattr(cache, "clear"):  # pragma: no cover - another layout
+        yield
+        return
+    empty = Constants()
+    # The cache keeps, per kind of draw, the constants allowed for it: computed from whichever pool
+    # was in force when it was filled, so it is emptied on the way in and on the way out.
+    cache.clear()
+    providers._get_local_constants = lambda: empty
+    try:
+        yield
+    finally:
+        providers._get_local_constants = pool
+        cache.clear()

@@ -8,12 +8,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings
+from hypothesis import Phase, given, settings
 from hypothesis.errors import Flaky
 
 from rlverify.registry.steps.cases import StepCase, step_cases
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import Wiring
+from rlverify.testing._core import search_settings, without_local_constants
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.update.judge import Verdict, judge
 from rlverify.testing.update.report import Problem
@@ -23,17 +24,9 @@ __all__ = ["Counterexample", "Options", "Search", "samples", "search_cases"]
 
 
 def _settings(max_examples: int, phases: Sequence[Phase]) -> settings:
-    return settings(
-        max_examples=max_examples,
-        deadline=None,
-        database=None,
-        derandomize=True,
-        phases=phases,
-        suppress_health_check=list(HealthCheck),
-        print_blob=False,
-        report_multiple_bugs=False,
-        verbosity=Verbosity.quiet,
-    )
+    # Hypothesis seeds a derandomised search from the test function's source, decorators included:
+    # the decorator lines below keep this spelling so that every search draws what it drew before.
+    return search_settings(max_examples, phases, report_multiple_bugs=False)
 
 
 class Counterexample(AssertionError):
@@ -127,7 +120,8 @@ def search_cases(options: Options, max_examples: int, started: float, shrink: bo
         raise _KINDS[problem.kind](case, run, problem)
 
     try:
-        check()
+        with without_local_constants():
+            check()
     except Exception as error:
         found = _counterexamples(error)
         if isinstance(error, Flaky):
@@ -150,5 +144,6 @@ def samples(algorithm: str, count: int, form: int = 0) -> list[StepCase]:
     def collect(case: StepCase) -> None:
         drawn.append(case)
 
-    collect()
+    with without_local_constants():
+        collect()
     return drawn
