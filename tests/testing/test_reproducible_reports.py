@@ -26,7 +26,10 @@ ROOT = Path(__file__).resolve().parents[2]
 # A module of literals of every kind Hypothesis collects; imported before the check in one run.
 LITERALS = "\n".join(
     [f"INTS_{i} = ({i * 37 + 1}, -{i * 11 + 3}, {2**i + 5})" for i in range(40)]
-    + [f"FLOATS_{i} = ({i / 7 + 0.013:.6f}, -{i * 1.37 + 0.5:.4f}, 1e-{i % 9 + 1})" for i in range(40)]
+    + [
+        f"FLOATS_{i} = ({i / 7 + 0.013:.6f}, -{i * 1.37 + 0.5:.4f}, 1e-{i % 9 + 1})"
+        for i in range(40)
+    ]
 )
 
 STEP_CHECK = """
@@ -73,7 +76,9 @@ def _report(tmp_path: Path, check: str, *, imports_first: bool) -> str:
     return re.sub(r"\d+\.\d+ s\b", "<seconds> s", done.stdout)
 
 
-@pytest.mark.parametrize("check", [STEP_CHECK, EQUATION_CHECK], ids=["check_update", "check_equation"])
+@pytest.mark.parametrize(
+    "check", [STEP_CHECK, EQUATION_CHECK], ids=["check_update", "check_equation"]
+)
 def test_a_report_does_not_depend_on_what_was_imported_before(tmp_path: Path, check: str) -> None:
     alone = _report(tmp_path, check, imports_first=False)
     after = _report(tmp_path, check, imports_first=True)
