@@ -23,9 +23,15 @@ def test_agents_document_what_they_inherit_from_their_private_base(name: str) ->
     assert "   :inherited-members: ABC, Generic, object" in _options("rlverify.agents", name)
 
 
-@pytest.mark.parametrize("name", ["DQNConfig", "GaussianNoise", "ReplayBuffer"])
+@pytest.mark.parametrize("name", ["DQNConfig", "DDPGConfig"])
+def test_configs_document_the_fields_of_their_private_base(name: str) -> None:
+    """The fields both configs share are declared once, on the undocumented OffPolicyConfig."""
+    assert "   :inherited-members: object" in _options("rlverify.agents", name)
+
+
+@pytest.mark.parametrize("name", ["GaussianNoise", "ReplayBuffer"])
 def test_classes_with_documented_or_foreign_bases_do_not(name: str) -> None:
-    # GaussianNoise's base, ActionNoise, is on the page itself; the others have no rlverify base.
+    # GaussianNoise's base, ActionNoise, is on the page itself; ReplayBuffer has no rlverify base.
     assert not any("inherited-members" in line for line in _options("rlverify.agents", name))
 
 

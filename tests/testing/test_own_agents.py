@@ -122,7 +122,9 @@ def ddpg_step(agent: DDPG) -> Callable[..., None]:
             ],
             buffer=_OneBatch(batch),
         )
+        # The agent's loop follows each DDPG gradient step with the soft update of both targets.
         agent._update(0)
+        agent._update_targets()
 
     return step
 

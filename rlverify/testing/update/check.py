@@ -19,11 +19,10 @@ A failure is shrunk to a minimal case and diagnosed by the step hypotheses
 
 from __future__ import annotations
 
-import contextlib
 import inspect
 import math
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -32,6 +31,7 @@ from rlverify.registry.steps.algorithms import step_algorithm
 from rlverify.registry.steps.cases import StepCase
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import Wiring
+from rlverify.testing._core import single_threaded
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.signature import signature_mismatch
 from rlverify.testing.update.diagnose import diagnose, diagnose_case
@@ -71,18 +71,6 @@ def _warm_up() -> None:
     import torch
 
     torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1)
-
-
-@contextlib.contextmanager
-def _single_threaded() -> Iterator[None]:
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 @dataclass
@@ -134,7 +122,7 @@ def _check(
             conventions=layout,
         )
     wiring = record.wiring(loss=loss, clip=max_grad_norm)
-    with _single_threaded():
+    with single_threaded():
         outcome = explore(record, form, wiring, started)
     problem = outcome.problem
     if problem is None:
