@@ -68,6 +68,10 @@ nitpick_ignore = [
     *(("py:attr", name) for name in ("failures", "case", "expected", "got", "problem")),  # check.py
     ("py:attr", "schedule_total"),  # rlverify/agents/dqn.py: DQN.exploration_rate
     ("py:class", "rlverify.agents.buffer.UndoPoint"),  # ReplayBuffer.undo_point's private record
+    (
+        "py:class",
+        "rlverify.agents.episode.EpisodeLog",
+    ),  # OffPolicyAgent.episode_log: a dict of lists
 ]
 nitpick_ignore_regex = [
     (

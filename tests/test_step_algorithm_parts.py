@@ -103,19 +103,19 @@ def test_a_missing_part_is_named(part: str) -> None:
 def test_a_bug_that_changes_no_field_of_the_wiring_is_named() -> None:
     stray = StepBug("stray", "changes a field DQN has not", "none", {"twin": "first"})
     with pytest.raises(ValueError, match=r"bugs, is missing: stray changes twin, not in its"):
-        StepAlgorithm(**_parts() | {"bugs": (stray,)})
+        StepAlgorithm(**{**_parts(), "bugs": (stray,)})
 
 
 def test_networks_the_forms_or_targets_name_must_be_the_steps() -> None:
     forms = (StepForm({"optimizer": ("q_net",)}),)
     with pytest.raises(ValueError, match=r"networks, is missing: q_net are not among"):
-        StepAlgorithm(**_parts() | {"forms": forms})
+        StepAlgorithm(**{**_parts(), "forms": forms})
 
 
 def test_a_second_form_must_say_what_declares_it() -> None:
     forms = (*dqn.DQN.forms, StepForm({"optimizer": ("q_network",)}))
     with pytest.raises(ValueError, match=r"forms, is missing: the first form is the default"):
-        StepAlgorithm(**_parts() | {"forms": forms})
+        StepAlgorithm(**{**_parts(), "forms": forms})
 
 
 def test_an_unknown_algorithm_is_refused_naming_the_known_ones() -> None:

@@ -1,6 +1,6 @@
 """What DQN and DDPG share: an agent on one env, its acting, evaluation, clocks and checkpoints.
 
-The training loop itself is :mod:`rlverify.agents.loop`; the all-or-nothing step
+The training loop itself is ``rlverify.agents.loop``; the all-or-nothing step
 :mod:`rlverify.agents.transaction`; the checkpoint document :mod:`rlverify.agents.persistence`.
 """
 
@@ -178,7 +178,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
     @property
     def target_update_interval(self) -> int | None:
         """Environment steps between two target updates; ``None``: the targets follow every
-        gradient step instead (:mod:`rlverify.agents.loop` reads this)."""
+        gradient step instead (``rlverify.agents.loop`` reads this)."""
         return None
 
     def _target_modules(self) -> list[torch.nn.Module]:

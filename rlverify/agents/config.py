@@ -136,7 +136,7 @@ class DQNConfig(OffPolicyConfig):
     """Hyperparameters of :class:`~rlverify.agents.DQN`; step counts are environment steps.
 
     The fields it shares with :class:`DDPGConfig` (the run, the replay, the update rhythm,
-    keep-best) are those of :class:`OffPolicyConfig`."""
+    keep-best) are those of ``OffPolicyConfig``."""
 
     learning_rate: float = 1e-3
     """Adam's learning rate at the start of the run."""
@@ -214,7 +214,7 @@ class DDPGConfig(OffPolicyConfig):
 
     Actions are learnt in ``[-1, 1]`` per dimension (the actor ends in ``tanh``) and scaled to the
     environment's Box bounds; the noise scales are in that normalised space. The fields it shares
-    with :class:`DQNConfig` are those of :class:`OffPolicyConfig`.
+    with :class:`DQNConfig` are those of ``OffPolicyConfig``.
     """
 
     # The shared fields whose defaults differ, documented again where Sphinx renders them.

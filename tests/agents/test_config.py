@@ -37,11 +37,9 @@ def test_every_field_has_a_docstring(cls: type[Any]) -> None:
         for node, following in itertools.pairwise([*body, None]):
             if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
                 declared.add(node.target.id)
-                is_doc = isinstance(following, ast.Expr) and isinstance(
-                    following.value, ast.Constant
-                )
                 if (
-                    is_doc
+                    isinstance(following, ast.Expr)
+                    and isinstance(following.value, ast.Constant)
                     and isinstance(following.value.value, str)
                     and following.value.value.strip()
                 ):

@@ -406,7 +406,7 @@ PAIRS = {
 def test_step_cases_give_distinct_online_and_target_weights(
     algorithm: str, data: st.DataObject
 ) -> None:
-    case: StepCase = data.draw(step_cases(algorithm))  # type: ignore[arg-type]
+    case: StepCase = data.draw(step_cases(algorithm))
     for online, target in PAIRS[algorithm]:
         a, b = case.networks[online], case.networks[target]
         assert [w.shape for w in a.weights] == [w.shape for w in b.weights]
