@@ -79,6 +79,10 @@ def _install_project(
     session.install("-e", ".[train]", *_groups(*groups), *extra, torch)
 
 
+# pyproject.toml's addopts deselect these; a session that passes its own -m must repeat them.
+_DESELECTED = "not regression and not ray and not conformance"
+
+
 def _pytest_workers() -> list[str]:
     return ["-n", os.environ.get("RLVERIFY_WORKERS", "2")]
 
@@ -127,9 +131,9 @@ def reference(session: nox.Session) -> None:
 @nox.session(python="3.11")
 @nox.parametrize(("numpy", "gymnasium", "torch"), MATRIX)
 def matrix(session: nox.Session, numpy: str, gymnasium: str, torch: str) -> None:
-    """The fast tier against each joint (numpy, gymnasium, torch) version tuple, on Python 3.11
-    (numpy 1.26 has no wheels for 3.13; torch 2.14.1 lies on these machines' disk for 3.11). Under
-    TORCH_NEXT only TORCH_NEXT_TESTS run."""
+    """The fast tier, less the tests marked slow, against each joint (numpy, gymnasium, torch)
+    version tuple, on Python 3.11 (numpy 1.26 has no wheels for 3.13; torch 2.14.1 lies on these
+    machines' disk for 3.11). Under TORCH_NEXT only TORCH_NEXT_TESTS run."""
     pins = (f"numpy=={numpy}", f"gymnasium=={gymnasium}")
     _install_project(session, "test", extra=pins, torch=torch)
     session.env["HYPOTHESIS_PROFILE"] = os.environ.get("RLVERIFY_MATRIX_PROFILE", "matrix")
@@ -141,7 +145,10 @@ def matrix(session: nox.Session, numpy: str, gymnasium: str, torch: str) -> None
         "torch.__version__)",
     )
     selected = TORCH_NEXT_TESTS if torch == TORCH_NEXT and not session.posargs else []
-    session.run("pytest", *_pytest_workers(), *selected, *session.posargs)
+    # The tests marked slow (subprocesses sent signals, whole training runs, long catalogues)
+    # exercise processes and files more than the numpy and gymnasium APIs: the fast tier runs them.
+    marks = [] if session.posargs else ["-m", f"not slow and {_DESELECTED}"]
+    session.run("pytest", *_pytest_workers(), *marks, *selected, *session.posargs)
 
 
 @nox.session
