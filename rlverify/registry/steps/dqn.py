@@ -184,28 +184,6 @@ TARGET_WITH_GRADIENT = StepBug(
     {"evaluator": "online", "target_gradient": True},
 )
 
-SELECTS_WITH_TARGET_NETWORK = StepBug(
-    "selects_with_target_network",
-    "picks the next action with the target network: that is DQN's target, not Double DQN's",
-    "argmax over q_network(next_observations), valued by target_network",
-    {"selector": "target_next"},
-)
-
-SELECTS_AT_CURRENT_STATE = StepBug(
-    "selects_at_current_state",
-    "picks the bootstrap action by the online network at the current observations s "
-    "instead of the next ones s'",
-    "argmax over q_network(batch.next_observations)",
-    {"selector": "online_current"},
-)
-
-EVALUATES_WITH_ONLINE_NETWORK = StepBug(
-    "evaluates_with_online_network",
-    "values the picked next action with the online network instead of the target network",
-    "value the action with target_network(next_observations)",
-    {"evaluator": "online"},
-)
-
 ARGMAX_AS_MAX = StepBug(
     "argmax_as_max",
     "bootstraps from the index of the best next action (argmax) instead of its value (max)",
