@@ -116,8 +116,12 @@ def lint(session: nox.Session) -> None:
 @nox.session(python=REFERENCE_PYTHONS)
 def reference(session: nox.Session) -> None:
     """The base tier, ``pip install rlverify`` without extras, on every Python the machine has:
-    the NumPy reference with its property tests, and the kit's NumPy backend, without torch."""
+    the NumPy reference with its property tests, and the kit's NumPy backend, without torch. Like
+    the matrix it looks for what breaks between releases, not for rare counterexamples (the fast
+    tier runs the same tests with the full ``ci`` profile): the ``matrix`` profile, unless
+    ``RLVERIFY_REFERENCE_PROFILE`` names another."""
     session.install("-e", ".", *_groups("reference"))
+    session.env["HYPOTHESIS_PROFILE"] = os.environ.get("RLVERIFY_REFERENCE_PROFILE", "matrix")
     session.run(
         "python",
         "-c",
