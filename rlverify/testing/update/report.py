@@ -10,6 +10,7 @@ from typing import Literal
 
 from rlverify.registry.steps.cases import StepCase
 from rlverify.registry.steps.common import STEP_CONTRACT_BUGS
+from rlverify.testing._core import Diagnosis
 from rlverify.testing.update.describe import format_case
 
 __all__ = ["Kind", "Problem", "StepDiagnosis", "UpdateMismatch", "UpdateReport", "contract"]
@@ -17,14 +18,8 @@ __all__ = ["Kind", "Problem", "StepDiagnosis", "UpdateMismatch", "UpdateReport",
 Kind = Literal["signature", "crash", "structure", "value", "contract"]
 
 
-@dataclass(frozen=True)
-class StepDiagnosis:
-    """A known bug that explains a failure of a step."""
-
-    bug: str
-    title: str
-    fix: str
-    evidence: str
+StepDiagnosis = Diagnosis
+"""A known bug that explains a failure of a step: the same type as the equation kit's."""
 
 
 @dataclass(frozen=True)
