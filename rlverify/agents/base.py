@@ -129,7 +129,7 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
         """CPU seconds of this process spent in :meth:`learn` (all its threads), summed over resumes."""
         self._schedule_total = config.total_timesteps
         self._stop_requested = False
-        self._modules = Modules(self._module_parts())
+        self._trained_modules = Modules(self._module_parts())
         self._generators = RandomGenerators(self._np_rng, self._torch_rng, env)
         self.episode = Episode(len(self.loss_names))
         """The episode in progress (its ``observation`` is ``None`` between episodes)."""
@@ -199,11 +199,11 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
 
     def _modules_state(self) -> dict[str, Any]:
         """The checkpoint's ``modules`` field."""
-        return self._modules.state_dict()
+        return self._trained_modules.state_dict()
 
     def _networks_state(self) -> dict[str, dict[str, torch.Tensor]]:
         """The networks' part of :meth:`_modules_state` (no optimiser, no noise)."""
-        return self._modules.networks_state()
+        return self._trained_modules.networks_state()
 
     # -- training
 

@@ -115,7 +115,7 @@ def load_document(
     losses = fields.sequence(document["last_losses"], "last_losses", len(agent.loss_names))
     last_losses = tuple(fields.real(value, "last_losses", allow_nan=True) for value in losses)
 
-    modules = agent._modules.check_state_dict(document["modules"], fields)
+    modules = agent._trained_modules.check_state_dict(document["modules"], fields)
     keep_best = KeepBest.from_state_dict(
         document.get("keep_best"),
         fields,
@@ -147,7 +147,7 @@ def load_document(
         )
         agent._episode_started_on_load()
 
-    agent._modules.load_state_dict(modules)
+    agent._trained_modules.load_state_dict(modules)
     agent.keep_best = keep_best
     agent.num_timesteps = timesteps
     agent.num_episodes = episodes
