@@ -79,8 +79,9 @@ def _install_project(
     session.install("-e", ".[train]", *_groups(*groups), *extra, torch)
 
 
-# pyproject.toml's addopts deselect these; a session that passes its own -m must repeat them.
-_DESELECTED = "not regression and not ray and not conformance"
+# What pyproject.toml's addopts deselect (its -m): a session that passes its own -m must keep it.
+_ADDOPTS: list[str] = PYPROJECT["tool"]["pytest"]["ini_options"]["addopts"]
+_DESELECTED = _ADDOPTS[_ADDOPTS.index("-m") + 1]
 
 
 def _pytest_workers() -> list[str]:
