@@ -53,13 +53,16 @@ _HOOKS = textwrap.dedent(
     import signal
     real_signal = signal.signal
     def announcing(signum, handler):
-        # Every Python handler installed says when it runs: the test waits for that line before
-        # it sends the next signal (two signals sent at once may reach a handler only once).
+        # Every Python handler installed says when it has run: the test waits for that line before
+        # it sends the next signal (two signals sent at once may reach a handler only once, and a
+        # signal sent while a handler runs may run its own handler inside that one, first).
         if not callable(handler):
             return real_signal(signum, handler)
         def announce(number, frame):
-            print(f"signal {number}", flush=True)
-            return handler(number, frame)
+            try:
+                return handler(number, frame)
+            finally:
+                print(f"signal {number}", flush=True)
         announce.inner = handler
         previous = real_signal(signum, announce)
         return getattr(previous, "inner", previous)
