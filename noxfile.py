@@ -1,8 +1,10 @@
 """Nox sessions for rlverify.
 
-``nox`` alone runs the default sessions: ``tests``, ``typecheck`` and ``lint``. The others are run by
-name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``, ``docs``, ``bench``,
-``mutation``, ``preset-timings``, and the scripts of ``tools/``: ``catalogue``, ``false_alarms``.
+``nox`` alone runs the default sessions: ``tests`` (the fast tier), ``slow`` (the tests marked slow:
+child processes sent signals, whole training runs, the long catalogues), ``typecheck`` and ``lint``.
+The others are run by name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``,
+``docs``, ``bench``, ``mutation``, ``preset-timings``, and the scripts of ``tools/``: ``catalogue``,
+``false_alarms``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
 any torch >= 2.10, but an unpinned install on a machine without torch downloads a CUDA build of several
@@ -18,7 +20,7 @@ import os
 
 import nox
 
-nox.options.sessions = ["tests", "typecheck", "lint"]
+nox.options.sessions = ["tests", "slow", "typecheck", "lint"]
 nox.options.error_on_missing_interpreters = False
 
 TORCH = os.environ.get("RLVERIFY_TORCH", "torch==2.13.0")
@@ -90,9 +92,18 @@ def _pytest_workers() -> list[str]:
 
 @nox.session
 def tests(session: nox.Session) -> None:
-    """The fast tier: every test not marked ``regression`` (a few minutes)."""
+    """The fast tier: every test of the default selection but those marked ``slow`` (about three
+    minutes on two cores); ``-- -m slow`` and the like override the selection."""
     _install_project(session, "test")
-    session.run("pytest", *_pytest_workers(), *session.posargs)
+    session.run("pytest", *_pytest_workers(), "-m", f"not slow and {_DESELECTED}", *session.posargs)
+
+
+@nox.session
+def slow(session: nox.Session) -> None:
+    """The tests marked ``slow``: child processes sent signals, whole training runs and notebooks,
+    the kit in child processes, the long catalogues of planted bugs (a few minutes)."""
+    _install_project(session, "test")
+    session.run("pytest", *_pytest_workers(), "-m", f"slow and {_DESELECTED}", *session.posargs)
 
 
 @nox.session

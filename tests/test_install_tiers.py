@@ -165,6 +165,7 @@ def test_a_command_that_needs_an_extra_names_it_in_one_line(
     ]
 
 
+@pytest.mark.slow
 def test_check_with_the_numpy_backend_works_on_the_base_tier(tmp_path: Path) -> None:
     (tmp_path / "mine.py").write_text(
         "from rlverify.reference import dqn_td_target as td_target\n", encoding="utf-8"

@@ -137,6 +137,7 @@ def test_the_kit_derives_the_check_from_the_registered_record(fake: StepAlgorith
     assert report.order == "optimizer"
 
 
+@pytest.mark.slow
 def test_the_diagnosis_and_the_signature_come_from_the_record(fake: StepAlgorithm) -> None:
     from rlverify.testing import UpdateMismatch, check_update
     from tests.testing.step_catalogue import dqn_done_is_terminated_or_truncated

@@ -79,6 +79,7 @@ def test_non_finite_loss_stops_and_names_the_step(tiny_dqn: DQNConfig) -> None:
 # -- seeding --------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_same_seed_same_run_bit_for_bit(tiny_dqn: DQNConfig) -> None:
     """Two agents with one seed produce identical weights, optimiser state, buffer and log."""
     first = DQN("CartPole-v1", tiny_dqn, seed=7).learn(600)

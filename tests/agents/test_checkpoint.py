@@ -21,6 +21,7 @@ def _stop_at(step: int) -> Any:
     return lambda agent: agent.num_timesteps < step
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stop", [250, 401])
 def test_dqn_resume_equals_uninterrupted(tmp_path: Path, tiny_dqn: DQNConfig, stop: int) -> None:
     """Stop mid-run (mid-episode), save, load into a fresh process state, finish: the result is
@@ -34,6 +35,7 @@ def test_dqn_resume_equals_uninterrupted(tmp_path: Path, tiny_dqn: DQNConfig, st
     assert state_equal(agent_state(resumed), agent_state(whole))
 
 
+@pytest.mark.slow
 def test_ddpg_resume_equals_uninterrupted(tmp_path: Path, tiny_ddpg: DDPGConfig) -> None:
     """The same for DDPG, stopped inside a Pendulum episode, Ornstein–Uhlenbeck state included."""
     whole = DDPG("Pendulum-v1", tiny_ddpg, seed=2).learn(500)

@@ -296,6 +296,7 @@ def _short_run(capsys: pytest.CaptureFixture[str], out: Path, *extra: str) -> tu
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_train_says_which_networks_keep_best_kept(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -391,6 +392,7 @@ def test_resume_refuses_overrides_that_contradict_the_checkpoint(
     assert "which was trained with gamma=0.9" in line
 
 
+@pytest.mark.slow
 def test_resume_accepts_overrides_the_checkpoint_agrees_with(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -403,6 +405,7 @@ def test_resume_accepts_overrides_the_checkpoint_agrees_with(
     assert _summary(out)["total_timesteps"] == 400
 
 
+@pytest.mark.slow
 def test_eval_every_adds_evaluations_without_changing_the_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -431,6 +434,7 @@ def test_eval_every_adds_evaluations_without_changing_the_run(
     assert agent.evaluate(20, 10_000)[0] == rows[1]["mean_return"]
 
 
+@pytest.mark.slow
 def test_evaluation_time_is_not_training_time(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -37,6 +37,7 @@ def test_dqn_fast_paths_train_as_the_plain_paths(tau: float) -> None:
     assert state_equal(agent_state(fast), agent_state(plain))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["deepcopy", "pickle"])
 @pytest.mark.parametrize("algo", ["dqn", "ddpg"])
 def test_an_agent_copied_mid_run_goes_on_as_the_original(algo: str, how: str) -> None:

@@ -239,6 +239,7 @@ def test_an_interrupted_step_leaves_the_last_whole_step_and_resumes_bit_for_bit(
     assert state_equal(_comparable(resumed), reference.final)
 
 
+@pytest.mark.slow
 def test_every_location_is_reached(monkeypatch: pytest.MonkeyPatch) -> None:
     """Each patched function is called at least as often as the largest k above (a case whose k
     is never reached would pass without testing anything)."""
@@ -280,6 +281,7 @@ def _signal_at(k: int, times: int) -> Callable[[Callable[..., Any]], Callable[..
     return wrap
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["dqn", "ddpg"])
 def test_ctrl_c_finishes_the_step_then_stops(algo: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """A first Ctrl-C inside a step (here: in the middle of the loss's backward pass) lets that

@@ -56,6 +56,7 @@ def test_notebook_is_shipped_clean(name: str) -> None:
         assert not magics, f"IPython-only lines (the cells must be plain Python): {magics}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", TUTORIALS)
 def test_notebook_runs(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every code cell runs, in order, with the notebook's own smoke budget."""

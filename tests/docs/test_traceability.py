@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 EXT = ROOT / "docs" / "_ext"
 
 
+@pytest.mark.slow
 def test_every_equation_page_and_test_are_linked() -> None:
     """Every registered equation has a page with both implementations, a property test and a
     cross-check; every test a page names runs; every equation test names a known equation."""
@@ -93,6 +94,7 @@ def _write(repo: trace.Repository, relative: str, source: str) -> None:
     path.write_text(textwrap.dedent(source), encoding="utf-8")
 
 
+@pytest.mark.slow
 def test_a_test_whose_link_is_removed_is_caught(tmp_path: Path) -> None:
     """Removing the ``verifies`` marker of one equation test makes the check name that test."""
     repo = _copy(tmp_path)
@@ -103,6 +105,7 @@ def test_a_test_whose_link_is_removed_is_caught(tmp_path: Path) -> None:
     assert f"{nodeid} is linked to no equation: mark it " in "\n".join(problems)
 
 
+@pytest.mark.slow
 def test_an_equation_whose_links_are_all_removed_is_caught(tmp_path: Path) -> None:
     """An equation without a linked property test or cross-check is reported, by name."""
     repo = _copy(tmp_path)
@@ -115,6 +118,7 @@ def test_an_equation_whose_links_are_all_removed_is_caught(tmp_path: Path) -> No
     assert "no test marked verifies('dqn_loss') runs its cross-check" in problems
 
 
+@pytest.mark.slow
 def test_a_link_to_an_unknown_equation_is_caught(tmp_path: Path) -> None:
     """A test that names an equation the registry does not have is reported, with the name."""
     repo = _copy(tmp_path)
@@ -133,6 +137,7 @@ def test_a_link_to_an_unknown_equation_is_caught(tmp_path: Path) -> None:
     assert "test_typo.py::test_something verifies unknown equation(s) 'dqn_td_targt'" in problems
 
 
+@pytest.mark.slow
 def test_links_that_cannot_be_read_or_do_not_run_are_caught(tmp_path: Path) -> None:
     """A marker whose names need running code, a marked helper pytest never collects, and a marked
     test without a docstring are each reported."""
@@ -165,6 +170,7 @@ def test_links_that_cannot_be_read_or_do_not_run_are_caught(tmp_path: Path) -> N
     assert "test_odd.py::test_silent verifies dqn_loss but has no docstring" in problems
 
 
+@pytest.mark.slow
 def test_a_registered_equation_without_a_page_is_caught(tmp_path: Path) -> None:
     """If the plan leaves an equation out, or the equation pages drop out of the toctree, the check
     says so."""
@@ -180,6 +186,7 @@ def test_a_registered_equation_without_a_page_is_caught(tmp_path: Path) -> None:
     assert "the equation pages would not be reachable" in "\n".join(trace.find_problems(repo))
 
 
+@pytest.mark.slow
 def test_a_new_equation_without_tests_or_implementations_is_caught(tmp_path: Path) -> None:
     """A record added to the registry gets a page at once, and the check asks for its
     implementations and its tests."""
@@ -191,6 +198,7 @@ def test_a_new_equation_without_tests_or_implementations_is_caught(tmp_path: Pat
     assert "equation 'n_step_target' has no property test" in problems
 
 
+@pytest.mark.slow
 def test_a_hand_written_page_naming_a_missing_test_is_caught(tmp_path: Path) -> None:
     """A ``{test}`` link on a hand-written page must name a test that exists and verifies an
     equation."""

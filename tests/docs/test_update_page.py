@@ -35,6 +35,7 @@ def _step(code: str) -> Any:
     return namespace["my_update"], namespace["check_update"]
 
 
+@pytest.mark.slow
 def test_the_worked_example_is_named_as_the_page_shows() -> None:
     from rlverify.testing import UpdateMismatch
 
@@ -70,6 +71,7 @@ def test_every_step_bug_the_page_names_is_known() -> None:
     assert named <= known, named - known
 
 
+@pytest.mark.slow
 def test_the_td3_step_the_page_shows_passes_and_its_bugs_are_known() -> None:
     _, code = _blocks()
     assert code.rstrip().endswith('check_update("td3", td3_update)')

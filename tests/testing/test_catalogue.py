@@ -11,7 +11,8 @@ from rlverify.registry import EQUATIONS, equation_names
 from rlverify.testing import EquationMismatch, check_equation
 from tests.testing.catalogue import CATALOGUE, Bug
 
-pytestmark = pytest.mark.needs_torch
+# A catalogue: every catalogued buggy implementation, both backends (nox -s slow).
+pytestmark = [pytest.mark.needs_torch, pytest.mark.slow]
 
 FAST_EXAMPLES = 50
 """Examples per dtype: the bugs are found within a few dozen (the median within the first few)."""

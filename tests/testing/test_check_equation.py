@@ -213,6 +213,7 @@ def test_nondeterministic_code_is_reported() -> None:
 # --- the contract, one clause at a time -----------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_critics_are_fed_in_both_layouts() -> None:
     """A target that only works with [B, 1] critics (.squeeze(1)) fails on a [B] critic."""
     seen: set[tuple[int, ...]] = set()
@@ -511,6 +512,7 @@ def test_the_write_watch_passes_its_self_check_on_this_torch() -> None:
         assert writes.writes_can_be_watched()
 
 
+@pytest.mark.slow
 def test_a_write_watch_that_fails_its_self_check_warns_and_the_values_still_decide(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

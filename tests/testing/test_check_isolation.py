@@ -19,6 +19,9 @@ import pytest
 from rlverify.cli import main
 from rlverify.testing.commands import check_command
 
+# Child processes run to their deadlines and time limits (nox -s slow).
+pytestmark = pytest.mark.slow
+
 CORRECT = """
 import numpy as np
 

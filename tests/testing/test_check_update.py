@@ -92,6 +92,7 @@ def test_the_step_catalogue_names_at_least_15_new_step_bugs_and_the_issues_class
     assert named <= known, named - known
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("entry", STEP_CATALOGUE, ids=lambda entry: entry.id)
 def test_every_catalogued_step_bug_is_caught_and_named_first(entry: StepBug) -> None:
     with pytest.raises(UpdateMismatch) as caught:
@@ -134,6 +135,7 @@ CORRECT: list[tuple[str, Callable[..., Any], dict[str, Any]]] = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("algorithm", "step", "options"),
     CORRECT,
@@ -148,6 +150,7 @@ def test_correct_steps_written_several_ways_pass(
     assert "the gradient each optimiser applied" in str(report)
 
 
+@pytest.mark.slow
 def test_the_report_says_at_which_critic_the_actor_gradient_was_taken() -> None:
     after = check_update("ddpg", cs.ddpg_step, max_examples=15)
     summed = check_update("ddpg", cs.ddpg_step_summed_losses, max_examples=15)
@@ -162,6 +165,7 @@ def test_the_report_says_at_which_critic_the_actor_gradient_was_taken() -> None:
     assert td3.order == "critic_optimizer; or critic_optimizer, then actor_optimizer"
 
 
+@pytest.mark.slow
 def test_a_td3_step_is_called_2_policy_delay_times_with_the_kits_noise_and_update_count() -> None:
     seen: list[tuple[int, int, int, float, tuple[int, ...]]] = []
 
@@ -190,6 +194,7 @@ def test_a_td3_step_is_called_2_policy_delay_times_with_the_kits_noise_and_updat
         assert all(c[1] == delay and c[4][0] == rows and 0 < c[3] <= 1 for c in run)
 
 
+@pytest.mark.slow
 def test_a_td3_step_whose_actor_steps_on_the_wrong_calls_is_named_by_the_delay() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("td3", step_catalogue.td3_delay_counted_from_zero, max_examples=20)
@@ -200,6 +205,7 @@ def test_a_td3_step_whose_actor_steps_on_the_wrong_calls_is_named_by_the_delay()
     assert "noise of call 1 (n_updates = 1)" in str(error)
 
 
+@pytest.mark.slow
 def test_a_td3_step_with_one_optimiser_per_critic_is_read_from_its_signature() -> None:
     from rlverify.testing.update.check import critic_optimizers
 
@@ -235,6 +241,7 @@ def test_a_td3_step_that_mixes_the_two_forms_is_a_signature_mismatch() -> None:
     assert "critic_optimizer" in error.diagnosis[0].evidence
 
 
+@pytest.mark.slow
 def test_a_td3_step_with_two_critic_optimisers_whose_second_never_steps_is_named() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("td3", step_catalogue.td3_two_forgets_critic_2_step, max_examples=10)
@@ -261,6 +268,7 @@ def test_a_target_computed_with_gradient_from_an_unowned_network_is_a_warning_no
     assert "target_network's parameters hold a .grad" in warned.warnings[0]
 
 
+@pytest.mark.slow
 def test_a_mismatch_reports_the_minimal_case_and_expected_against_got_per_parameter() -> None:
     entry = next(e for e in STEP_CATALOGUE if e.bug == "truncation_as_terminal")
     with pytest.raises(UpdateMismatch) as caught:
@@ -374,6 +382,7 @@ def _done_mask_step(
     optimizer.step()
 
 
+@pytest.mark.slow
 def test_a_done_mask_step_passes_when_declared_and_is_an_inverted_mask_otherwise() -> None:
     check_update(
         "dqn",

@@ -14,7 +14,8 @@ from rlverify.cli import main
 from rlverify.errors import ConfigError
 from rlverify.testing.commands import check_command, load_target
 
-pytestmark = pytest.mark.needs_torch
+# Each case runs `rlverify check` in a child process (nox -s slow).
+pytestmark = [pytest.mark.needs_torch, pytest.mark.slow]
 
 BUGGY = textwrap.dedent(
     """

@@ -19,6 +19,9 @@ from torch import Tensor
 
 from rlverify.testing import EquationMismatch, check_equation
 
+# Thousands of calls per case, judged over calls (nox -s slow).
+pytestmark = pytest.mark.slow
+
 EXAMPLES = 40
 
 

@@ -76,6 +76,7 @@ def test_a_column_target_fails_without_the_option_and_the_report_names_it() -> N
     assert "conventions=Conventions(columns=True, flags='float')" in str(error)
 
 
+@pytest.mark.slow
 def test_a_real_bug_is_still_caught_and_named_under_columns() -> None:
     """The missing (1 − d) is a bug in any layout."""
     error = _fails("dqn_td_target", sb3_target_no_mask, conventions=SB3)
@@ -83,6 +84,7 @@ def test_a_real_bug_is_still_caught_and_named_under_columns() -> None:
     assert error.suggested is None
 
 
+@pytest.mark.slow
 def test_a_column_loss_passes_with_the_option_and_a_summed_one_fails_named() -> None:
     """SB3's gather over [B, 1] actions against a [B, 1] target is the mean squared TD error; a
     sum instead of the mean is still named."""
@@ -126,6 +128,7 @@ def mask_target_inverted_again(
         return reward + gamma * (1 - done_mask) * next_q_values.max(dim=1).values
 
 
+@pytest.mark.slow
 def test_a_done_mask_target_passes_with_the_option() -> None:
     """γ·mask·max Q′ with mask = 1 − d is the reference target."""
     check_equation("dqn_td_target", mask_target, max_examples=EXAMPLES, conventions=MASK)
@@ -179,6 +182,7 @@ def module_hard_update(target: nn.Module, online: nn.Module) -> None:
     target.load_state_dict(online.state_dict())
 
 
+@pytest.mark.slow
 def test_a_module_target_update_passes_with_the_option() -> None:
     """Modules whose parameters share the kit's tensors: an update through them is judged on the
     tensors."""

@@ -19,6 +19,9 @@ from rlverify.reference.networks import MLPActor, MLPCritic
 from rlverify.registry import EQUATIONS, BinomialTolerance, BugHypothesis, Equation, MLPParams
 from rlverify.testing import EquationMismatch, check_equation
 
+# A catalogue: every planted bug of every equation (nox -s slow).
+pytestmark = pytest.mark.slow
+
 HYPOTHESES = [
     pytest.param(equation, bug, id=f"{equation.name}-{bug.bug}-{index}")
     for equation in EQUATIONS

@@ -147,6 +147,7 @@ def test_the_dqn_agents_huber_option_passes_check_update_as_huber() -> None:
     check_update("dqn", dqn_step(agent), max_examples=30, **_options(agent.config))
 
 
+@pytest.mark.slow
 def test_the_ddpg_agents_update_step_passes_check_update() -> None:
     agent = DDPG("Pendulum-v1", seed=0)
     report = check_update("ddpg", ddpg_step(agent), max_examples=30, **_options(agent.config))
@@ -154,6 +155,7 @@ def test_the_ddpg_agents_update_step_passes_check_update() -> None:
     assert report.actor_gradient_at == "the updated critic"
 
 
+@pytest.mark.slow
 def test_the_adapter_is_not_vacuous_a_wrong_gamma_in_the_agent_is_caught() -> None:
     from rlverify.testing import UpdateMismatch
 

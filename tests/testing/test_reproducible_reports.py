@@ -19,7 +19,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-pytestmark = pytest.mark.needs_torch
+# Each case runs the kit in fresh child processes (nox -s slow).
+pytestmark = [pytest.mark.needs_torch, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -16,7 +16,8 @@ from stable_baselines3.common.utils import polyak_update
 
 from rlverify.testing import EquationMismatch, check_equation
 
-pytestmark = pytest.mark.needs_torch
+# Stable-Baselines3's own code through the kit (nox -s slow).
+pytestmark = [pytest.mark.needs_torch, pytest.mark.slow]
 
 Tensor = torch.Tensor
 

@@ -88,6 +88,7 @@ def test_the_record_bounds_two_forms_by_both_errors_relative_to_the_ends() -> No
     assert "max(|ε₀|, |ε_end|)" in record.tolerance.why
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("form", ["sb3_style", "weighted_mean", "from_the_end"])
 def test_rearranged_forms_pass_at_3000_examples(form: str) -> None:
     """No false alarm on the correct forms, at the example count the issue measured."""

@@ -246,6 +246,7 @@ def test_done_mask_and_sb3_columns_are_read_as_such() -> None:
         check_storage(env, columns)
 
 
+@pytest.mark.slow
 def test_the_step_runs_on_what_was_stored_and_is_judged_by_what_happened() -> None:
     env = ScriptedEnv()
     good = collect(env)
@@ -263,6 +264,7 @@ def test_the_step_runs_on_what_was_stored_and_is_judged_by_what_happened() -> No
     assert caught.value.bugs == ("truncation_stored_as_terminal", "truncation_as_terminal")
 
 
+@pytest.mark.slow
 def test_the_ddpg_step_end_to_end_on_a_continuous_scripted_env() -> None:
     env = ScriptedEnv(continuous=True)
     batch = collect(env)
@@ -272,6 +274,7 @@ def test_the_ddpg_step_end_to_end_on_a_continuous_scripted_env() -> None:
     assert caught.value.bugs[0] == "target_uses_online_actor"
 
 
+@pytest.mark.slow
 def test_the_td3_step_end_to_end_on_a_continuous_scripted_env() -> None:
     env = ScriptedEnv(continuous=True)
     batch = collect(env)

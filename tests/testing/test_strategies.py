@@ -41,6 +41,7 @@ def test_transitions_refuse_both_kinds_of_action() -> None:
         find(rs.transitions(actions=2, action_dim=2), lambda _: True)
 
 
+@pytest.mark.slow
 def test_a_batch_of_one_is_the_simplest_batch() -> None:
     """Hypothesis shrinks towards B = 1, where [B] vs [B, 1] broadcast bugs hide."""
     assert find(rs.transitions(), lambda b: True)["reward"].shape == (1,)
