@@ -8,7 +8,9 @@ a user can cause into one line on stderr and a non-zero exit code.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -319,6 +321,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Ctrl-C where no command handles it (starting up, loading): one line, not a traceback.
         print(f"rlverify {args.command}: interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
+    except BrokenPipeError:
+        # The reader of the output went away (`| head`): stop as a command killed by SIGPIPE
+        # would, quietly. Output still buffered for that pipe is dropped, so the interpreter's
+        # last flush cannot fail again on the way out.
+        _drop_stdout()
+        return 128 + signal.SIGPIPE
+
+
+def _drop_stdout() -> None:
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+import os
 import subprocess
 import sys
 
@@ -91,3 +93,66 @@ def test_check_help_describes_backend_and_examples(capsys: pytest.CaptureFixture
         in text
     )
     assert "Hypothesis examples to try per dtype before it passes (default: 200)" in text
+
+
+def _run_into_a_closed_pipe(argv: list[str]) -> tuple[int, str]:
+    """Run ``rlverify ARGV`` with its output going into a pipe whose reader has already gone (as
+    ``| head -1`` is, once it has its line): the exit code and what it printed on stderr."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "rlverify", *argv],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(write_end)
+    return done.returncode, done.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["presets", "dqn", "CartPole-v1"],
+        pytest.param(["verify", "dqn_td_target", "--examples", "2"], marks=needs_torch),
+        pytest.param(
+            [
+                *("check", "rlverify.reference.dqn:dqn_td_target"),
+                *("--equation", "dqn_td_target", "--backend", "numpy", "--examples", "3"),
+            ],
+            marks=[needs_torch, pytest.mark.slow],
+        ),
+    ],
+    ids=["presets", "verify", "check"],
+)
+def test_a_reader_that_goes_away_ends_the_command_quietly(argv: list[str]) -> None:
+    """``rlverify ... | head -1``: the command stops when its reader has gone, with the exit code
+    of a command stopped by SIGPIPE and no traceback."""
+    code, err = _run_into_a_closed_pipe(argv)
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+    assert code == 128 + 13, err
+
+
+def test_the_relay_of_a_checked_functions_output_outlives_its_reader() -> None:
+    """The thread that relays a checked function's output: once writing fails with a broken pipe
+    it reads the rest without writing (the child must not block on a full pipe) and raises
+    nothing."""
+    from rlverify.testing.commands import _pump
+
+    written: list[str] = []
+
+    class GoneAfterOne(io.StringIO):
+        def write(self, text: str) -> int:
+            if written:
+                raise BrokenPipeError(32, "Broken pipe")
+            written.append(text)
+            return len(text)
+
+    sink = GoneAfterOne()
+    source = io.StringIO("one\ntwo\nthree\n")
+    _pump(source, lambda: sink)
+    assert written == ["one\n"]
+    assert source.read() == ""

@@ -189,10 +189,18 @@ def _signal_name(number: int) -> str:
 
 
 def _pump(source: IO[str], sink: Callable[[], IO[str]]) -> None:
+    """Relay the child's lines. Once the reader of this process's output has gone (``| head``),
+    go on reading, writing nothing, so that the child never blocks on a full pipe."""
+    writing = True
     for line in source:
-        out = sink()
-        out.write(line)
-        out.flush()
+        if not writing:
+            continue
+        try:
+            out = sink()
+            out.write(line)
+            out.flush()
+        except BrokenPipeError:
+            writing = False
 
 
 def _run_child(argv: list[str], time_limit: float) -> tuple[dict[str, Any] | None, int | None, str]:
