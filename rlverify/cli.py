@@ -142,8 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
         "checkpoint is also written every 10,000 steps. See a preset's fields with "
         "'rlverify presets ALGO ENV_ID'.",
     )
-    train.add_argument("algo", choices=("dqn", "ddpg"))
-    train.add_argument("env_id", metavar="ENV_ID")
+    train.add_argument("algo", choices=("dqn", "ddpg"), help="the agent: dqn or ddpg")
+    train.add_argument("env_id", metavar="ENV_ID", help="a Gymnasium env id, e.g. CartPole-v1")
     _add_run_options(train)
     train.add_argument("--seed", type=int, default=0, help="random seed of the run (default: 0)")
     train.add_argument(
@@ -164,8 +164,15 @@ def build_parser() -> argparse.ArgumentParser:
         "preset's (or the defaults') fields, types, values and one-line docs. Any field can be "
         "changed with --set FIELD=VALUE on train and sweep.",
     )
-    presets.add_argument("algo", nargs="?", choices=("dqn", "ddpg"))
-    presets.add_argument("env_id", nargs="?", metavar="ENV_ID")
+    presets.add_argument(
+        "algo", nargs="?", choices=("dqn", "ddpg"), help="the agent whose fields to print"
+    )
+    presets.add_argument(
+        "env_id",
+        nargs="?",
+        metavar="ENV_ID",
+        help="the env whose preset to print (else the defaults)",
+    )
 
     sweep = commands.add_parser(
         "sweep",
@@ -176,8 +183,15 @@ def build_parser() -> argparse.ArgumentParser:
         "the four tuned presets. A trial whose worker dies starts again from its last checkpoint; "
         "a sweep whose driver stopped continues with --resume. Needs pip install 'rlverify[sweep]'.",
     )
-    sweep.add_argument("algo", choices=("dqn", "ddpg", "presets"), metavar="ALGO")
-    sweep.add_argument("env_ids", nargs="*", metavar="ENV_ID")
+    sweep.add_argument(
+        "algo",
+        choices=("dqn", "ddpg", "presets"),
+        metavar="ALGO",
+        help="dqn, ddpg, or presets (the four tuned presets)",
+    )
+    sweep.add_argument(
+        "env_ids", nargs="*", metavar="ENV_ID", help="the envs to train on (none with presets)"
+    )
     sweep.add_argument(
         "--seeds", required=True, metavar="SPEC", help="seeds like 0-9 or 0,3,7 (or 0-4,10)"
     )
@@ -226,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Read DIR/runs/*/ and write DIR/report.json, report.md, curves.png, "
         "returns.png and profile.png; print the table.",
     )
-    report.add_argument("directory", metavar="DIR")
+    report.add_argument("directory", metavar="DIR", help="a folder that 'rlverify sweep' wrote")
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -234,9 +248,22 @@ def build_parser() -> argparse.ArgumentParser:
         description="Load the checkpoint in DIR and print the mean ± std return of deterministic "
         "evaluation episodes.",
     )
-    evaluate.add_argument("directory", metavar="DIR")
-    evaluate.add_argument("--episodes", type=_positive_int, default=20)
-    evaluate.add_argument("--seed", type=int, default=10_000)
+    evaluate.add_argument(
+        "directory", metavar="DIR", help="a run folder that 'rlverify train' wrote"
+    )
+    evaluate.add_argument(
+        "--episodes",
+        type=_positive_int,
+        default=20,
+        help="how many episodes to average (default: 20, as training's evaluations)",
+    )
+    evaluate.add_argument(
+        "--seed",
+        type=int,
+        default=10_000,
+        help="the first episode's reset seed; episode k resets with SEED + k (default: 10000, so "
+        "the default gives the episodes training's evaluations use)",
+    )
     return parser
 
 

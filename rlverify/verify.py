@@ -106,6 +106,15 @@ def _is_sampler(name: str) -> bool:
     return isinstance(get_equation(name).tolerance, BinomialTolerance)
 
 
+TOLERANCE_NOTE = (
+    "\nA row passes when every absolute error is within its equation's bound: a few units of the"
+    "\ndtype's rounding, scaled by the size of the inputs (each equation's docs page gives it)."
+    "\nThe relative error is for reading only: next to an exact zero, a rounding-sized error is a"
+    "\nlarge relative one, and passes. A sampler's row (—) is judged by its frequencies."
+)
+"""Printed under the table: why a relative error of 1 can pass."""
+
+
 def format_table(results: Sequence[CrossCheckResult]) -> str:
     """The results as a fixed-width table."""
     header = ("equation", "dtype", "examples", "max abs err", "max rel err", "verdict")
@@ -145,6 +154,7 @@ def verify_command(names: Sequence[str], *, examples: int) -> int:
         for dtype in equation.dtypes
     ]
     print(format_table(results))
+    print(TOLERANCE_NOTE)
     failed = [r for r in results if not r.passed]
     for r in failed:
         print(f"\n{r.equation} ({r.dtype}) failed: {r.failure}", file=sys.stderr)

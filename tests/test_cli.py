@@ -35,6 +35,8 @@ def test_verify_prints_a_row_per_equation_and_dtype_and_passes(
 ) -> None:
     assert main(["verify", "dqn_td_target", "soft_update", "--examples", "5"]) == 0
     out = capsys.readouterr().out
+    # A relative error of 1 next to an exact zero passes: the table says why.
+    assert "A row passes when every absolute error is within its equation's bound" in out
     header = out.splitlines()[0].split()
     assert header[:3] == ["equation", "dtype", "examples"]
     rows = [line.split() for line in out.splitlines()[2:6]]
@@ -156,3 +158,20 @@ def test_the_relay_of_a_checked_functions_output_outlives_its_reader() -> None:
     _pump(source, lambda: sink)
     assert written == ["one\n"]
     assert source.read() == ""
+
+
+def test_every_argument_of_every_command_has_help() -> None:
+    """``rlverify COMMAND --help`` says what each argument is for: none is listed bare."""
+    import argparse
+
+    from rlverify.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    bare = [
+        f"{name} {action.dest}"
+        for name, sub in commands.choices.items()
+        for action in sub._actions
+        if not isinstance(action, argparse._HelpAction) and not action.help
+    ]
+    assert bare == []

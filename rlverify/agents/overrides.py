@@ -155,6 +155,9 @@ def check_matches(config: DQNConfig | DDPGConfig, values: dict[str, Any], where:
             )
 
 
+_SENTENCE_END = re.compile(r"(?<!\.)\.\s+(?=[A-Z`:])")
+
+
 def field_docs(cls: type[DQNConfig] | type[DDPGConfig]) -> dict[str, str]:
     """The first sentence of each field's docstring (the string literal under the field), from
     the class or the nearest base that documents it."""
@@ -178,6 +181,8 @@ def _own_field_docs(cls: type) -> dict[str, str]:
             and isinstance(following.value.value, str)
         ):
             text = " ".join(following.value.value.split())
-            first = text.split(". ")[0].rstrip(".")
+            # A sentence ends at a full stop before a capital letter or a code literal, not at
+            # one inside "20000, 20001, ..." or "e.g. the".
+            first = _SENTENCE_END.split(text, maxsplit=1)[0].rstrip(".").strip()
             docs[current.target.id] = re.sub(r":\w+:`~?([^`]*)`", r"\1", first).replace("``", "")
     return docs

@@ -28,7 +28,10 @@ def tensor(name: str, value: object, ndim: int, *, floating: bool = True) -> Ten
 def flags(name: str, value: object, ndim: int) -> Tensor:
     t = tensor(name, value, ndim, floating=False)
     if t.dtype != torch.bool:
-        raise ValueError(f"{name} must be a boolean tensor, got dtype {t.dtype}")
+        raise ValueError(
+            f"{name} must be a boolean tensor, got dtype {t.dtype}; a 0/1 mask converts with "
+            f"{name}.bool()"
+        )
     return t
 
 

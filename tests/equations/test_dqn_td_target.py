@@ -267,7 +267,9 @@ def test_torch_rejects_integer_values() -> None:
     ):
         dqn_td_target(torch.zeros(2), torch.zeros(2, 3, dtype=torch.int64), done, gamma=0.5)
     with pytest.raises(
-        ValueError, match=r"^terminated must be a boolean tensor, got dtype torch\.float32"
+        ValueError,
+        match=r"^terminated must be a boolean tensor, got dtype torch\.float32; a 0/1 mask "
+        r"converts with terminated\.bool\(\)$",
     ):
         dqn_td_target(torch.zeros(2), torch.zeros(2, 3), torch.zeros(2), gamma=0.5)
 
