@@ -11,7 +11,8 @@
   :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`.
 - :class:`Conventions` says which layout an implementation or a step takes its inputs in, for
   code written to other libraries' conventions (``[B, 1]`` columns, float dones, a done mask,
-  modules for target updates); both checks take it.
+  modules for target updates); both checks take it. :class:`TargetUpdate` declares the target
+  update a DQN step makes inside itself.
 - :func:`check_storage` checks what a collection loop stored from :class:`ScriptedEnv` (known
   rewards, terminations and time-limit truncations) against what the env did, and the update step
   run on it against the true transitions.
@@ -28,6 +29,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from rlverify.registry.steps.wiring import TargetUpdate
 from rlverify.testing import bugs, strategies
 from rlverify.testing.check import check_equation
 from rlverify.testing.conventions import Conventions
@@ -79,6 +81,7 @@ __all__ = [
     "StorageMismatch",
     "StorageProblem",
     "StorageReport",
+    "TargetUpdate",
     "Transition",
     "UpdateMismatch",
     "UpdateReport",

@@ -23,10 +23,15 @@ def _blocks() -> list[str]:
     return blocks
 
 
+def _block_ending(line: str) -> str:
+    """The page's one Python block whose last line is ``line``."""
+    found = [code for code in _blocks() if code.rstrip().endswith(line)]
+    assert len(found) == 1, f"{len(found)} blocks end with {line!r}"
+    return found[0]
+
+
 def _example() -> str:
-    code, _td3 = _blocks()
-    assert code.rstrip().endswith('check_update("dqn", my_update)')
-    return code
+    return _block_ending('check_update("dqn", my_update)')
 
 
 def _step(code: str) -> Any:
@@ -73,8 +78,7 @@ def test_every_step_bug_the_page_names_is_known() -> None:
 
 @pytest.mark.slow
 def test_the_td3_step_the_page_shows_passes_and_its_bugs_are_known() -> None:
-    _, code = _blocks()
-    assert code.rstrip().endswith('check_update("td3", td3_update)')
+    code = _block_ending('check_update("td3", td3_update)')
     namespace: dict[str, Any] = {}
     exec(code.replace('check_update("td3", td3_update)', ""), namespace)
     report = namespace["check_update"]("td3", namespace["td3_update"], max_examples=30)

@@ -14,9 +14,11 @@ This module uses NumPy only: the diagnosis' bug formulas read these cases withou
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -42,6 +44,7 @@ __all__ = [
     "StepCase",
     "actor_updates",
     "batches",
+    "calls_per_case",
     "coefficients",
     "distinct_seeds",
     "no_near_ties",
@@ -223,6 +226,21 @@ class Shape:
     """How many times the step is called (an algorithm may call it more often)."""
 
 
+_CALLS: ContextVar[int] = ContextVar("rlverify_step_calls", default=0)
+
+
+@contextlib.contextmanager
+def calls_per_case(calls: int) -> Iterator[None]:
+    """The step cases drawn inside the block call the step at least ``calls`` times (a step that
+    updates its target every N calls is called a multiple of N times, so that a step that counts
+    its own calls across cases updates on the calls the kit predicts)."""
+    token = _CALLS.set(calls)
+    try:
+        yield
+    finally:
+        _CALLS.reset(token)
+
+
 @st.composite
 def step_cases(
     draw: st.DrawFn,
@@ -254,6 +272,7 @@ def step_cases(
     B = draw(st.one_of(st.sampled_from([1, 3]), st.integers(1, max_batch)))
     F = draw(st.integers(1, max_features))
     width = draw(st.integers(0, max_width))
+    calls = max(calls, _CALLS.get())
     case = record.draw_case(draw, Shape(B, F, [width] if width else [], calls))
     return replace(case, form=form) if form else case
 

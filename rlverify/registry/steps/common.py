@@ -173,7 +173,9 @@ STEP_CONTRACT_BUGS: dict[str, StepContractBug] = {
             "target_changed",
             "changes the target network during a DQN gradient step",
             "a DQN step trains the online network only; update the target outside it, every "
-            "N steps",
+            "N steps, or, if the step updates it by design, declare how: check_update(..., "
+            "target_update=TargetUpdate(tau=0.01)) for a soft update on every call, "
+            "TargetUpdate(every=N) for a copy every N calls",
         ),
         StepContractBug(
             "modifies_batch",

@@ -32,6 +32,7 @@ from rlverify.registry.steps.cases import (
     distinct_seeds,
     seeded_mlp,
     stored_networks,
+    with_parameters,
 )
 from rlverify.registry.steps.common import StepBug
 from rlverify.registry.steps.model import (
@@ -39,6 +40,8 @@ from rlverify.registry.steps.model import (
     CallPrediction,
     abs_forward,
     add,
+    blend,
+    blend_bound,
     clip_gradient,
     derivative_scale,
     forward,
@@ -76,6 +79,12 @@ class DQNWiring(Wiring):
     """What the target is regressed against: Q of the action taken, or the max over actions."""
     dqn_target: Literal["unchanged", "hard"] = "unchanged"
     """What a DQN step does to the target network: nothing, or a copy of the updated online one."""
+    declared_update: Literal[
+        "as_declared", "skipped", "every_call", "one_minus_tau", "other_order"
+    ] = "as_declared"
+    """How a step that declares a :attr:`target_update` makes it: as declared; not at all; on
+    every call; with τ and 1 − τ swapped; or in the other order (before the gradient step where
+    after was declared, or the reverse)."""
 
 
 def predict_dqn_call(
@@ -89,7 +98,15 @@ def predict_dqn_call(
     loss to the reference's target, and the target network left alone (or copied)."""
     batch = case.batches[index]
     online = network_at(case, call, "q_network")
-    target = network_at(case, call, "target_network")
+    declared = _declared_update(wiring, index)
+    target_start = call.start["target_network"]
+    if declared is not None and declared[1] == "before":
+        # Stable-Baselines3's order: the target moves toward the weights the call started with,
+        # and this call's target is computed with the moved network.
+        moved = blend(call.start["q_network"], target_start, declared[0])
+        target = with_parameters(case.networks["target_network"], moved)
+    else:
+        target = network_at(case, call, "target_network")
     evaluator = target if wiring.evaluator == "target" else online
     s = batch.observations
     s_next = batch.next_observations if wiring.next_states == "next" else s
@@ -152,13 +169,35 @@ def predict_dqn_call(
     gradient, bound = clip_gradient(gradient, tolerance(scale), wiring.clip)
 
     online_after = call.after("optimizer", "q_network")
-    target_start = call.start["target_network"]
-    target_end = online_after if wiring.dqn_target == "hard" else target_start
+    target_end = Alternative("", target_start, zero_bound(target_start))
+    if wiring.dqn_target == "hard":
+        target_end = Alternative("", online_after, zero_bound(online_after))
+    elif declared is not None:
+        tau, order = declared
+        source = online_after if order == "after" else call.start["q_network"]
+        target_end = Alternative(
+            "", blend(source, target_start, tau), blend_bound(source, target_start)
+        )
     return CallPrediction(
         gradients={"optimizer": [Alternative("", gradient, bound)]},
-        targets={"target_network": Alternative("", target_end, zero_bound(target_end))},
+        targets={"target_network": target_end},
         online={"q_network": Alternative("", online_after, zero_bound(online_after))},
     )
+
+
+def _declared_update(wiring: DQNWiring, index: int) -> tuple[float, str] | None:
+    """The τ and the order of the target update that call ``index`` of a step wired so makes, if
+    it makes one: the declared update, or the way ``wiring.declared_update`` gets it wrong."""
+    declared = wiring.target_update
+    if declared is None or wiring.declared_update == "skipped":
+        return None
+    if not (declared.due(index) or wiring.declared_update == "every_call"):
+        return None
+    tau = 1.0 - declared.tau if wiring.declared_update == "one_minus_tau" else declared.tau
+    order = declared.order
+    if wiring.declared_update == "other_order":
+        order = "before" if order == "after" else "after"
+    return tau, order
 
 
 MISSING_ZERO_GRAD = StepBug(
@@ -212,8 +251,51 @@ HARD_COPY_EVERY_STEP = StepBug(
     {"dqn_target": "hard"},
 )
 
-VALUE_BUGS = (ARGMAX_AS_MAX, GLOBAL_MAX, MAX_INSTEAD_OF_TAKEN, HARD_COPY_EVERY_STEP)
-"""The bugs of what a DQN or Double DQN step bootstraps, regresses and copies."""
+DECLARED_UPDATE_SKIPPED = StepBug(
+    "declared_target_update_skipped",
+    "declares a target update inside the step (target_update=) but leaves the target network alone",
+    "after optimizer.step(), blend each target parameter toward its online one: "
+    "target.lerp_(online, tau) (or copy it on every N-th call), or check the step without "
+    "target_update",
+    {"declared_update": "skipped"},
+)
+
+DECLARED_UPDATE_EVERY_CALL = StepBug(
+    "declared_target_update_every_call",
+    "updates the target network on every call, not once every N calls as declared",
+    "count the calls and update only when calls % N == 0 (counting from 1)",
+    {"declared_update": "every_call"},
+)
+
+DECLARED_UPDATE_SWAPPED_TAU = StepBug(
+    "declared_target_update_swapped_tau",
+    "blends the target with τ and 1 − τ swapped: θ' ← (1 − τ)θ + τθ'",
+    "θ' ← τθ + (1 − τ)θ': target.lerp_(online, tau), or "
+    "target.mul_(1 - tau).add_(online, alpha=tau)",
+    {"declared_update": "one_minus_tau"},
+)
+
+DECLARED_UPDATE_OTHER_ORDER = StepBug(
+    "declared_target_update_order",
+    "updates the target network on the other side of the gradient step than declared",
+    "declare the order the step uses: TargetUpdate(..., order='before') when the target moves "
+    "before optimizer.step() (Stable-Baselines3's order), order='after' when it moves after it",
+    {"declared_update": "other_order"},
+)
+
+VALUE_BUGS = (
+    ARGMAX_AS_MAX,
+    GLOBAL_MAX,
+    MAX_INSTEAD_OF_TAKEN,
+    DECLARED_UPDATE_SKIPPED,
+    DECLARED_UPDATE_EVERY_CALL,
+    DECLARED_UPDATE_SWAPPED_TAU,
+    DECLARED_UPDATE_OTHER_ORDER,
+    HARD_COPY_EVERY_STEP,
+)
+"""The bugs of what a DQN or Double DQN step bootstraps, regresses and copies. The four
+``declared_target_update_*`` apply to a step that declares a target update, and come before the
+hard copy, which a step copying on every call where a copy every N calls was declared also fits."""
 
 
 def draw_dqn_case(draw: st.DrawFn, shape: Shape, algorithm: str = "dqn") -> StepCase:

@@ -218,7 +218,11 @@ class StepAlgorithm:
             f"the gradient each optimiser applied: the reference {loss} loss's gradient"
             + (f", clipped to norm {wiring.clip:g}" if wiring.clip is not None else ""),
             "online parameters changed by their optimiser only",
-            *self.checks,
+            *(
+                self.checks
+                if wiring.target_update is None
+                else (f"the target network {wiring.target_update.describe()}",)
+            ),
             "no gradient carried over into the second call",
             "the batch and the optimisers' settings left alone",
             "time-limit truncations bootstrap, terminations (also at the time limit) do not",

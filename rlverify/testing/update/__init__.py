@@ -1,6 +1,7 @@
 """Checking whole update steps: :func:`check_update`, the :class:`Batch` a step receives, and the
 :class:`Conventions` of other libraries' batch layouts."""
 
+from rlverify.registry.steps.wiring import TargetUpdate
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.update.batch import Batch
 from rlverify.testing.update.check import check_update
@@ -10,6 +11,7 @@ __all__ = [
     "Batch",
     "Conventions",
     "StepDiagnosis",
+    "TargetUpdate",
     "UpdateMismatch",
     "UpdateReport",
     "check_update",

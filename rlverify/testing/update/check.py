@@ -28,9 +28,9 @@ from typing import Any, Literal
 
 from rlverify.errors import ConfigError
 from rlverify.registry.steps.algorithms import step_algorithm
-from rlverify.registry.steps.cases import StepCase
+from rlverify.registry.steps.cases import StepCase, calls_per_case
 from rlverify.registry.steps.record import StepAlgorithm
-from rlverify.registry.steps.wiring import Wiring
+from rlverify.registry.steps.wiring import TargetUpdate, Wiring
 from rlverify.testing._core import single_threaded
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.signature import signature_mismatch
@@ -100,6 +100,7 @@ def _check(
     max_grad_norm: float | None,
     layout: str,
     explore: Explore,
+    target_update: TargetUpdate | None = None,
 ) -> tuple[UpdateReport | None, UpdateMismatch | None]:
     """The one sequence of a step check: the record, the signature, the runs, then the report or
     the mismatch with its diagnosis."""
@@ -121,7 +122,7 @@ def _check(
             seconds=time.perf_counter() - started,
             conventions=layout,
         )
-    wiring = record.wiring(loss=loss, clip=max_grad_norm)
+    wiring = record.wiring(loss=loss, clip=max_grad_norm, target_update=target_update)
     with single_threaded():
         outcome = explore(record, form, wiring, started)
     problem = outcome.problem
@@ -165,6 +166,7 @@ def check_update(
     conventions: Conventions | None = None,
     optimizer: OptimizerFactory | None = None,
     shrink: bool = True,
+    target_update: TargetUpdate | None = None,
 ) -> UpdateReport:
     """Check a whole update step of ``algorithm`` against rlverify's reference.
 
@@ -206,6 +208,11 @@ def check_update(
         optimizer: builds the optimiser of each online network from its parameters (default: SGD,
             lr = 0.1). Any torch optimiser works: the kit judges the gradient each one applied.
         shrink: shrink a failing case to a minimal one (the default).
+        target_update: for ``"dqn"`` and ``"double_dqn"``, the target update a step makes
+            inside itself (:class:`~rlverify.testing.TargetUpdate`: soft with τ on every call,
+            a copy every N calls, after or before the gradient step); the kit predicts the target
+            network after each call and calls the step a multiple of N times per example.
+            ``None``: the step leaves its target alone.
 
     Returns:
         An :class:`UpdateReport` when every example agrees.
@@ -225,11 +232,14 @@ def check_update(
         raise ConfigError(f"max_grad_norm must be positive or None, got {max_grad_norm!r}")
     if max_examples < 1:
         raise ConfigError(f"max_examples must be at least 1, got {max_examples!r}")
+    _check_target_update(algorithm, target_update)
+    calls = 2 if target_update is None else max(2, target_update.every)
     layout = conventions or Conventions()
 
     def explore(record: StepAlgorithm, form: int, wiring: Wiring, started: float) -> _Outcome:
         options = Options(record, step, wiring, optimizer or default_optimizer, layout, form)
-        search = search_cases(options, max_examples, started, shrink)
+        with calls_per_case(calls):
+            search = search_cases(options, max_examples, started, shrink)
         outcome = _Outcome(search.examples, search.verdicts)
         if search.minimal:
             counterexample = search.minimal[0]
@@ -248,6 +258,7 @@ def check_update(
         max_grad_norm=max_grad_norm,
         layout=layout.describe(),
         explore=explore,
+        target_update=target_update,
     )
     if mismatch is not None:
         raise mismatch
@@ -289,6 +300,22 @@ def check_on_case(
         layout="as stored",
         explore=explore,
     )
+
+
+def _check_target_update(algorithm: str, target_update: object) -> None:
+    if target_update is None:
+        return
+    if not isinstance(target_update, TargetUpdate):
+        raise ConfigError(
+            "target_update must be a rlverify.testing.TargetUpdate (TargetUpdate(tau=0.01), "
+            f"TargetUpdate(every=100)) or None, got {type(target_update).__name__}"
+        )
+    record = step_algorithm(algorithm)
+    if record.updates_targets:
+        raise ConfigError(
+            f"target_update={target_update!r} does not apply to {algorithm!r}: its step "
+            "soft-updates its targets with the tau it is given, and the kit checks that already"
+        )
 
 
 def _order(verdicts: Sequence[Verdict]) -> str:

@@ -4,15 +4,17 @@ not write (the batch, the optimisers' settings)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from rlverify.registry.steps.cases import StepCase, actor_updates
 from rlverify.registry.steps.model import CallPrediction, max_excess, within
 from rlverify.registry.steps.record import StepAlgorithm
-from rlverify.registry.steps.wiring import Wiring
+from rlverify.registry.steps.wiring import TargetUpdate, Wiring
 from rlverify.testing.update.describe import compare_lines, parameter_names
 from rlverify.testing.update.report import Problem, contract
 from rlverify.testing.update.runner import FOREIGN, Run
@@ -120,7 +122,7 @@ def judge(record: StepAlgorithm, case: StepCase, run: Run, wiring: Wiring) -> Ve
         return verdict
     predictions = record.predict(case, trajectory, wiring)
     for index, (call, prediction) in enumerate(zip(trajectory.calls, predictions, strict=True)):
-        problem = _judge_call(record, case, index, call, prediction, verdict)
+        problem = _judge_call(record, case, index, call, prediction, verdict, wiring.target_update)
         if problem is not None:
             verdict.problem = problem
             return verdict
@@ -150,6 +152,7 @@ def _judge_call(
     call: Any,
     prediction: CallPrediction,
     verdict: Verdict,
+    declared: TargetUpdate | None,
 ) -> Problem | None:
     where = f"call {index + 1}"
     for optimizer, alternatives in prediction.gradients.items():
@@ -221,11 +224,19 @@ def _judge_call(
     for network, want in prediction.targets.items():
         if not within(call.end[network], want):
             named = []
-            if not record.updates_targets:
-                named.append(contract("target_changed", f"{network} changed during {where}"))
+            if not record.updates_targets and declared is None:
+                evidence = f"{network} changed during {where}"
+                online = next((o for o, t in record.targets.items() if t == network), None)
+                if online is not None:
+                    evidence += _blend_seen(
+                        call.start[network], call.end[network], call.end[online]
+                    )
+                named.append(contract("target_changed", evidence))
             what = "gradient step"
             if record.updates_targets:
                 what = "soft update" if actor_updates(case, index) else "call (no update here)"
+            elif declared is not None:
+                what = "declared target update" if declared.due(index) else "call (no update here)"
             return Problem(
                 "value",
                 f"after {where}, {network} is not what the {what} leaves",
@@ -234,3 +245,29 @@ def _judge_call(
                 named=named,
             )
     return None
+
+
+def _blend_seen(start: Sequence[NDArray[np.float64]], end: Sequence[NDArray[np.float64]],
+                online: Sequence[NDArray[np.float64]]) -> str:  # fmt: skip
+    """What the target's change looks like: a blend ``start + τ(online − start)`` toward the online
+    network's weights after the call, with the least-squares τ, when that explains the change to
+    a thousandth of its size; else nothing."""
+    moved = np.concatenate([(e - s).ravel() for s, e in zip(start, end, strict=True)])
+    toward = np.concatenate([(o - s).ravel() for s, o in zip(start, online, strict=True)])
+    reach = float(toward @ toward)
+    if not moved.size or reach == 0.0 or not np.all(np.isfinite(moved)):
+        return ""
+    tau = float(moved @ toward) / reach
+    if not (0.0 < tau <= 1.0 + 1e-6) or np.linalg.norm(
+        moved - tau * toward
+    ) > 1e-3 * np.linalg.norm(moved):
+        return ""
+    if abs(tau - 1.0) < 1e-6:
+        return (
+            "; it became a copy of the online network after the call "
+            "(declare TargetUpdate(every=N) if that is by design)"
+        )
+    return (
+        f"; it moved toward the online network after the call as a soft update with "
+        f"τ ≈ {tau:.4g} would (declare TargetUpdate(tau={tau:.2g}) if that is by design)"
+    )
