@@ -8,7 +8,6 @@ arrays. Every file carries a format name and version; anything else gets a one-l
 
 from __future__ import annotations
 
-import contextlib
 import math
 import numbers
 import os
@@ -23,6 +22,7 @@ from typing import Any, NoReturn
 import numpy as np
 import torch
 
+from rlverify.agents.runfolder import replacing
 from rlverify.errors import CheckpointError, SaveError
 
 FORMAT = "rlverify-agent-checkpoint"
@@ -68,20 +68,16 @@ def write(path: str | os.PathLike[str], payload: dict[str, Any]) -> Path:
     """
     target = Path(path)
     document = {"format": FORMAT, "format_version": FORMAT_VERSION, **encode(payload)}
-    temporary = target.with_name(f".{target.name}.tmp-{os.getpid()}")
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(document, temporary)
-        os.replace(temporary, target)
+        with replacing(target) as handle:  # a new file beside it: never written through a link
+            torch.save(document, handle)
     except OSError as error:
         reason = error.strerror or str(error) or type(error).__name__
         kept = "the previous checkpoint is kept" if target.exists() else "none was written"
         raise SaveError(
             f"could not save the checkpoint {str(target)!r}: {reason}; {kept}"
         ) from None
-    finally:
-        with contextlib.suppress(OSError):
-            temporary.unlink()
     return target
 
 

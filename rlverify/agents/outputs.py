@@ -8,7 +8,7 @@ import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rlverify.agents.runfolder import write_text
+from rlverify.agents.runfolder import write_figure, write_text
 from rlverify.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -69,8 +69,10 @@ def write_curve(agent: OffPolicyAgent[Any], path: Path, threshold: float | None)
     axes.set_title(f"{agent.algo.upper()} on {agent.env_id} (seed {agent.seed})")
     axes.legend(loc="best", fontsize="small")
     figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    try:
+        write_figure(figure, path)  # a new file renamed over the old: never through a link
+    finally:
+        plt.close(figure)
 
 
 def read_evaluations(path: Path) -> list[dict[str, float]]:

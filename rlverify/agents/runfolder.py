@@ -5,13 +5,20 @@
 - an exclusive lock (``fcntl.flock`` on ``.rlverify.lock``, which holds the owner's PID): a second run
   into the same folder refuses at once, in one line naming the folder and the PID. The OS drops the
   lock when the process ends, however it ends (``kill -9`` included), so a killed run never leaves
-  the folder locked;
+  the folder locked. The lock file is opened with ``O_NOFOLLOW`` and never truncated: its PID is
+  written over a fixed-width field. A lock that is a symbolic link, a hard link to another file or
+  not a plain file is refused in one line (remove it and run again) rather than replaced: it was
+  not written by rlverify, and whoever put it there may be writing in the folder still;
 - a folder that can be written, found out before a single step is trained: ``--out`` naming a file,
   a path under a file, a read-only folder, a pseudo-filesystem path (``/proc/...``), a disk without
   room for the checkpoints, each a one-line :class:`~rlverify.errors.RunFolderError`;
-- the temporary files that saves killed part-way left behind (``.checkpoint.pt.tmp-PID``), removed:
+- the temporary files that saves killed part-way left behind (``.checkpoint.pt.tmp-XXXX``), removed:
   with the lock held no other run can be writing them;
-- :meth:`RunFolder.uninterrupted`: a block (a save) that SIGINT and SIGTERM cannot cut short. They are
+- :func:`replacing`, :func:`write_text`, :func:`write_bytes` and :func:`write_figure`: every file
+  rlverify writes in a run or sweep folder is written to a new temporary file beside it (created with
+  ``O_CREAT | O_EXCL | O_NOFOLLOW`` under a random name) and renamed over it. A link planted at the
+  file's name is replaced, never written through, and a kill mid-write leaves the previous file whole;
+- :meth:`RunFolder.uninterrupted`: a block (a save) that SIGINT, SIGTERM and SIGHUP cannot cut short. They are
   held until it ends, said so in one line, and then handed to the caller, which stops the run.
 
 Where ``fcntl`` does not exist (Windows) the folder is checked and cleaned but not locked.
@@ -23,13 +30,15 @@ import contextlib
 import errno
 import os
 import re
+import secrets
 import shutil
 import signal
+import stat
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import Any, BinaryIO
 
 import torch
 
@@ -46,8 +55,17 @@ except ImportError:  # pragma: no cover - Windows
 LOCK = ".rlverify.lock"
 """The lock file in a run folder; it holds the PID of the run that has the folder."""
 
-_TEMPORARY = re.compile(r"^\..+\.tmp-\d+$")
-"""Names of the temporary files atomic writes use (``.NAME.tmp-PID``)."""
+_TEMPORARY = re.compile(r"^\..+\.tmp-[0-9a-f]+$")
+"""Names of the temporary files atomic writes use (``.NAME.tmp-`` and random hexadecimal digits;
+earlier versions put the PID there)."""
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | getattr(os, "O_BINARY", 0)
+"""How a temporary file is opened: a new file or nothing; never a link's target."""
+
+_PID_WIDTH = 20
+"""The lock holds its PID left-aligned in a field this wide (and a newline); a release writes blanks
+over it. A fixed width lets the field be rewritten without truncating the file."""
 
 
 def _reason(error: OSError) -> str:
@@ -55,11 +73,19 @@ def _reason(error: OSError) -> str:
 
 
 def holder(path: str | os.PathLike[str]) -> int | None:
-    """The PID written in ``path``'s lock file, if there is one (the folder's last or current owner)."""
+    """The PID written in ``path``'s lock file, if there is one (the folder's current owner)."""
     try:
-        text = (Path(path) / LOCK).read_text().strip()
+        descriptor = os.open(
+            Path(path) / LOCK, os.O_RDONLY | _NOFOLLOW | getattr(os, "O_NONBLOCK", 0)
+        )
     except OSError:
         return None
+    try:
+        text = os.read(descriptor, 4 * _PID_WIDTH).decode("ascii", "replace").strip()
+    except OSError:
+        return None
+    finally:
+        os.close(descriptor)
     return int(text) if text.isdigit() else None
 
 
@@ -72,12 +98,16 @@ class RunFolder:
         RunFolderError: on entering, if the folder cannot be made or written, or another run holds it.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, create: bool = True) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, create: bool = True, kind: str = "run"
+    ) -> None:
         self.path = Path(path)
         self.create = create
+        self.kind = kind
+        """What the folder holds, in messages: ``"run"`` or ``"sweep"``."""
         self.removed: list[str] = []
         """Leftover temporary files removed on entering."""
-        self._handle: IO[str] | None = None
+        self._descriptor: int | None = None
 
     def __enter__(self) -> RunFolder:
         self._make()
@@ -113,65 +143,88 @@ class RunFolder:
                 if parent.exists():
                     if not parent.is_dir():
                         raise RunFolderError(
-                            f"cannot make the run folder {str(path)!r}: {str(parent)!r} is a file"
+                            f"cannot make the {self.kind} folder {str(path)!r}: {str(parent)!r} is a file"
                         ) from None
                     break
             raise RunFolderError(
-                f"cannot make the run folder {str(path)!r}: {_reason(error)}"
+                f"cannot make the {self.kind} folder {str(path)!r}: {_reason(error)}"
             ) from None
 
     def _lock(self) -> None:
         if fcntl is None:
             return
         lock = self.path / LOCK
+        flags = os.O_RDWR | os.O_CREAT | _NOFOLLOW | getattr(os, "O_NONBLOCK", 0)
         try:
-            handle = open(lock, "a+")  # noqa: SIM115 - held open for as long as the lock
+            descriptor = os.open(lock, flags, 0o666)
         except OSError as error:
-            raise RunFolderError(
-                f"cannot write in the run folder {str(self.path)!r}: {_reason(error)}"
-            ) from None
-        try:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as error:
-            handle.close()
-            if error.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            if error.errno == errno.ELOOP or lock.is_symlink():
                 raise RunFolderError(
-                    f"cannot lock the run folder {str(self.path)!r}: {_reason(error)}"
+                    f"{str(lock)!r} is a symbolic link, not rlverify's lock: rlverify never writes "
+                    f"through a link; remove it and run again"
                 ) from None
-            pid = holder(self.path)
-            who = f"PID {pid}" if pid is not None else "a process whose PID is not known"
             raise RunFolderError(
-                f"{str(self.path)!r} is in use by another run ({who}); wait for it to end or "
-                f"choose another --out"
+                f"cannot write in the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
             ) from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"{os.getpid()}\n")
-        handle.flush()
-        self._handle = handle
+        try:
+            status = os.fstat(descriptor)
+            if not stat.S_ISREG(status.st_mode) or status.st_nlink != 1:
+                raise RunFolderError(
+                    f"{str(lock)!r} is not a plain file of its own (a hard link to another file, or "
+                    f"a device or pipe), not rlverify's lock; remove it and run again"
+                )
+            try:
+                fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as error:
+                if error.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                    raise RunFolderError(
+                        f"cannot lock the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
+                    ) from None
+                pid = holder(self.path)
+                who = f"PID {pid}" if pid is not None else "a process whose PID is not known"
+                raise RunFolderError(
+                    f"{str(self.path)!r} is in use by another {self.kind} ({who}); wait for it to "
+                    f"end or choose another --out"
+                ) from None
+            self._write_pid(descriptor, str(os.getpid()))
+        except BaseException:
+            os.close(descriptor)  # closing the file releases the lock
+            raise
+        self._descriptor = descriptor
+
+    @staticmethod
+    def _write_pid(descriptor: int, text: str) -> None:
+        """Write ``text`` over the lock's PID field, without truncating the file."""
+        os.lseek(descriptor, 0, os.SEEK_SET)
+        os.write(descriptor, f"{text:<{_PID_WIDTH}}\n".encode("ascii"))
 
     def _unlock(self) -> None:
-        handle, self._handle = self._handle, None
-        if handle is not None:
+        descriptor, self._descriptor = self._descriptor, None
+        if descriptor is not None:
             with contextlib.suppress(OSError):
-                handle.seek(0)
-                handle.truncate()
-            handle.close()  # closing the file releases the lock
+                self._write_pid(descriptor, "")
+            os.close(descriptor)  # closing the file releases the lock
 
     def _probe(self) -> None:
         """Write and remove a small file: a read-only folder or filesystem, or one that takes no
-        files (a pseudo-filesystem), fails here rather than at the first checkpoint."""
-        probe = self.path / f".rlverify-probe.tmp-{os.getpid()}"
+        files (a pseudo-filesystem), fails here rather than at the first checkpoint. Its name is
+        random and it is created new (``O_EXCL``), so a link planted in the folder is never
+        written through."""
         try:
-            with open(probe, "wb") as handle:
-                handle.write(b"rlverify")
-                handle.flush()
-                os.fsync(handle.fileno())
+            descriptor, probe = _create_beside(self.path / ".rlverify-probe")
         except OSError as error:
             raise RunFolderError(
-                f"cannot write in the run folder {str(self.path)!r}: {_reason(error)}"
+                f"cannot write in the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
+            ) from None
+        try:
+            os.write(descriptor, b"rlverify")
+            os.fsync(descriptor)
+        except OSError as error:
+            raise RunFolderError(
+                f"cannot write in the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
             ) from None
         finally:
+            os.close(descriptor)
             with contextlib.suppress(OSError):
                 probe.unlink()
 
@@ -195,7 +248,7 @@ class RunFolder:
 
     @contextlib.contextmanager
     def uninterrupted(self, on_signal: Callable[[int], None]) -> Iterator[None]:
-        """Run the block (a save) with SIGINT and SIGTERM held: each one that arrives is passed to
+        """Run the block (a save) with SIGINT, SIGTERM and SIGHUP held: each one that arrives is passed to
         ``on_signal`` at once (to say so, and to stop the run), and nothing else happens to it."""
         with _signals.held_signals(on_hold=on_signal, deliver=False):
             yield
@@ -219,22 +272,68 @@ def _megabytes(n: int) -> str:
     return f"{n / 1e6:.1f} MB"
 
 
-def write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` atomically (a temporary file renamed over it): a run killed
-    while writing leaves the previous file whole. A failure is a one-line SaveError."""
+def _create_beside(target: Path) -> tuple[int, Path]:
+    """Create a new, empty file beside ``target`` (``.NAME.tmp-`` and 16 random hexadecimal digits)
+    and open it for writing: created here or not at all (``O_EXCL``), never through a link."""
+    for _ in range(100):
+        temporary = target.with_name(f".{target.name}.tmp-{secrets.token_hex(8)}")
+        try:
+            return os.open(temporary, _CREATE, 0o666), temporary
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temporary name", str(target))  # pragma: no cover
+
+
+@contextlib.contextmanager
+def replacing(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
+    """A new file that takes ``path``'s place when the block ends: written under a random temporary
+    name beside it, then renamed over it (``os.replace``).
+
+    Whatever is at ``path`` (a file, a planted symbolic link) is replaced, never written through;
+    a block that raises, or a process killed in it, leaves the previous file as it was. OSError
+    propagates; the temporary file is removed.
+    """
     target = Path(path)
-    temporary = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    descriptor, temporary = _create_beside(target)
+    replaced = False
     try:
-        with open(temporary, "w", newline="") as handle:
-            handle.write(text)
+        with os.fdopen(descriptor, "wb") as handle:
+            yield handle
         os.replace(temporary, target)
+        replaced = True
+    finally:
+        if not replaced:
+            with contextlib.suppress(OSError):
+                temporary.unlink()
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` by :func:`replacing` it. A failure is a one-line SaveError."""
+    try:
+        with replacing(path) as handle:
+            handle.write(data)
     except OSError as error:
         raise SaveError(
-            f"could not write {str(target)!r}: {_reason(error)}; the previous file is kept"
+            f"could not write {str(path)!r}: {_reason(error)}; the previous file is kept"
         ) from None
-    finally:
-        with contextlib.suppress(OSError):
-            temporary.unlink()
+
+
+def write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` by :func:`replacing` it: a run killed while writing
+    leaves the previous file whole. A failure is a one-line SaveError."""
+    write_bytes(path, text.encode("utf-8"))
+
+
+def write_figure(figure: Any, path: str | os.PathLike[str]) -> None:
+    """Save a Matplotlib figure as PNG by :func:`replacing` ``path``. A failure is a one-line
+    SaveError."""
+    try:
+        with replacing(path) as handle:
+            figure.savefig(handle, format="png")
+    except OSError as error:
+        raise SaveError(
+            f"could not write {str(path)!r}: {_reason(error)}; the previous file is kept"
+        ) from None
 
 
 def signal_name(signum: int) -> str:
@@ -245,8 +344,20 @@ def signal_name(signum: int) -> str:
 
 
 def say(line: str) -> None:
-    """One line on stderr, flushed."""
-    print(line, file=sys.stderr, flush=True)
+    """One line on stderr, flushed; nothing if stderr is gone (a closed terminal, SIGHUP)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr, flush=True)
 
 
-__all__ = ["LOCK", "RunFolder", "checkpoint_bytes", "holder", "say", "signal_name", "write_text"]
+__all__ = [
+    "LOCK",
+    "RunFolder",
+    "checkpoint_bytes",
+    "holder",
+    "replacing",
+    "say",
+    "signal_name",
+    "write_bytes",
+    "write_figure",
+    "write_text",
+]

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from rlverify.agents import checkpoint
+from rlverify.agents.base import check_steps
 from rlverify.agents.commands import (
     CHECKPOINT,
     CURVE,
@@ -30,9 +31,9 @@ from rlverify.agents.commands import (
     SUMMARY,
     train_command,
 )
+from rlverify.agents.runfolder import RunFolder, replacing, write_text
 from rlverify.errors import ConfigError, RlverifyError
 from rlverify.sweep.plan import PRESETS, SWEEP_FILE, TRIAL_FILE, Plan, Trial, run_folder
-from rlverify.sweep.report import summary_table, write_report
 
 MAX_FAILURES = 3
 """Times Tune starts a trial again after its worker died, each from its last checkpoint."""
@@ -79,10 +80,13 @@ def _final_metrics(summary: dict[str, Any]) -> dict[str, Any]:
 
 
 def _copy(names: Sequence[str], source: Path, target: Path) -> None:
+    """Copy the files ``names`` from ``source`` to ``target``, each by a new file renamed over the
+    old one (a link at a name in ``target`` is replaced, not written through)."""
     target.mkdir(parents=True, exist_ok=True)
     for name in names:
         if (source / name).is_file():
-            shutil.copy2(source / name, target / name)
+            with replacing(target / name) as handle, (source / name).open("rb") as original:
+                shutil.copyfileobj(original, handle)
 
 
 def _steps(folder: Path) -> int:
@@ -108,7 +112,7 @@ def _record_start(folder: Path) -> None:
         started_at_steps=[*info.get("started_at_steps", []), step],
     )
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / TRIAL_FILE).write_text(json.dumps(info, indent=2) + "\n")
+    write_text(folder / TRIAL_FILE, json.dumps(info, indent=2) + "\n")
 
 
 def run_trial(config: dict[str, Any]) -> None:
@@ -272,46 +276,106 @@ def run_sweep(
     path (default ``out``): on a cluster whose nodes share no disk, a location every node reaches.
     ``callbacks`` are extra ``ray.tune.Callback`` objects.
     """
+    check_plan(plan)
+    if checkpoint_every is not None:
+        check_steps("--checkpoint-every", checkpoint_every)
     ray = require_ray(local=address is None)
+    root = Path(out).resolve()
+    if resume and not (root / SWEEP_FILE).is_file():
+        raise ConfigError(f"nothing to resume: no {SWEEP_FILE} in {str(root)!r}")
+    # The folder is this sweep's alone until it returns, Ray's run included: a second sweep (or
+    # train) into it is refused, naming this one's PID, before it reads or writes anything.
+    with RunFolder(root, kind="sweep"):
+        return _sweep_in(
+            ray, plan, root, address=address, resume=resume, max_concurrent=max_concurrent,
+            cpus=cpus, storage=storage, max_failures=max_failures,
+            checkpoint_every=checkpoint_every, progress=progress, callbacks=callbacks,
+        )  # fmt: skip
+
+
+def check_plan(plan: Plan) -> None:
+    """Refuse a plan that a trial would refuse, before any folder is made or Ray starts: each
+    (algo, env) pair's preset with the ``--set`` values applied and checked, its env made and an
+    agent built from it, as ``rlverify train`` does before it makes its run folder.
+
+    Raises:
+        ConfigError: naming the ``--set`` item, the env id or the field.
+    """
+    from rlverify.agents.commands import _agent_class
+    from rlverify.agents.overrides import apply_overrides
+
+    for algo, env_id in plan.pairs:
+        cls = _agent_class(algo)
+        _, values = apply_overrides(cls.default_config(env_id), plan.overrides)
+        agent = cls.from_preset(env_id, seed=plan.seeds[0], **values)
+        agent.env.close()
+
+
+def _read_sweep_file(path: Path) -> dict[str, Any]:
+    """``sweep.json`` of a sweep to resume: its plan and its engine's nodes, checked."""
+    from rlverify.sweep.report import read_json
+
+    previous = read_json(path)
+    try:
+        plan = Plan.from_dict(previous["plan"])
+        nodes = previous.get("engine", {}).get("nodes", [])
+        starts = previous.get("starts", 0)
+        if not isinstance(nodes, list) or not all(
+            isinstance(n, dict) and isinstance(n.get("node_id"), str) for n in nodes
+        ):
+            raise TypeError("engine.nodes is not a list of nodes")
+        if not isinstance(starts, int) or isinstance(starts, bool) or starts < 0:
+            raise TypeError(f"starts is {starts!r}")
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        what = f"no {error}" if isinstance(error, KeyError) else str(error)
+        raise ConfigError(
+            f"{str(path)!r} is not a sweep record ({what}); it cannot be resumed"
+        ) from None
+    return {"plan": plan, "nodes": nodes, "starts": starts}
+
+
+def _sweep_in(
+    ray: Any,
+    plan: Plan,
+    root: Path,
+    *,
+    address: str | None,
+    resume: bool,
+    max_concurrent: int | None,
+    cpus: int | None,
+    storage: str | None,
+    max_failures: int,
+    checkpoint_every: int | None,
+    progress: bool,
+    callbacks: Sequence[Any],
+) -> dict[str, Any]:
+    """:func:`run_sweep` in the sweep folder it holds."""
     from ray import tune
 
-    root = Path(out).resolve()
+    from rlverify.sweep.report import write_report
+
     sweep_file = root / SWEEP_FILE
-    previous: dict[str, Any] = {}
+    nodes: dict[str, dict[str, Any]] = {}
+    starts = 1
     if resume:
-        if not sweep_file.is_file():
-            raise ConfigError(f"nothing to resume: no {SWEEP_FILE} in {str(root)!r}")
-        previous = json.loads(sweep_file.read_text())
-        saved = Plan.from_dict(previous["plan"])
+        previous = _read_sweep_file(sweep_file)
+        saved = previous["plan"]
         if saved != plan:
             raise ConfigError(
                 f"{str(root)!r} holds a sweep of {saved.to_dict()}; --resume continues it with the "
                 f"same ALGO, ENV_IDs, --seeds, --steps, --eval-every and --set"
             )
-    elif sweep_file.exists() or (root / "runs").exists():
+        nodes = {n["node_id"]: n for n in previous["nodes"]}
+        starts = previous["starts"] + 1
+    elif (root / SWEEP_FILE).exists() or (root / "runs").exists():
         raise ConfigError(
             f"{str(root)!r} already holds a sweep; pass --resume to continue it or choose "
             f"another --out"
         )
-    root.mkdir(parents=True, exist_ok=True)
     pending = [t for t in plan.trials if not (run_folder(root, t) / SUMMARY).is_file()]
-    starts = int(previous.get("starts", 0)) + 1
 
-    options: dict[str, Any] = {
-        "include_dashboard": False,
-        "log_to_driver": False,
-        "logging_level": logging.ERROR,
-    }
-    if not pending:  # resumed after the last trial finished: only the report is left
-        return write_report(root)
-    if address is None:
-        ray.init(address="local", num_cpus=cpus or os.cpu_count(), **options)
-    else:
-        ray.init(address=address, **options)
-    try:
-        nodes = {n["node_id"]: n for n in previous.get("engine", {}).get("nodes", [])}
-        nodes.update({n["node_id"]: n for n in _nodes(ray)})
-        record = {
+    def record() -> None:
+        document = {
             "plan": plan.to_dict(),
             "starts": starts,
             "engine": {
@@ -321,7 +385,23 @@ def run_sweep(
                 "nodes": list(nodes.values()),
             },
         }
-        sweep_file.write_text(json.dumps(record, indent=2) + "\n")
+        write_text(sweep_file, json.dumps(document, indent=2) + "\n")
+
+    record()  # first, before Ray starts: the folder says whose sweep it is from the start
+    if not pending:  # resumed after the last trial finished: only the report is left
+        return write_report(root)
+    options: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "logging_level": logging.ERROR,
+    }
+    if address is None:
+        ray.init(address="local", num_cpus=cpus or os.cpu_count(), **options)
+    else:
+        ray.init(address=address, **options)
+    try:
+        nodes.update({n["node_id"]: n for n in _nodes(ray)})
+        record()
         if pending:
             space = {
                 "trial": tune.grid_search(
@@ -369,13 +449,19 @@ def run_sweep(
                 result = results[index]
                 name = result.config["trial"]["name"] if result.config else None
                 folder = root / "runs" / name if name else None
-                # Nodes without a shared disk: the finished run folder comes from Tune's storage.
+                # Nodes without a shared disk: the finished run folder comes from Tune's storage,
+                # unpacked beside it and moved in file by file (a link there is replaced).
                 if (
                     folder is not None
                     and result.checkpoint is not None
                     and not (folder / SUMMARY).is_file()
                 ):
-                    result.checkpoint.to_directory(str(folder))
+                    folder.mkdir(parents=True, exist_ok=True)
+                    with tempfile.TemporaryDirectory(dir=root, prefix=".tune-copy-") as staging:
+                        result.checkpoint.to_directory(staging)
+                        for item in Path(staging).iterdir():
+                            if item.is_file() and not item.is_symlink():
+                                os.replace(item, folder / item.name)
     finally:
         ray.shutdown()
     return write_report(root)
@@ -408,16 +494,13 @@ def sweep_command(
 ) -> int:
     """``rlverify sweep``: run the sweep, print the report's table; exit 1 if a trial failed (or,
     with ``require_threshold``, if a run missed its threshold)."""
-    from rlverify.agents.base import check_steps
-    from rlverify.agents.commands import _agent_class
-    from rlverify.agents.overrides import parse_overrides
     from rlverify.sweep.plan import pairs_for, parse_seeds
 
     pairs = pairs_for(algo, list(env_ids))
-    for name in {a for a, _ in pairs}:
-        parse_overrides(_agent_class(name).config_class, overrides)
     if steps is not None:
         steps = check_steps("--steps", steps)
+    if eval_every is not None:
+        eval_every = check_steps("--eval-every", eval_every)
     plan = Plan(
         pairs=pairs,
         seeds=tuple(parse_seeds(seeds)),
@@ -426,7 +509,8 @@ def sweep_command(
         overrides=tuple(overrides),
     )
     directory = Path(out) if out is not None else default_sweep_out(algo, pairs)
-    require_ray(local=address is None)
+    # run_sweep checks the plan (--set values, env ids) before it imports Ray, makes the folder
+    # or starts anything: a refused sweep leaves nothing behind.
     report = run_sweep(
         plan,
         directory,
@@ -437,6 +521,10 @@ def sweep_command(
         progress=progress,
         checkpoint_every=checkpoint_every,
     )
+    # Imported here, not at the top: the report (and SciPy under it) takes a second to import,
+    # and a sweep refused up front is refused at once.
+    from rlverify.sweep.report import summary_table
+
     print(summary_table(report))
     print(
         f"report: {directory / 'report.md'} (and report.json, curves.png, returns.png, profile.png)"

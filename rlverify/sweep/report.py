@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from rlverify._version import __version__
 from rlverify.agents.commands import EVALUATIONS, METRICS, SUMMARY, read_evaluations
+from rlverify.agents.runfolder import write_figure, write_text
 from rlverify.errors import ConfigError
 from rlverify.sweep import stats
 from rlverify.sweep.plan import SWEEP_FILE, TRIAL_FILE
@@ -39,7 +40,7 @@ CITATION = (
 )
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def read_json(path: Path) -> dict[str, Any]:
     try:
         value = json.loads(path.read_text())
     except (OSError, ValueError) as error:
@@ -60,11 +61,11 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
         if not (folder / SUMMARY).is_file():
             unfinished.append(folder.name)
             continue
-        summary = _read_json(folder / SUMMARY)
+        summary = read_json(folder / SUMMARY)
         if summary.get("eval_mean_return") is None:  # trained, its evaluation interrupted
             unfinished.append(folder.name)
             continue
-        trial = _read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
+        trial = read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
         runs.append(
             {
                 "run": folder.name,
@@ -171,7 +172,7 @@ def build_report(directory: str | Path) -> dict[str, Any]:
     if not root.is_dir():
         raise ConfigError(f"{str(root)!r} does not exist or is not a folder")
     runs, unfinished = collect_runs(root)
-    sweep = _read_json(root / SWEEP_FILE) if (root / SWEEP_FILE).is_file() else {}
+    sweep = read_json(root / SWEEP_FILE) if (root / SWEEP_FILE).is_file() else {}
     engine = dict(sweep.get("engine") or {"name": None, "version": None, "address": None})
     nodes = list(engine.get("nodes") or [])
     known = {node.get("node_id") for node in nodes}
@@ -352,8 +353,10 @@ def _save(figure: Any, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    try:
+        write_figure(figure, path)  # a new file renamed over the old: never through a link
+    finally:
+        plt.close(figure)
 
 
 def write_plots(directory: Path, report: dict[str, Any]) -> None:
@@ -426,8 +429,8 @@ def write_report(directory: str | Path) -> dict[str, Any]:
     """Build the report of ``directory`` and write report.json, report.md and the plots."""
     root = Path(directory)
     report = build_report(root)
-    (root / REPORT_JSON).write_text(json.dumps(report, indent=2) + "\n")
-    (root / REPORT_MD).write_text(render_markdown(report))
+    write_text(root / REPORT_JSON, json.dumps(report, indent=2) + "\n")
+    write_text(root / REPORT_MD, render_markdown(report))
     write_plots(root, report)
     return report
 

@@ -185,7 +185,7 @@ def test_save_is_atomic(
     agent.save(tmp_path / "c.pt")
 
     def broken(obj: Any, f: Any, *args: Any, **kwargs: Any) -> None:
-        Path(f).write_bytes(b"partial")
+        f.write(b"partial")  # into the temporary file it was given
         raise OSError("disk full")
 
     monkeypatch.setattr(torch, "save", broken)

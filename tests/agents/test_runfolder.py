@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -111,14 +112,14 @@ def test_a_read_only_folder_is_refused(tmp_path: Path, monkeypatch: pytest.Monke
     if os.geteuid() != 0:
         folder.chmod(0o555)
     else:
-        real_open = open
+        real_open = os.open
 
-        def read_only(file: Any, mode: str = "r", *args: Any, **kwargs: Any) -> Any:
-            if str(file).startswith(str(folder)) and set(mode) & set("wa+"):
+        def read_only(file: Any, flags: int, *args: Any, **kwargs: Any) -> Any:
+            if str(file).startswith(str(folder)) and flags & (os.O_WRONLY | os.O_RDWR):
                 raise PermissionError(errno.EACCES, "Permission denied", str(file))
-            return real_open(file, mode, *args, **kwargs)
+            return real_open(file, flags, *args, **kwargs)
 
-        monkeypatch.setattr("builtins.open", read_only)
+        monkeypatch.setattr(os, "open", read_only)
     try:
         with pytest.raises(
             RunFolderError, match=r"cannot write in the run folder .*denied"
@@ -152,7 +153,7 @@ def test_a_failed_save_is_one_line_and_keeps_the_previous_checkpoint(
     agent.save(tmp_path / "c.pt")
 
     def full(obj: Any, f: Any, *args: Any, **kwargs: Any) -> None:
-        Path(f).write_bytes(b"part")
+        f.write(b"part")  # the temporary file it was given
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(torch, "save", full)
@@ -205,19 +206,25 @@ def test_kill_9_during_saves_keeps_a_whole_checkpoint_and_the_leftover_goes(
         ) as child:
             assert child.stdout is not None
             assert child.stdout.readline().strip() == "saving"
-            leftover = folder / f".checkpoint.pt.tmp-{child.pid}"
+            # Temporary names are random (.checkpoint.pt.tmp-XXXX): the leftover is found by glob.
             deadline = time.monotonic() + 30
-            while not leftover.exists() and time.monotonic() < deadline:
+            while not _temporaries(folder) and time.monotonic() < deadline:
                 pass
             child.send_signal(signal.SIGKILL)
             child.wait(timeout=60)
         assert DQN.load(folder / "checkpoint.pt").num_timesteps == 0
-        if leftover.exists():
+        leftovers = _temporaries(folder)
+        if leftovers:
             break
-    assert leftover.exists()
+    assert len(leftovers) == 1
+    (leftover,) = leftovers
     with RunFolder(folder) as held:
         assert held.removed == [leftover.name]
     assert not leftover.exists()
+
+
+def _temporaries(folder: Path) -> list[Path]:
+    return list(folder.glob(".checkpoint.pt.tmp-*"))
 
 
 # -- saves that signals cannot cut short ----------------------------------------------------------
@@ -256,6 +263,24 @@ def test_write_text_is_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.undo()
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def test_temporary_names_are_random(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The temporary file of a write is not ``.NAME.tmp-PID``, a name anyone could plant a link
+    at before the write: 16 random hexadecimal digits, new at every write."""
+    renamed: list[str] = []
+    real_replace = os.replace
+
+    def replace(source: Any, destination: Any) -> None:
+        renamed.append(Path(source).name)
+        real_replace(source, destination)
+
+    monkeypatch.setattr(os, "replace", replace)
+    write_text(tmp_path / "summary.json", "one")
+    write_text(tmp_path / "summary.json", "two")
+    assert len(renamed) == 2 and renamed[0] != renamed[1]
+    assert all(re.fullmatch(r"\.summary\.json\.tmp-[0-9a-f]{16}", name) for name in renamed)
+    assert (tmp_path / "summary.json").read_text() == "two"
 
 
 def test_without_fcntl_the_folder_is_checked_but_not_locked(
