@@ -1,4 +1,5 @@
-"""Holding SIGINT and SIGTERM while something must not be cut short, and Ctrl-C inside ``learn``.
+"""Holding SIGINT, SIGTERM and SIGHUP while something must not be cut short, and Ctrl-C inside
+``learn``.
 
 Python runs signal handlers in the main thread only, between two bytecodes; these helpers do nothing
 in another thread (where no handler can be set), so code that runs there keeps its usual behaviour.
@@ -13,8 +14,11 @@ from collections.abc import Callable, Iterator
 from types import FrameType
 from typing import Any, Protocol
 
-SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)
-"""The signals a user sends to stop a run: Ctrl-C and ``kill``."""
+SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM) + (
+    (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ()
+)
+"""The signals that stop a run: Ctrl-C, ``kill`` and a closed terminal (SIGHUP, where the OS has
+it)."""
 
 
 def in_main_thread() -> bool:
@@ -25,7 +29,7 @@ def in_main_thread() -> bool:
 def held_signals(
     on_hold: Callable[[int], None] | None = None, *, deliver: bool = True
 ) -> Iterator[list[int]]:
-    """Hold SIGINT and SIGTERM until the block ends, then (``deliver``) send the first one that
+    """Hold :data:`SIGNALS` (SIGINT, SIGTERM, SIGHUP) until the block ends, then (``deliver``) send the first one that
     arrived to the handler that was in place before (which may raise KeyboardInterrupt, or end the
     process); with ``deliver=False`` the caller deals with them.
 

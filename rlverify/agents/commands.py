@@ -2,15 +2,16 @@
 
 A run directory holds ``checkpoint.pt`` (complete, resumable), ``metrics.csv`` (one row per
 episode), ``evaluations.csv`` (the greedy evaluations, ``--eval-every``), ``learning_curve.png`` and
-``summary.json``. Ctrl-C or SIGTERM saves the checkpoint and
-prints how to resume; ``--resume`` continues the run, ending exactly as if it had never stopped.
+``summary.json``. Ctrl-C, SIGTERM or SIGHUP (a closed terminal) saves the checkpoint and prints
+how to resume (a shell command, quoted); ``--resume`` continues the run, ending exactly as if it had
+never stopped.
 """
 
 from __future__ import annotations
 
 import json
+import shlex
 import signal
-import sys
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any
 import torch
 
 from rlverify._version import __version__
-from rlverify.agents import checkpoint
+from rlverify.agents import _signals, checkpoint
 from rlverify.agents._env import make_env
 from rlverify.agents.base import OffPolicyAgent, check_seed, check_steps
 from rlverify.agents.config import DDPGConfig, DQNConfig, config_to_dict
@@ -97,7 +98,8 @@ def default_out(algo: str, env_id: str, seed: int) -> Path:
 
 
 class _StopOnSignal:
-    """Turn SIGINT and SIGTERM into a stop request between two steps, then restore the handlers.
+    """Turn SIGINT, SIGTERM and SIGHUP into a stop request between two steps, then restore the
+    handlers.
 
     A second signal before the run has stopped raises KeyboardInterrupt at once (an env step that
     never returns): learn takes the unfinished step back, and the run is saved at the one before.
@@ -117,7 +119,7 @@ class _StopOnSignal:
 
     def __enter__(self) -> _StopOnSignal:
         if threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in _signals.SIGNALS:
                 self._previous[signum] = signal.signal(signum, self._handle)
         return self
 
@@ -154,7 +156,8 @@ def train_command(
     final evaluation is always its last row. ``on_checkpoint`` is called after every save with the
     agent and the run directory; ``checkpoint_every`` defaults to :data:`CHECKPOINT_EVERY` (``rlverify sweep`` reports the checkpoint to Ray Tune there).
 
-    Exit codes: 0 done; 130 or 143 stopped by SIGINT or SIGTERM with a checkpoint saved. User errors
+    Exit codes: 0 done; 130, 143 or 129 stopped by SIGINT, SIGTERM or SIGHUP with a checkpoint
+    saved. User errors
     raise :class:`~rlverify.errors.RlverifyError` subclasses, which the CLI prints as one line.
     """
     cls = _agent_class(algo)
@@ -309,11 +312,13 @@ def _train_in(
             agent.save(path)
             write_metrics(agent, directory / METRICS)
         name = signal_name(stopper.received)
-        print(
+        resume_with = shlex.join(
+            ["rlverify", "train", algo, env_id, "--seed", str(seed), "--out", str(directory),
+             "--resume"]
+        )  # fmt: skip
+        say(
             f"rlverify train: {name} at step {agent.num_timesteps} of {total}; checkpoint saved; "
-            f"resume with: rlverify train {algo} {env_id} --seed {seed} --out {directory} --resume",
-            file=sys.stderr,
-            flush=True,
+            f"resume with: {resume_with}"
         )
         return 128 + stopper.received
 
@@ -372,7 +377,7 @@ def _train_in(
         say(
             f"rlverify train: {stopped}; the checkpoint of step {agent.num_timesteps} is saved; "
             f"summary.json is written without the evaluation; evaluate with: "
-            f"rlverify evaluate {directory}"
+            f"{shlex.join(['rlverify', 'evaluate', str(directory)])}"
         )
         return 128 + (stopper.received or signal.SIGINT)
     with folder.uninterrupted(held):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -314,15 +315,18 @@ def test_resume_compares_before_it_loads(
         (signal.SIGINT, (signal.SIGINT,)),
         (signal.SIGTERM, (signal.SIGTERM,)),
         (signal.SIGINT, (signal.SIGINT, signal.SIGTERM, signal.SIGINT)),
+        (signal.SIGHUP, (signal.SIGHUP,)),
+        (signal.SIGHUP, (signal.SIGINT, signal.SIGHUP)),
     ],
-    ids=["ctrl-c-twice", "sigterm-twice", "three-more"],
+    ids=["ctrl-c-twice", "sigterm-twice", "three-more", "sighup-twice", "sighup-then-more"],
 )
 def test_signals_during_the_save_wait_for_it(
     first: int, during_save: tuple[int, ...], tmp_path: Path
 ) -> None:
     """A signal stops the run; more signals while its checkpoint is written wait for the save,
     said in one line. The run exits with the first signal's code, the checkpoint loads, and no
-    temporary file is left."""
+    temporary file is left. SIGHUP (a closed terminal) is one of them: it used to end the process
+    unsaved, without a line."""
     child = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
                    "--no-progress")  # fmt: skip
     child.wait_for("training DQN on CartPole-v1 (seed 0) to step 60000 in run")
@@ -343,6 +347,28 @@ def test_signals_during_the_save_wait_for_it(
     # the first step (seen once in a fast tier at load ~7), and the checkpoint then holds step 0.
     assert 0 <= agent.num_timesteps < 60_000
     assert not [p for p in (tmp_path / "run").iterdir() if ".tmp-" in p.name]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("out", ["my run", "two\nlines", "it's $HOME; rm -rf x"])
+def test_the_resume_hint_is_a_shell_command_that_gives_back_the_folder(
+    out: str, tmp_path: Path
+) -> None:
+    """The resume hint is quoted for a POSIX shell: split as a shell would, it gives back the
+    command with the --out given, spaces, newlines and quotes included (it used to be pasted in
+    as it was, and ran another command)."""
+    child = _Child(tmp_path, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", out,
+                   "--steps", "3000", "--no-progress")  # fmt: skip
+    child.wait_for("signal 15")
+    code, lines = child.release()
+    assert code == 128 + signal.SIGTERM, lines
+    err = "\n".join(lines)
+    assert err.count("resume with: ") == 1, lines
+    command = shlex.split(err.split("resume with: ")[1])
+    assert command == [
+        "rlverify", "train", "dqn", "CartPole-v1", "--seed", "0", "--out", out, "--resume",
+    ]  # fmt: skip
+    assert DQN.load(tmp_path / out / CHECKPOINT).num_timesteps == 0
 
 
 @pytest.mark.slow
