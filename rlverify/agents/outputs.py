@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -76,11 +77,43 @@ def write_curve(agent: OffPolicyAgent[Any], path: Path, threshold: float | None)
 
 
 def read_evaluations(path: Path) -> list[dict[str, float]]:
-    """The rows of ``evaluations.csv``: ``step``, ``train_seconds``, ``mean_return``, ``std_return``."""
+    """The rows of ``evaluations.csv`` (:data:`EVALUATION_COLUMNS`, as numbers); none without the
+    file. A file that cannot be read, lacks a column or holds a value that is not a finite number
+    is a one-line ConfigError naming it and the row."""
     if not path.is_file():
         return []
-    with path.open(newline="") as handle:
-        return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(handle)]
+    rows = read_csv(path, EVALUATION_COLUMNS)
+    return [{name: row[name] for name in EVALUATION_COLUMNS} for row in rows]
+
+
+def read_csv(path: Path, columns: tuple[str, ...]) -> list[dict[str, float]]:
+    """The rows of the CSV file ``path`` as finite numbers, checked to have ``columns``.
+
+    Raises:
+        ConfigError: the file cannot be read, lacks one of ``columns``, or a row holds a value that
+            is not a finite number; naming the file (and the row).
+    """
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            reader = csv.DictReader(handle)
+            header = reader.fieldnames or []
+            missing = [name for name in columns if name not in header]
+            if missing:
+                raise ConfigError(f"{str(path)!r} has no column {missing[0]!r}")
+            rows = []
+            for number, row in enumerate(reader, start=2):
+                try:
+                    values = {key: float(row[key]) for key in columns}
+                except (TypeError, ValueError):
+                    raise ConfigError(
+                        f"{str(path)!r}, line {number}: not a number in every column"
+                    ) from None
+                if not all(math.isfinite(v) for v in values.values()):
+                    raise ConfigError(f"{str(path)!r}, line {number}: a value is not finite")
+                rows.append(values)
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise ConfigError(f"cannot read {str(path)!r}: {error}") from None
+    return rows
 
 
 def write_evaluations(path: Path, rows: list[dict[str, float]]) -> None:

@@ -317,8 +317,13 @@ def _read_sweep_file(path: Path) -> dict[str, Any]:
 
     previous = read_json(path)
     try:
+        if not isinstance(previous.get("plan"), dict):
+            raise TypeError("plan must be an object")
         plan = Plan.from_dict(previous["plan"])
-        nodes = previous.get("engine", {}).get("nodes", [])
+        engine = previous.get("engine") or {}
+        if not isinstance(engine, dict):
+            raise TypeError("engine must be an object")
+        nodes = engine.get("nodes") or []
         starts = previous.get("starts", 0)
         if not isinstance(nodes, list) or not all(
             isinstance(n, dict) and isinstance(n.get("node_id"), str) for n in nodes
@@ -326,7 +331,7 @@ def _read_sweep_file(path: Path) -> dict[str, Any]:
             raise TypeError("engine.nodes is not a list of nodes")
         if not isinstance(starts, int) or isinstance(starts, bool) or starts < 0:
             raise TypeError(f"starts is {starts!r}")
-    except (KeyError, TypeError, ValueError, AttributeError) as error:
+    except (KeyError, TypeError, ConfigError) as error:
         what = f"no {error}" if isinstance(error, KeyError) else str(error)
         raise ConfigError(
             f"{str(path)!r} is not a sweep record ({what}); it cannot be resumed"

@@ -109,13 +109,37 @@ class Plan:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Plan:
+        """The plan :meth:`to_dict` wrote.
+
+        Raises:
+            KeyError: a key is missing.
+            TypeError: a value is not of the type :meth:`to_dict` writes (named in the message).
+        """
+        pairs, seeds, overrides = values["pairs"], values["seeds"], values["overrides"]
+        steps, eval_every = values["steps"], values["eval_every"]
+        if not isinstance(pairs, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p)
+            for p in pairs
+        ):
+            raise TypeError("plan.pairs must be a list of [algo, env_id] strings")
+        if not isinstance(seeds, list) or not all(_is_count(x) for x in seeds):
+            raise TypeError("plan.seeds must be a list of non-negative integers")
+        for name, value in (("steps", steps), ("eval_every", eval_every)):
+            if value is not None and not _is_count(value):
+                raise TypeError(f"plan.{name} must be a non-negative integer or null")
+        if not isinstance(overrides, list) or not all(isinstance(x, str) for x in overrides):
+            raise TypeError("plan.overrides must be a list of FIELD=VALUE strings")
         return cls(
-            pairs=tuple((str(a), str(e)) for a, e in values["pairs"]),
-            seeds=tuple(int(s) for s in values["seeds"]),
-            steps=values["steps"],
-            eval_every=values["eval_every"],
-            overrides=tuple(values["overrides"]),
+            pairs=tuple((a, e) for a, e in pairs),
+            seeds=tuple(seeds),
+            steps=steps,
+            eval_every=eval_every,
+            overrides=tuple(overrides),
         )
+
+
+def _is_count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
 def pairs_for(algo: str, env_ids: list[str]) -> tuple[tuple[str, str], ...]:

@@ -8,7 +8,6 @@ performance profile: the fraction of runs scoring at least x).
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from collections.abc import Sequence
@@ -20,6 +19,7 @@ import numpy.typing as npt
 
 from rlverify._version import __version__
 from rlverify.agents.commands import EVALUATIONS, METRICS, SUMMARY, read_evaluations
+from rlverify.agents.outputs import read_csv
 from rlverify.agents.runfolder import write_figure, write_text
 from rlverify.errors import ConfigError
 from rlverify.sweep import stats
@@ -40,9 +40,17 @@ CITATION = (
 )
 
 
+def _not_json(constant: str) -> None:
+    raise ValueError(f"{constant} is not a number JSON allows")
+
+
 def read_json(path: Path) -> dict[str, Any]:
+    """The JSON object in ``path``; anything else (unreadable, truncated, ``NaN``, nested too deep
+    to read, not an object) is a one-line ConfigError naming the file."""
     try:
-        value = json.loads(path.read_text())
+        value = json.loads(path.read_text(encoding="utf-8"), parse_constant=_not_json)
+    except RecursionError:
+        raise ConfigError(f"cannot read {str(path)!r}: nested too deep") from None
     except (OSError, ValueError) as error:
         raise ConfigError(f"cannot read {str(path)!r}: {error}") from None
     if not isinstance(value, dict):
@@ -50,22 +58,123 @@ def read_json(path: Path) -> dict[str, Any]:
     return value
 
 
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+_SUMMARY_FIELDS: dict[str, tuple[str, Any, bool]] = {
+    # key: (what it must be, check, required)
+    "algo": ("a string", lambda v: isinstance(v, str), True),
+    "env_id": ("a string", lambda v: isinstance(v, str), True),
+    "seed": ("a non-negative integer", _is_count, True),
+    "total_timesteps": ("a non-negative integer", _is_count, True),
+    "eval_mean_return": ("a finite number", _is_number, True),
+    "eval_std_return": ("a finite number", _is_number, True),
+    "threshold": ("a finite number or null", lambda v: v is None or _is_number(v), True),
+    "reached_threshold": ("true, false or null", lambda v: v is None or isinstance(v, bool), True),
+    "train_seconds": ("a finite number", _is_number, True),
+    "train_cpu_seconds": ("a finite number or null", lambda v: v is None or _is_number(v), False),
+    "time_to_threshold_steps": ("an integer or null", lambda v: v is None or _is_count(v), False),
+    "time_to_threshold_seconds": (
+        "a finite number or null", lambda v: v is None or _is_number(v), False,
+    ),
+    "time_to_threshold_cpu_seconds": (
+        "a finite number or null", lambda v: v is None or _is_number(v), False,
+    ),
+    "keep_best": (
+        "null or an object whose step is an integer",
+        lambda v: v is None or (isinstance(v, dict) and (v.get("step") is None or _is_count(v["step"]))),
+        False,
+    ),
+}  # fmt: skip
+"""What a finished run's ``summary.json`` must hold for the report to count it."""
+
+_TRIAL_FIELDS: dict[str, tuple[str, Any, bool]] = {
+    "node_id": ("a string or null", lambda v: v is None or isinstance(v, str), False),
+    "node_ip": ("a string or null", lambda v: v is None or isinstance(v, str), False),
+    "starts": ("a non-negative integer or null", lambda v: v is None or _is_count(v), False),
+}
+
+
+def _checked(
+    path: Path, document: dict[str, Any], fields: dict[str, tuple[str, Any, bool]]
+) -> None:
+    for key, (what, check, required) in fields.items():
+        if key not in document:
+            if required:
+                raise ConfigError(f"{str(path)!r} has no {key!r}")
+            continue
+        if not check(document[key]):
+            raise ConfigError(f"{str(path)!r}: {key} must be {what}, got {_short(document[key])}")
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _engine(path: Path, sweep: dict[str, Any]) -> dict[str, Any]:
+    """``sweep.json``'s engine record, checked: an object whose nodes are objects with a string
+    ``node_id``."""
+    engine = sweep.get("engine")
+    if engine is None:
+        return {"name": None, "version": None, "address": None}
+    if not isinstance(engine, dict):
+        raise ConfigError(f"{str(path)!r}: engine must be an object, got {_short(engine)}")
+    for key in ("name", "version", "address"):
+        if not (engine.get(key) is None or isinstance(engine[key], str)):
+            raise ConfigError(
+                f"{str(path)!r}: engine.{key} must be a string or null, got {_short(engine[key])}"
+            )
+    nodes = engine.get("nodes")
+    if not (
+        nodes is None
+        or (
+            isinstance(nodes, list)
+            and all(
+                isinstance(n, dict)
+                and isinstance(n.get("node_id"), str)
+                and (n.get("node_ip") is None or isinstance(n["node_ip"], str))
+                for n in nodes
+            )
+        )
+    ):
+        raise ConfigError(
+            f"{str(path)!r}: engine.nodes must be a list of nodes with a string node_id, "
+            f"got {_short(nodes)}"
+        )
+    if not (sweep.get("plan") is None or isinstance(sweep["plan"], dict)):
+        raise ConfigError(f"{str(path)!r}: plan must be an object, got {_short(sweep['plan'])}")
+    return {**engine, "nodes": [dict(n) for n in nodes or []]}
+
+
 def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
-    """The finished runs under ``directory/runs`` (one record each) and the unfinished ones' names."""
+    """The finished runs under ``directory/runs`` (one record each) and the unfinished ones' names.
+
+    A ``summary.json`` or ``trial.json`` that does not hold what ``rlverify train`` writes (a key
+    missing, a value of the wrong type, a figure that is not finite) is a one-line ConfigError
+    naming it; an entry of ``runs`` that is not a folder is unfinished.
+    """
     runs_dir = directory / "runs"
     if not runs_dir.is_dir():
         raise ConfigError(f"{str(directory)!r} holds no sweep: there is no {str(runs_dir)!r}")
     runs: list[dict[str, Any]] = []
     unfinished: list[str] = []
-    for folder in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
-        if not (folder / SUMMARY).is_file():
+    for folder in sorted(p for p in runs_dir.iterdir() if not p.name.startswith(".")):
+        if not folder.is_dir() or not (folder / SUMMARY).is_file():
             unfinished.append(folder.name)
             continue
         summary = read_json(folder / SUMMARY)
-        if summary.get("eval_mean_return") is None:  # trained, its evaluation interrupted
+        if summary.get("eval_mean_return", 0.0) is None:  # trained, its evaluation interrupted
             unfinished.append(folder.name)
             continue
+        _checked(folder / SUMMARY, summary, _SUMMARY_FIELDS)
         trial = read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
+        _checked(folder / TRIAL_FILE, trial, _TRIAL_FIELDS)
         runs.append(
             {
                 "run": folder.name,
@@ -173,7 +282,7 @@ def build_report(directory: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{str(root)!r} does not exist or is not a folder")
     runs, unfinished = collect_runs(root)
     sweep = read_json(root / SWEEP_FILE) if (root / SWEEP_FILE).is_file() else {}
-    engine = dict(sweep.get("engine") or {"name": None, "version": None, "address": None})
+    engine = _engine(root / SWEEP_FILE, sweep)
     nodes = list(engine.get("nodes") or [])
     known = {node.get("node_id") for node in nodes}
     for run in runs:  # a node that joined after the sweep started still ran trials
@@ -293,10 +402,9 @@ def render_markdown(report: dict[str, Any]) -> str:
 
 def _episode_curve(folder: Path, grid: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """The mean of the last WINDOW training returns finished by each grid step (NaN before any)."""
-    with (folder / METRICS).open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    steps = np.array([float(r["step"]) for r in rows])
-    returns = np.array([float(r["return"]) for r in rows])
+    rows = read_csv(folder / METRICS, ("step", "return"))
+    steps = np.array([r["step"] for r in rows])
+    returns = np.array([r["return"] for r in rows])
     values = np.full(grid.shape, np.nan)
     for index, point in enumerate(grid):
         done = np.searchsorted(steps, point, side="right")
@@ -359,8 +467,13 @@ def _save(figure: Any, path: Path) -> None:
         plt.close(figure)
 
 
-def write_plots(directory: Path, report: dict[str, Any]) -> None:
-    """``curves.png``, ``returns.png`` and ``profile.png`` (nothing when no run has finished)."""
+def write_plots(
+    directory: Path,
+    report: dict[str, Any],
+    curves: dict[tuple[str, str], tuple[str, Any, Any]] | None = None,
+) -> None:
+    """``curves.png``, ``returns.png`` and ``profile.png`` (nothing when no run has finished);
+    ``curves`` are :func:`learning_curves` of the report's runs, read here if not given."""
     try:
         import matplotlib  # noqa: F401
     except ImportError:  # pragma: no cover - the sweep extra installs it
@@ -370,7 +483,8 @@ def write_plots(directory: Path, report: dict[str, Any]) -> None:
     aggregates = report["aggregates"]
     if not aggregates:
         return
-    curves = learning_curves(directory, report["runs"])
+    if curves is None:
+        curves = learning_curves(directory, report["runs"])
     titles = {(a["algo"], a["env_id"]): f"{a['algo'].upper()} {a['env_id']}" for a in aggregates}
 
     figure, axes = _subplots(len(aggregates))
@@ -425,13 +539,28 @@ def write_plots(directory: Path, report: dict[str, Any]) -> None:
     _save(figure, directory / PROFILE)
 
 
+def _finite(value: Any) -> Any:
+    """``value`` with every float that is not finite replaced by None: report.json is strict
+    JSON (``NaN`` is not JSON), a figure that is not a number is null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _finite(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(item) for item in value]
+    return value
+
+
 def write_report(directory: str | Path) -> dict[str, Any]:
     """Build the report of ``directory`` and write report.json, report.md and the plots."""
     root = Path(directory)
     report = build_report(root)
-    write_text(root / REPORT_JSON, json.dumps(report, indent=2) + "\n")
+    # Every run's CSV files are read before anything is written: a malformed one is refused in
+    # one line, and the previous report stays whole.
+    curves = learning_curves(root, report["runs"]) if report["aggregates"] else {}
+    write_text(root / REPORT_JSON, json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
     write_text(root / REPORT_MD, render_markdown(report))
-    write_plots(root, report)
+    write_plots(root, report, curves)
     return report
 
 

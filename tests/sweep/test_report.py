@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -161,3 +162,120 @@ def test_report_of_a_folder_without_runs_is_one_line(
     assert main(["report", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "holds no sweep" in err
+
+
+# -- malformed run folders and records: one line each, naming the file --------------------------------
+
+
+def _summary(root: Path, seed: int = 1) -> Path:
+    return root / "runs" / f"dqn-CartPole-v1-seed{seed}" / "summary.json"
+
+
+def _edit_summary(root: Path, **changes: Any) -> None:
+    path = _summary(root)
+    summary = json.loads(path.read_text())
+    for key, value in changes.items():
+        if value is _MISSING:
+            del summary[key]
+        else:
+            summary[key] = value
+    path.write_text(json.dumps(summary))
+
+
+_MISSING = object()
+
+
+def _deep(root: Path) -> None:
+    _summary(root).write_text("[" * 100_000 + "]" * 100_000)
+
+
+def _nan_score(root: Path) -> None:
+    _edit_summary(root, eval_mean_return=float("nan"))  # json.dumps writes NaN, which is not JSON
+
+
+def _corrupt_metrics(root: Path) -> None:
+    for folder in (root / "runs").iterdir():  # no evaluations: the curves come from metrics.csv
+        (folder / "evaluations.csv").unlink(missing_ok=True)
+    (root / "runs" / "dqn-CartPole-v1-seed1" / "metrics.csv").write_text("step,return\n5,x\n")
+
+
+def _missing_metrics(root: Path) -> None:
+    for folder in (root / "runs").iterdir():
+        (folder / "evaluations.csv").unlink(missing_ok=True)
+    (root / "runs" / "dqn-CartPole-v1-seed1" / "metrics.csv").unlink()
+
+
+def _corrupt_evaluations(root: Path) -> None:
+    path = root / "runs" / "dqn-CartPole-v1-seed1" / "evaluations.csv"
+    path.write_text("step,train_seconds,train_cpu_seconds,mean_return,std_return\n1,2,3,x,5\n")
+
+
+@pytest.mark.parametrize(
+    ("damage", "names"),
+    [
+        (lambda r: _edit_summary(r, eval_std_return=_MISSING), ("seed1", "summary.json", "eval_std_return")),
+        (lambda r: _edit_summary(r, eval_mean_return="30"), ("seed1", "summary.json", "eval_mean_return")),
+        (lambda r: _edit_summary(r, seed="1"), ("seed1", "summary.json", "seed")),
+        (lambda r: _edit_summary(r, threshold="25"), ("seed1", "summary.json", "threshold")),
+        (lambda r: _edit_summary(r, algo=["dqn"]), ("seed1", "summary.json", "algo")),
+        (lambda r: _edit_summary(r, total_timesteps=-5), ("seed1", "summary.json", "total_timesteps")),
+        (_nan_score, ("seed1", "summary.json", "NaN")),
+        (_deep, ("seed1", "summary.json", "nested")),
+        (
+            lambda r: (r / "runs" / "dqn-CartPole-v1-seed1" / "trial.json").write_text(
+                json.dumps({"node_id": 5})
+            ),
+            ("seed1", "trial.json", "node_id"),
+        ),
+        (
+            lambda r: (r / "sweep.json").write_text(json.dumps({"engine": "ray"})),
+            ("sweep.json", "engine"),
+        ),
+        (
+            lambda r: (r / "sweep.json").write_text(json.dumps({"engine": {"nodes": [5]}})),
+            ("sweep.json", "nodes"),
+        ),
+        (lambda r: (r / "sweep.json").write_text('{"engine": '), ("sweep.json",)),
+        (_corrupt_metrics, ("seed1", "metrics.csv")),
+        (_missing_metrics, ("seed1", "metrics.csv")),
+        (_corrupt_evaluations, ("seed1", "evaluations.csv")),
+    ],
+    ids=[
+        "missing-key", "score-a-string", "seed-a-string", "threshold-a-string", "algo-a-list",
+        "negative-steps", "nan-score", "nested-100000-deep", "trial-numeric-node-id",
+        "sweep-engine-a-string", "sweep-nodes-not-nodes", "sweep-truncated", "metrics-corrupt",
+        "metrics-missing", "evaluations-corrupt",
+    ],
+)  # fmt: skip
+def test_a_malformed_file_is_one_line_naming_it(
+    damage: Any, names: tuple[str, ...], sweep_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each used to be a traceback (or, for NaN, a report.json that is not JSON): now one line that
+    names the file and what is wrong in it, and no report is written from it."""
+    damage(sweep_dir)
+    assert main(["report", str(sweep_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith("rlverify report: error: "), err
+    for name in names:
+        assert name in err, err
+    assert not (sweep_dir / "report.json").exists()
+
+
+def test_a_run_folder_replaced_by_a_file_is_unfinished_not_left_out(sweep_dir: Path) -> None:
+    """``runs/<run>`` that is a file is named with the unfinished runs (it used to vanish from the
+    report, a silent "4 of 5 runs")."""
+    shutil.rmtree(sweep_dir / "runs" / "dqn-CartPole-v1-seed2")
+    (sweep_dir / "runs" / "dqn-CartPole-v1-seed2").write_text("not a folder")
+    report = build_report(sweep_dir)
+    assert "dqn-CartPole-v1-seed2" in report["unfinished"]
+
+
+def test_report_json_is_strict_json(sweep_dir: Path) -> None:
+    """No NaN or Infinity in report.json, whatever the runs: null where a figure is not finite."""
+    assert main(["report", str(sweep_dir)]) == 0
+
+    def refuse(constant: str) -> None:
+        raise AssertionError(f"{constant} in report.json")
+
+    json.loads((sweep_dir / "report.json").read_text(), parse_constant=refuse)

@@ -130,3 +130,40 @@ def test_a_second_sweep_into_a_held_folder_is_refused_naming_the_first(
         finally:
             first.communicate(timeout=60)
     assert first.returncode == 0
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ('{"plan": {"pairs": [["dqn", "CartPole-v1"]], "see', "cannot read"),
+        ('{"plan": {"pairs": [["dqn", "CartPole-v1"]], "seeds": "01", "steps": null, '
+         '"eval_every": null, "overrides": []}}', "plan.seeds must be a list"),
+        ('{"plan": {"pairs": [["dqn", "CartPole-v1"]], "seeds": [0, 1]}}', "no 'overrides'"),
+        ('{"plan": {"pairs": [["dqn", "CartPole-v1"]], "seeds": [0, 1], "steps": null, '
+         '"eval_every": null, "overrides": []}, "engine": "ray"}', "engine must be an object"),
+        ('{"plan": {"pairs": [["dqn", "CartPole-v1"]], "seeds": [0, 1], "steps": null, '
+         '"eval_every": null, "overrides": []}, "starts": "2"}', "starts is '2'"),
+        ("[]", "does not hold a JSON object"),
+    ],
+    ids=["truncated", "seeds-a-string", "key-missing", "engine-a-string", "starts-a-string",
+         "not-an-object"],
+)  # fmt: skip
+def test_resume_of_a_malformed_sweep_json_is_one_line(
+    text: str,
+    match: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``sweep --resume`` on a sweep.json a killed driver (or a hand) left truncated or mistyped:
+    one line naming the file, before Ray starts (it used to be a traceback)."""
+    started = fake_ray.install(monkeypatch)
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "sweep.json").write_text(text)
+    assert main([*_SWEEP, "--out", str(out), "--resume"]) == 2
+    line = _one_line(capsys)
+    assert repr(str(out / "sweep.json")) in line
+    assert match in line
+    assert started == []
+    assert (out / "sweep.json").read_text() == text
