@@ -253,6 +253,28 @@ def test_a_failed_final_save_is_one_line(
     assert "No space left on device; none was written" in line
 
 
+def test_a_full_disk_while_the_curve_is_written_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The disk filling up between metrics.csv and learning_curve.png: one line naming the file
+    (it was Matplotlib's traceback), the checkpoint kept, no temporary file left."""
+    from matplotlib.figure import Figure
+
+    def full(self: Any, target: Any, *args: Any, **kwargs: Any) -> None:
+        if hasattr(target, "write"):  # part of a PNG, then the disk is full
+            target.write(b"\x89PNG part")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    out = tmp_path / "r"
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "30", "--out", str(out),
+                        "--no-progress")  # fmt: skip
+    line = _one_line_error(code, err)
+    assert f"could not write {str(out / 'learning_curve.png')!r}: No space left on device" in line
+    assert DQN.load(out / CHECKPOINT).num_timesteps == 30
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]
+
+
 def test_leftovers_of_a_killed_save_are_removed_on_resume(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
