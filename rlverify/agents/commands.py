@@ -157,8 +157,8 @@ def train_command(
     agent and the run directory; ``checkpoint_every`` defaults to :data:`CHECKPOINT_EVERY` (``rlverify sweep`` reports the checkpoint to Ray Tune there).
 
     Exit codes: 0 done; 130, 143 or 129 stopped by SIGINT, SIGTERM or SIGHUP with a checkpoint
-    saved. User errors
-    raise :class:`~rlverify.errors.RlverifyError` subclasses, which the CLI prints as one line.
+    saved. User errors raise :class:`~rlverify.errors.RlverifyError` subclasses, which the CLI
+    prints as one line.
     """
     cls = _agent_class(algo)
     algo = cls.algo

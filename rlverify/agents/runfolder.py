@@ -15,11 +15,13 @@
 - the temporary files that saves killed part-way left behind (``.checkpoint.pt.tmp-XXXX``), removed:
   with the lock held no other run can be writing them;
 - :func:`replacing`, :func:`write_text`, :func:`write_bytes` and :func:`write_figure`: every file
-  rlverify writes in a run or sweep folder is written to a new temporary file beside it (created with
-  ``O_CREAT | O_EXCL | O_NOFOLLOW`` under a random name) and renamed over it. A link planted at the
-  file's name is replaced, never written through, and a kill mid-write leaves the previous file whole;
-- :meth:`RunFolder.uninterrupted`: a block (a save) that SIGINT, SIGTERM and SIGHUP cannot cut short. They are
-  held until it ends, said so in one line, and then handed to the caller, which stops the run.
+  rlverify writes in a run or sweep folder is written to a new temporary file beside it (created
+  with ``O_CREAT | O_EXCL | O_NOFOLLOW`` under a random name) and renamed over it. A link planted
+  at the file's name is replaced, never written through, and a kill mid-write leaves the previous
+  file whole;
+- :meth:`RunFolder.uninterrupted`: a block (a save) that SIGINT, SIGTERM and SIGHUP cannot cut
+  short. They are held until it ends, said so in one line, and then handed to the caller, which
+  stops the run.
 
 Where ``fcntl`` does not exist (Windows) the folder is checked and cleaned but not locked.
 """
@@ -143,7 +145,8 @@ class RunFolder:
                 if parent.exists():
                     if not parent.is_dir():
                         raise RunFolderError(
-                            f"cannot make the {self.kind} folder {str(path)!r}: {str(parent)!r} is a file"
+                            f"cannot make the {self.kind} folder {str(path)!r}: "
+                            f"{str(parent)!r} is a file"
                         ) from None
                     break
             raise RunFolderError(
@@ -248,8 +251,9 @@ class RunFolder:
 
     @contextlib.contextmanager
     def uninterrupted(self, on_signal: Callable[[int], None]) -> Iterator[None]:
-        """Run the block (a save) with SIGINT, SIGTERM and SIGHUP held: each one that arrives is passed to
-        ``on_signal`` at once (to say so, and to stop the run), and nothing else happens to it."""
+        """Run the block (a save) with SIGINT, SIGTERM and SIGHUP held: each one that arrives is
+        passed to ``on_signal`` at once (to say so, and to stop the run), and nothing else happens
+        to it."""
         with _signals.held_signals(on_hold=on_signal, deliver=False):
             yield
 
