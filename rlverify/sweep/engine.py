@@ -304,9 +304,12 @@ def check_plan(plan: Plan) -> None:
     from rlverify.agents.commands import _agent_class
     from rlverify.agents.overrides import apply_overrides
 
+    # Every pair's values first (no env is made for them): a bad --set is refused at once.
+    built = []
     for algo, env_id in plan.pairs:
         cls = _agent_class(algo)
-        _, values = apply_overrides(cls.default_config(env_id), plan.overrides)
+        built.append((cls, env_id, apply_overrides(cls.default_config(env_id), plan.overrides)[1]))
+    for cls, env_id, values in built:
         agent = cls.from_preset(env_id, seed=plan.seeds[0], **values)
         agent.env.close()
 
