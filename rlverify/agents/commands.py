@@ -337,7 +337,11 @@ def _train_in(
             mean, std = evaluate_now()
         except KeyboardInterrupt:
             stopped = "interrupted during the final evaluation"
-    reached_steps, reached_seconds, reached_cpu = time_to_threshold(evaluations, threshold)
+    # Without evaluations during the run, the last one says whether the run ended at its
+    # threshold, not when it got there.
+    reached_steps, reached_seconds, reached_cpu = time_to_threshold(
+        evaluations if eval_every is not None else [], threshold
+    )
     summary: dict[str, Any] = {
         "algo": algo,
         "env_id": env_id,

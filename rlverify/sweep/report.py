@@ -508,7 +508,8 @@ def write_plots(
         members = [r for r in report["runs"] if (r["algo"], r["env_id"]) == key]
         scores = [r["eval_mean_return"] for r in members]
         jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(scores))
-        ax.boxplot(scores, positions=[0], widths=0.5, showfliers=False)
+        box = ax.boxplot(scores, positions=[0], widths=0.5, showfliers=False)
+        box["medians"][0].set_label("median (box: quartiles)")
         ax.scatter(jitter, scores, color="C0", zorder=3, s=18, label="one run (seed)")
         ax.axhline(agg["iqm"], color="C0", linewidth=1, label="IQM")
         if agg["threshold"] is not None:

@@ -26,6 +26,7 @@ from rlverify.agents.commands import (
     time_to_threshold,
 )
 from rlverify.agents.config import replace_config
+from rlverify.agents.presets import THRESHOLDS
 from rlverify.cli import main
 from tests.agents.conftest import NAN_REWARD_ENV, agent_state, state_equal
 
@@ -568,3 +569,26 @@ def test_train_help_shows_defaults_and_the_ctrl_c_checkpoint(
     )
     assert "--set FIELD=VALUE" in text
     assert "--eval-every N" in text
+
+
+@pytest.mark.parametrize(("eval_every", "first"), [(None, None), (100, 100)])
+def test_time_to_threshold_is_measured_only_with_eval_every(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    eval_every: int | None,
+    first: int | None,
+) -> None:
+    """Without --eval-every the only evaluation is the last one, which says whether the run ended
+    at its threshold, not when it got there: time_to_threshold_* is null then, not the run's last
+    step."""
+    monkeypatch.setitem(THRESHOLDS, ("dqn", "CartPole-v1"), 1.0)
+    out = tmp_path / "run"
+    extra = [] if eval_every is None else ["--eval-every", str(eval_every)]
+    code, _, _ = _run(capsys, "train", "dqn", "CartPole-v1", "--steps", "300", "--out", str(out),
+                      "--no-progress", *extra)  # fmt: skip
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_threshold"] is True
+    assert summary["time_to_threshold_steps"] == first
+    assert (summary["time_to_threshold_seconds"] is None) == (first is None)

@@ -279,3 +279,23 @@ def test_report_json_is_strict_json(sweep_dir: Path) -> None:
         raise AssertionError(f"{constant} in report.json")
 
     json.loads((sweep_dir / "report.json").read_text(), parse_constant=refuse)
+
+
+def test_every_line_of_the_returns_plot_is_in_its_legend(
+    sweep_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """returns.png: the box's median line is named in the legend beside the runs, the IQM and the
+    threshold (a line a reader cannot name reads as the mean)."""
+    from rlverify.sweep import report as module
+
+    saved: dict[str, Any] = {}
+    monkeypatch.setattr(module, "_save", lambda figure, path: saved.setdefault(path.name, figure))
+    module.write_plots(sweep_dir, build_report(sweep_dir))
+    (ax,) = saved["returns.png"].axes
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    assert labels == [
+        "median (box: quartiles)",
+        "one run (seed)",
+        "IQM",
+        "threshold",
+    ]
