@@ -91,28 +91,72 @@ def build_parser() -> argparse.ArgumentParser:
 
     check = commands.add_parser(
         "check",
-        help="check your own implementation of an equation against the reference",
+        help="check your own implementation of an equation, or a whole update step, against the "
+        "reference",
         description="Drive MODULE:ATTR with rlverify's strategies and compare it with the reference; "
-        "on a mismatch print the minimal input found and a diagnosis.",
+        "on a mismatch print the minimal input found and a diagnosis. --equation NAME checks one "
+        "function (check_equation), --update ALGO a whole update step (check_update).",
     )
     check.add_argument(
         "target", metavar="MODULE:ATTR", help="a dotted module or a .py path, then the name"
     )
-    check.add_argument(
-        "--equation", required=True, metavar="NAME", help="which equation it implements"
+    what = check.add_mutually_exclusive_group(required=True)
+    what.add_argument("--equation", metavar="NAME", help="which equation the function implements")
+    what.add_argument(
+        "--update",
+        metavar="ALGO",
+        help="which algorithm's update step the function is: dqn, double_dqn, ddpg or td3",
     )
     check.add_argument(
         "--backend",
         choices=("torch", "numpy"),
         default="torch",
-        help="what your function takes and returns: torch tensors or NumPy arrays (default: torch)",
+        help="with --equation: what your function takes and returns, torch tensors or NumPy "
+        "arrays (default: torch); a step is torch",
     )
     check.add_argument(
         "--examples",
         type=_positive_int,
-        default=200,
-        help="Hypothesis examples to try per dtype before it passes (default: 200); more finds "
-        "rarer bugs, slower",
+        default=None,
+        help="Hypothesis examples to try (per dtype with --equation) before it passes (default: "
+        "200 with --equation, 100 with --update); more finds rarer bugs, slower",
+    )
+    check.add_argument(
+        "--loss",
+        choices=("mse", "huber"),
+        default="mse",
+        help="with --update: the TD loss the step minimises (default: mse; huber is "
+        "Stable-Baselines3's DQN loss)",
+    )
+    check.add_argument(
+        "--max-grad-norm",
+        type=_positive_float,
+        default=None,
+        metavar="NORM",
+        help="with --update: the gradient-norm clipping the step applies (default: none)",
+    )
+    check.add_argument(
+        "--target-update",
+        metavar="SPEC",
+        default=None,
+        help="with --update dqn or double_dqn: the target update the step makes inside itself, "
+        "as tau=0.01, every=500 or tau=0.05,order=before (see TargetUpdate)",
+    )
+    check.add_argument(
+        "--columns",
+        action="store_true",
+        help="the function takes [B, 1] columns (Stable-Baselines3's layout)",
+    )
+    check.add_argument(
+        "--flags",
+        choices=("bool", "float", "int"),
+        default="bool",
+        help="the dtype of the terminated and truncated flags it takes (default: bool)",
+    )
+    check.add_argument(
+        "--done-mask",
+        action="store_true",
+        help="it takes the mask 1 - done instead of the done flags",
     )
     check.add_argument(
         "--deadline",
@@ -278,10 +322,17 @@ def _dispatch(args: argparse.Namespace) -> int:
         return check_command(
             args.target,
             equation=args.equation,
+            update=args.update,
             backend=args.backend,
             examples=args.examples,
             deadline=args.deadline,
             time_limit=args.time_limit,
+            loss=args.loss,
+            max_grad_norm=args.max_grad_norm,
+            target_update=args.target_update,
+            columns=args.columns,
+            flags=args.flags,
+            done_mask=args.done_mask,
         )
     if args.command == "train":
         from rlverify.agents.commands import train_command

@@ -91,10 +91,14 @@ def test_check_help_describes_backend_and_examples(capsys: pytest.CaptureFixture
         main(["check", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert (
-        "what your function takes and returns: torch tensors or NumPy arrays (default: torch)"
-        in text
+        "with --equation: what your function takes and returns, torch tensors or NumPy arrays "
+        "(default: torch); a step is torch" in text
     )
-    assert "Hypothesis examples to try per dtype before it passes (default: 200)" in text
+    assert (
+        "Hypothesis examples to try (per dtype with --equation) before it passes (default: 200 "
+        "with --equation, 100 with --update)" in text
+    )
+    assert "(--equation NAME | --update ALGO)" in text
 
 
 def _run_into_a_closed_pipe(argv: list[str]) -> tuple[int, str]:

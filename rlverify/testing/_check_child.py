@@ -141,7 +141,8 @@ def guard(
 
 
 def main(argv: list[str]) -> NoReturn:
-    target, equation, backend, examples, deadline, time_limit, progress_every = argv
+    target, name, backend, examples, deadline, time_limit, progress_every, kind, given = argv
+    options = json.loads(given)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     state = _State(os.environ.pop(TOKEN_ENV), Path(os.environ.pop(VERDICT_ENV)))
     state.write()
@@ -166,18 +167,37 @@ def main(argv: list[str]) -> NoReturn:
             f"importing {module} raised {describe(error)}; a module under check must not end "
             f"the process when imported",
         )
-    from rlverify.testing import EquationMismatch, check_equation
+    from rlverify.testing import Conventions, EquationMismatch, TargetUpdate, check_equation
 
     state.phase = "checking"
     state.write()
     guarded = guard(implementation, float(deadline), state, target)
+    conventions = Conventions(**options.pop("conventions"))
     try:
-        report = check_equation(
-            equation,
-            guarded,
-            backend=backend,  # type: ignore[arg-type]
-            max_examples=int(examples),
-        )
+        if kind == "update":
+            from rlverify.testing import UpdateMismatch, check_update
+
+            declared = options.pop("target_update", None)
+            try:
+                report: object = check_update(
+                    name,
+                    guarded,
+                    max_examples=int(examples),
+                    conventions=conventions,
+                    target_update=None if declared is None else TargetUpdate(**declared),
+                    **options,
+                )
+            except UpdateMismatch as mismatch:
+                print(mismatch.report())
+                state.finish("mismatch")
+        else:
+            report = check_equation(
+                name,
+                guarded,
+                backend=backend,  # type: ignore[arg-type]
+                max_examples=int(examples),
+                conventions=conventions,
+            )
     except EquationMismatch as mismatch:
         print(mismatch.report())
         state.finish("mismatch")

@@ -105,17 +105,49 @@ def _positive_seconds(name: str, value: float) -> float:
     return float(value)
 
 
+def _target_update(spec: str) -> dict[str, Any]:
+    """``tau=0.01,every=2,order=before`` as TargetUpdate's keywords, checked by TargetUpdate."""
+    from rlverify.registry.steps.wiring import TargetUpdate
+
+    keywords: dict[str, Any] = {}
+    for part in spec.split(","):
+        key, equals, value = (x.strip() for x in part.partition("="))
+        if not equals or key not in ("tau", "every", "order"):
+            raise ConfigError(
+                f"--target-update takes tau=..., every=... and order=after|before, comma-separated "
+                f"(e.g. tau=0.01 or every=500), got {spec!r}"
+            )
+        try:
+            keywords[key] = {"tau": float, "every": int, "order": str}[key](value)
+        except ValueError:
+            raise ConfigError(f"--target-update: {key} must be a number, got {value!r}") from None
+    try:
+        TargetUpdate(**keywords)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"--target-update: {error}") from None
+    return keywords
+
+
 def check_command(
     target: str,
     *,
-    equation: str,
-    backend: str,
-    examples: int,
+    equation: str | None = None,
+    update: str | None = None,
+    backend: str = "torch",
+    examples: int | None = None,
     deadline: float = DEADLINE,
     time_limit: float = TIME_LIMIT,
     progress_every: float = PROGRESS_EVERY,
+    loss: str = "mse",
+    max_grad_norm: float | None = None,
+    target_update: str | None = None,
+    columns: bool = False,
+    flags: str = "bool",
+    done_mask: bool = False,
 ) -> int:
-    """Check ``target`` against ``equation``, print the report, return 0 (agrees) or 1 (fails).
+    """Check ``target`` against ``equation`` (a function, :func:`~rlverify.testing.check_equation`)
+    or as the update step of ``update`` (:func:`~rlverify.testing.check_update`), print the report,
+    return 0 (agrees) or 1 (fails).
 
     The target is imported and run in a child process (:mod:`rlverify.testing._check_child`), and
     only the verdict it writes at the end counts: a function or module that exits, raises
@@ -124,25 +156,57 @@ def check_command(
     imported (or exits while imported) is a :class:`~rlverify.errors.ConfigError`. Ctrl-C ends the
     child and raises KeyboardInterrupt, which the command line prints as one line.
     """
-    from rlverify.equations import get_equation
+    if (equation is None) == (update is None):
+        raise ConfigError("give one of --equation NAME (a function) and --update ALGO (a step)")
+    if update is not None:
+        from rlverify.registry.steps.algorithms import STEP_ALGORITHMS
 
-    try:
-        get_equation(equation)
-    except KeyError as error:
-        raise ConfigError(error.args[0]) from None
-    if backend not in ("torch", "numpy"):
-        raise ConfigError(f"backend must be 'torch' or 'numpy', got {backend!r}")
+        if update not in STEP_ALGORITHMS:
+            raise ConfigError(
+                f"--update {update!r} is no step algorithm rlverify knows; known: "
+                f"{', '.join(STEP_ALGORITHMS)}"
+            )
+        if backend != "torch":
+            raise ConfigError("--backend numpy applies to --equation: an update step is torch")
+        name, kind, examples = update, "update", 100 if examples is None else examples
+    else:
+        assert equation is not None
+        from rlverify.equations import get_equation
+
+        try:
+            get_equation(equation)
+        except KeyError as error:
+            raise ConfigError(error.args[0]) from None
+        if backend not in ("torch", "numpy"):
+            raise ConfigError(f"backend must be 'torch' or 'numpy', got {backend!r}")
+        for option, value, default in (
+            ("--loss", loss, "mse"),
+            ("--max-grad-norm", max_grad_norm, None),
+            ("--target-update", target_update, None),
+        ):
+            if value != default:
+                raise ConfigError(f"{option} applies to --update, not to --equation")
+        name, kind, examples = equation, "equation", 200 if examples is None else examples
+    options: dict[str, Any] = {
+        "conventions": {"columns": columns, "flags": flags, "done_mask": done_mask},
+    }
+    if kind == "update":
+        options |= {"loss": loss, "max_grad_norm": max_grad_norm}
+        if target_update is not None:
+            options["target_update"] = _target_update(target_update)
     deadline = _positive_seconds("--deadline", deadline)
     time_limit = _positive_seconds("--time-limit", time_limit)
     progress_every = _positive_seconds("progress_every", progress_every)
     if backend == "torch" and importlib.util.find_spec("torch") is None:
         raise ModuleNotFoundError("No module named 'torch'", name="torch")
-    print(
-        f"Checking {target} against {equation} ({backend}), up to {examples} examples per dtype.\n",
-        flush=True,
+    against = (
+        f"against {name} ({backend}), up to {examples} examples per dtype"
+        if kind == "equation"
+        else f"as a {name} update step, up to {examples} examples"
     )
-    argv = [target, equation, backend, str(examples), repr(deadline), repr(time_limit)]
-    argv.append(repr(progress_every))
+    print(f"Checking {target} {against}.\n", flush=True)
+    argv = [target, name, backend, str(examples), repr(deadline), repr(time_limit)]
+    argv += [repr(progress_every), kind, json.dumps(options)]
     verdict, code, phase = _run_child(argv, time_limit)
     if verdict is not None:  # written last, just before the child exits
         if verdict["verdict"] == "error":

@@ -118,3 +118,85 @@ def test_errors_print_one_line_and_exit_2(my_dqn: Path, capsys: pytest.CaptureFi
     assert code == 2
     assert err.count("\n") == 1
     assert err.startswith("rlverify check: error: no equation named 'dqn_target'")
+
+
+STEPS = textwrap.dedent(
+    """
+    import torch
+    import torch.nn.functional as F
+
+
+    def _gradient_step(batch, q_network, evaluator, optimizer, gamma):
+        with torch.no_grad():
+            next_q = evaluator(batch.next_observations).max(dim=1).values
+            y = batch.rewards + gamma * (~batch.terminated) * next_q
+        q = q_network(batch.observations).gather(1, batch.actions[:, None]).squeeze(1)
+        optimizer.zero_grad()
+        F.mse_loss(q, y).backward()
+        optimizer.step()
+
+
+    def online_target(batch, *, q_network, target_network, optimizer, gamma):
+        _gradient_step(batch, q_network, q_network, optimizer, gamma)
+
+
+    def soft_updating(batch, *, q_network, target_network, optimizer, gamma):
+        _gradient_step(batch, q_network, target_network, optimizer, gamma)
+        with torch.no_grad():
+            for t, o in zip(target_network.parameters(), q_network.parameters()):
+                t.lerp_(o, 0.01)
+    """
+)
+
+
+@pytest.fixture
+def my_steps(tmp_path: Path) -> Path:
+    path = tmp_path / "my_steps_for_check.py"
+    path.write_text(STEPS)
+    return path
+
+
+def test_update_checks_a_whole_step_and_names_its_bug(
+    my_steps: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``rlverify check FILE:FUNC --update dqn``: check_update in the same isolated child as
+    ``--equation``, the same report and exit codes."""
+    code = main(["check", f"{my_steps}:online_target", "--update", "dqn", "--examples", "30"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert out.startswith(f"Checking {my_steps}:online_target as a dqn update step")
+    assert "[target_from_online_network]" in out
+    assert out.rstrip().endswith("FAIL")
+
+
+def test_update_takes_check_updates_options(
+    my_steps: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A declared target update passes; the same step undeclared is named target_changed."""
+    target = f"{my_steps}:soft_updating"
+    argv = ["check", target, "--update", "dqn", "--examples", "20"]
+    assert main([*argv, "--target-update", "tau=0.01"]) == 0
+    assert "soft-updated (τ = 0.01)" in capsys.readouterr().out
+    assert main(argv) == 1
+    assert "[target_changed]" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--update", "a2c"], "--update 'a2c' is no step algorithm rlverify knows; known: dqn"),
+        (["--update", "dqn", "--target-update", "tau=2"], "--target-update: tau must be in (0, 1]"),
+        (["--update", "dqn", "--target-update", "soon"], "--target-update takes tau=..."),
+        (["--update", "dqn", "--backend", "numpy"], "--backend numpy applies to --equation"),
+        (["--equation", "dqn_loss", "--loss", "huber"], "--loss applies to --update"),
+    ],
+    ids=["unknown-algorithm", "bad-tau", "bad-spec", "numpy-step", "loss-on-equation"],
+)
+def test_update_options_that_do_not_fit_are_one_line(
+    my_steps: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+) -> None:
+    code = main(["check", f"{my_steps}:online_target", *extra])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1, err
+    assert message in err
