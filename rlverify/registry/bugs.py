@@ -98,6 +98,14 @@ CONTRACT_BUGS: dict[str, ContractBug] = {
             "work on a copy (.clone() in torch, .copy() in NumPy)",
         ),
         ContractBug(
+            "result_aliases_input",
+            "returns an input array (or a view of one) as its result: the result and that input "
+            "are one memory, so changing one changes the other (a target network that is the "
+            "online network)",
+            "return new arrays: [p.copy() for p in online] for a copy, x.copy() or "
+            "np.array(x, copy=True) for anything else",
+        ),
+        ContractBug(
             "updates_online",
             "updates the online network instead of the target network",
             "write into the target's tensors, e.g. target_param.lerp_(online_param, tau); "

@@ -210,6 +210,8 @@ def checks_done(equation: Equation, backend: Backend) -> tuple[str, ...]:
     checks.append(
         "only the target changes" if equation.in_place is not None else "inputs left unmodified"
     )
+    if backend == "numpy":
+        checks.append("results that share no memory with the inputs")
     contract = equation.contract
     if critic_arguments(equation):
         checks.append("critics returning [B] and [B, 1]")

@@ -68,6 +68,25 @@ class _Call:
     result: Any = None
 
 
+def _arrays(value: Any) -> list[NDArray[Any]]:
+    """The NumPy arrays in ``value``, an array or a (nested) list or tuple of them."""
+    if isinstance(value, np.ndarray):
+        return [value]
+    if isinstance(value, (list, tuple)):
+        return [array for item in value for array in _arrays(item)]
+    return []
+
+
+def aliased_inputs(result: Any, named: dict[str, Any]) -> list[str]:
+    """The arguments (by name) whose arrays share memory with an array of ``result``."""
+    returned = _arrays(result)
+    return [
+        name
+        for name, value in named.items()
+        if any(np.shares_memory(r, a) for r in returned for a in _arrays(value))
+    ]
+
+
 class Runner:
     """Runs an implementation on cases and checks each run against the contract."""
 
@@ -290,6 +309,20 @@ class Runner:
             outcome.problem = f"it modified {', '.join(modified)} in place"
             outcome.diagnosis.append(contract_diagnosis(bug, outcome.problem))
             return
+        if self.backend == "numpy":
+            # An update may write into its target and return it; any other input it returns
+            # is the same memory as the result (a target that is the online network).
+            aliased = [
+                name
+                for name in aliased_inputs(call.result, call.named)
+                if name != self.equation.in_place
+            ]
+            if aliased:
+                outcome.problem = f"its result shares memory with {', '.join(aliased)}"
+                outcome.diagnosis.append(
+                    contract_diagnosis("result_aliases_input", outcome.problem)
+                )
+                return
         if self.backend == "torch":
             problem = gradient_problem(
                 self.equation,

@@ -254,7 +254,9 @@ def test_a_numpy_implementation_may_not_modify_its_input() -> None:
 
     with pytest.raises(EquationMismatch) as caught:
         check_equation("q_learning_update", overwrites, backend="numpy", max_examples=50)
-    assert caught.value.bugs == ("modifies_input",)
+    # The same mistake shows two ways: the table written, and (where an example leaves its values
+    # alone, which the shrinker prefers) the caller's table returned as the result.
+    assert caught.value.bugs in (("modifies_input",), ("result_aliases_input",))
     assert "q_table" in caught.value.problem
 
 

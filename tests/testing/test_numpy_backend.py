@@ -63,3 +63,26 @@ def test_a_numpy_update_may_write_in_place_and_return_its_target() -> None:
         return target
 
     check_equation("soft_update", in_place_and_returned, backend="numpy", max_examples=20)
+
+
+def test_a_numpy_hard_update_that_returns_the_online_arrays_is_named() -> None:
+    """``return online``: the values are right, but the target *is* the online network (one
+    memory), the classic bug that a hard update exists to avoid; the kit refuses a result that
+    shares memory with an input other than the target it may write into."""
+
+    def returns_online(
+        target: list[NDArray[np.float64]], online: list[NDArray[np.float64]]
+    ) -> list[NDArray[np.float64]]:
+        return online
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("hard_update", returns_online, backend="numpy", max_examples=10)
+    assert caught.value.bugs[0] == "result_aliases_input"
+    assert "its result shares memory with online" in str(caught.value)
+
+
+def test_the_report_says_results_share_no_memory_with_the_inputs() -> None:
+    report = check_equation(
+        "hard_update", rlverify.reference.hard_update, backend="numpy", max_examples=5
+    )
+    assert "results that share no memory with the inputs" in report.checks
