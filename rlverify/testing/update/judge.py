@@ -127,12 +127,17 @@ def judge(record: StepAlgorithm, case: StepCase, run: Run, wiring: Wiring) -> Ve
             verdict.problem = problem
             return verdict
     if run.modified_batch:
-        at, name = run.modified_batch[0]
+        at, name, during = run.modified_batch[0]
+        text = f"call {during + 1} modified batch.{name} in place"
+        evidence = f"batch.{name} changed during call {during + 1}"
+        if during != at:
+            text = f"call {during + 1} modified batch.{name} of call {at + 1} in place"
+            evidence = (
+                f"the batch of call {at + 1} was whole after that call and changed during call "
+                f"{during + 1}: the step keeps a reference to an earlier batch and writes into it"
+            )
         verdict.problem = Problem(
-            "contract",
-            f"call {at + 1} modified batch.{name} in place",
-            at,
-            named=[contract("modifies_batch", f"batch.{name} changed during call {at + 1}")],
+            "contract", text, during, named=[contract("modifies_batch", evidence)]
         )
     elif run.settings_changed:
         at, name, key = run.settings_changed[0]

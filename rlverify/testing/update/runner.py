@@ -52,10 +52,13 @@ class Run:
     crash: BaseException | None = None
     crash_call: int = 0
     warned: list[str] = field(default_factory=list)
-    modified_batch: list[tuple[int, str]] = field(default_factory=list)
-    """(call, field) of every batch tensor the step changed."""
+    modified_batch: list[tuple[int, str, int]] = field(default_factory=list)
+    """(call, field, during) of every batch tensor the step changed: the batch of ``call``, found
+    changed after call ``during`` (a later call may write into an earlier call's batch)."""
     settings_changed: list[tuple[int, str, str]] = field(default_factory=list)
-    """(call, optimiser, setting) of every optimiser setting (lr, momentum, ...) the step changed."""
+    """(call, optimiser, setting) of every optimiser setting (lr, momentum, ...) the step changed,
+    at its ``step()`` or after the call (a setting changed for the step and restored after it is
+    seen at the step)."""
 
 
 def _numpy(tensor: Tensor) -> NDArray[np.float64]:
@@ -127,6 +130,18 @@ def run_step(
     def snapshot() -> dict[str, Arrays]:
         return {name: _parameters(module) for name, module in modules.items()}
 
+    given: list[tuple[dict[str, Tensor], Any]] = []
+    """Each call's batch as given, and the batch object, to find later writes into it."""
+    settings_at_start: dict[str, list[dict[str, Any]]] = {}
+
+    def changed_settings(index: int, name: str, opt: torch.optim.Optimizer) -> None:
+        after = _settings(opt)
+        for group_before, group_after in zip(settings_at_start[name], after, strict=False):
+            for key, value in group_before.items():
+                seen = (index, name, key)
+                if not _same(value, group_after.get(key)) and seen not in run.settings_changed:
+                    run.settings_changed.append(seen)
+
     def pre_hook(opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
         name = names.get(id(opt), FOREIGN)
         parameters = (
@@ -134,6 +149,8 @@ def run_step(
         )
         gradient, missing = _gradients(parameters)
         current[-1].events.append(StepEvent(name, gradient, missing, snapshot()))
+        if name != FOREIGN:
+            changed_settings(len(current) - 1, name, opt)
 
     def post_hook(_opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
         current[-1].events[-1].after = snapshot()
@@ -147,8 +164,11 @@ def run_step(
             for key, value in record.keywords(case, index).items()
         }
         batch = conventions.batch(arrays) if batches is None else batches[index]
-        fields = {f: torch.as_tensor(getattr(batch, f)).clone() for f in _BATCH_FIELDS}
-        before_settings = {name: _settings(opt) for name, opt in optimizers.items()}
+        given.append(
+            ({f: torch.as_tensor(getattr(batch, f)).clone() for f in _BATCH_FIELDS}, batch)
+        )
+        settings_at_start.clear()
+        settings_at_start.update({name: _settings(opt) for name, opt in optimizers.items()})
         call = CallRecord(start=snapshot())
         current.append(call)
         pre = register_optimizer_step_pre_hook(pre_hook)
@@ -172,17 +192,17 @@ def run_step(
             if any(p.grad is not None for p in modules[target].parameters())
         )
         run.trajectory.calls.append(call)
-        for name in _BATCH_FIELDS:
-            now = torch.as_tensor(getattr(batch, name))
-            then = fields[name]
-            if now.shape != then.shape or not torch.equal(now, then):
-                run.modified_batch.append((index, name))
+        reported = {(at, name) for at, name, _ in run.modified_batch}
+        for at, (fields, each) in enumerate(given):  # this call's batch, and every one before
+            for name in _BATCH_FIELDS:
+                now = torch.as_tensor(getattr(each, name))
+                then = fields[name]
+                if (at, name) not in reported and (
+                    now.shape != then.shape or not torch.equal(now, then)
+                ):
+                    run.modified_batch.append((at, name, index))
         for name, opt in optimizers.items():
-            after = _settings(opt)
-            for group_before, group_after in zip(before_settings[name], after, strict=False):
-                for key, value in group_before.items():
-                    if not _same(value, group_after.get(key)):
-                        run.settings_changed.append((index, name, key))
+            changed_settings(index, name, opt)
         if run.crash is not None:
             break
     return run
