@@ -14,6 +14,7 @@ from rlverify.reference import (
     gradients,
     networks,
     q_learning,
+    sac,
     target_update,
 )
 from rlverify.reference.ddpg import *  # noqa: F403
@@ -22,9 +23,10 @@ from rlverify.reference.exploration import *  # noqa: F403
 from rlverify.reference.gradients import *  # noqa: F403
 from rlverify.reference.networks import *  # noqa: F403
 from rlverify.reference.q_learning import *  # noqa: F403
+from rlverify.reference.sac import *  # noqa: F403
 from rlverify.reference.target_update import *  # noqa: F403
 
-TOPICS = (q_learning, dqn, ddpg, target_update, exploration, gradients, networks)
+TOPICS = (q_learning, dqn, ddpg, sac, target_update, exploration, gradients, networks)
 """The modules whose ``__all__`` this package exports."""
 
 __all__ = sorted(name for topic in TOPICS for name in topic.__all__)

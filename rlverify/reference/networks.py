@@ -1,9 +1,10 @@
-"""Small NumPy networks with hand-written derivatives, for the DDPG references.
+"""Small NumPy networks with hand-written derivatives, for the DDPG and SAC references.
 
 The deterministic policy gradient needs two derivatives: of the critic with respect to the action, and of
 the actor with respect to its parameters. Here both are written out by the chain rule, layer by layer,
 so that the reference :func:`~rlverify.reference.deterministic_policy_gradient` owes nothing to
-automatic differentiation.
+automatic differentiation. :class:`GaussianActor` is SAC's actor, a mean and a log standard deviation
+per action, with the same derivatives.
 """
 
 from __future__ import annotations
@@ -16,7 +17,14 @@ import numpy as np
 from rlverify.reference import _checks
 from rlverify.reference._checks import FloatArray
 
-__all__ = ["MLP", "DifferentiableActor", "DifferentiableCritic", "MLPActor", "MLPCritic"]
+__all__ = [
+    "MLP",
+    "DifferentiableActor",
+    "DifferentiableCritic",
+    "GaussianActor",
+    "MLPActor",
+    "MLPCritic",
+]
 
 Activation = Literal["tanh", "relu", "identity"]
 
@@ -203,3 +211,60 @@ class MLPCritic:
         )
         _, d_input = self.network.jacobian(x)
         return d_input[0, self.state_features :]
+
+
+class GaussianActor:
+    """SAC's actor: ``s ↦ (μ(s), log σ(s))``, the Gaussian over actions before the tanh squash.
+
+    One MLP with ``2A`` outputs: the first ``A`` are the mean, the last ``A`` are squashed into
+    ``[log σ_min, log σ_max]`` as CleanRL's SAC actor does it,
+    ``log σ = log σ_min + ½ (log σ_max − log σ_min)(tanh z + 1)``; a smooth bound, so the gradient
+    through it never vanishes at a clamp's edge. :meth:`parameters` are the MLP's.
+    """
+
+    def __init__(
+        self, network: MLP, *, log_std_min: float = -5.0, log_std_max: float = 2.0
+    ) -> None:
+        if network.out_features % 2:
+            raise ValueError(
+                f"a Gaussian actor's network has 2A outputs (mean, log_std), this one has "
+                f"{network.out_features}"
+            )
+        low = _checks.finite_real("log_std_min", log_std_min)
+        high = _checks.finite_real("log_std_max", log_std_max)
+        if not low < high:
+            raise ValueError(f"log_std_min must be below log_std_max, got {low} and {high}")
+        self.network = network
+        self.log_std_min = low
+        self.log_std_max = high
+
+    @property
+    def action_dim(self) -> int:
+        return self.network.out_features // 2
+
+    def _log_std(self, z: FloatArray) -> FloatArray:
+        half_range = 0.5 * (self.log_std_max - self.log_std_min)
+        log_std: FloatArray = self.log_std_min + half_range * (np.tanh(z) + 1.0)
+        return log_std
+
+    def __call__(self, states: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(mean [B, A], log_std [B, A])`` for states ``[B, F]``."""
+        out = self.network.forward(states)
+        A = self.action_dim
+        return out[:, :A], self._log_std(out[:, A:])
+
+    def parameters(self) -> list[FloatArray]:
+        return self.network.parameters()
+
+    def parameter_jacobian(self, state: FloatArray) -> tuple[list[FloatArray], list[FloatArray]]:
+        """For one state ``[F]``: ``∂μ_k/∂θ`` and ``∂(log σ)_k/∂θ``, one array ``[A, *θ_j.shape]``
+        per parameter each."""
+        x = np.asarray(state, dtype=np.float64)
+        params, _ = self.network.jacobian(x)
+        A = self.action_dim
+        z = self.network.forward(x[None])[0, A:]
+        # d log σ / d z = ½ (log σ_max − log σ_min)(1 − tanh² z), one factor per output k
+        slope = 0.5 * (self.log_std_max - self.log_std_min) * (1.0 - np.tanh(z) ** 2)
+        mean = [p[:A] for p in params]
+        log_std = [p[A:] * slope.reshape((A,) + (1,) * (p.ndim - 1)) for p in params]
+        return mean, log_std

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rlverify.reference.networks import MLP, Activation, MLPActor, MLPCritic
+from rlverify.reference.networks import MLP, Activation, GaussianActor, MLPActor, MLPCritic
 
 if TYPE_CHECKING:
     import torch
@@ -50,10 +50,17 @@ class MLPParams:
     output_activation: Activation = "identity"
     state_features: int | None = None
     """Set for a critic ``Q(s, a)``: how many leading inputs are the state (the rest is the action)."""
+    log_std_bounds: tuple[float, float] | None = None
+    """Set for SAC's Gaussian actor: the network's ``2A`` outputs are the mean and the log standard
+    deviation, squashed into these bounds (:class:`~rlverify.reference.networks.GaussianActor`)."""
 
     @property
     def is_critic(self) -> bool:
         return self.state_features is not None
+
+    @property
+    def is_gaussian_actor(self) -> bool:
+        return self.log_std_bounds is not None
 
     @property
     def in_features(self) -> int:
@@ -77,6 +84,12 @@ class MLPParams:
     def numpy_actor(self) -> MLPActor:
         return MLPActor(self.numpy_network())
 
+    def numpy_gaussian_actor(self) -> GaussianActor:
+        if self.log_std_bounds is None:
+            raise ValueError("these parameters describe no Gaussian actor (no log_std_bounds)")
+        low, high = self.log_std_bounds
+        return GaussianActor(self.numpy_network(), log_std_min=low, log_std_max=high)
+
     def numpy_critic(self) -> MLPCritic:
         if self.state_features is None:
             raise ValueError("these parameters describe an actor, not a critic (no state_features)")
@@ -97,6 +110,8 @@ def numpy_value(value: Any) -> Any:
     """A case value as the reference takes it: a fresh copy of an array, a NumPy network for
     :class:`MLPParams`, the same for each entry of a list."""
     if isinstance(value, MLPParams):
+        if value.is_gaussian_actor:
+            return value.numpy_gaussian_actor()
         return value.numpy_critic() if value.is_critic else value.numpy_actor()
     if isinstance(value, np.ndarray):
         return value.copy()
@@ -111,9 +126,11 @@ def torch_value(value: Any, dtype: torch.dtype) -> Any:
     list."""
     import torch
 
-    from rlverify.registry.torch_networks import torch_actor, torch_critic
+    from rlverify.registry.torch_networks import torch_actor, torch_critic, torch_gaussian_actor
 
     if isinstance(value, MLPParams):
+        if value.is_gaussian_actor:
+            return torch_gaussian_actor(value, dtype)
         return torch_critic(value, dtype) if value.is_critic else torch_actor(value, dtype)
     if isinstance(value, np.ndarray):
         if value.dtype == np.bool_:

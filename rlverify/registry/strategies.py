@@ -12,7 +12,8 @@ hide, and Hypothesis shrinks toward it.
   :func:`gradient_lists`;
 - RL data: :func:`transitions` (a replay-buffer batch, discrete or continuous actions);
 - networks: :func:`mlp_params`, :func:`actor_critic_params` (an actor and a critic that fit each
-  other), :func:`parameter_lists` (target and online parameters of matching shapes).
+  other), :func:`gaussian_actor_params` (SAC's actor), :func:`parameter_lists` (target and online
+  parameters of matching shapes).
 
 The strategy of each equation's cases lives with its record (:attr:`rlverify.registry.Equation.cases`);
 :mod:`rlverify.testing.strategies` gathers them all.
@@ -21,6 +22,7 @@ The strategy of each equation's cases lives with its record (:attr:`rlverify.reg
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -39,6 +41,7 @@ __all__ = [
     "bool_arrays",
     "float_arrays",
     "floats",
+    "gaussian_actor_params",
     "gradient_lists",
     "index_arrays",
     "mlp_params",
@@ -209,6 +212,17 @@ def actor_critic_params(
     actor = draw(mlp_params(state_features, action_dim, output_activation="tanh", **mlp))
     critic = draw(mlp_params(state_features + action_dim, 1, state_features=state_features, **mlp))
     return actor, critic
+
+
+def gaussian_actor_params(
+    state_features: int, action_dim: int, *, log_std_bounds: tuple[float, float] = (-5.0, 2.0)
+) -> st.SearchStrategy[MLPParams]:
+    """SAC's actor ``F → (μ, log σ)``: an MLP with ``2A`` linear outputs, the last ``A`` squashed
+    into ``log_std_bounds`` (CleanRL's −5 and 2 by default), as
+    :class:`~rlverify.reference.networks.GaussianActor` reads them."""
+    return mlp_params(state_features, 2 * action_dim).map(
+        lambda params: replace(params, log_std_bounds=log_std_bounds)
+    )
 
 
 @st.composite

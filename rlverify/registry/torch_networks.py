@@ -10,7 +10,15 @@ from torch import Tensor, nn
 
 from rlverify.registry.cases import MLPParams
 
-__all__ = ["ConcatCritic", "RecordingCritic", "torch_actor", "torch_critic", "torch_mlp"]
+__all__ = [
+    "ConcatCritic",
+    "GaussianActor",
+    "RecordingCritic",
+    "torch_actor",
+    "torch_critic",
+    "torch_gaussian_actor",
+    "torch_mlp",
+]
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh,
@@ -54,6 +62,32 @@ def torch_actor(params: MLPParams, dtype: torch.dtype = torch.float32) -> nn.Seq
 def torch_critic(params: MLPParams, dtype: torch.dtype = torch.float32) -> ConcatCritic:
     """The critic network of ``params``: ``Q(s, a) = MLP([s, a])`` with a ``[B, 1]`` output."""
     return ConcatCritic(torch_mlp(params, dtype))
+
+
+class GaussianActor(nn.Module):
+    """SAC's actor ``s ↦ (μ(s), log σ(s))``, the torch twin of
+    :class:`rlverify.reference.networks.GaussianActor`: one network with ``2A`` outputs, the last
+    ``A`` squashed into ``[log_std_min, log_std_max]`` by a rescaled tanh."""
+
+    def __init__(self, network: nn.Module, log_std_min: float, log_std_max: float) -> None:
+        super().__init__()
+        self.network = network
+        self.log_std_min = log_std_min
+        self.log_std_max = log_std_max
+
+    def forward(self, states: Tensor) -> tuple[Tensor, Tensor]:
+        out: Tensor = self.network(states)
+        mean, z = out.chunk(2, dim=1)
+        half_range = 0.5 * (self.log_std_max - self.log_std_min)
+        return mean, self.log_std_min + half_range * (torch.tanh(z) + 1.0)
+
+
+def torch_gaussian_actor(params: MLPParams, dtype: torch.dtype = torch.float32) -> GaussianActor:
+    """The Gaussian actor of ``params`` (whose ``log_std_bounds`` are set)."""
+    if params.log_std_bounds is None:
+        raise ValueError("these parameters describe no Gaussian actor (no log_std_bounds)")
+    low, high = params.log_std_bounds
+    return GaussianActor(torch_mlp(params, dtype), low, high)
 
 
 class RecordingCritic(nn.Module):

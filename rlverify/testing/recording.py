@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rlverify.reference.networks import MLPActor, MLPCritic
+from rlverify.reference.networks import GaussianActor, MLPActor, MLPCritic
 
 __all__ = ["RecordingNumpyCritic", "changed", "is_tensor", "state_of"]
 
@@ -49,7 +49,7 @@ def state_of(value: Any) -> list[NDArray[np.float64]]:
         return [t.detach().cpu().double().numpy().copy() for t in value.state_dict().values()]
     if isinstance(value, RecordingNumpyCritic):
         value = value.critic
-    if isinstance(value, (MLPActor, MLPCritic)):
+    if isinstance(value, (MLPActor, MLPCritic, GaussianActor)):
         return [np.array(p, dtype=np.float64) for p in value.network.parameters()]
     if isinstance(value, np.ndarray):
         return [np.array(value, dtype=np.float64)]

@@ -41,6 +41,7 @@ from rlverify.registry.equations import exploration as _exploration
 from rlverify.registry.equations import gradients as _gradients
 from rlverify.registry.equations import policy_gradient as _policy_gradient
 from rlverify.registry.equations import q_learning as _q_learning
+from rlverify.registry.equations import sac as _sac
 from rlverify.registry.equations import target_update as _target_update
 from rlverify.registry.equations.ddpg import *  # noqa: F403
 from rlverify.registry.equations.dqn import *  # noqa: F403
@@ -48,6 +49,7 @@ from rlverify.registry.equations.exploration import *  # noqa: F403
 from rlverify.registry.equations.gradients import *  # noqa: F403
 from rlverify.registry.equations.policy_gradient import *  # noqa: F403
 from rlverify.registry.equations.q_learning import *  # noqa: F403
+from rlverify.registry.equations.sac import *  # noqa: F403
 from rlverify.registry.equations.target_update import *  # noqa: F403
 from rlverify.registry.strategies import *  # noqa: F403
 
@@ -61,5 +63,6 @@ __all__ = sorted(
         *_target_update.__all__,
         *_exploration.__all__,
         *_gradients.__all__,
+        *_sac.__all__,
     }
 )

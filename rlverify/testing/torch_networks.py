@@ -5,10 +5,20 @@ from __future__ import annotations
 
 from rlverify.registry.torch_networks import (
     ConcatCritic,
+    GaussianActor,
     RecordingCritic,
     torch_actor,
     torch_critic,
+    torch_gaussian_actor,
     torch_mlp,
 )
 
-__all__ = ["ConcatCritic", "RecordingCritic", "torch_actor", "torch_critic", "torch_mlp"]
+__all__ = [
+    "ConcatCritic",
+    "GaussianActor",
+    "RecordingCritic",
+    "torch_actor",
+    "torch_critic",
+    "torch_gaussian_actor",
+    "torch_mlp",
+]

@@ -15,15 +15,16 @@ except ModuleNotFoundError as _error:  # `pip install rlverify` alone is the tor
         name=_error.name,
     ) from None
 
-from rlverify.torch import ddpg, dqn, exploration, gradients, q_learning, target_update
+from rlverify.torch import ddpg, dqn, exploration, gradients, q_learning, sac, target_update
 from rlverify.torch.ddpg import *  # noqa: F403
 from rlverify.torch.dqn import *  # noqa: F403
 from rlverify.torch.exploration import *  # noqa: F403
 from rlverify.torch.gradients import *  # noqa: F403
 from rlverify.torch.q_learning import *  # noqa: F403
+from rlverify.torch.sac import *  # noqa: F403
 from rlverify.torch.target_update import *  # noqa: F403
 
-TOPICS = (q_learning, dqn, ddpg, target_update, exploration, gradients)
+TOPICS = (q_learning, dqn, ddpg, sac, target_update, exploration, gradients)
 """The modules whose ``__all__`` this package exports."""
 
 __all__ = sorted(name for topic in TOPICS for name in topic.__all__)

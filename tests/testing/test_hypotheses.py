@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rlverify.reference.networks import MLPActor, MLPCritic
+from rlverify.reference.networks import GaussianActor, MLPActor, MLPCritic
 from rlverify.registry import EQUATIONS, BinomialTolerance, BugHypothesis, Equation, MLPParams
 from rlverify.testing import EquationMismatch, check_equation
 
@@ -29,6 +29,15 @@ HYPOTHESES = [
 def _as_case_value(value: Any) -> Any:
     """What the NumPy backend was given, back in the form of a case (networks as MLPParams)."""
     value = getattr(value, "critic", value)  # the kit's recording wrapper around a critic
+    if isinstance(value, GaussianActor):
+        network = value.network
+        return MLPParams(
+            tuple(network.weights),
+            tuple(network.biases),
+            network.hidden_activation,
+            network.output_activation,
+            log_std_bounds=(value.log_std_min, value.log_std_max),
+        )
     if isinstance(value, (MLPActor, MLPCritic)):
         network = value.network
         return MLPParams(

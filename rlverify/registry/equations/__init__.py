@@ -10,11 +10,12 @@ from rlverify.registry.equations import (
     gradients,
     policy_gradient,
     q_learning,
+    sac,
     target_update,
 )
 from rlverify.registry.record import Equation
 
-TOPICS = (q_learning, dqn, ddpg, policy_gradient, target_update, exploration, gradients)
+TOPICS = (q_learning, dqn, ddpg, policy_gradient, target_update, exploration, gradients, sac)
 """The topic modules, in the order of the handout (the equations added beyond it come with their
 topic, or last)."""
 
