@@ -108,6 +108,22 @@ def assert_cross_check(name: str, dtype: DType) -> None:
     assert result.examples > 0
 
 
+def assert_within_tolerance(
+    name: str, backend: Backendish, case: Case, expected: Any, got: Any
+) -> None:
+    """``got`` agrees with ``expected`` (both lists of outputs) within the record's tolerance for
+    ``case`` in ``backend``'s dtype: a property computed by hand in float64 is held to the bound the
+    cross-check uses."""
+    dtype = library_and_dtype(backend)[1]
+    expected = [np.asarray(e, dtype=np.float64) for e in expected]
+    got = [np.asarray(g, dtype=np.float64) for g in got]
+    comparison = get_equation(name).compare(case, dtype, expected, got)  # type: ignore[arg-type]
+    assert comparison.within_tolerance, (
+        f"expected {expected}, got {got}: max abs error {comparison.max_abs_error:.3g} exceeds "
+        f"the tolerance by {comparison.worst_excess:.3g}"
+    )
+
+
 def taken_values(case: Case) -> NDArray[np.float64]:
     """Q(s_i, a_i): each row's value of the action taken."""
     q, a = case["q_values"], case["action"]
@@ -211,10 +227,12 @@ def assert_bad_arguments_are_named(
                     run(name, backend, {**case, argument: bad})
     else:
         for argument in arrays:
+            raw = case[argument].tolist()  # a list, or a Python number for a 0-d array
             with pytest.raises(
-                TypeError, match=_named(argument) + " must be a torch.Tensor, got list"
+                TypeError,
+                match=_named(argument) + f" must be a torch.Tensor, got {type(raw).__name__}",
             ):
-                _call_raw(name, backend, case, {argument: case[argument].tolist()})
+                _call_raw(name, backend, case, {argument: raw})
 
 
 def meta_tensor(shape: tuple[int, ...], dtype: Any = None) -> Any:

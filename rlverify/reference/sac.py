@@ -74,11 +74,15 @@ def squashed_gaussian(
     log_prob = np.zeros(B)
     for i in range(B):
         for j in range(A):
-            u = mu[i, j] + math.exp(log_sigma[i, j]) * eps[i, j]
+            try:
+                sigma = math.exp(log_sigma[i, j])
+            except OverflowError:  # beyond float64: u is not a number either way
+                sigma = math.inf
+            u = mu[i, j] + sigma * eps[i, j]
             if not math.isfinite(u):
                 raise ValueError(
                     f"u = mean + exp(log_std)·noise overflows at row {i}, action {j}: "
-                    f"log_std = {log_sigma[i, j]!r} is too large"
+                    f"log_std = {float(log_sigma[i, j])!r} is too large"
                 )
             action[i, j] = math.tanh(u)
             log_normal = -0.5 * eps[i, j] ** 2 - _HALF_LOG_2PI
