@@ -221,3 +221,21 @@ def test_worked_example(sac_actor_loss: Implementation) -> None:
     α · (−½ log 2π) − 0 = −0.1 log 2π at α = 0.2."""
     loss = _call(sac_actor_loss, lambda s: (np.zeros((len(s), 1)), np.zeros((len(s), 1))))
     assert math.isclose(float(loss), -0.1 * math.log(2 * math.pi), rel_tol=1e-6)
+
+
+@verifies
+@needs_torch
+def test_torch_checks_without_reading_values() -> None:
+    """On meta tensors (no values) the loss is a 0-d tensor: nothing waits for the device."""
+    from rlverify.torch import sac_actor_loss
+    from tests.helpers import meta_tensor
+
+    B, A = 6, 2
+    loss = sac_actor_loss(
+        meta_tensor((B, 3)),
+        meta_tensor((B, A)),
+        actor=lambda s: (meta_tensor((B, A)), meta_tensor((B, A))),
+        critics=[lambda s, a: meta_tensor((B, 1)), lambda s, a: meta_tensor((B,))],
+        alpha=0.2,
+    )
+    assert loss.shape == () and loss.device.type == "meta"

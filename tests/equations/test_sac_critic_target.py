@@ -272,3 +272,27 @@ def test_bad_scalars_and_misbehaving_networks_are_named(sac_critic_target: Imple
         TypeError, match=r"^target_critics must be a sequence of critics, got function$"
     ):
         _hand_case(sac_critic_target, target_critics=critic)
+
+
+@verifies
+@needs_torch
+def test_torch_checks_without_reading_values() -> None:
+    """On meta tensors (no values), with an actor and critics that return meta tensors, the target
+    comes back [B] without reading a value: the checks read shapes only."""
+    import torch
+
+    from rlverify.torch import sac_critic_target
+    from tests.helpers import meta_tensor
+
+    B, A = 6, 2
+    y = sac_critic_target(
+        meta_tensor((B,)),
+        meta_tensor((B, 3)),
+        meta_tensor((B,), dtype=torch.bool),
+        meta_tensor((B, A)),
+        actor=lambda s: (meta_tensor((B, A)), meta_tensor((B, A))),
+        target_critics=[lambda s, a: meta_tensor((B, 1)), lambda s, a: meta_tensor((B,))],
+        gamma=0.99,
+        alpha=0.2,
+    )
+    assert y.shape == (B,) and y.device.type == "meta"

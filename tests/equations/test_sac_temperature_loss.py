@@ -128,3 +128,14 @@ def test_rejects_a_target_entropy_that_is_not_a_finite_number(
     ]:
         with pytest.raises(ValueError, match=pattern):
             sac_temperature_loss({**case, "target_entropy": value})
+
+
+@verifies
+@needs_torch
+def test_torch_checks_without_reading_values() -> None:
+    """On meta tensors (no values) the loss is a 0-d tensor: nothing waits for the device."""
+    from rlverify.torch import sac_temperature_loss
+    from tests.helpers import meta_tensor
+
+    loss = sac_temperature_loss(meta_tensor(()), meta_tensor((7,)), target_entropy=-2.0)
+    assert loss.shape == () and loss.device.type == "meta"

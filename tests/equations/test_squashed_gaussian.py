@@ -251,3 +251,20 @@ def test_torch_gradient_flows_through_the_sample(case: Case) -> None:
     a = action.detach()
     torch.testing.assert_close(d_log_prob, 2 * a, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(d_action, 1 - a**2, rtol=1e-12, atol=1e-12)
+
+
+@verifies
+@needs_torch
+def test_torch_checks_without_reading_values() -> None:
+    """On tensors of torch's meta device, which hold no values, the torch function runs and
+    returns the right shapes: its checks read shapes and dtypes only, so on an accelerator it never
+    waits for the device. A wrong shape is still refused there."""
+    from rlverify.torch import squashed_gaussian
+    from tests.helpers import meta_tensor
+
+    action, log_prob = squashed_gaussian(
+        meta_tensor((5, 2)), meta_tensor((5, 2)), meta_tensor((5, 2))
+    )
+    assert action.shape == (5, 2) and log_prob.shape == (5,)
+    with pytest.raises(ValueError, match=r"^noise has shape \(5, 1\)"):
+        squashed_gaussian(meta_tensor((5, 2)), meta_tensor((5, 2)), meta_tensor((5, 1)))
