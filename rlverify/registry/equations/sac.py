@@ -41,9 +41,10 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-LogDet = Literal["exact", "missing", "epsilon", "added"]
-"""How a variant writes the tanh correction: exactly, not at all, as log(1 − tanh² u + 1e-6), or
-with the wrong sign (added to the log-density instead of subtracted)."""
+LogDet = Literal["exact", "missing", "epsilon", "added", "softplus_threshold"]
+"""How a variant writes the tanh correction: exactly, not at all, as log(1 − tanh² u + 1e-6), with
+the wrong sign (added to the log-density instead of subtracted), or with a softplus that turns
+linear beyond 20 (torch's ``F.softplus``)."""
 
 EPSILON = 1e-6
 """The constant most SAC code adds inside log(1 − tanh² u) to keep it finite."""
@@ -74,6 +75,8 @@ def _squash(
         "missing": np.zeros_like(u),
         "epsilon": np.log(1.0 - a**2 + EPSILON),
         "added": -2.0 * (np.log(2.0) - u - np.logaddexp(0.0, -2.0 * u)),
+        "softplus_threshold": 2.0
+        * (np.log(2.0) - u - np.where(-2.0 * u > 20.0, -2.0 * u, np.logaddexp(0.0, -2.0 * u))),
     }[log_det]
     per_action = log_normal - correction
     log_prob = per_action.mean(axis=1) if log_prob_reduce == "mean" else per_action.sum(axis=1)
@@ -177,6 +180,15 @@ SQUASHED_GAUSSIAN_BUGS: tuple[BugHypothesis, ...] = (
         lambda c: _gaussian(c, log_prob_reduce="mean"),
     ),
     BugHypothesis(
+        "softplus_threshold",
+        "computes the tanh correction with torch's F.softplus, which is linear beyond its default "
+        "threshold 20: off by up to 2e^{−20} ≈ 4e-9 per dimension where u < −10, seen in float64 "
+        "only (torch.distributions' TanhTransform writes it so); a deviation, harmless in training",
+        "take the softplus as torch.logaddexp(torch.zeros_like(x), x), exact for every x, or "
+        "accept the deviation",
+        lambda c: _gaussian(c, log_det="softplus_threshold"),
+    ),
+    BugHypothesis(
         "density_at_the_squashed_action",
         "evaluates the Gaussian's density at the squashed action a = tanh u instead of at u",
         "evaluate Normal(μ, σ).log_prob(u) at the pre-squash sample u, then subtract the tanh "
@@ -195,13 +207,29 @@ def _bench_squashed_gaussian(B: int) -> Case:
     }
 
 
-def _squashed_gaussian_scale(case: Case) -> float:
-    """Σ_j over a row of |μ| + σ|ε| (u's size) + ε² + |log σ| + 2, at its largest."""
-    mean, log_std, noise = _f64(case["mean"]), _f64(case["log_std"]), _f64(case["noise"])
-    if mean.size == 0:
+def _log_prob_scale(mean: Any, log_std: Any, noise: Any) -> float:
+    """Σ_j over a row of |μ| + σ|ε| (u's size) + ε² + |log σ| + 2, and |ε|(|μ| + |u|)/σ, at its
+    largest. The last term is the rounding of code that takes the Gaussian's density at u
+    (``Normal(μ, σ).log_prob(u)``, as Stable-Baselines3 does): it recovers ε = (u − μ)/σ by a
+    cancellation, amplified by 1/σ."""
+    mu, log_sigma, eps = _f64(mean), _f64(log_std), _f64(noise)
+    if mu.size == 0:
         return 1.0
-    per_action = np.abs(mean) + np.exp(log_std) * np.abs(noise) + noise**2 + np.abs(log_std) + 2.0
+    sigma = np.exp(log_sigma)
+    u = mu + sigma * eps
+    per_action = np.abs(mu) + sigma * np.abs(eps) + eps**2 + np.abs(log_sigma) + 2.0
+    per_action += np.abs(eps) * (np.abs(mu) + np.abs(u)) / sigma
     return float(np.max(per_action.sum(axis=1)))
+
+
+def _squashed_gaussian_scale(case: Case) -> float:
+    return _log_prob_scale(case["mean"], case["log_std"], case["noise"])
+
+
+def _policy_log_prob_scale(case: Case, states_key: str) -> float:
+    """:func:`_log_prob_scale` at the case's actor's mean and log σ."""
+    mean, log_std = case["actor"].numpy_gaussian_actor()(_f64(case[states_key]))
+    return _log_prob_scale(mean, log_std, case["noise"])
 
 
 SQUASHED_GAUSSIAN = Equation(
@@ -225,7 +253,8 @@ SQUASHED_GAUSSIAN = Equation(
         16,
         _squashed_gaussian_scale,
         "u = μ + σε rounds to a few ulps of |μ| + σ|ε|, and the log-density's terms are 1-Lipschitz "
-        "in u (tanh and the log-determinant's slope 2 tanh u); summed over the action dimensions.",
+        "in u (tanh and the log-determinant's slope 2 tanh u); summed over the action dimensions. "
+        "Code that evaluates the Gaussian at u recovers ε = (u − μ)/σ, off by ulps of (|μ| + |u|)/σ.",
     ),
     notes=(
         "2(log 2 − u − softplus(−2u)) equals log(1 − tanh² u) exactly; the common "
@@ -351,7 +380,12 @@ SAC_CRITIC_TARGET_BUGS: tuple[BugHypothesis, ...] = (
 def _sac_target_scale(case: Case) -> float:
     A = int(np.shape(case["noise"])[1])
     critics = _critic_magnitude(case["target_critics"])
-    return scale_of([case["reward"]]) + (critics + float(case["alpha"]) * A) * _mean_std_scale(case)
+    alpha = float(case["alpha"])
+    return (
+        scale_of([case["reward"]])
+        + (critics + alpha * A) * _mean_std_scale(case)
+        + alpha * _policy_log_prob_scale(case, "next_state")
+    )
 
 
 def _bench_sac_critic_target(B: int) -> Case:
@@ -402,8 +436,9 @@ SAC_CRITIC_TARGET = Equation(
         16,
         _sac_target_scale,
         "an actor and up to three critics in float32: the actor's rounding, amplified by "
-        "1 + 4σ|ε| through u = μ + σε, reaches the critics and, times αA, the log-density; "
-        "the min adds no error (it is 1-Lipschitz).",
+        "1 + 4σ|ε| through u = μ + σε, reaches the critics and, times αA, the log-density, "
+        "plus α times squashed_gaussian's own rounding at the actor's μ and σ; the min adds no "
+        "error (it is 1-Lipschitz).",
     ),
     notes=(
         "The next action comes from the current actor: SAC keeps no target actor. The target "
@@ -559,7 +594,10 @@ def sac_actor_loss_gradient(case: Case) -> Outputs:
 def _sac_actor_loss_scale(case: Case) -> float:
     A = int(np.shape(case["noise"])[1])
     critics = _critic_magnitude(case["critics"])
-    return (critics + float(case["alpha"]) * A) * _mean_std_scale(case)
+    alpha = float(case["alpha"])
+    return (critics + alpha * A) * _mean_std_scale(case) + alpha * _policy_log_prob_scale(
+        case, "states"
+    )
 
 
 def _sac_actor_gradient_scale(case: Case) -> float:
@@ -607,7 +645,8 @@ SAC_ACTOR_LOSS = Equation(
         16,
         _sac_actor_loss_scale,
         "an actor and up to three critics in float32, then a mean: the actor's rounding, "
-        "amplified by 1 + 4σ|ε| through u = μ + σε, reaches the critics and, times αA, log π.",
+        "amplified by 1 + 4σ|ε| through u = μ + σε, reaches the critics and, times αA, log π, "
+        "plus α times squashed_gaussian's own rounding at the actor's μ and σ.",
     ),
     notes=(
         "The gradient reaches the actor twice: through the action the critics are evaluated at, "
