@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlverify.registry.cases import Case
+from rlverify.registry.tolerance import Tolerance
 
 __all__ = ["CONTRACT_BUGS", "BugHypothesis", "ContractBug"]
 
@@ -45,6 +46,9 @@ class BugHypothesis:
     """What to change."""
     outputs: Callable[[Case], Outputs]
     """What an implementation with this bug returns on a case."""
+    tolerance: Tolerance | None = None
+    """The bound the kit compares this formula at, where the bug itself rounds worse than the
+    equation (a cancellation that the right formula avoids); by default the equation's."""
 
 
 @dataclass(frozen=True)

@@ -86,4 +86,5 @@ def explains(
         predicted = [np.asarray(p, dtype=np.float64) for p in bug.outputs(case)]
     except Exception:  # the bug would have crashed here, so it does not explain an output
         return False
-    return within(equation.tolerance, case, dtype, predicted, got, HYPOTHESIS_SLACK)
+    tolerance = bug.tolerance or equation.tolerance
+    return within(tolerance, case, dtype, predicted, got, HYPOTHESIS_SLACK)

@@ -268,3 +268,31 @@ def test_torch_checks_without_reading_values() -> None:
     assert action.shape == (5, 2) and log_prob.shape == (5,)
     with pytest.raises(ValueError, match=r"^noise has shape \(5, 1\)"):
         squashed_gaussian(meta_tensor((5, 2)), meta_tensor((5, 2)), meta_tensor((5, 1)))
+
+
+@verifies
+@needs_torch
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_the_kit_names_the_epsilon_form_in_code_written_like_stable_baselines3(dtype: str) -> None:
+    """Stable-Baselines3 writes log π as Normal(μ, σ).log_prob(u) − log(1 − tanh² u + 1e-6): the
+    kit names epsilon_in_log_det, in float32 too, where 1 − a² is computed by a cancellation that
+    the bug's tolerance allows for (the exact form has none)."""
+    import torch
+    from torch.distributions import Normal
+
+    from rlverify.testing import EquationMismatch, check_equation
+
+    def log_density_with_epsilon(
+        mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        std = log_std.exp()
+        u = mean + std * noise
+        action = torch.tanh(u)
+        log_prob = Normal(mean, std).log_prob(u) - torch.log(1 - action**2 + 1e-6)
+        return action, log_prob.sum(dim=1)
+
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation(
+            NAME, log_density_with_epsilon, max_examples=50, dtypes=[dtype], shrink=False
+        )
+    assert caught.value.bugs[:1] == ("epsilon_in_log_det",)

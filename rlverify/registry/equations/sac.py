@@ -5,7 +5,7 @@ and record."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -31,7 +31,7 @@ from rlverify.registry.strategies import (
     mlp_params,
     unit_interval,
 )
-from rlverify.registry.tolerance import Outputs, UlpTolerance, scale_of
+from rlverify.registry.tolerance import DType, Outputs, UlpTolerance, scale_of
 
 __all__ = [
     "sac_actor_loss_cases",
@@ -48,6 +48,24 @@ linear beyond 20 (torch's ``F.softplus``)."""
 
 EPSILON = 1e-6
 """The constant most SAC code adds inside log(1 − tanh² u) to keep it finite."""
+
+
+@dataclass(frozen=True)
+class CancellationTolerance(UlpTolerance):
+    """The equation's bound plus ``extra_ulps · eps(dtype)`` times a conditioning, per output
+    entry: the tolerance of a bug formula whose cancellation the right formula avoids, so that the
+    kit can name it in float32 code."""
+
+    conditioning: Callable[[Case], Outputs]
+    extra_ulps: float = 2.0
+
+    def bound(self, case: Case, dtype: DType, expected: Outputs) -> list[Array]:
+        eps = float(np.finfo(np.float32 if dtype == "float32" else np.float64).eps)
+        base = super().bound(case, dtype, expected)
+        extra = self.conditioning(case)
+        return [
+            b + self.extra_ulps * eps * np.broadcast_to(x, b.shape) for b, x in zip(base, extra)
+        ]
 
 
 def _f64(value: Any) -> Array:
@@ -83,16 +101,28 @@ def _squash(
     return a, log_prob
 
 
+def _epsilon_conditioning(mean: Any, log_std: Any, noise: Any) -> Array:
+    """Σ_j 1 / (1 − tanh² u_j + 1e-6) per row: log(1 − a² + 1e-6) computes 1 − a² by a
+    cancellation, off by an ulp of a² (and by all of 1 − a² where a rounds to ±1), divided by
+    what the logarithm sees."""
+    a = np.tanh(_f64(mean) + np.exp(_f64(log_std)) * _f64(noise))
+    return _f64(np.sum(1.0 / (1.0 - a**2 + EPSILON), axis=1))
+
+
 def _smallest(q: Array) -> Array:
     return _f64(q.min(axis=0))
 
 
-def _mean_std_scale(case: Case) -> float:
-    """How large u = μ + σε can get, with σ ≤ e^{log σ_max}, for a case's actor and noise."""
+def _mean_std_scale(case: Case, states_key: str) -> float:
+    """How far the actor's rounding can move u = μ + σε: by the network's amplification of its
+    inputs and rounding, once through μ and σ|ε| times through log σ (whose bound's slope is at
+    most 3.5 for CleanRL's [−5, 2]), with σ and ε as the case has them."""
     actor: MLPParams = case["actor"]
     assert actor.log_std_bounds is not None
-    sigma = float(np.exp(actor.log_std_bounds[1]))
-    return actor.magnitude() * (1.0 + 4.0 * sigma * scale_of([case["noise"]]))
+    low, high = actor.log_std_bounds
+    _, log_std = actor.numpy_gaussian_actor()(_f64(case[states_key]))
+    spread = float(np.max(np.exp(log_std) * np.abs(_f64(case["noise"])), initial=0.0))
+    return actor.magnitude() * (1.0 + 0.5 * (high - low) * spread)
 
 
 def _critic_magnitude(critics: list[MLPParams]) -> float:
@@ -165,6 +195,15 @@ SQUASHED_GAUSSIAN_BUGS: tuple[BugHypothesis, ...] = (
         EPSILON_TITLE,
         EPSILON_FIX,
         lambda c: _gaussian(c, log_det="epsilon"),
+        CancellationTolerance(
+            16,
+            lambda c: _squashed_gaussian_scale(c),
+            "the equation's bound, and the cancellation in 1 − a² + 1e-6",
+            lambda c: [
+                np.zeros(np.shape(c["mean"])),
+                _epsilon_conditioning(c["mean"], c["log_std"], c["noise"]),
+            ],
+        ),
     ),
     BugHypothesis(
         "tanh_correction_sign_flipped",
@@ -224,6 +263,12 @@ def _log_prob_scale(mean: Any, log_std: Any, noise: Any) -> float:
 
 def _squashed_gaussian_scale(case: Case) -> float:
     return _log_prob_scale(case["mean"], case["log_std"], case["noise"])
+
+
+def _policy_conditioning(case: Case, states_key: str) -> Array:
+    """:func:`_epsilon_conditioning` at the case's actor's mean and log σ."""
+    mean, log_std = case["actor"].numpy_gaussian_actor()(_f64(case[states_key]))
+    return _epsilon_conditioning(mean, log_std, case["noise"])
 
 
 def _policy_log_prob_scale(case: Case, states_key: str) -> float:
@@ -367,6 +412,17 @@ SAC_CRITIC_TARGET_BUGS: tuple[BugHypothesis, ...] = (
         EPSILON_TITLE,
         EPSILON_FIX,
         lambda c: bootstrap(c, _soft_values(c, log_det="epsilon")),
+        CancellationTolerance(
+            16,
+            lambda c: _sac_target_scale(c),
+            "the equation's bound, and the cancellation in 1 − a′² + 1e-6 times αγ(1 − d)",
+            lambda c: [
+                c["alpha"]
+                * c["gamma"]
+                * (1.0 - _f64(c["terminated"]))
+                * _policy_conditioning(c, "next_state")
+            ],
+        ),
     ),
     BugHypothesis(
         "log_prob_mean_over_actions",
@@ -383,7 +439,7 @@ def _sac_target_scale(case: Case) -> float:
     alpha = float(case["alpha"])
     return (
         scale_of([case["reward"]])
-        + (critics + alpha * A) * _mean_std_scale(case)
+        + (critics + alpha * A) * _mean_std_scale(case, "next_state")
         + alpha * _policy_log_prob_scale(case, "next_state")
     )
 
@@ -436,7 +492,7 @@ SAC_CRITIC_TARGET = Equation(
         16,
         _sac_target_scale,
         "an actor and up to three critics in float32: the actor's rounding, amplified by "
-        "1 + 4σ|ε| through u = μ + σε, reaches the critics and, times αA, the log-density, "
+        "1 + 3.5σ|ε| through u = μ + σε, reaches the critics and, times αA, the log-density, "
         "plus α times squashed_gaussian's own rounding at the actor's μ and σ; the min adds no "
         "error (it is 1-Lipschitz).",
     ),
@@ -545,6 +601,12 @@ SAC_ACTOR_LOSS_BUGS: tuple[BugHypothesis, ...] = (
         EPSILON_TITLE,
         EPSILON_FIX,
         lambda c: _actor_loss(c, log_det="epsilon"),
+        CancellationTolerance(
+            16,
+            lambda c: _sac_actor_loss_scale(c),
+            "the equation's bound, and the cancellation in 1 − ã² + 1e-6 times α, averaged",
+            lambda c: [np.array(c["alpha"] * np.mean(_policy_conditioning(c, "states")))],
+        ),
     ),
     BugHypothesis(
         "log_prob_mean_over_actions",
@@ -595,7 +657,7 @@ def _sac_actor_loss_scale(case: Case) -> float:
     A = int(np.shape(case["noise"])[1])
     critics = _critic_magnitude(case["critics"])
     alpha = float(case["alpha"])
-    return (critics + alpha * A) * _mean_std_scale(case) + alpha * _policy_log_prob_scale(
+    return (critics + alpha * A) * _mean_std_scale(case, "states") + alpha * _policy_log_prob_scale(
         case, "states"
     )
 
@@ -645,7 +707,7 @@ SAC_ACTOR_LOSS = Equation(
         16,
         _sac_actor_loss_scale,
         "an actor and up to three critics in float32, then a mean: the actor's rounding, "
-        "amplified by 1 + 4σ|ε| through u = μ + σε, reaches the critics and, times αA, log π, "
+        "amplified by 1 + 3.5σ|ε| through u = μ + σε, reaches the critics and, times αA, log π, "
         "plus α times squashed_gaussian's own rounding at the actor's μ and σ.",
     ),
     notes=(
