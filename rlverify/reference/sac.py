@@ -47,7 +47,7 @@ def squashed_gaussian(
     Haarnoja et al. (2018), Soft actor-critic, Appendix C (the change of variables through tanh).
     The last term is written as :math:`2(\log 2 - u - \operatorname{softplus}(-2u))`, equal to
     :math:`\log(1 - \tanh^2 u)` and finite for every finite ``u``, where ``1 − tanh² u`` rounds to 0
-    beyond |u| ≈ 19 in float64 (and 9 in float32). ``log N(ε) − log σ`` is the log-density of
+    beyond ``|u| ≈ 19`` in float64 (and 9 in float32). ``log N(ε) − log σ`` is the log-density of
     ``u``, a Gaussian of mean μ and standard deviation σ.
 
     Args:
