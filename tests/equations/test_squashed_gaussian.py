@@ -11,6 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
+from rlverify.registry import DType
 from rlverify.testing.strategies import Case, float_arrays, floats, squashed_gaussian_cases
 from tests.helpers import (
     TORCH_DTYPES,
@@ -273,7 +274,9 @@ def test_torch_checks_without_reading_values() -> None:
 @verifies
 @needs_torch
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
-def test_the_kit_names_the_epsilon_form_in_code_written_like_stable_baselines3(dtype: str) -> None:
+def test_the_kit_names_the_epsilon_form_in_code_written_like_stable_baselines3(
+    dtype: DType,
+) -> None:
     """Stable-Baselines3 writes log π as Normal(μ, σ).log_prob(u) − log(1 − tanh² u + 1e-6): the
     kit names epsilon_in_log_det, in float32 too, where 1 − a² is computed by a cancellation that
     the bug's tolerance allows for (the exact form has none)."""
