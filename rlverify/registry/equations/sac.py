@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
+from hypothesis import assume
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
@@ -523,13 +524,27 @@ def sac_actor_loss_cases(draw: st.DrawFn) -> Case:
     """A SAC actor-loss case: a Gaussian actor, one to three critics, α in [0, 2]."""
     B, F, A = draw(state_action_sizes())
     critics = draw(st.integers(1, 3))
-    return {
+    case = {
         "states": draw(float_arrays((B, F), -2.0, 2.0)),
         "noise": draw(float_arrays((B, A), -3.0, 3.0)),
         "actor": draw(gaussian_actor_params(F, A)),
         "critics": [draw(mlp_params(F + A, 1, state_features=F)) for _ in range(critics)],
         "alpha": draw(_temperatures()),
     }
+    # Where two critics tie for the minimum, min has no gradient, only subgradients: torch.min
+    # sends it to one critic, torch.minimum splits it between both, and either is right. The loss
+    # is drawn where the minimum is unique (shrinking to all-zero critics makes ties common).
+    q, _, _ = _soft_parts(case, "states", "critics")
+    assume(_minimum_is_unique(q))
+    return case
+
+
+def _minimum_is_unique(q: Array) -> bool:
+    """Whether every column of ``q`` ([K, B]) has one smallest entry, clear of the next."""
+    if q.shape[0] < 2:
+        return True
+    lowest = np.sort(q, axis=0)[:2]
+    return bool(np.all(lowest[1] - lowest[0] > 1e-6 * (1.0 + np.abs(lowest[0]))))
 
 
 def _actor_loss(
