@@ -90,6 +90,7 @@ def check_equation(
         rlverify.errors.ConfigError: for an unknown equation or backend, an implementation
             that is not callable, or conventions that do not apply to the equation.
     """
+    __tracebackhide__ = True  # pytest shows the report, not the kit's frames and locals
     try:
         equation = get_equation(name)
     except KeyError as error:
@@ -265,6 +266,7 @@ def _check(
     max_examples: int,
     shrink: bool,
 ) -> CheckReport:
+    __tracebackhide__ = True
     started = time.perf_counter()
     examples = 0
     max_abs = 0.0

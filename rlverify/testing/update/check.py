@@ -223,6 +223,7 @@ def check_update(
         rlverify.errors.ConfigError: for an unknown algorithm, a step that is not callable, or a
             bad option.
     """
+    __tracebackhide__ = True  # pytest shows the report, not the kit's frames and locals
     step_algorithm(algorithm)
     if not callable(step):
         raise ConfigError(f"step must be callable, got {type(step).__name__}")
