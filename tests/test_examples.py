@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -57,3 +58,19 @@ def test_tiny_sweep() -> None:
     for seed in range(4):
         assert f"seed {seed}: final evaluation" in out
     assert "IQM over 4 seeds:" in out
+
+
+@pytest.mark.parametrize(
+    "values", [[3.0], [1.0, 2.0, 9.0], [1.0, 2.0, 3.0, 100.0], list(range(10))]
+)
+def test_the_tiny_sweeps_iqm_is_the_reports(values: list[float]) -> None:
+    """tiny_sweep.py computes the IQM by hand (scipy is not in the train extra); it must be the
+    one `rlverify report` gives, ``scipy.stats.trim_mean(x, 0.25)``."""
+    pytest.importorskip("scipy")
+    from rlverify.sweep.stats import iqm
+
+    spec = importlib.util.spec_from_file_location("tiny_sweep", EXAMPLES / "tiny_sweep.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.interquartile_mean(values) == pytest.approx(iqm(values), rel=1e-12)
