@@ -133,7 +133,9 @@ def test_the_density_integrates_to_one(
         "noise": ((u - mean) / sigma)[:, None],
     }
     _, log_prob = squashed_gaussian(case)
-    total = np.trapezoid(np.exp(log_prob), np.tanh(u))
+    density, a = np.exp(log_prob), np.tanh(u)
+    # The trapezoid rule written out (numpy.trapezoid is NumPy 2's; the matrix runs 1.26).
+    total = float(np.sum((density[1:] + density[:-1]) / 2 * np.diff(a)))
     assert abs(total - 1.0) < 1e-3, total
 
 
