@@ -24,6 +24,7 @@ from rlverify import reference
 from rlverify.registry.steps.cases import (
     STORED_GAMMA,
     STORED_WIDTH,
+    Arrays,
     BatchArrays,
     Shape,
     StepCase,
@@ -100,11 +101,12 @@ def predict_dqn_call(
     online = network_at(case, call, "q_network")
     declared = _declared_update(wiring, index)
     target_start = call.start["target_network"]
+    moved_before: Arrays | None = None
     if declared is not None and declared[1] == "before":
         # Stable-Baselines3's order: the target moves toward the weights the call started with,
         # and this call's target is computed with the moved network.
-        moved = blend(call.start["q_network"], target_start, declared[0])
-        target = with_parameters(case.networks["target_network"], moved)
+        moved_before = blend(call.start["q_network"], target_start, declared[0])
+        target = with_parameters(case.networks["target_network"], moved_before)
     else:
         target = network_at(case, call, "target_network")
     evaluator = target if wiring.evaluator == "target" else online
@@ -173,11 +175,9 @@ def predict_dqn_call(
     if wiring.dqn_target == "hard":
         target_end = Alternative("", online_after, zero_bound(online_after))
     elif declared is not None:
-        tau, order = declared
-        source = online_after if order == "after" else call.start["q_network"]
-        target_end = Alternative(
-            "", blend(source, target_start, tau), blend_bound(source, target_start)
-        )
+        source = online_after if moved_before is None else call.start["q_network"]
+        moved = blend(source, target_start, declared[0]) if moved_before is None else moved_before
+        target_end = Alternative("", moved, blend_bound(source, target_start))
     return CallPrediction(
         gradients={"optimizer": [Alternative("", gradient, bound)]},
         targets={"target_network": target_end},
