@@ -13,7 +13,8 @@ import pytest
 
 from rlverify.cli import main
 from rlverify.sweep import stats
-from rlverify.sweep.report import build_report, learning_curves
+from rlverify.sweep.plots import learning_curves
+from rlverify.sweep.report import build_report
 
 SCORES = [10.0, 20.0, 30.0, 40.0, 1000.0]
 REACHED_AT = [None, None, (5000, 5.0), (3000, 3.0), (7000, 7.0)]
@@ -286,7 +287,7 @@ def test_every_line_of_the_returns_plot_is_in_its_legend(
 ) -> None:
     """returns.png: the box's median line is named in the legend beside the runs, the IQM and the
     threshold (a line a reader cannot name reads as the mean)."""
-    from rlverify.sweep import report as module
+    from rlverify.sweep import plots as module
 
     saved: dict[str, Any] = {}
     monkeypatch.setattr(module, "_save", lambda figure, path: saved.setdefault(path.name, figure))
