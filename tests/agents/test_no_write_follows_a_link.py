@@ -167,7 +167,7 @@ def test_trial_json_is_never_written_through_a_link(
 ) -> None:
     """What a trial writes in its run folder when it starts (where it runs, how often started)."""
     fake_ray.install(monkeypatch)
-    from rlverify.sweep.engine import _record_start
+    from rlverify.sweep.trial import _record_start
 
     folder = tmp_path / "run"
     folder.mkdir()
@@ -182,7 +182,7 @@ def test_trial_json_is_never_written_through_a_link(
 
 def test_files_copied_from_tunes_storage_never_go_through_a_link(tmp_path: Path) -> None:
     """A trial started again takes Tune's copy of its checkpoint into its run folder."""
-    from rlverify.sweep.engine import _copy
+    from rlverify.sweep.trial import _copy
 
     source, folder = tmp_path / "tune", tmp_path / "run"
     source.mkdir()
