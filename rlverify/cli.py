@@ -405,6 +405,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # last flush cannot fail again on the way out.
         _drop_stdout()
         return 128 + signal.SIGPIPE
+    except OSError as error:
+        # What the system refused and no command turned into a message of its own (a name too
+        # long, a full disk, a permission): its one line, with the file it names.
+        print(f"rlverify {args.command}: error: {error}", file=sys.stderr)
+        return 1
 
 
 def _drop_stdout() -> None:

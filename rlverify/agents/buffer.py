@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import numbers
 import os
 from typing import TYPE_CHECKING, NamedTuple
@@ -76,6 +77,28 @@ def check_fits_in_memory(capacity: int, each: int, what: str) -> None:
         raise ConfigError(
             f"{what} needs {_size(needed)} for its transitions ({each} bytes each); this machine "
             f"has {_size(memory)} of memory"
+        )
+
+
+NETWORK_COPIES = 5
+"""Float32 copies of a network's parameters that training keeps: the online network, its target,
+the gradient and Adam's two moments."""
+
+
+def check_network_fits_in_memory(hidden_sizes: tuple[int, ...], what: str) -> None:
+    """Refuse hidden layers whose weights alone the machine's memory cannot hold in training: the
+    layers between the hidden widths (the input and output layers, which depend on the env, come
+    on top), :data:`NETWORK_COPIES` float32 copies. torch would fail with a bare RuntimeError when
+    the network is built."""
+    memory = physical_memory()
+    weights = sum(a * b + b for a, b in itertools.pairwise(hidden_sizes))
+    needed = NETWORK_COPIES * 4 * weights
+    if memory is not None and needed > memory:
+        raise ConfigError(
+            f"{what} needs at least {_size(needed)} for its network ({weights:,} weights between "
+            f"its hidden layers, {NETWORK_COPIES} float32 copies in training: the network, its "
+            f"target, the gradient and Adam's two moments); this machine has {_size(memory)} of "
+            "memory"
         )
 
 

@@ -12,7 +12,11 @@ import numbers
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
-from rlverify.agents.buffer import check_fits_in_memory, transition_bytes
+from rlverify.agents.buffer import (
+    check_fits_in_memory,
+    check_network_fits_in_memory,
+    transition_bytes,
+)
 from rlverify.errors import ConfigError
 
 _C = TypeVar("_C", "DQNConfig", "DDPGConfig")
@@ -55,6 +59,7 @@ def _hidden(owner: str, name: str, value: object) -> None:
     for width in value:
         if isinstance(width, bool) or not isinstance(width, int) or width < 1:
             raise ConfigError(f"{owner}.{name} must hold positive integers, got {value!r}")
+    check_network_fits_in_memory(value, f"{owner}.{name}={value!r}")
 
 
 def _choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> None:

@@ -134,7 +134,13 @@ class RunFolder:
 
     def _make(self) -> None:
         path = self.path
-        if path.exists() and not path.is_dir():
+        try:
+            is_file = path.exists() and not path.is_dir()
+        except OSError as error:  # a name too long, a parent that cannot be searched
+            raise RunFolderError(
+                f"cannot use {str(path)!r} as the {self.kind} folder: {_reason(error)}"
+            ) from None
+        if is_file:
             raise RunFolderError(f"{str(path)!r} is a file, not a folder: choose another --out")
         if not self.create:
             return

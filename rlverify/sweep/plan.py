@@ -35,6 +35,11 @@ MAX_TRIALS = 100_000
 """The most seeds one ``--seeds`` may name (a range of billions would not fit in memory)."""
 
 
+def _short(spec: str) -> str:
+    """``spec`` quoted, cut to its first 40 characters where longer (a message stays one line)."""
+    return repr(spec) if len(spec) <= 40 else f"{spec[:40]!r}... ({len(spec)} characters)"
+
+
 def parse_seeds(spec: str) -> list[int]:
     """``"0-9"`` → 0..9, ``"0,3,7"`` → [0, 3, 7], ``"0-2,10"`` → [0, 1, 2, 10]; no repeats.
 
@@ -47,6 +52,12 @@ def parse_seeds(spec: str) -> list[int]:
         if match is None:
             raise ConfigError(
                 f"--seeds takes seeds like 0-9 or 0,3,7 (non-negative integers), got {spec!r}"
+            )
+        digits = max(len(match.group(1)), len(match.group(2) or ""))
+        if digits > 100:  # said by its length: int() refuses more than 4300 digits itself
+            raise ConfigError(
+                f"--seeds: a seed must be at most 2**32 - 1 = {MAX_SEED} (torch keeps 32 bits of a "
+                f"seed), got a {digits}-digit number in {_short(spec)}"
             )
         first = int(match.group(1))
         last = int(match.group(2)) if match.group(2) is not None else first

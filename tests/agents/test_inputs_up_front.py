@@ -144,6 +144,32 @@ def test_a_buffer_too_big_for_this_env_is_refused_at_construction(
     ReplayBuffer(1_000_000, 4, ())  # 46 MB fits
 
 
+@pytest.mark.parametrize(
+    ("cls", "field"),
+    [
+        (DQNConfig, "hidden_sizes"),
+        (DDPGConfig, "actor_hidden_sizes"),
+        (DDPGConfig, "critic_hidden_sizes"),
+    ],
+)
+def test_a_network_no_machine_can_hold_is_a_config_error(
+    monkeypatch: pytest.MonkeyPatch, cls: Any, field: str
+) -> None:
+    """hidden_sizes=(100000, 100000) is 10**10 weights between the two layers, 200 GB in five
+    float32 copies: refused when the config is built, naming the field, where torch raised a bare
+    RuntimeError from its allocator when the network was built."""
+    monkeypatch.setattr(buffer_module, "physical_memory", lambda: 10**9)
+    with pytest.raises(
+        ConfigError, match=rf"{cls.__name__}.{field}=\(100000, 100000\) needs at least 200.0 GB"
+    ) as info:
+        cls(**{field: (100_000, 100_000)})
+    assert "\n" not in str(info.value)
+    # 5,000 x 5,000 is 25 million weights, 500 MB in training: it fits in 1 GB
+    cls(**{field: (5_000, 5_000)})
+    with pytest.raises(ConfigError, match=r"needs at least 2\.0 GB"):
+        cls(**{field: (64, 10_000, 10_000)})  # only the layers between hidden widths count
+
+
 def test_without_a_memory_figure_the_buffer_is_not_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(buffer_module, "physical_memory", lambda: None)
     DQNConfig(buffer_size=10**12)  # nothing to compare with; NumPy decides when it allocates

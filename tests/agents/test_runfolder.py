@@ -88,6 +88,27 @@ def test_out_naming_a_file_is_refused(tmp_path: Path) -> None:
     _one_line(info.value)
 
 
+def test_a_name_too_long_for_the_filesystem_is_refused(tmp_path: Path) -> None:
+    """A 300-character --out: one line naming it, where Path.exists raised ENAMETOOLONG."""
+    with pytest.raises(
+        RunFolderError, match=r"cannot use '.*a{300}' as the run folder: File name too long"
+    ) as info:
+        RunFolder(tmp_path / ("a" * 300)).__enter__()
+    _one_line(info.value)
+
+
+def test_the_command_line_turns_what_the_system_refuses_into_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Where no command names the error itself, an OSError is still one line with its file."""
+    from rlverify.cli import main
+
+    assert main(["report", str(tmp_path / ("a" * 300))]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("rlverify report: error: [Errno 36] File name too long: ")
+    assert err.count("\n") == 1
+
+
 def test_a_path_under_a_file_is_refused_naming_the_file(tmp_path: Path) -> None:
     (tmp_path / "file").write_text("x")
     with pytest.raises(RunFolderError, match=r"'.*file' is a file") as info:

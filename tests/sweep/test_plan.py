@@ -34,6 +34,9 @@ def test_parse_seeds(spec: str, seeds: list[int]) -> None:
         (f"0-{2**64}", r"a seed must be at most 2\*\*32 - 1"),  # was an OverflowError
         ("4294967296", r"a seed must be at most 2\*\*32 - 1"),
         ("0-200000", "--seeds names more than 100000 seeds"),
+        # int() refuses strings of more than 4300 digits with a ValueError of its own
+        ("1" + "0" * 5000, r"a seed must be at most .* got a 5001-digit number in '1000"),
+        ("3-1" + "0" * 5000, r"got a 5001-digit number in '3-1000.*\(5003 characters\)$"),
     ],
 )
 def test_bad_seeds(spec: str, match: str) -> None:
