@@ -247,7 +247,7 @@ def _sweep_in(
     """:func:`run_sweep` in the sweep folder it holds."""
     from ray import tune
 
-    from rlverify.sweep.report import write_report
+    from rlverify.sweep.report import collect_runs, write_report
 
     sweep_file = root / SWEEP_FILE
     nodes: dict[str, dict[str, Any]] = {}
@@ -267,7 +267,20 @@ def _sweep_in(
             f"{str(root)!r} already holds a sweep; pass --resume to continue it or choose "
             f"another --out"
         )
-    pending = [t for t in plan.trials if not (run_folder(root, t) / SUMMARY).is_file()]
+    pending = list(plan.trials)
+    if resume and (root / "runs").is_dir():
+        # A finished run counts only where its summary, checkpoint and the plan agree; one whose
+        # final evaluation was interrupted is pending (its trial only evaluates it, as
+        # ``train --resume`` does).
+        finished, _, refused = collect_runs(root, plan)
+        if refused:
+            reasons = "; ".join(f"{r['run']}: {r['why']}" for r in refused)
+            raise ConfigError(
+                f"{str(root / 'runs')!r} holds runs that are not this sweep's ({reasons}); move "
+                f"them out of the folder and run again"
+            )
+        done = {run["run"] for run in finished}
+        pending = [t for t in plan.trials if t.name not in done]
 
     def record() -> None:
         document = {
@@ -429,6 +442,9 @@ def sweep_command(
         print(
             f"rlverify sweep: unfinished runs: {', '.join(report['unfinished'])}", file=sys.stderr
         )
+        code = 1
+    for run in report["refused"]:
+        print(f"rlverify sweep: refused {run['run']}: {run['why']}", file=sys.stderr)
         code = 1
     missing = [t.name for t in plan.trials if not (run_folder(directory, t) / SUMMARY).is_file()]
     if missing and not report["unfinished"]:

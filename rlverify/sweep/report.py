@@ -21,7 +21,8 @@ from rlverify.agents.commands import SUMMARY
 from rlverify.agents.runfolder import write_text
 from rlverify.errors import ConfigError
 from rlverify.sweep import stats
-from rlverify.sweep.plan import SWEEP_FILE, TRIAL_FILE
+from rlverify.sweep.agreement import planned, refusal
+from rlverify.sweep.plan import SWEEP_FILE, TRIAL_FILE, Plan
 from rlverify.sweep.plots import CURVES, PROFILE, RETURNS, learning_curves, write_plots
 
 REPORT_JSON = "report.json"
@@ -144,8 +145,12 @@ def _engine(path: Path, sweep: dict[str, Any]) -> dict[str, Any]:
     return {**engine, "nodes": [dict(n) for n in nodes or []]}
 
 
-def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
-    """The finished runs under ``directory/runs`` (one record each) and the unfinished ones' names.
+def collect_runs(
+    directory: Path, plan: Plan | None = None
+) -> tuple[list[dict[str, Any]], list[str], list[dict[str, str]]]:
+    """The finished runs under ``directory/runs`` (one record each), the unfinished ones' names,
+    and the runs refused (``{"run": name, "why": reason}``): those whose summary, checkpoint and
+    ``plan`` disagree (:func:`rlverify.sweep.agreement.refusal`).
 
     A ``summary.json`` or ``trial.json`` that does not hold what ``rlverify train`` writes (a key
     missing, a value of the wrong type, a figure that is not finite) is a one-line ConfigError
@@ -156,6 +161,7 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
         raise ConfigError(f"{str(directory)!r} holds no sweep: there is no {str(runs_dir)!r}")
     runs: list[dict[str, Any]] = []
     unfinished: list[str] = []
+    refused: list[dict[str, str]] = []
     for folder in sorted(p for p in runs_dir.iterdir() if not p.name.startswith(".")):
         if not folder.is_dir() or not (folder / SUMMARY).is_file():
             unfinished.append(folder.name)
@@ -167,6 +173,10 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
         _checked(folder / SUMMARY, summary, _SUMMARY_FIELDS)
         trial = read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
         _checked(folder / TRIAL_FILE, trial, _TRIAL_FIELDS)
+        why = refusal(folder, summary, plan)
+        if why is not None:
+            refused.append({"run": folder.name, "why": why})
+            continue
         runs.append(
             {
                 "run": folder.name,
@@ -191,7 +201,7 @@ def collect_runs(directory: Path) -> tuple[list[dict[str, Any]], list[str]]:
             }
         )
     runs.sort(key=lambda r: (r["algo"], r["env_id"], r["seed"]))
-    return runs, unfinished
+    return runs, unfinished, refused
 
 
 def _interval(values: tuple[float, float]) -> list[float]:
@@ -272,9 +282,9 @@ def build_report(directory: str | Path) -> dict[str, Any]:
     root = Path(directory)
     if not root.is_dir():
         raise ConfigError(f"{str(root)!r} does not exist or is not a folder")
-    runs, unfinished = collect_runs(root)
     sweep = read_json(root / SWEEP_FILE) if (root / SWEEP_FILE).is_file() else {}
     engine = _engine(root / SWEEP_FILE, sweep)
+    runs, unfinished, refused = collect_runs(root, planned(sweep.get("plan")))
     nodes = list(engine.get("nodes") or [])
     known = {node.get("node_id") for node in nodes}
     for run in runs:  # a node that joined after the sweep started still ran trials
@@ -302,6 +312,7 @@ def build_report(directory: str | Path) -> dict[str, Any]:
         },
         "runs": runs,
         "unfinished": unfinished,
+        "refused": refused,
         "aggregates": aggregate(runs),
     }
 
@@ -380,6 +391,8 @@ def render_markdown(report: dict[str, Any]) -> str:
         )
     if report["unfinished"]:
         parts += ["", f"Unfinished: {', '.join(report['unfinished'])}."]
+    for run in report["refused"]:
+        parts += ["", f"Refused (not a run of this sweep's plan): {run['run']}: {run['why']}."]
     parts += [
         "",
         f"![learning curves]({CURVES})",
@@ -423,5 +436,7 @@ def report_command(directory: str) -> int:
     print(summary_table(report))
     if report["unfinished"]:
         print(f"unfinished runs (not in the report): {', '.join(report['unfinished'])}")
+    for run in report["refused"]:
+        print(f"refused (not in the report): {run['run']}: {run['why']}")
     print(f"wrote {Path(directory) / REPORT_JSON}, {REPORT_MD} and the plots")
     return 0

@@ -41,5 +41,6 @@ def test_every_preset_reaches_its_threshold_on_seeds_0_to_4(tmp_path: Path) -> N
     ]
     assert not below, "below the threshold: " + "; ".join(below)
     assert report["unfinished"] == [], f"unfinished runs: {report['unfinished']}"
+    assert report["refused"] == [], f"refused runs: {report['refused']}"
     assert len(report["runs"]) == 20
     assert code == 0
