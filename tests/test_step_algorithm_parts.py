@@ -121,7 +121,7 @@ def test_a_second_form_must_say_what_declares_it() -> None:
 def test_an_unknown_algorithm_is_refused_naming_the_known_ones() -> None:
     from rlverify.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=r"one of dqn, double_dqn, ddpg, td3; got 'nosuch'"):
+    with pytest.raises(ConfigError, match=r"one of dqn, double_dqn, ddpg, td3, sac; got 'nosuch'"):
         step_algorithm("nosuch")
 
 

@@ -14,6 +14,7 @@ __all__ = [
     "ConcatCritic",
     "GaussianActor",
     "RecordingCritic",
+    "ScalarParameter",
     "torch_actor",
     "torch_critic",
     "torch_gaussian_actor",
@@ -111,3 +112,12 @@ def _record(value: object) -> Any:
     if isinstance(value, Tensor):
         return value.detach().cpu().double().numpy().copy()
     return None
+
+
+class ScalarParameter(nn.Module):
+    """One bare 0-d parameter as a module (SAC's ``log_alpha``), so that the kit records and
+    optimises it as it does a network; a step is handed :attr:`value` itself."""
+
+    def __init__(self, value: float, dtype: torch.dtype = torch.float32) -> None:
+        super().__init__()
+        self.value = nn.Parameter(torch.tensor(value, dtype=dtype))

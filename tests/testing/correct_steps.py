@@ -33,6 +33,10 @@ __all__ = [
     "double_dqn_target",
     "dqn_step",
     "dqn_step_zero_grad_last",
+    "sac_step_cleanrl",
+    "sac_step_cleanrl_fresh_noise",
+    "sac_step_fixed_alpha",
+    "sac_step_sb3",
     "sb3_ddpg_step",
     "sb3_dqn_step",
     "sb3_td3_step",
@@ -382,3 +386,195 @@ def td3_step_two_optimizers_one_backward(
             ):
                 for t, p in zip(target.parameters(), online.parameters(), strict=True):
                     t.mul_(1 - tau).add_(p, alpha=tau)
+
+
+# --- SAC --------------------------------------------------------------------------------------
+
+
+def _sac_soft_target(
+    batch: Batch,
+    actor: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    next_noise: Tensor,
+    alpha: Tensor | float,
+    gamma: float,
+) -> Tensor:
+    from rlverify.torch import squashed_gaussian
+
+    with torch.no_grad():
+        next_action, next_log_prob = squashed_gaussian(*actor(batch.next_observations), next_noise)
+        s2 = batch.next_observations
+        soft = (
+            torch.min(critic_1_target(s2, next_action), critic_2_target(s2, next_action)).squeeze(1)
+            - alpha * next_log_prob
+        )
+        return batch.rewards + gamma * (~batch.terminated).float() * soft
+
+
+def _sac_critics(
+    batch: Batch, critic_1: nn.Module, critic_2: nn.Module, y: Tensor, optimizer: Optimizer
+) -> None:
+    q_1 = critic_1(batch.observations, batch.actions).squeeze(1)
+    q_2 = critic_2(batch.observations, batch.actions).squeeze(1)
+    loss = F.mse_loss(q_1, y) + F.mse_loss(q_2, y)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+def _sac_targets(pairs: tuple[tuple[nn.Module, nn.Module], ...], tau: float) -> None:
+    with torch.no_grad():
+        for target, online in pairs:
+            for t, p in zip(target.parameters(), online.parameters(), strict=True):
+                t.lerp_(p, tau)
+
+
+def sac_step_sb3(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    log_alpha: Tensor,
+    actor_optimizer: Optimizer,
+    alpha_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    target_entropy: float,
+    noise: Tensor,
+    next_noise: Tensor,
+) -> None:
+    """Stable-Baselines3's SAC.train order: the temperature first, from the current actor's log π
+    (one sample, kept for the actor loss), then the critics, then the actor, then the targets."""
+    from rlverify.torch import squashed_gaussian
+
+    action, log_prob = squashed_gaussian(*actor(batch.observations), noise)
+    alpha = torch.exp(log_alpha.detach())
+    alpha_loss = -(log_alpha * (log_prob + target_entropy).detach()).mean()
+    alpha_optimizer.zero_grad()
+    alpha_loss.backward()
+    alpha_optimizer.step()
+    y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
+    _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
+    q = torch.min(critic_1(batch.observations, action), critic_2(batch.observations, action))
+    actor_loss = (alpha * log_prob - q.squeeze(1)).mean()
+    actor_optimizer.zero_grad()
+    actor_loss.backward()
+    actor_optimizer.step()
+    _sac_targets(((critic_1_target, critic_1), (critic_2_target, critic_2)), tau)
+
+
+def sac_step_cleanrl(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    log_alpha: Tensor,
+    actor_optimizer: Optimizer,
+    alpha_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    target_entropy: float,
+    noise: Tensor,
+    next_noise: Tensor,
+) -> None:
+    """CleanRL's sac_continuous_action.py order: critics, actor, then the temperature on
+    −α·(log π + H̄) at the stepped actor (reusing noise: checked with temperature_loss="alpha")."""
+    from rlverify.torch import squashed_gaussian
+
+    alpha = log_alpha.exp().item()
+    y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
+    _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
+    pi, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+    min_q = torch.min(critic_1(batch.observations, pi), critic_2(batch.observations, pi))
+    actor_loss = (alpha * log_pi - min_q.view(-1)).mean()
+    actor_optimizer.zero_grad()
+    actor_loss.backward()
+    actor_optimizer.step()
+    with torch.no_grad():
+        _, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+    alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
+    alpha_optimizer.zero_grad()
+    alpha_loss.backward()
+    alpha_optimizer.step()
+    _sac_targets(((critic_1_target, critic_1), (critic_2_target, critic_2)), tau)
+
+
+def sac_step_cleanrl_fresh_noise(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    log_alpha: Tensor,
+    actor_optimizer: Optimizer,
+    alpha_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    target_entropy: float,
+    noise: Tensor,
+    next_noise: Tensor,
+    temperature_noise: Tensor,
+) -> None:
+    """CleanRL's order with its fresh sample for the temperature: the kit hands that draw in as
+    temperature_noise to a step that declares it; the log-α form of the loss."""
+    from rlverify.torch import sac_temperature_loss, squashed_gaussian
+
+    alpha = log_alpha.exp().item()
+    y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
+    _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
+    pi, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+    min_q = torch.min(critic_1(batch.observations, pi), critic_2(batch.observations, pi))
+    actor_loss = (alpha * log_pi - min_q.view(-1)).mean()
+    actor_optimizer.zero_grad()
+    actor_loss.backward()
+    actor_optimizer.step()
+    with torch.no_grad():
+        _, log_pi = squashed_gaussian(*actor(batch.observations), temperature_noise)
+    alpha_loss = sac_temperature_loss(log_alpha, log_pi, target_entropy=target_entropy)
+    alpha_optimizer.zero_grad()
+    alpha_loss.backward()
+    alpha_optimizer.step()
+    _sac_targets(((critic_1_target, critic_1), (critic_2_target, critic_2)), tau)
+
+
+def sac_step_fixed_alpha(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    next_noise: Tensor,
+    alpha: float,
+) -> None:
+    """A fixed temperature (SB3's ent_coef=0.2, CleanRL without autotune): critics, actor,
+    targets, with the actor's loss through rlverify.torch.sac_actor_loss."""
+    from rlverify.torch import sac_actor_loss
+
+    y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
+    _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
+    loss = sac_actor_loss(
+        batch.observations, noise, actor=actor, critics=[critic_1, critic_2], alpha=alpha
+    )
+    actor_optimizer.zero_grad()
+    loss.backward()
+    actor_optimizer.step()
+    _sac_targets(((critic_1_target, critic_1), (critic_2_target, critic_2)), tau)

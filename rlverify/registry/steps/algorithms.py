@@ -12,11 +12,12 @@ from rlverify.registry.steps.ddpg import DDPG
 from rlverify.registry.steps.double_dqn import DOUBLE_DQN
 from rlverify.registry.steps.dqn import DQN
 from rlverify.registry.steps.record import StepAlgorithm
+from rlverify.registry.steps.sac import SAC
 from rlverify.registry.steps.td3 import TD3
 
 __all__ = ["STEP_ALGORITHMS", "register", "step_algorithm"]
 
-STEP_ALGORITHMS: dict[str, StepAlgorithm] = {a.name: a for a in (DQN, DOUBLE_DQN, DDPG, TD3)}
+STEP_ALGORITHMS: dict[str, StepAlgorithm] = {a.name: a for a in (DQN, DOUBLE_DQN, DDPG, TD3, SAC)}
 """Every step algorithm the kit checks, by name, in the order the docs list them."""
 
 

@@ -115,6 +115,19 @@ class StepCase:
     """The actor and the targets update on every ``policy_delay``-th call."""
     form: int = 0
     """Which of the algorithm's optimiser layouts (``StepAlgorithm.forms``) the step declares."""
+    next_noises: tuple[NDArray[np.float64], ...] | None = field(default=None, hash=False)
+    """SAC: the reparameterisation noise ``ε'`` of the next action of each call, ``[B, A]`` (the
+    step's ``next_noise``; its ``noise``, at the batch's observations, is :attr:`noises`)."""
+    temperature_noises: tuple[NDArray[np.float64], ...] | None = field(default=None, hash=False)
+    """SAC: the fresh noise of each call for a temperature loss taken after the actor's step
+    (CleanRL's), ``[B, A]``; handed in as ``temperature_noise`` to a step that declares it."""
+    scalars: Mapping[str, float] = field(default_factory=dict, hash=False)
+    """Parameters a step is handed as a bare 0-d tensor rather than a module (SAC's
+    ``log_alpha``), by keyword, with their starting values."""
+    alpha: float | None = None
+    """SAC: the fixed temperature of a step that declares ``alpha``."""
+    target_entropy: float | None = None
+    """SAC: the target entropy ``H̄`` of the temperature's loss."""
 
     @property
     def batch_size(self) -> int:

@@ -58,6 +58,11 @@ class StepForm:
     a record has none (it is the one a step gets otherwise)."""
     stepped: str = "each optimiser stepped once per call, and no other optimiser"
     """What the check says it checked of the optimiser steps in this form."""
+    without: frozenset[str] = frozenset()
+    """Networks and hyperparameters of the record that a step of this form does not take (SAC's
+    fixed temperature takes no ``log_alpha``)."""
+    adds: tuple[str, ...] = ()
+    """Keywords a step of this form takes after the record's hyperparameters."""
 
 
 PARTS = (
@@ -179,7 +184,13 @@ class StepAlgorithm:
     def signature(self, form: int = 0) -> tuple[str, ...]:
         """The keywords a step of ``form`` takes after the batch: the networks, the optimisers
         (alphabetically) and the hyperparameters."""
-        return (*self.networks, *sorted(self.forms[form].optimizers), *self.hyperparameters)
+        chosen = self.forms[form]
+        return (
+            *(n for n in self.networks if n not in chosen.without),
+            *sorted(chosen.optimizers),
+            *(h for h in self.hyperparameters if h not in chosen.without),
+            *chosen.adds,
+        )
 
     def form_of(self, parameters: frozenset[str] | None) -> int:
         """The form a step whose signature names ``parameters`` declares (``None``: the signature

@@ -23,7 +23,7 @@ import inspect
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
 from rlverify.errors import ConfigError
@@ -101,6 +101,7 @@ def _check(
     layout: str,
     explore: Explore,
     target_update: TargetUpdate | None = None,
+    declared: dict[str, Any] | None = None,
 ) -> tuple[UpdateReport | None, UpdateMismatch | None]:
     """The one sequence of a step check: the record, the signature, the runs, then the report or
     the mismatch with its diagnosis."""
@@ -122,7 +123,9 @@ def _check(
             seconds=time.perf_counter() - started,
             conventions=layout,
         )
-    wiring = record.wiring(loss=loss, clip=max_grad_norm, target_update=target_update)
+    wiring = record.wiring(
+        loss=loss, clip=max_grad_norm, target_update=target_update, **(declared or {})
+    )
     with single_threaded():
         outcome = explore(record, form, wiring, started)
     problem = outcome.problem
@@ -167,6 +170,7 @@ def check_update(
     optimizer: OptimizerFactory | None = None,
     shrink: bool = True,
     target_update: TargetUpdate | None = None,
+    temperature_loss: Literal["log_alpha", "alpha"] | None = None,
 ) -> UpdateReport:
     """Check a whole update step of ``algorithm`` against rlverify's reference.
 
@@ -178,6 +182,20 @@ def check_update(
     - ``"ddpg"``: ``step(batch, *, actor, critic, actor_target, critic_target, actor_optimizer,
       critic_optimizer, gamma, tau)``: the critic's step, the actor's step, and the soft update of
       both targets.
+    - ``"sac"``: ``step(batch, *, actor, critic_1, critic_2, critic_1_target, critic_2_target,
+      log_alpha, actor_optimizer, alpha_optimizer, critic_optimizer, gamma, tau, target_entropy,
+      noise, next_noise)``: the critics on ``y = r + γ(1 − terminated)(min_k Q'_k(s', a') −
+      α log π(a'|s'))`` with ``a'`` from the online actor at ``next_noise``, the actor on
+      ``mean(α log π(ã|s) − min_k Q_k(s, ã))`` at ``noise``, ``log_alpha`` on
+      ``−log α·(log π + H̄)`` (``temperature_loss="alpha"``: CleanRL's ``−α·(log π + H̄)``), the
+      soft update of both critic targets; α is ``exp(log_alpha)`` as the call found it. The
+      actor is a :class:`~rlverify.testing.torch_networks.GaussianActor` (``s ↦ (mean,
+      log_std)``); ``noise`` and ``next_noise`` are standard normal ``[B, A]`` draws of the kit
+      (use ``rlverify.torch.squashed_gaussian``). The temperature's log π may be the actor's
+      before its step at ``noise`` (Stable-Baselines3's order) or after it (CleanRL's), at
+      ``noise`` or, for a step that declares ``temperature_noise``, at that fresh draw. A step
+      that declares ``alpha`` in place of ``log_alpha``, ``alpha_optimizer`` and
+      ``target_entropy`` has a fixed temperature.
     - ``"td3"``: ``step(batch, *, actor, critic_1, critic_2, actor_target, critic_1_target,
       critic_2_target, actor_optimizer, critic_optimizer, gamma, tau, noise, noise_clip,
       policy_delay, n_updates)``: the critic step on the sum of both critics' squared errors to
@@ -197,7 +215,7 @@ def check_update(
     ordinary torch optimisers over the online networks' parameters.
 
     Args:
-        algorithm: ``"dqn"``, ``"double_dqn"``, ``"ddpg"`` or ``"td3"``.
+        algorithm: ``"dqn"``, ``"double_dqn"``, ``"ddpg"``, ``"td3"`` or ``"sac"``.
         step: the update step.
         max_examples: Hypothesis examples (each calls the step twice).
         loss: the TD loss the step minimises: ``"mse"`` (the handout's) or ``"huber"`` (smooth L1
@@ -213,6 +231,10 @@ def check_update(
             a copy every N calls, after or before the gradient step); the kit predicts the target
             network after each call and calls the step a multiple of N times per example.
             ``None``: the step leaves its target alone.
+
+        temperature_loss: for ``"sac"``, the temperature loss the step minimises:
+            ``"log_alpha"`` (``−log α·(log π + H̄)``, the default) or ``"alpha"``
+            (``−α·(log π + H̄)``, CleanRL's).
 
     Returns:
         An :class:`UpdateReport` when every example agrees.
@@ -234,6 +256,7 @@ def check_update(
     if max_examples < 1:
         raise ConfigError(f"max_examples must be at least 1, got {max_examples!r}")
     _check_target_update(algorithm, target_update)
+    declared = _declared_temperature(algorithm, temperature_loss)
     calls = 2 if target_update is None else max(2, target_update.every)
     layout = conventions or Conventions()
 
@@ -260,6 +283,7 @@ def check_update(
         layout=layout.describe(),
         explore=explore,
         target_update=target_update,
+        declared=declared,
     )
     if mismatch is not None:
         raise mismatch
@@ -301,6 +325,19 @@ def check_on_case(
         layout="as stored",
         explore=explore,
     )
+
+
+def _declared_temperature(algorithm: str, temperature_loss: object) -> dict[str, Any]:
+    if temperature_loss is None:
+        return {}
+    wiring = step_algorithm(algorithm).wiring
+    if "temperature_loss" not in {f.name for f in fields(wiring)}:
+        raise ConfigError(f"temperature_loss does not apply to {algorithm!r}: its step has none")
+    if temperature_loss not in ("log_alpha", "alpha"):
+        raise ConfigError(
+            f"temperature_loss must be 'log_alpha' or 'alpha', got {temperature_loss!r}"
+        )
+    return {"temperature_loss": temperature_loss}
 
 
 def _check_target_update(algorithm: str, target_update: object) -> None:

@@ -54,7 +54,9 @@ def format_case(case: StepCase) -> list[str]:
     lines.append(
         f"  gamma = {case.gamma!r}" + (f", tau = {case.tau!r}" if case.tau is not None else "")
     )
-    if case.noises is not None:
+    if case.next_noises is not None:
+        lines += _format_sac(case)
+    elif case.noises is not None:
         lines.append(f"  noise_clip = {case.noise_clip!r}, policy_delay = {case.policy_delay!r}")
         lines += [
             f"  noise of call {index + 1} (n_updates = {index + 1}) = {_array(noise)}"
@@ -63,7 +65,25 @@ def format_case(case: StepCase) -> list[str]:
     return lines
 
 
+def _format_sac(case: StepCase) -> list[str]:
+    lines = [f"  {name} = {value!r}" for name, value in case.scalars.items()]
+    lines.append(
+        f"  alpha (when declared) = {case.alpha!r}, target_entropy = {case.target_entropy!r}"
+    )
+    for index in range(len(case.batches)):
+        for word, noises in (
+            ("noise", case.noises),
+            ("next_noise", case.next_noises),
+            ("temperature_noise", case.temperature_noises),
+        ):
+            if noises is not None:
+                lines.append(f"  {word} of call {index + 1} = {_array(noises[index])}")
+    return lines
+
+
 def parameter_names(case: StepCase, network: str) -> list[str]:
+    if network in case.scalars:
+        return [network]
     params = case.networks[network]
     prefix = "network." if params.is_critic else ""
     return [

@@ -28,6 +28,7 @@ from torch.optim.optimizer import (
 from rlverify.registry.steps.cases import Arrays, StepCase
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.trajectory import CallRecord, StepEvent, Trajectory
+from rlverify.registry.torch_networks import ScalarParameter, torch_gaussian_actor
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
 
@@ -84,11 +85,20 @@ def _gradients(parameters: Iterable[Tensor]) -> tuple[Arrays, tuple[int, ...]]:
 def build_networks(
     record: StepAlgorithm, case: StepCase, dtype: torch.dtype = torch.float32
 ) -> dict[str, nn.Module]:
-    """The case's networks as torch modules: critics, the record's actors, Q-networks."""
+    """The case's networks as torch modules: critics, the record's actors, Q-networks; a bare
+    0-d parameter of the case (``case.scalars``) as a module holding it. The networks the case's
+    form does not take are left out."""
     modules: dict[str, nn.Module] = {}
     for name in record.networks:
+        if name in record.forms[case.form].without:
+            continue
+        if name in case.scalars:
+            modules[name] = ScalarParameter(case.scalars[name], dtype)
+            continue
         params = case.networks[name]
-        if params.is_critic:
+        if params.is_gaussian_actor:
+            modules[name] = torch_gaussian_actor(params, dtype)
+        elif params.is_critic:
             modules[name] = torch_critic(params, dtype)
         elif name in record.actors:
             modules[name] = torch_actor(params, dtype)
@@ -155,13 +165,18 @@ def run_step(
     def post_hook(_opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
         current[-1].events[-1].after = snapshot()
 
-    networks: dict[str, Any] = dict(modules) | optimizers
+    networks: dict[str, Any] = {
+        name: module.value if isinstance(module, ScalarParameter) else module
+        for name, module in modules.items()
+    } | optimizers
+    accepted = set(record.signature(case.form))
     for index, arrays in enumerate(case.batches):
         keywords = networks | {
             key: torch.tensor(value, dtype=torch.float32)
             if isinstance(value, np.ndarray)
             else value
             for key, value in record.keywords(case, index).items()
+            if key in accepted
         }
         batch = conventions.batch(arrays) if batches is None else batches[index]
         given.append(
@@ -184,11 +199,13 @@ def run_step(
             post.remove()
         run.warned += [f"{w.category.__name__}: {w.message}" for w in caught]
         call.end = snapshot()
-        for network in record.owned():
+        for network in record.owned(case.form):
             call.leftover[network] = _gradients(modules[network].parameters())[0]
         call.target_grads = tuple(
             target
-            for target in (record.targets[n] for n in record.owned())
+            for target in (
+                record.targets[n] for n in record.owned(case.form) if n in record.targets
+            )
             if any(p.grad is not None for p in modules[target].parameters())
         )
         run.trajectory.calls.append(call)
