@@ -1206,6 +1206,266 @@ def td3_two_forgets_critic_2_target(
         td3_soft_updates(k, ("actor", "critic_1"))
 
 
+# --- SAC ----------------------------------------------------------------------------------------
+# A SAC step takes 14 keywords (13 with a fixed alpha); these entries take them as **k. Each is
+# Stable-Baselines3's order (temperature, critics, actor, targets) with one part changed.
+
+
+def sac_sample(actor: nn.Module, states: Tensor, noise: Tensor) -> tuple[Tensor, Tensor]:
+    from rlverify.torch import squashed_gaussian
+
+    action, log_prob = squashed_gaussian(*actor(states), noise)
+    return action, log_prob
+
+
+def sac_min(k: dict[str, Any], states: Tensor, actions: Tensor, suffix: str = "") -> Tensor:
+    values: Tensor = torch.min(
+        k["critic_1" + suffix](states, actions), k["critic_2" + suffix](states, actions)
+    )
+    return values.squeeze(1)
+
+
+def sac_alpha(k: dict[str, Any]) -> Tensor:
+    return torch.exp(k["log_alpha"].detach())
+
+
+def sac_temperature_step(k: dict[str, Any], log_prob: Tensor, sign: float = 1.0) -> None:
+    loss = -sign * (k["log_alpha"] * (log_prob + k["target_entropy"]).detach()).mean()
+    fit(loss, k["alpha_optimizer"])
+
+
+def sac_target(
+    batch: Batch,
+    k: dict[str, Any],
+    *,
+    entropy: float = -1.0,
+    suffix: str = "_target",
+    noise: str = "next_noise",
+    alpha: Tensor | float | None = None,
+) -> Tensor:
+    with torch.no_grad():
+        s2 = batch.next_observations
+        action, log_prob = sac_sample(k["actor"], s2, k[noise])
+        a = sac_alpha(k) if alpha is None else alpha
+        soft = sac_min(k, s2, action, suffix) + entropy * a * log_prob
+        y: Tensor = batch.rewards + k["gamma"] * not_done(batch) * soft
+        return y
+
+
+def sac_critic_step(batch: Batch, k: dict[str, Any], y: Tensor) -> None:
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    fit(F.mse_loss(q1, y) + F.mse_loss(q2, y), k["critic_optimizer"])
+
+
+def sac_actor_step(
+    batch: Batch, k: dict[str, Any], action: Tensor, log_prob: Tensor, alpha: Tensor | float
+) -> None:
+    fit((alpha * log_prob - sac_min(k, batch.observations, action)).mean(), k["actor_optimizer"])
+
+
+def sac_soft_updates(k: dict[str, Any], tau: float | None = None) -> None:
+    for name in ("critic_1", "critic_2"):
+        soft_update(k[f"{name}_target"], k[name], k["tau"] if tau is None else tau)
+
+
+def sac_sb3_order(
+    batch: Batch, k: dict[str, Any], y: Tensor | None = None, temperature_sign: float = 1.0
+) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob, temperature_sign)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha) if y is None else y)
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
+def sac_target_from_online_critics(batch: Batch, **k: Any) -> None:
+    sac_sb3_order(batch, k, sac_target(batch, k, suffix=""))
+
+
+def sac_target_without_entropy(batch: Batch, **k: Any) -> None:
+    sac_sb3_order(batch, k, sac_target(batch, k, entropy=0.0))
+
+
+def sac_target_adds_entropy(batch: Batch, **k: Any) -> None:
+    sac_sb3_order(batch, k, sac_target(batch, k, entropy=1.0))
+
+
+def sac_next_action_with_current_noise(batch: Batch, **k: Any) -> None:
+    sac_sb3_order(batch, k, sac_target(batch, k, noise="noise"))
+
+
+def sac_target_from_one_critic(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        s2 = batch.next_observations
+        action, log_prob = sac_sample(k["actor"], s2, k["next_noise"])
+        v = k["critic_1_target"](s2, action).squeeze(1) - sac_alpha(k) * log_prob
+        y = batch.rewards + k["gamma"] * not_done(batch) * v
+    sac_sb3_order(batch, k, y)
+
+
+def sac_target_max_of_critics(batch: Batch, **k: Any) -> None:
+    with torch.no_grad():
+        s2 = batch.next_observations
+        action, log_prob = sac_sample(k["actor"], s2, k["next_noise"])
+        q = torch.max(k["critic_1_target"](s2, action), k["critic_2_target"](s2, action))
+        y = batch.rewards + k["gamma"] * not_done(batch) * (q.squeeze(1) - sac_alpha(k) * log_prob)
+    sac_sb3_order(batch, k, y)
+
+
+def sac_done_is_terminated_or_truncated(batch: Batch, **k: Any) -> None:
+    done = (batch.terminated | batch.truncated).float()
+    with torch.no_grad():
+        s2 = batch.next_observations
+        action, log_prob = sac_sample(k["actor"], s2, k["next_noise"])
+        soft = sac_min(k, s2, action, "_target") - sac_alpha(k) * log_prob
+        y = batch.rewards + k["gamma"] * (1 - done) * soft
+    sac_sb3_order(batch, k, y)
+
+
+def sac_actor_on_target_critics(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    q = sac_min(k, batch.observations, action, "_target")
+    fit((alpha * log_prob - q).mean(), k["actor_optimizer"])
+    sac_soft_updates(k)
+
+
+def sac_actor_on_critic_1(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    q = k["critic_1"](batch.observations, action).squeeze(1)
+    fit((alpha * log_prob - q).mean(), k["actor_optimizer"])
+    sac_soft_updates(k)
+
+
+def sac_actor_without_entropy(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    fit(-sac_min(k, batch.observations, action).mean(), k["actor_optimizer"])
+    sac_soft_updates(k)
+
+
+def sac_one_backward_for_actor_and_temperature(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    actor_loss = (alpha * log_prob - sac_min(k, batch.observations, action)).mean()
+    alpha_loss = -(k["log_alpha"] * (log_prob + k["target_entropy"])).mean()  # not detached
+    k["actor_optimizer"].zero_grad()
+    k["alpha_optimizer"].zero_grad()
+    (actor_loss + alpha_loss).backward()
+    k["actor_optimizer"].step()
+    k["alpha_optimizer"].step()
+    sac_soft_updates(k)
+
+
+def sac_temperature_sign_flipped(batch: Batch, **k: Any) -> None:
+    sac_sb3_order(batch, k, temperature_sign=-1.0)
+
+
+def sac_target_entropy_from_action_size(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    entropy = -float(action.shape[1])  # SB3's "auto", not the argument
+    fit(-(k["log_alpha"] * (log_prob + entropy).detach()).mean(), k["alpha_optimizer"])
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
+def sac_alpha_never_stepped(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    k["alpha_optimizer"].zero_grad()
+    (-(k["log_alpha"] * (log_prob + k["target_entropy"]).detach()).mean()).backward()
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
+def sac_targets_never_updated(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    sac_actor_step(batch, k, action, log_prob, alpha)
+
+
+def sac_targets_with_one_minus_tau(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k, 1.0 - k["tau"])
+
+
+def sac_critic_without_zero_grad(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    y = sac_target(batch, k, alpha=alpha)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    (F.mse_loss(q1, y) + F.mse_loss(q2, y)).backward()
+    k["critic_optimizer"].step()
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
+def sac_alpha_without_zero_grad(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    (-(k["log_alpha"] * (log_prob + k["target_entropy"]).detach()).mean()).backward()
+    k["alpha_optimizer"].step()
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
+def sac_cleanrl_alpha_form_undeclared(batch: Batch, **k: Any) -> None:
+    alpha = sac_alpha(k)
+    sac_critic_step(batch, k, sac_target(batch, k, alpha=alpha))
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    with torch.no_grad():
+        _, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    fit((-k["log_alpha"].exp() * (log_prob + k["target_entropy"])).mean(), k["alpha_optimizer"])
+    sac_soft_updates(k)
+
+
+def sac_fixed_alpha_target_without_entropy(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    actor_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    noise: Tensor,
+    next_noise: Tensor,
+    alpha: float,
+) -> None:
+    k: dict[str, Any] = dict(locals())
+    del k["batch"]
+    sac_critic_step(batch, k, sac_target(batch, k, entropy=0.0, alpha=alpha))
+    action, log_prob = sac_sample(actor, batch.observations, noise)
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
 STEP_CATALOGUE: tuple[StepBug, ...] = (
     *(
         StepBug(algorithm, bug, step)
@@ -1289,6 +1549,26 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("td3", "missing_zero_grad", td3_two_critic_2_without_zero_grad),
     StepBug("td3", "second_critic_not_trained", td3_two_critic_2_loss_on_critic_1),
     StepBug("td3", "critic_2_target_not_updated", td3_two_forgets_critic_2_target),
+    StepBug("sac", "target_uses_online_critics", sac_target_from_online_critics),
+    StepBug("sac", "no_entropy_in_target", sac_target_without_entropy),
+    StepBug("sac", "entropy_added_in_target", sac_target_adds_entropy),
+    StepBug("sac", "next_action_with_current_noise", sac_next_action_with_current_noise),
+    StepBug("sac", "single_target_critic", sac_target_from_one_critic),
+    StepBug("sac", "max_of_target_critics", sac_target_max_of_critics),
+    StepBug("sac", "truncation_as_terminal", sac_done_is_terminated_or_truncated),
+    StepBug("sac", "actor_on_target_critics", sac_actor_on_target_critics),
+    StepBug("sac", "actor_on_one_critic", sac_actor_on_critic_1),
+    StepBug("sac", "actor_without_entropy", sac_actor_without_entropy),
+    StepBug("sac", "temperature_on_actor_graph", sac_one_backward_for_actor_and_temperature),
+    StepBug("sac", "temperature_loss_sign", sac_temperature_sign_flipped),
+    StepBug("sac", "target_entropy_ignored", sac_target_entropy_from_action_size),
+    StepBug("sac", "no_optimizer_step", sac_alpha_never_stepped),
+    StepBug("sac", "targets_not_updated", sac_targets_never_updated),
+    StepBug("sac", "tau_swapped", sac_targets_with_one_minus_tau),
+    StepBug("sac", "missing_zero_grad", sac_critic_without_zero_grad),
+    StepBug("sac", "missing_zero_grad", sac_alpha_without_zero_grad),
+    StepBug("sac", "alpha_form_temperature_loss", sac_cleanrl_alpha_form_undeclared),
+    StepBug("sac", "no_entropy_in_target", sac_fixed_alpha_target_without_entropy),
 )
 
 

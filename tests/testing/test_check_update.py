@@ -87,7 +87,8 @@ def test_the_step_catalogue_names_at_least_15_new_step_bugs_and_the_issues_class
     new = named - _function_level_bugs()
     assert len(new) >= 15, sorted(new)
     assert named >= ISSUE_CLASSES
-    assert {entry.algorithm for entry in STEP_CATALOGUE} == {"dqn", "double_dqn", "ddpg", "td3"}
+    algorithms = {entry.algorithm for entry in STEP_CATALOGUE}
+    assert algorithms == {"dqn", "double_dqn", "ddpg", "td3", "sac"}
     known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
     assert named <= known, named - known
 

@@ -161,11 +161,15 @@ LOG_ALPHA_FORM_TEMPERATURE_LOSS = StepBug(
 TARGET_ENTROPY_IGNORED: tuple[StepBug, ...] = tuple(
     StepBug(
         "target_entropy_ignored",
-        f"aims the temperature at a fixed entropy {entropy} instead of the target_entropy argument",
-        "use the target_entropy the step is given (SB3's 'auto' is −A), not a default",
+        f"aims the temperature at {what} instead of the target_entropy argument",
+        "use the target_entropy the step is given, not a default",
         {"target_entropy": entropy},
     )
-    for entropy in (-1.0, -2.0, 0.0)
+    for entropy, what in (
+        ("-A", "−A, minus the action dimension (Stable-Baselines3's 'auto')"),
+        (-1.0, "a fixed entropy −1"),
+        (0.0, "a fixed entropy 0"),
+    )
 )
 
 CRITIC_TARGETS_NOT_UPDATED = StepBug(

@@ -126,8 +126,9 @@ class SACWiring(DDPGWiring):
     temperature_loss: Literal["log_alpha", "alpha"] = "log_alpha"
     """``−log α·(log π + H̄)`` (Stable-Baselines3's, softlearning's) or ``−α·(log π + H̄)``
     (CleanRL's), a declared convention."""
-    target_entropy: float | None = None
-    """The target entropy used; ``None`` is the argument."""
+    target_entropy: float | Literal["-A"] | None = None
+    """The target entropy used: ``None`` is the argument, ``"-A"`` minus the action dimension
+    (Stable-Baselines3's ``"auto"``)."""
 
 
 def temperature_of(case: StepCase, call: CallRecord) -> float:
@@ -264,8 +265,12 @@ def _temperature_gradient(
     """The gradient in ``log_alpha`` of the temperature loss at log π of ``actor`` with
     ``noise``."""
     log_prob, size = _log_prob_size(actor, states, noise)
-    entropy = case.target_entropy if wiring.target_entropy is None else wiring.target_entropy
-    assert entropy is not None
+    entropy = wiring.target_entropy
+    if entropy is None:
+        entropy = case.target_entropy
+    elif entropy == "-A":
+        entropy = -float(noise.shape[1])
+    assert isinstance(entropy, float)
     factor = -wiring.temperature_sign * (alpha if wiring.temperature_loss == "alpha" else 1.0)
     gradient = factor * float(np.mean(log_prob + entropy))
     bound = (
