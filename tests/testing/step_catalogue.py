@@ -1367,6 +1367,22 @@ def sac_one_backward_for_actor_and_temperature(batch: Batch, **k: Any) -> None:
     sac_soft_updates(k)
 
 
+def sac_critic_and_actor_one_backward(batch: Batch, **k: Any) -> None:
+    action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    y = sac_target(batch, k, alpha=alpha)
+    q1 = k["critic_1"](batch.observations, batch.actions).squeeze(1)
+    q2 = k["critic_2"](batch.observations, batch.actions).squeeze(1)
+    actor_loss = (alpha * log_prob - sac_min(k, batch.observations, action)).mean()
+    k["critic_optimizer"].zero_grad()
+    k["actor_optimizer"].zero_grad()
+    (F.mse_loss(q1, y) + F.mse_loss(q2, y) + actor_loss).backward()
+    k["critic_optimizer"].step()
+    k["actor_optimizer"].step()
+    sac_soft_updates(k)
+
+
 def sac_temperature_sign_flipped(batch: Batch, **k: Any) -> None:
     sac_sb3_order(batch, k, temperature_sign=-1.0)
 
@@ -1560,6 +1576,7 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("sac", "actor_on_one_critic", sac_actor_on_critic_1),
     StepBug("sac", "actor_without_entropy", sac_actor_without_entropy),
     StepBug("sac", "temperature_on_actor_graph", sac_one_backward_for_actor_and_temperature),
+    StepBug("sac", "actor_loss_in_critic_step", sac_critic_and_actor_one_backward),
     StepBug("sac", "temperature_loss_sign", sac_temperature_sign_flipped),
     StepBug("sac", "target_entropy_ignored", sac_target_entropy_from_action_size),
     StepBug("sac", "no_optimizer_step", sac_alpha_never_stepped),

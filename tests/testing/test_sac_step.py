@@ -223,3 +223,24 @@ def test_the_prediction_of_the_temperature_gradient_by_hand() -> None:
         prediction = SAC.predict_call(case, 0, CallRecord(start=start), None, wiring)
         for alternative in prediction.gradients["alpha_optimizer"]:
             assert_allclose(alternative.expected[0], factor * expected, rtol=1e-12)
+
+
+def test_the_sac_step_end_to_end_on_a_continuous_scripted_env() -> None:
+    """The storage check judges a stored batch by the record's stored case: a right SAC step in
+    either form passes, and a step that stores truncation as terminal is named."""
+    from rlverify.testing import ScriptedEnv, StorageMismatch, check_storage
+    from tests.testing.test_storage import collect
+
+    env = ScriptedEnv(continuous=True)
+    batch = collect(env)
+    report = check_storage(env, batch, algorithm="sac", step=cs.sac_step_sb3)
+    assert report.step is not None
+    assert report.step.algorithm == "sac"
+    fixed = check_storage(env, batch, algorithm="sac", step=cs.sac_step_fixed_alpha)
+    assert fixed.step is not None
+    assert "alpha_optimizer" not in fixed.step.order
+    with pytest.raises(StorageMismatch) as caught:
+        check_storage(
+            env, batch, algorithm="sac", step=step_catalogue.sac_done_is_terminated_or_truncated
+        )
+    assert caught.value.bugs[0] == "truncation_as_terminal"
