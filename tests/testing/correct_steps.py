@@ -34,6 +34,7 @@ __all__ = [
     "dqn_step",
     "dqn_step_zero_grad_last",
     "sac_step_cleanrl",
+    "sac_step_cleanrl_delayed",
     "sac_step_cleanrl_fresh_noise",
     "sac_step_fixed_alpha",
     "sac_step_sb3",
@@ -577,4 +578,46 @@ def sac_step_fixed_alpha(
     actor_optimizer.zero_grad()
     loss.backward()
     actor_optimizer.step()
+    _sac_targets(((critic_1_target, critic_1), (critic_2_target, critic_2)), tau)
+
+
+def sac_step_cleanrl_delayed(
+    batch: Batch,
+    *,
+    actor: nn.Module,
+    critic_1: nn.Module,
+    critic_2: nn.Module,
+    critic_1_target: nn.Module,
+    critic_2_target: nn.Module,
+    log_alpha: Tensor,
+    actor_optimizer: Optimizer,
+    alpha_optimizer: Optimizer,
+    critic_optimizer: Optimizer,
+    gamma: float,
+    tau: float,
+    target_entropy: float,
+    noise: Tensor,
+    next_noise: Tensor,
+    temperature_noise: Tensor,
+    policy_frequency: int,
+    n_updates: int,
+) -> None:
+    """CleanRL's order with its delay: the critics and the targets on every call, the actor and
+    the temperature (at a fresh sample) when n_updates % policy_frequency == 0."""
+    from rlverify.torch import sac_temperature_loss, squashed_gaussian
+
+    alpha = log_alpha.exp().item()
+    y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
+    _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
+    if n_updates % policy_frequency == 0:
+        pi, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+        min_q = torch.min(critic_1(batch.observations, pi), critic_2(batch.observations, pi))
+        actor_optimizer.zero_grad()
+        (alpha * log_pi - min_q.view(-1)).mean().backward()
+        actor_optimizer.step()
+        with torch.no_grad():
+            _, log_pi = squashed_gaussian(*actor(batch.observations), temperature_noise)
+        alpha_optimizer.zero_grad()
+        sac_temperature_loss(log_alpha, log_pi, target_entropy=target_entropy).backward()
+        alpha_optimizer.step()
     _sac_targets(((critic_1_target, critic_1), (critic_2_target, critic_2)), tau)

@@ -9,6 +9,7 @@ rate and the median time to the first counterexample.
 
 from __future__ import annotations
 
+import inspect
 import statistics
 import sys
 from collections.abc import Callable, Iterable
@@ -1458,6 +1459,29 @@ def sac_cleanrl_alpha_form_undeclared(batch: Batch, **k: Any) -> None:
     sac_soft_updates(k)
 
 
+def declares_delay(step: Callable[..., None]) -> Callable[..., None]:
+    """``step`` with the signature of CleanRL's delayed SAC step, so that the kit reads the
+    delayed form from it (a step taking ``**k`` gets the default one)."""
+    from tests.testing.correct_steps import sac_step_cleanrl_delayed
+
+    step.__signature__ = inspect.signature(sac_step_cleanrl_delayed)  # type: ignore[attr-defined]
+    return step
+
+
+@declares_delay
+def sac_delayed_without_delay(batch: Batch, **k: Any) -> None:
+    from tests.testing.correct_steps import sac_step_cleanrl_delayed
+
+    sac_step_cleanrl_delayed(batch, **(k | {"policy_frequency": 1}))
+
+
+@declares_delay
+def sac_delay_counted_from_zero(batch: Batch, **k: Any) -> None:
+    from tests.testing.correct_steps import sac_step_cleanrl_delayed
+
+    sac_step_cleanrl_delayed(batch, **(k | {"n_updates": k["n_updates"] - 1}))
+
+
 def sac_fixed_alpha_target_without_entropy(
     batch: Batch,
     *,
@@ -1586,6 +1610,8 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("sac", "missing_zero_grad", sac_alpha_without_zero_grad),
     StepBug("sac", "alpha_form_temperature_loss", sac_cleanrl_alpha_form_undeclared),
     StepBug("sac", "no_entropy_in_target", sac_fixed_alpha_target_without_entropy),
+    StepBug("sac", "policy_delay_ignored", sac_delayed_without_delay),
+    StepBug("sac", "policy_delay_miscounted", sac_delay_counted_from_zero),
 )
 
 

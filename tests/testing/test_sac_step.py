@@ -21,8 +21,9 @@ from rlverify.errors import ConfigError
 from rlverify.registry.cases import MLPParams
 from rlverify.registry.steps.algorithms import step_algorithm
 from rlverify.registry.steps.cases import BatchArrays, StepCase
+from rlverify.registry.steps.hypotheses import STEP_CONTRACT_BUGS
 from rlverify.registry.steps.sac import SAC, SACWiring
-from rlverify.registry.steps.sac_model import FIXED, FRESH_NOISE
+from rlverify.registry.steps.sac_model import DELAYED, FIXED, FRESH_NOISE
 from rlverify.registry.steps.trajectory import CallRecord
 from rlverify.testing import Batch, UpdateMismatch, check_update
 from rlverify.testing.update.check import form_of
@@ -60,6 +61,8 @@ CORRECT: list[tuple[Callable[..., Any], dict[str, Any]]] = [
     (cs.sac_step_sb3, {"optimizer": _adam}),
     (cs.sac_step_cleanrl, {"temperature_loss": "alpha"}),
     (cs.sac_step_cleanrl_fresh_noise, {}),
+    (cs.sac_step_cleanrl_delayed, {}),
+    (cs.sac_step_cleanrl_delayed, {"optimizer": _adam}),
     (cs.sac_step_fixed_alpha, {}),
     (cs.sac_step_fixed_alpha, {"optimizer": _adam}),
 ]
@@ -92,7 +95,7 @@ def test_the_sac_catalogue_names_the_issues_classes_and_at_least_12_bugs() -> No
     sac = [entry for entry in STEP_CATALOGUE if entry.algorithm == "sac"]
     assert {entry.bug for entry in sac} >= SAC_CLASSES, SAC_CLASSES - {e.bug for e in sac}
     assert len({entry.bug for entry in sac}) >= 12
-    known = {bug.bug for bug in SAC.bugs} | {"no_optimizer_step"}
+    known = {bug.bug for bug in SAC.bugs} | set(STEP_CONTRACT_BUGS)
     assert {entry.bug for entry in sac} <= known
 
 
@@ -128,6 +131,8 @@ def test_the_form_is_read_from_the_signature() -> None:
     assert form_of(SAC, cs.sac_step_sb3) == 0
     assert form_of(SAC, cs.sac_step_fixed_alpha) == FIXED
     assert form_of(SAC, cs.sac_step_cleanrl_fresh_noise) == FRESH_NOISE
+    assert form_of(SAC, cs.sac_step_cleanrl_delayed) == DELAYED
+    assert form_of(SAC, step_catalogue.sac_delayed_without_delay) == DELAYED
     fixed = SAC.signature(FIXED)
     assert "alpha" in fixed
     assert not {"log_alpha", "alpha_optimizer", "target_entropy"} & set(fixed)

@@ -237,6 +237,8 @@ class Shape:
     """The hidden layer widths of every network (none or one)."""
     calls: int
     """How many times the step is called (an algorithm may call it more often)."""
+    form: int = 0
+    """The optimiser layout (``StepAlgorithm.forms``) the step declares."""
 
 
 _CALLS: ContextVar[int] = ContextVar("rlverify_step_calls", default=0)
@@ -286,7 +288,7 @@ def step_cases(
     F = draw(st.integers(1, max_features))
     width = draw(st.integers(0, max_width))
     calls = max(calls, _CALLS.get())
-    case = record.draw_case(draw, Shape(B, F, [width] if width else [], calls))
+    case = record.draw_case(draw, Shape(B, F, [width] if width else [], calls, form))
     return replace(case, form=form) if form else case
 
 

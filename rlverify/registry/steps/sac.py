@@ -12,7 +12,11 @@ Gaussian of the *online* actor at ``s'`` with ``next_noise``; the actor step on
 actor's before its step at ``noise`` (Stable-Baselines3's order: temperature, critics, actor) or
 after it (CleanRL's: critics, actor, temperature), at ``noise`` or at ``temperature_noise``, the
 fresh draw the kit hands a step that declares it. A step that declares ``alpha`` (a float) has a
-fixed temperature and takes no ``log_alpha``, ``alpha_optimizer`` or ``target_entropy``. The
+fixed temperature and takes no ``log_alpha``, ``alpha_optimizer`` or ``target_entropy``. A step
+that declares ``policy_frequency`` (with ``n_updates``, counted from 1, and ``temperature_noise``)
+steps the actor and the temperature once on the calls whose ``n_updates`` is a multiple of it,
+and the critics and their targets on every call (CleanRL's delay, without its inner loop of
+``policy_frequency`` actor steps on those calls: the kit judges one step per optimiser a call). The
 networks, optimiser layouts, wiring and prediction are beside it, in
 :mod:`rlverify.registry.steps.sac_model`.
 
@@ -54,6 +58,7 @@ from rlverify.registry.steps.ddpg import (
 from rlverify.registry.steps.record import StepAlgorithm, with_common
 from rlverify.registry.steps.sac_model import (
     ACTORS,
+    DELAYED,
     FORMS,
     NETWORKS,
     TARGETS,
@@ -203,7 +208,9 @@ def _gaussian_actor(seed: int, sizes: list[int]) -> Any:
 def draw_sac_case(draw: st.DrawFn, shape: Shape) -> StepCase:
     """A SAC case: a Gaussian actor and four critics of independent weights, standard-normal-like
     noise in [-2, 2] for each call's ``noise``, ``next_noise`` and ``temperature_noise``, log α in
-    [-2, 0.5], a fixed α in (0, 1] for the fixed form and a target entropy in [-3, 1]."""
+    [-2, 0.5], a fixed α in (0, 1] for the fixed form and a target entropy in [-3, 1]; for the
+    delayed form a policy frequency of 2 (CleanRL's default), 1 or 3 and twice that many
+    calls."""
     B, F, hidden = shape.batch, shape.features, shape.hidden
     A = draw(st.integers(1, 2))
     seeds = draw(distinct_seeds(5))
@@ -215,7 +222,8 @@ def draw_sac_case(draw: st.DrawFn, shape: Shape) -> StepCase:
         "critic_1_target": critics[2],
         "critic_2_target": critics[3],
     }
-    calls = shape.calls
+    delay = draw(st.sampled_from([2, 1, 3])) if shape.form == DELAYED else None
+    calls = shape.calls if delay is None else 2 * delay
     drawn = tuple(draw(batches(B, F, actions=None, action_dim=A)) for _ in range(calls))
 
     def noises() -> tuple[NDArray[np.float64], ...]:
@@ -234,6 +242,7 @@ def draw_sac_case(draw: st.DrawFn, shape: Shape) -> StepCase:
         scalars={"log_alpha": draw(floats(-2.0, 0.5))},
         alpha=draw(floats(0.05, 1.0)),
         target_entropy=draw(floats(-3.0, 1.0)),
+        policy_delay=delay,
     )
 
 
@@ -284,6 +293,8 @@ def keywords(case: StepCase, index: int) -> Mapping[str, Any]:
         "noise": case.noises[index],
         "next_noise": case.next_noises[index],
         "temperature_noise": case.temperature_noises[index],
+        "policy_frequency": case.policy_delay or 1,
+        "n_updates": index + 1,
     }
 
 
@@ -333,6 +344,7 @@ SAC = StepAlgorithm(
     draw_case=draw_sac_case,
     stored_case=stored_sac_case,
     actors=ACTORS,
+    delayed=("actor_optimizer", "alpha_optimizer"),
     updates_targets=True,
     continuous=True,
 )

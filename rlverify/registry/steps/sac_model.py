@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from rlverify import reference
 from rlverify.registry.cases import MLPParams
 from rlverify.registry.equations.sac import sac_actor_loss_gradient
-from rlverify.registry.steps.cases import Arrays, StepCase, with_parameters
+from rlverify.registry.steps.cases import Arrays, StepCase, actor_updates, with_parameters
 from rlverify.registry.steps.ddpg import DDPGWiring
 from rlverify.registry.steps.model import (
     EPS32,
@@ -45,8 +45,10 @@ from rlverify.registry.steps.trajectory import CallRecord
 __all__ = [
     "ACTORS",
     "AUTOMATIC",
+    "DELAYED",
     "FIXED",
     "FORMS",
+    "FRESH_NOISE",
     "NETWORKS",
     "TARGETS",
     "SACWiring",
@@ -90,6 +92,16 @@ FORMS = (
         without=frozenset({"log_alpha", "target_entropy"}),
         adds=("alpha",),
     ),
+    # CleanRL's delay: the actor and the temperature step on the calls whose n_updates is a
+    # multiple of policy_frequency, the critics and their targets on every call (before the
+    # fresh-noise form: a delayed step takes temperature_noise too).
+    StepForm(
+        _OPTIMIZERS,
+        declared_by=frozenset({"policy_frequency"}),
+        stepped="critic_optimizer stepped once per call, actor_optimizer and alpha_optimizer "
+        "once on each delayed call and never in between, and no other optimiser",
+        adds=("temperature_noise", "policy_frequency", "n_updates"),
+    ),
     # The automatic temperature, with fresh noise for a temperature loss taken after the actor's
     # step (CleanRL draws a new sample there).
     StepForm(
@@ -100,7 +112,7 @@ FORMS = (
         adds=("temperature_noise",),
     ),
 )
-AUTOMATIC, FIXED, FRESH_NOISE = 0, 1, 2
+AUTOMATIC, FIXED, DELAYED, FRESH_NOISE = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -325,9 +337,10 @@ def predict_sac_call(
     gradient, bound = clip_gradient(gradient, tolerance(scale), wiring.clip)
     gradients = {"critic_optimizer": [Alternative("", gradient, bound)]}
 
+    delayed = actor_updates(case, index)
     actor_alpha = alpha if wiring.actor_entropy else 0.0
     alternatives = []
-    for label in ("updated", "old"):
+    for label in ("updated", "old") if delayed else ():
         if wiring.actor_critics == "target":
             at = [network_at(case, call, TARGETS[name]) for name in CRITICS]
         else:
@@ -356,16 +369,17 @@ def predict_sac_call(
             left = leftover(previous, "actor", g)
             g, bound = add(g, left), add(bound, [GRADIENT_ULPS * EPS32 * np.abs(x) for x in left])
         alternatives.append(Alternative(label, g, bound))
-    gradients["actor_optimizer"] = alternatives
+    if delayed:
+        gradients["actor_optimizer"] = alternatives
 
     online: dict[str, Alternative] = {}
-    if case.form != FIXED:
+    if case.form != FIXED and delayed:
         stepped = with_parameters(case.networks["actor"], call.after("actor_optimizer", "actor"))
         temperature = [
             _temperature_gradient(case, wiring, actor, s, noise, alpha, "before"),
             _temperature_gradient(case, wiring, stepped, s, noise, alpha, "after"),
         ]
-        if case.form == FRESH_NOISE:
+        if case.form in (FRESH_NOISE, DELAYED):
             assert case.temperature_noises is not None
             fresh = case.temperature_noises[index]
             temperature.append(
@@ -382,6 +396,7 @@ def predict_sac_call(
                 for t in temperature
             ]
         gradients["alpha_optimizer"] = temperature
+    if case.form != FIXED:
         after = call.after("alpha_optimizer", "log_alpha")
         online["log_alpha"] = Alternative("", after, zero_bound(after))
 
