@@ -67,6 +67,8 @@ def format_case(case: StepCase) -> list[str]:
 
 def _format_sac(case: StepCase) -> list[str]:
     lines = [f"  {name} = {value!r}" for name, value in case.scalars.items()]
+    if case.policy_delay is not None:
+        lines.append(f"  policy_frequency = {case.policy_delay!r} (n_updates counts calls from 1)")
     lines.append(
         f"  alpha (when declared) = {case.alpha!r}, target_entropy = {case.target_entropy!r}"
     )
