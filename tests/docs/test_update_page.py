@@ -89,3 +89,42 @@ def test_the_td3_step_the_page_shows_passes_and_its_bugs_are_known() -> None:
     known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
     assert len(named) >= 15
     assert named <= known, named - known
+
+
+def _sac_section() -> str:
+    return PAGE.read_text("utf-8").split("## SAC", 1)[1].split("\n## ", 1)[0]
+
+
+@pytest.mark.slow
+def test_the_sac_step_the_page_shows_passes_and_its_bug_is_named_as_shown() -> None:
+    from rlverify.testing import UpdateMismatch
+
+    code = _block_ending('check_update("sac", sac_update)')
+    namespace: dict[str, Any] = {}
+    exec(code.replace('check_update("sac", sac_update)', ""), namespace)
+    namespace["check_update"]("sac", namespace["sac_update"], max_examples=30)
+
+    correct = "y = batch.rewards + gamma * (~batch.terminated) * (next_q - alpha * next_log_prob)"
+    planted = "y = batch.rewards + gamma * (~batch.terminated) * next_q"
+    assert correct in code
+    assert f"`{planted}`" in " ".join(_sac_section().split())
+    exec(code.replace(correct, planted).replace('check_update("sac", sac_update)', ""), namespace)
+    with pytest.raises(UpdateMismatch) as caught:
+        namespace["check_update"]("sac", namespace["sac_update"], max_examples=60)
+    assert caught.value.bugs[0] == "no_entropy_in_target"
+    report = str(caught.value)
+    for line in (
+        "in call 1, the gradient critic_optimizer applied to critic_1 and critic_2 is not the "
+        "reference loss's gradient",
+        "[no_entropy_in_target] leaves the entropy term out of the target",
+    ):
+        assert line in report
+        assert line in _sac_section()
+
+
+def test_every_sac_bug_the_page_names_is_known() -> None:
+    names = _sac_section().split("The SAC bugs it names:", 1)[1]
+    named = set(re.findall(r"`([a-z_0-9]+)`", names))
+    known = {bug.bug for bug in STEP_BUGS} | set(STEP_CONTRACT_BUGS)
+    assert len(named) >= 15
+    assert named <= known, named - known
