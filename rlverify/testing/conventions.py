@@ -3,7 +3,7 @@ and :func:`~rlverify.testing.check_update` alike.
 
 One :class:`Conventions` value says how the kit hands its inputs over: ``[B, 1]`` columns, float or
 int done flags, an inverted ``done_mask = 1 − d``, modules instead of lists of tensors for a target
-update. The kit keeps its cases in its own layout and judges by the same reference either way; only
+update; and, for a step, an element-wise gradient clamp it makes by design. The kit keeps its cases in its own layout and judges by the same reference either way; only
 what the implementation receives (and, for ``[B, 1]`` columns, the shape it may return) changes.
 Importing this module loads no torch.
 """
@@ -54,6 +54,14 @@ class Conventions:
     :class:`torch.nn.Module`\\ s (whose ``parameters()`` share the kit's tensors), as Tianshou's
     ``polyak_parameter_update(tgt, src, tau)`` takes them, instead of lists of tensors. A step's
     networks are modules always."""
+    clip_grad_value: float | None = None
+    """A step clamps every gradient element-wise to ``[−c, c]`` before each optimiser's step
+    (``p.grad.clamp_(-c, c)`` as in PyTorch's DQN tutorial, or
+    ``torch.nn.utils.clip_grad_value_(parameters, c)``): the kit clamps the reference's gradient
+    the same way. The element-wise counterpart of :func:`~rlverify.testing.check_update`'s
+    ``max_grad_norm`` (which scales the whole gradient to a norm); with both, the norm is clipped
+    first. ``None``: no clamp; an undeclared clamp is named ``gradient_clamped_by_value``.
+    :func:`~rlverify.testing.check_equation` takes no such option."""
 
     def __post_init__(self) -> None:
         if self.flags not in ("bool", "float", "int"):
@@ -61,6 +69,13 @@ class Conventions:
         for name in ("columns", "done_mask", "modules"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        clamp = self.clip_grad_value
+        if clamp is not None and (
+            isinstance(clamp, bool)
+            or not isinstance(clamp, (int, float))
+            or not (0.0 < clamp < float("inf"))
+        ):
+            raise ValueError(f"clip_grad_value must be a positive number or None, got {clamp!r}")
 
     def describe(self) -> str:
         parts = []
@@ -72,6 +87,8 @@ class Conventions:
             parts.append("terminated as a done mask (1 − d)")
         if self.modules:
             parts.append("target updates on modules")
+        if self.clip_grad_value is not None:
+            parts.append(f"gradients clamped element-wise to ±{self.clip_grad_value:g}")
         return ", ".join(parts) or "rlverify's layout ([B] columns, bool flags)"
 
     def code(self) -> str:
@@ -145,6 +162,10 @@ class Conventions:
             problems.append(f"{option}: {equation.name} takes no terminated flag")
         if self.modules and not _is_target_update(equation):
             problems.append(f"modules=True: {equation.name} is not a target update")
+        if self.clip_grad_value is not None:
+            problems.append(
+                "clip_grad_value: a gradient clamp belongs to an update step (check_update)"
+            )
         return problems
 
     def arguments(self, equation: Equation, named: dict[str, Any]) -> dict[str, Any]:

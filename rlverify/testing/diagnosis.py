@@ -1,8 +1,12 @@
-"""Naming the bug: which of an equation's bug hypotheses reproduce the implementation's outputs."""
+"""Naming the bug: which of an equation's bug hypotheses reproduce the implementation's outputs.
+
+When none of the record's formulas does, the diagnosis tries what any equation can get wrong: the
+reference's result exactly B (the batch size), 2 or ½ times over, negated, or clamped to a bound
+(:data:`SCALES`, :func:`clamped`)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -72,7 +76,105 @@ def diagnose(
                     f"{len(runs) - 1} other inputs",
                 )
             )
+    if not found and not observed and not outcome.diagnosis and runs and outcome.kind == "value":
+        found = _generic(equation, runs, dtype)
     return found, [d for bug, d in observed.items() if bug not in refuted], refuted
+
+
+def batch_size(equation: Equation, case: Case) -> int:
+    """The leading dimension of the equation's first array argument (1 if none has one)."""
+    for name in (*equation.positional, *equation.keyword):
+        value = case.get(name)
+        if isinstance(value, np.ndarray) and value.ndim >= 1:
+            return int(value.shape[0])
+    return 1
+
+
+SCALES: tuple[tuple[str, str, Callable[[int], float], str, str], ...] = (
+    (
+        "result_times_batch_size",
+        "B",
+        float,
+        "returns B times the reference's result: a sum over the batch where the mean belongs",
+        "average over the batch: .mean(), not .sum()",
+    ),
+    (
+        "result_doubled",
+        "2",
+        lambda _: 2.0,
+        "returns twice the reference's result",
+        "drop the factor 2 (or the term counted twice)",
+    ),
+    (
+        "result_halved",
+        "½",
+        lambda _: 0.5,
+        "returns half the reference's result: a factor ½ the formula does not have",
+        "drop the factor 0.5",
+    ),
+    (
+        "result_sign_flipped",
+        "−1",
+        lambda _: -1.0,
+        "returns the negative of the reference's result: a sign flip",
+        "flip the sign back (check which term the formula subtracts)",
+    ),
+)
+"""Each scaling the diagnosis tries: its identifier, the factor as printed, the factor for a batch
+size, its title and its fix."""
+
+
+def _generic(
+    equation: Equation, runs: Sequence[tuple[Case, Outputs]], dtype: DType
+) -> list[Diagnosis]:
+    """A scaling or a clamp of the reference's result that reproduces every run."""
+    first, got = runs[0]
+    B = batch_size(equation, first)
+    for bug, text, factor, title, fix in SCALES:
+        hypothesis = BugHypothesis(bug, title, fix, _scaled(equation, factor))
+        if all(explains(equation, hypothesis, c, dtype, g) for c, g in runs):
+            times = f"{B}× the reference's (B = {B})" if text == "B" else f"{text}× the reference's"
+            if text == "−1":
+                times = "the negative of the reference's"
+            evidence = (
+                f"your outputs are exactly {times} on the minimal input, and {text}× on "
+                f"{len(runs) - 1} other inputs"
+            )
+            return [Diagnosis(bug, title, fix, evidence)]
+    values = np.concatenate(
+        [np.ravel(np.asarray(g, dtype=np.float64)) for g in got] or [np.zeros(0)]
+    )
+    if not values.size or not np.all(np.isfinite(values)) or not np.any(values):
+        return []
+    bound = float(np.max(np.abs(values)))
+    hypothesis = clamped(equation, bound)
+    if not all(explains(equation, hypothesis, c, dtype, g) for c, g in runs):
+        return []
+    on_bound = int(np.sum(np.abs(values) == bound))
+    evidence = (
+        f"{on_bound} of your outputs sit on ±{bound:g} on the minimal input, where the reference's "
+        f"lie beyond it; the reference clamped to [−{bound:g}, {bound:g}] reproduces your outputs "
+        f"on {len(runs) - 1} other inputs"
+    )
+    return [Diagnosis(hypothesis.bug, hypothesis.title, hypothesis.fix, evidence)]
+
+
+def _scaled(equation: Equation, factor: Callable[[int], float]) -> Callable[[Case], Outputs]:
+    def outputs(case: Case) -> Outputs:
+        k = factor(batch_size(equation, case))
+        return [k * np.asarray(e, dtype=np.float64) for e in equation.expected(case)]
+
+    return outputs
+
+
+def clamped(equation: Equation, bound: float) -> BugHypothesis:
+    """The reference's result clamped element-wise to ``[−bound, bound]``."""
+    return BugHypothesis(
+        "result_clamped",
+        f"clamps its result to [−{bound:g}, {bound:g}]: the formula has no such bound",
+        "remove the clamp (a clamp of a gradient belongs to the update step, declared there)",
+        lambda c: [np.clip(e, -bound, bound) for e in equation.expected(c)],
+    )
 
 
 ABSENCES = ("target_not_updated", "target_mixed_with_itself")

@@ -229,12 +229,15 @@ ROWS: tuple[Row, ...] = (
         "td3 step",
         _step(_adapter("tianshou", "td3")),
         "deviates",
-        ("target_action_not_clipped",),
+        ("policy_delay_miscounted", "target_action_not_clipped"),
         declared="one optimiser per critic (critic_1_optimizer, critic_2_optimizer); the kit's "
-        "noise in place of its torch.randn draw; its actor counter _cnt set to n_updates",
-        why="its _target_q_compute_action adds the clipped noise to the lagged actor's action and "
-        "does not clip the sum to the action bounds [−1, 1]; with that one change the kit's "
-        "hypothesis reproduces every gradient and every network of its update",
+        "noise in place of its torch.randn draw; its actor counter _cnt as its own after "
+        "n_updates − 1 updates",
+        why="its _cnt counts from 0 and is incremented after the check, so the actor first steps "
+        "on call 1, not on call policy_delay; and its _target_q_compute_action adds the clipped "
+        "noise to the lagged actor's action and does not clip the sum to the action bounds "
+        "[−1, 1]; with both absorbed the kit's model reproduces every gradient and every network "
+        "of its update",
     ),
     Row(
         "TorchRL",

@@ -8,9 +8,7 @@ import pytest
 pytestmark = [pytest.mark.conformance, pytest.mark.needs_torch]
 
 
-def test_tianshou_td3_is_checked_in_the_two_optimiser_form_and_deviates_only_in_the_action_clip() -> (
-    None
-):
+def test_tianshou_td3_as_shipped_deviates_in_its_delay_counter_and_in_the_action_clip() -> None:
     pytest.importorskip("tianshou")
     from rlverify.testing import UpdateMismatch
     from rlverify.testing.adapters import tianshou
@@ -22,10 +20,12 @@ def test_tianshou_td3_is_checked_in_the_two_optimiser_form_and_deviates_only_in_
     with pytest.raises(UpdateMismatch) as caught:
         adapter.check(max_examples=30, shrink=False)
     error = caught.value
-    assert error.kind == "value"
-    assert "critic_1_optimizer applied to critic_1" in error.problem
-    assert error.bugs == ("target_action_not_clipped",)
-    assert "reproduces every gradient and every network" in error.diagnosis[0].evidence
+    assert error.kind == "structure"
+    assert error.bugs == ("policy_delay_miscounted", "target_action_not_clipped"), str(error)
+    (second,) = error.deviations
+    assert second.kind == "value"
+    assert "critic_1_optimizer applied to critic_1" in second.problem
+    assert "reproduces every gradient and every network" in second.diagnosis[0].evidence
 
 
 def test_torchrl_td3loss_agrees_in_the_one_optimiser_form_with_the_actor_at_the_updated_critic() -> (
@@ -41,3 +41,18 @@ def test_torchrl_td3loss_agrees_in_the_one_optimiser_form_with_the_actor_at_the_
     assert report.order == "critic_optimizer; or critic_optimizer, then actor_optimizer"
     assert report.actor_gradient_at == "the updated critic"
     assert torchrl.td3(loss_function="smooth_l1").options == {"loss": "huber"}
+
+
+def test_tianshous_default_dqn_checked_as_dqn_points_at_double_dqn() -> None:
+    """Tianshou's DQN is Double DQN unless is_double=False: checked as "dqn", the kit says which
+    algorithm the step is (issue 22)."""
+    pytest.importorskip("tianshou")
+    from rlverify.testing import UpdateMismatch, check_update
+    from rlverify.testing.adapters import tianshou
+
+    adapter = tianshou.dqn(is_double=True)
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("dqn", adapter.step, max_examples=30, shrink=False, **adapter.options)
+    error = caught.value
+    assert error.bugs == ("wrong_algorithm",), str(error)
+    assert 'check_update("double_dqn", ...)' in error.diagnosis[0].fix

@@ -435,5 +435,6 @@ DDPG = StepAlgorithm(
     actors=ACTORS,
     updates_targets=True,
     continuous=True,
+    siblings=("td3",),
 )
 """DDPG's step."""

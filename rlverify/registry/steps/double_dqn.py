@@ -102,5 +102,6 @@ DOUBLE_DQN = StepAlgorithm(
     checks=("the target network left alone",),
     draw_case=draw_double_dqn_case,
     stored_case=stored_double_dqn_case,
+    siblings=("dqn",),
 )
 """Double DQN's step."""

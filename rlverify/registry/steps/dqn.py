@@ -337,5 +337,6 @@ DQN = StepAlgorithm(
     checks=("the target network left alone",),
     draw_case=draw_dqn_case,
     stored_case=stored_dqn_case,
+    siblings=("double_dqn",),
 )
 """DQN's step."""

@@ -117,6 +117,10 @@ class StepAlgorithm:
     """The step moves its target networks; otherwise it must leave them alone."""
     continuous: bool = False
     """Its actions are ``[B, A]`` floats in [-1, 1] (else ``[B]`` indices)."""
+    siblings: tuple[str, ...] = ()
+    """The names of the records whose steps a step of this one is easily mistaken for (DQN and
+    Double DQN, DDPG and TD3): when a step fails as this algorithm and a sibling's correct step
+    explains it, or its signature is a sibling's, the report says which algorithm to check it as."""
     extra: Mapping[str, Any] = field(default_factory=dict, hash=False)
     """Anything else a record wants to keep beside it (unused by the kit)."""
 

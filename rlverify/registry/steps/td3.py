@@ -294,5 +294,6 @@ TD3 = StepAlgorithm(
     delayed=("actor_optimizer",),
     updates_targets=True,
     continuous=True,
+    siblings=("ddpg",),
 )
 """TD3's step."""

@@ -16,9 +16,10 @@ Its ``TD3`` has one optimiser per critic (``critic_optim``, ``critic2_optim``): 
 ``"td3"`` step in the kit's two-optimiser form (``critic_1_optimizer``, ``critic_2_optimizer``). It
 builds the algorithm the same way around the kit's actor and critics, loads the kit's three targets
 into its lagged copies (and writes them back after the update), sets its actor-update counter
-``_cnt`` to the kit's ``n_updates`` (its ``_cnt % update_actor_freq == 0``, with
-``update_actor_freq = policy_delay``, is then the contract's delay), and hands it the kit's
-smoothing noise in place of its ``torch.randn`` draw (``policy_noise = 1``).
+``_cnt`` to what Tianshou's own TD3 holds after the ``n_updates − 1`` updates before this one (it
+counts from 0 and increments after its ``_cnt % update_actor_freq == 0`` check, so the actor steps
+on calls 1, 1 + policy_delay, ...: the kit names that ``policy_delay_miscounted``, as shipped), and
+hands it the kit's smoothing noise in place of its ``torch.randn`` draw (``policy_noise = 1``).
 """
 
 from __future__ import annotations
@@ -257,7 +258,7 @@ def td3() -> StepAdapter:
             update_actor_freq=policy_delay,
             noise_clip=noise_clip,
         )
-        algorithm._cnt = n_updates  # see the module docstring
+        algorithm._cnt = n_updates - 1  # its own count after the updates before: see above
         lagged = (
             (algorithm.actor_old.module.network, actor_target),
             (algorithm.critic_old.module.network, critic_1_target),

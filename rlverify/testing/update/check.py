@@ -14,7 +14,9 @@ in float64 against the reference (:mod:`rlverify.registry.steps.model`):
 5. that nothing else was written: the batch, the optimisers' settings.
 
 A failure is shrunk to a minimal case and diagnosed by the step hypotheses
-(:mod:`rlverify.registry.steps.hypotheses`) that reproduce everything the step did.
+(:mod:`rlverify.registry.steps.hypotheses`) that reproduce everything the step did. A named bug is
+then absorbed in the model and the search runs again, to name what else differs (up to
+:data:`MAX_DEVIATIONS` in all).
 """
 
 from __future__ import annotations
@@ -27,16 +29,23 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from rlverify.errors import ConfigError
-from rlverify.registry.steps.algorithms import step_algorithm
+from rlverify.registry.steps.algorithms import STEP_ALGORITHMS, step_algorithm
 from rlverify.registry.steps.cases import StepCase, calls_per_case
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import TargetUpdate, Wiring
 from rlverify.testing._core import single_threaded
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.signature import signature_mismatch
-from rlverify.testing.update.diagnose import diagnose, diagnose_case
+from rlverify.testing.update.diagnose import (
+    Finding,
+    absorb_structure,
+    diagnose,
+    diagnose_case,
+)
+from rlverify.testing.update.expectation import Expectation
 from rlverify.testing.update.judge import Verdict, judge
 from rlverify.testing.update.report import (
+    Deviation,
     Problem,
     StepDiagnosis,
     UpdateMismatch,
@@ -44,9 +53,12 @@ from rlverify.testing.update.report import (
     contract,
 )
 from rlverify.testing.update.runner import OptimizerFactory, default_optimizer, run_step
-from rlverify.testing.update.search import Options, search_cases
+from rlverify.testing.update.search import Counterexample, Options, Search, search_cases
 
-__all__ = ["check_on_case", "check_update", "critic_optimizers", "form_of"]
+__all__ = ["MAX_DEVIATIONS", "check_on_case", "check_update", "critic_optimizers", "form_of"]
+
+MAX_DEVIATIONS = 4
+"""The most deviations one check names: each one after the first costs another search."""
 
 
 def form_of(record: StepAlgorithm, step: Callable[..., Any]) -> int:
@@ -85,6 +97,7 @@ class _Outcome:
     note: str | None = None
     first_failure: float | None = None
     flaky: bool = False
+    deviations: list[Deviation] = field(default_factory=list)
 
 
 Explore = Callable[[StepAlgorithm, int, Wiring, float], _Outcome]
@@ -116,7 +129,7 @@ def _check(
             problem=mismatch.message(),
             case=None,
             details=(),
-            diagnosis=[contract("signature", mismatch.reason)],
+            diagnosis=[contract("signature", mismatch.reason), *_sibling_signature(record, step)],
             examples=0,
             seconds_to_counterexample=0.0,
             seconds=time.perf_counter() - started,
@@ -153,7 +166,76 @@ def _check(
         conventions=layout,
         flaky=outcome.flaky,
         note=outcome.note,
+        deviations=outcome.deviations,
     )
+
+
+def _sibling_signature(record: StepAlgorithm, step: Callable[..., Any]) -> list[StepDiagnosis]:
+    """A sibling record whose step signature the step has (a DDPG step checked as TD3)."""
+    found = []
+    for name in record.siblings:
+        sibling = STEP_ALGORITHMS.get(name)
+        if sibling is None:
+            continue
+        form = form_of(sibling, step)
+        if signature_mismatch(step, ("batch",), sibling.signature(form)) is None:
+            found.append(
+                StepDiagnosis(
+                    "wrong_algorithm",
+                    f"this step has the signature of a {name} step, not of a {record.name} step",
+                    f'check it as check_update("{name}", ...)',
+                    f"its keywords are {name}'s: {', '.join(sibling.signature(form))}",
+                )
+            )
+    return found
+
+
+def _looked_again(
+    options: Options,
+    outcome: _Outcome,
+    counterexample: Counterexample,
+    findings: list[Finding],
+    max_examples: int,
+    started: float,
+    shrink: bool,
+) -> None:
+    """Absorb the first bug named in the model, search again, and add what else differs to
+    ``outcome.deviations``, until nothing does, or nothing more is named, or
+    :data:`MAX_DEVIATIONS` are found."""
+    absorbed = [
+        *(f.diagnosis.bug for f in findings[:1]),
+        *(d.bug for d in counterexample.problem.named[:1]),
+    ]
+    model = _absorb(options, options.expectation, counterexample, findings)
+    while model is not None and 1 + len(outcome.deviations) < MAX_DEVIATIONS:
+        again = replace(options, absorbed=model)
+        search: Search = search_cases(again, max_examples, started, shrink)
+        outcome.examples += search.examples
+        if not search.minimal:
+            return
+        found = search.minimal[0]
+        problem = found.problem
+        named: list[Finding] = []
+        if problem.kind == "value":
+            named, _ = diagnose(again, found, search.failures)
+        diagnosis = (*(f.diagnosis for f in named), *problem.named)
+        outcome.deviations.append(
+            Deviation(
+                problem.kind, problem.text, diagnosis, tuple(problem.details), tuple(absorbed)
+            )
+        )
+        absorbed += [d.bug for d in diagnosis[:1]]
+        model = _absorb(again, model, found, named)
+
+
+def _absorb(
+    options: Options, model: Expectation, found: Counterexample, findings: list[Finding]
+) -> Expectation | None:
+    """The model with the first bug named absorbed; ``None`` when it names none the model can
+    take in."""
+    if findings:
+        return findings[0].model
+    return absorb_structure(options.record, model, found.case, found.run, found.problem)
 
 
 def check_update(
@@ -203,8 +285,11 @@ def check_update(
         loss: the TD loss the step minimises: ``"mse"`` (the handout's) or ``"huber"`` (smooth L1
             with δ = 1, as Stable-Baselines3's DQN).
         max_grad_norm: the step clips the (critic's) gradient norm to this value before the step
-            (``torch.nn.utils.clip_grad_norm_``); ``None``: no clipping.
-        conventions: the batch layout the step expects (default: :class:`~rlverify.testing.Batch`'s).
+            (``torch.nn.utils.clip_grad_norm_``); ``None``: no clipping. An element-wise clamp
+            (``p.grad.clamp_(-c, c)``, ``clip_grad_value_``) is declared as
+            ``conventions=Conventions(clip_grad_value=c)``.
+        conventions: the batch layout the step expects (default: :class:`~rlverify.testing.Batch`'s),
+            and an element-wise gradient clamp the step makes by design.
         optimizer: builds the optimiser of each online network from its parameters (default: SGD,
             lr = 0.1). Any torch optimiser works: the kit judges the gradient each one applied.
         shrink: shrink a failing case to a minimal one (the default).
@@ -248,8 +333,11 @@ def check_update(
             outcome.case = counterexample.case
             outcome.first_failure = search.first_failure or math.nan
             outcome.flaky = search.flaky
+            findings: list[Finding] = []
             if counterexample.problem.kind == "value":
-                outcome.diagnosis, outcome.note = diagnose(options, counterexample, search.failures)
+                findings, outcome.note = diagnose(options, counterexample, search.failures)
+                outcome.diagnosis = [f.diagnosis for f in findings]
+            _looked_again(options, outcome, counterexample, findings, max_examples, started, shrink)
         return outcome
 
     report, mismatch = _check(
@@ -285,12 +373,13 @@ def check_on_case(
         run = run_step(
             record, judged, step, optimizer=optimizer or default_optimizer, batches=batches
         )
-        verdict = judge(record, judged, run, wiring)
+        model = Expectation(wiring)
+        verdict = judge(record, judged, run, model)
         if verdict.problem is None:
             return _Outcome(1, [verdict])
         outcome = _Outcome(1, problem=verdict.problem, case=judged)
         if verdict.problem.kind == "value":
-            outcome.diagnosis = diagnose_case(record, judged, run, wiring)
+            outcome.diagnosis = diagnose_case(record, judged, run, model)
         return outcome
 
     return _check(

@@ -11,11 +11,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rlverify.registry.steps.cases import StepCase, actor_updates
+from rlverify.registry.steps.cases import StepCase
 from rlverify.registry.steps.model import CallPrediction, max_excess, within
 from rlverify.registry.steps.record import StepAlgorithm
-from rlverify.registry.steps.wiring import TargetUpdate, Wiring
+from rlverify.registry.steps.wiring import TargetUpdate
 from rlverify.testing.update.describe import compare_lines, parameter_names
+from rlverify.testing.update.expectation import Expectation, actor_due, predict
 from rlverify.testing.update.report import Problem, contract
 from rlverify.testing.update.runner import FOREIGN, Run
 
@@ -32,12 +33,12 @@ class Verdict:
     target_grads: tuple[str, ...] = ()
 
 
-def _delay(case: StepCase, run: Run, optimizer: str) -> Problem | None:
+def _delay(case: StepCase, run: Run, optimizer: str, counted_from: int) -> Problem | None:
     """Whether a delayed ``optimizer`` stepped on exactly the calls whose ``n_updates`` is a
-    multiple of ``policy_delay``."""
+    multiple of ``policy_delay`` (a counter that starts at ``counted_from``)."""
     calls = run.trajectory.calls
     stepped = [i + 1 for i, c in enumerate(calls) if c.event(optimizer) is not None]
-    expected = [i + 1 for i in range(len(calls)) if actor_updates(case, i)]
+    expected = [i + 1 for i in range(len(calls)) if actor_due(case, i, counted_from)]
     if stepped == expected or not stepped:
         return None
     wrong = next(i for i in range(1, len(calls) + 1) if (i in stepped) != (i in expected))
@@ -55,13 +56,15 @@ def _delay(case: StepCase, run: Run, optimizer: str) -> Problem | None:
     )
 
 
-def structure(record: StepAlgorithm, case: StepCase, run: Run) -> Problem | None:
-    """Whether each optimiser stepped exactly once per call (the delayed one on its calls), and
-    no other optimiser."""
+def structure(
+    record: StepAlgorithm, case: StepCase, run: Run, counted_from: int = 1
+) -> Problem | None:
+    """Whether each optimiser stepped exactly once per call (the delayed one on its calls, by a
+    counter that starts at ``counted_from``), and no other optimiser."""
     optimizers = record.forms[case.form].optimizers
     if case.policy_delay is not None:
         for delayed in record.delayed:
-            delay = _delay(case, run, delayed)
+            delay = _delay(case, run, delayed, counted_from)
             if delay is not None:
                 return delay
     for index, call in enumerate(run.trajectory.calls):
@@ -77,7 +80,7 @@ def structure(record: StepAlgorithm, case: StepCase, run: Run) -> Problem | None
             )
         for name in optimizers:
             count = sum(e.optimizer == name for e in call.events)
-            if name in record.delayed and not actor_updates(case, index):
+            if name in record.delayed and not actor_due(case, index, counted_from):
                 continue  # between delayed updates: _delay judged it
             if count == 0:
                 return Problem(
@@ -102,8 +105,9 @@ def structure(record: StepAlgorithm, case: StepCase, run: Run) -> Problem | None
     return None
 
 
-def judge(record: StepAlgorithm, case: StepCase, run: Run, wiring: Wiring) -> Verdict:
-    """Judge one run of a step on ``case`` against the reference's prediction for ``wiring``."""
+def judge(record: StepAlgorithm, case: StepCase, run: Run, expectation: Expectation) -> Verdict:
+    """Judge one run of a step on ``case`` against the reference's prediction for
+    ``expectation``."""
     verdict = Verdict(None)
     trajectory = run.trajectory
     if trajectory.calls:
@@ -116,13 +120,23 @@ def judge(record: StepAlgorithm, case: StepCase, run: Run, wiring: Wiring) -> Ve
         text = f"call {run.crash_call + 1} raised {type(error).__name__}: {error}"
         verdict.problem = Problem("crash", text, run.crash_call, named=[contract("crash", text)])
         return verdict
-    shape = structure(record, case, run)
+    shape = structure(record, case, run, expectation.counted_from)
     if shape is not None:
         verdict.problem = shape
         return verdict
-    predictions = record.predict(case, trajectory, wiring)
+    predictions = predict(record, case, trajectory, expectation)
     for index, (call, prediction) in enumerate(zip(trajectory.calls, predictions, strict=True)):
-        problem = _judge_call(record, case, index, call, prediction, verdict, wiring.target_update)
+        problem = _judge_call(
+            record,
+            case,
+            index,
+            call,
+            prediction,
+            verdict,
+            expectation.wiring.target_update,
+            expectation.slack,
+            actor_due(case, index, expectation.counted_from),
+        )
         if problem is not None:
             verdict.problem = problem
             return verdict
@@ -158,6 +172,8 @@ def _judge_call(
     prediction: CallPrediction,
     verdict: Verdict,
     declared: TargetUpdate | None,
+    slack: float,
+    due: bool,
 ) -> Problem | None:
     where = f"call {index + 1}"
     for optimizer, alternatives in prediction.gradients.items():
@@ -165,7 +181,7 @@ def _judge_call(
         network = " and ".join(networks)
         event = call.event(optimizer)
         assert event is not None
-        matched = {alt.label for alt in alternatives if within(event.gradient, alt)}
+        matched = {alt.label for alt in alternatives if within(event.gradient, alt, slack)}
         if optimizer == "actor_optimizer":
             verdict.actor_labels.append(matched)
         if not matched:
@@ -184,6 +200,7 @@ def _judge_call(
                 "loss's gradient",
                 index,
                 details,
+                optimizer=optimizer,
             )
         if event.missing and not all(
             np.all(alt.expected[i] == 0) for alt in alternatives for i in event.missing
@@ -213,7 +230,7 @@ def _judge_call(
                 ],
             )
     for network, want in prediction.online.items():
-        if not within(call.end[network], want):
+        if not within(call.end[network], want, slack):
             return Problem(
                 "value",
                 f"in {where}, {network}'s parameters changed outside its optimiser's step",
@@ -227,7 +244,7 @@ def _judge_call(
                 ],
             )
     for network, want in prediction.targets.items():
-        if not within(call.end[network], want):
+        if not within(call.end[network], want, slack):
             named = []
             if not record.updates_targets and declared is None:
                 evidence = f"{network} changed during {where}"
@@ -239,7 +256,7 @@ def _judge_call(
                 named.append(contract("target_changed", evidence))
             what = "gradient step"
             if record.updates_targets:
-                what = "soft update" if actor_updates(case, index) else "call (no update here)"
+                what = "soft update" if due else "call (no update here)"
             elif declared is not None:
                 what = "declared target update" if declared.due(index) else "call (no update here)"
             return Problem(

@@ -13,7 +13,15 @@ from rlverify.registry.steps.common import STEP_CONTRACT_BUGS
 from rlverify.testing._core import Diagnosis
 from rlverify.testing.update.describe import format_case
 
-__all__ = ["Kind", "Problem", "StepDiagnosis", "UpdateMismatch", "UpdateReport", "contract"]
+__all__ = [
+    "Deviation",
+    "Kind",
+    "Problem",
+    "StepDiagnosis",
+    "UpdateMismatch",
+    "UpdateReport",
+    "contract",
+]
 
 Kind = Literal["signature", "crash", "structure", "value", "contract"]
 
@@ -61,6 +69,21 @@ class Problem:
     call: int = 0
     details: list[str] = field(default_factory=list)
     named: list[StepDiagnosis] = field(default_factory=list)
+    optimizer: str | None = None
+    """The optimiser whose applied gradient differs, when that is the problem."""
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """A further deviation, found once the ones before it were absorbed in the model: what
+    differed, the known bugs that explain it (none: not a known bug), and expected against got."""
+
+    kind: Kind
+    problem: str
+    diagnosis: tuple[StepDiagnosis, ...]
+    details: tuple[str, ...] = ()
+    absorbed: tuple[str, ...] = ()
+    """The bugs absorbed in the model when it was found."""
 
 
 def contract(bug: str, evidence: str) -> StepDiagnosis:
@@ -77,6 +100,10 @@ class UpdateMismatch(AssertionError):
     identifiers), ``kind`` what failed (``"signature"``, ``"crash"``, ``"structure"``: the
     optimiser steps, ``"value"`` or ``"contract"``: something written that the step may not
     write), and ``seconds_to_counterexample`` how long the search took to find it.
+
+    Once a bug is named, the check absorbs it in its model and looks again: :attr:`deviations`
+    holds what it found then, in the order found, and :attr:`diagnosis` (hence :attr:`bugs`) the
+    first problem's bugs followed by theirs.
     """
 
     def __init__(
@@ -94,13 +121,16 @@ class UpdateMismatch(AssertionError):
         conventions: str,
         flaky: bool = False,
         note: str | None = None,
+        deviations: Sequence[Deviation] = (),
     ) -> None:
         self.algorithm: str = algorithm
         self.kind: Kind = kind
         self.problem = problem
         self.case = case
         self.details = tuple(details)
-        self.diagnosis = tuple(diagnosis)
+        self.deviations = tuple(deviations)
+        self.diagnosis = (*diagnosis, *(d for dev in self.deviations for d in dev.diagnosis))
+        self._first = tuple(diagnosis)
         self.examples = examples
         self.seconds_to_counterexample = seconds_to_counterexample
         self.seconds = seconds
@@ -126,17 +156,17 @@ class UpdateMismatch(AssertionError):
         if self.details:
             lines += ["", "Expected against got:", *self.details]
         lines.append("")
-        bugs = dict.fromkeys(d.bug for d in self.diagnosis)
-        if not self.diagnosis:
-            lines.append("Diagnosis: no known step bug explains what the step did.")
-        else:
-            lines.append("Diagnosis:" if len(bugs) == 1 else f"Diagnosis ({len(bugs)} fit):")
-            for d in self.diagnosis:
-                lines += [
-                    f"  [{d.bug}] {d.title}",
-                    f"    evidence: {d.evidence}",
-                    f"    fix: {d.fix}",
-                ]
+        lines += _diagnosis_lines(self._first, "what the step did")
+        for index, deviation in enumerate(self.deviations):
+            absorbed = ", ".join(f"[{b}]" for b in deviation.absorbed)
+            lines += [
+                "",
+                f"Deviation {index + 2}, found with {absorbed} absorbed in the model: "
+                f"{deviation.problem}",
+            ]
+            if deviation.details:
+                lines += ["Expected against got:", *deviation.details]
+            lines += _diagnosis_lines(deviation.diagnosis, "this deviation")
         if self.note:
             lines += ["", f"Note: {self.note}"]
         if self.flaky:
@@ -145,3 +175,13 @@ class UpdateMismatch(AssertionError):
                 "Note: the failure did not reproduce on a second run; is the step random?",
             ]
         return "\n".join(lines)
+
+
+def _diagnosis_lines(diagnosis: Sequence[StepDiagnosis], what: str) -> list[str]:
+    bugs = dict.fromkeys(d.bug for d in diagnosis)
+    if not diagnosis:
+        return [f"Diagnosis: no known step bug explains {what}."]
+    lines = ["Diagnosis:" if len(bugs) == 1 else f"Diagnosis ({len(bugs)} fit):"]
+    for d in diagnosis:
+        lines += [f"  [{d.bug}] {d.title}", f"    evidence: {d.evidence}", f"    fix: {d.fix}"]
+    return lines

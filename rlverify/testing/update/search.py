@@ -16,6 +16,7 @@ from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import Wiring
 from rlverify.testing._core import search_settings, without_local_constants
 from rlverify.testing.conventions import Conventions
+from rlverify.testing.update.expectation import Expectation
 from rlverify.testing.update.judge import Verdict, judge
 from rlverify.testing.update.report import Problem
 from rlverify.testing.update.runner import OptimizerFactory, Run, run_step
@@ -64,7 +65,8 @@ _KINDS: dict[str, type[Counterexample]] = {
 @dataclass
 class Options:
     """What one check runs: the algorithm's record, the step, the right wiring, the optimisers, the
-    batch layout and the step's optimiser layout."""
+    batch layout and the step's optimiser layout; and what the step is judged against, once the
+    check has absorbed a bug it named (else the right wiring with the declared conventions)."""
 
     record: StepAlgorithm
     step: Callable[..., Any]
@@ -72,12 +74,19 @@ class Options:
     optimizer: OptimizerFactory
     conventions: Conventions
     form: int = 0
+    absorbed: Expectation | None = None
+
+    @property
+    def expectation(self) -> Expectation:
+        if self.absorbed is not None:
+            return self.absorbed
+        return Expectation(self.wiring, clamp=self.conventions.clip_grad_value)
 
     def run(self, case: StepCase) -> tuple[Run, Verdict]:
         run = run_step(
             self.record, case, self.step, optimizer=self.optimizer, conventions=self.conventions
         )
-        return run, judge(self.record, case, run, self.wiring)
+        return run, judge(self.record, case, run, self.expectation)
 
 
 @dataclass
