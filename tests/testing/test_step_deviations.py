@@ -19,13 +19,14 @@ from tests.testing import correct_steps as cs  # noqa: E402
 pytestmark = pytest.mark.needs_torch
 
 
-def _ddpg_step(batch: Batch, *, reduce: str, **k: Any) -> None:
+def _ddpg_step(batch: Batch, *, reduce: str, done: str = "terminated", **k: Any) -> None:
     actor, critic = k["actor"], k["critic"]
+    ends = batch.terminated if done == "terminated" else batch.terminated | batch.truncated
     with torch.no_grad():
         next_q = k["critic_target"](
             batch.next_observations, k["actor_target"](batch.next_observations)
         )
-        y = batch.rewards + k["gamma"] * (~batch.terminated) * next_q.squeeze(1)
+        y = batch.rewards + k["gamma"] * (~ends) * next_q.squeeze(1)
     q = critic(batch.observations, batch.actions).squeeze(1)
     k["critic_optimizer"].zero_grad()
     F.mse_loss(q, y).backward()
@@ -43,6 +44,10 @@ def _ddpg_step(batch: Batch, *, reduce: str, **k: Any) -> None:
 
 def ddpg_actor_loss_summed(batch: Batch, **k: Any) -> None:
     _ddpg_step(batch, reduce="sum", **k)
+
+
+def ddpg_summed_and_truncation_as_terminal(batch: Batch, **k: Any) -> None:
+    _ddpg_step(batch, reduce="sum", done="either", **k)
 
 
 def _dqn_step(batch: Batch, *, clamp: float | None, scale: float = 1.0, **k: Any) -> None:
@@ -172,3 +177,13 @@ def test_a_step_with_two_deviations_names_both_in_the_order_found() -> None:
     assert len(error.deviations) == 1
     text = str(error)
     assert "Deviation 2, found with [policy_delay_miscounted] absorbed in the model" in text
+
+
+def test_two_deviations_in_two_optimisers_are_both_named() -> None:
+    """The critic's target treats truncations as terminal and the actor's loss is summed: neither
+    bug alone reproduces the whole step, each reproduces its optimiser's gradients."""
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("ddpg", ddpg_summed_and_truncation_as_terminal, max_examples=40)
+    error = caught.value
+    assert set(error.bugs) == {"truncation_as_terminal", "gradient_times_batch_size"}, str(error)
+    assert len(error.deviations) == 1

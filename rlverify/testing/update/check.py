@@ -55,10 +55,23 @@ from rlverify.testing.update.report import (
 from rlverify.testing.update.runner import OptimizerFactory, default_optimizer, run_step
 from rlverify.testing.update.search import Counterexample, Options, Search, search_cases
 
-__all__ = ["MAX_DEVIATIONS", "check_on_case", "check_update", "critic_optimizers", "form_of"]
+__all__ = [
+    "MAX_DEVIATIONS",
+    "check_on_case",
+    "check_update",
+    "critic_optimizers",
+    "form_of",
+    "look_again_examples",
+]
 
 MAX_DEVIATIONS = 4
 """The most deviations one check names: each one after the first costs another search."""
+
+
+def look_again_examples(max_examples: int) -> int:
+    """The examples of each search after a bug is absorbed: a third of the first search's (at least
+    20), since a step that passes it costs them all, and a bug is found within the first few."""
+    return min(max_examples, max(20, max_examples // 3))
 
 
 def form_of(record: StepAlgorithm, step: Callable[..., Any]) -> int:
@@ -209,7 +222,7 @@ def _looked_again(
     model = _absorb(options, options.expectation, counterexample, findings)
     while model is not None and 1 + len(outcome.deviations) < MAX_DEVIATIONS:
         again = replace(options, absorbed=model)
-        search: Search = search_cases(again, max_examples, started, shrink)
+        search: Search = search_cases(again, look_again_examples(max_examples), started, shrink)
         outcome.examples += search.examples
         if not search.minimal:
             return

@@ -18,7 +18,7 @@ import numpy as np
 from rlverify.registry.steps.algorithms import STEP_ALGORITHMS
 from rlverify.registry.steps.cases import StepCase
 from rlverify.registry.steps.hypotheses import GRADIENT_CLAMPED, GRADIENT_SCALES
-from rlverify.registry.steps.model import observed_predictions
+from rlverify.registry.steps.model import observed_predictions, within
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.trajectory import Trajectory
 from rlverify.testing.update.expectation import Expectation, GradientChange, predict
@@ -54,15 +54,31 @@ class Finding:
 
 
 def explains(
-    record: StepAlgorithm, case: StepCase, trajectory: Trajectory, model: Expectation
+    record: StepAlgorithm,
+    case: StepCase,
+    trajectory: Trajectory,
+    model: Expectation,
+    only: str | None = None,
 ) -> bool:
     """Whether a step judged by ``model`` reproduces ``trajectory`` within
-    :data:`HYPOTHESIS_SLACK` times the rounding tolerance."""
+    :data:`HYPOTHESIS_SLACK` times the rounding tolerance (``only``: the gradients of that one
+    optimiser)."""
     try:
         predictions = predict(record, case, trajectory, model)
     except (ValueError, FloatingPointError, IndexError):
         return False
-    return observed_predictions(trajectory, predictions, HYPOTHESIS_SLACK)
+    if only is None:
+        return observed_predictions(trajectory, predictions, HYPOTHESIS_SLACK)
+    for call, prediction in zip(trajectory.calls, predictions, strict=True):
+        event = call.event(only)
+        alternatives = prediction.gradients.get(only)
+        if alternatives is None:
+            continue
+        if event is None or not any(
+            within(event.gradient, alt, HYPOTHESIS_SLACK) for alt in alternatives
+        ):
+            return False
+    return True
 
 
 def _usable(
@@ -119,6 +135,12 @@ def diagnose(
         found = _gradient_changes(record, base, usable, minimal.problem.optimizer, others)
     if not found:
         found = _siblings(record, base, usable, others)
+    failing = minimal.problem.optimizer
+    if not found and failing is not None:
+        # One of two deviations: what reproduces every gradient of the optimiser that differs.
+        found = _wiring_bugs(record, base, usable, others, only=failing)
+        if not found:
+            found = _gradient_changes(record, base, usable, failing, others, only=failing)
     return found, None
 
 
@@ -131,17 +153,25 @@ def _wiring_bugs(
     base: Expectation,
     usable: Sequence[tuple[StepCase, Run]],
     others: int,
+    only: str | None = None,
 ) -> list[Finding]:
+    """The wiring bugs that reproduce everything (``only``: every gradient of that optimiser, when
+    nothing reproduces everything: one of two deviations)."""
     found: list[Finding] = []
     for bug in record.bugs_for(base.wiring):
         model = base.with_wiring(bug.wiring(base.wiring))
         if any(f.diagnosis.bug == bug.bug for f in found):
             continue
-        if all(explains(record, case, run.trajectory, model) for case, run in usable):
+        if all(explains(record, case, run.trajectory, model, only) for case, run in usable):
             evidence = (
                 f"this wiring reproduces every gradient and every network after each call on the "
                 f"minimal case and on {others} other cases"
             )
+            if only is not None:
+                evidence = (
+                    f"this wiring reproduces every gradient {only} applied on the minimal case "
+                    f"and on {others} other cases; something else differs too (see below)"
+                )
             found.append(
                 Finding(StepDiagnosis(bug.bug, bug.title, bug.fix, evidence), _absorbed(model))
             )
@@ -158,16 +188,18 @@ def _gradient_changes(
     usable: Sequence[tuple[StepCase, Run]],
     failing: str | None,
     others: int,
+    only: str | None = None,
 ) -> list[Finding]:
     """A gradient scaled by a known factor, or clamped element-wise: on the optimiser whose
-    gradient differs (on each, when the problem is elsewhere)."""
+    gradient differs (on each, when the problem is elsewhere); ``only``: reproducing that
+    optimiser's gradients alone."""
     case = usable[0][0]
     optimizers = [failing] if failing is not None else list(record.forms[case.form].optimizers)
     for optimizer in optimizers:
         network = _networks(record, case, optimizer)
         for scale in GRADIENT_SCALES:
             model = base.with_change(GradientChange(optimizer, scale=scale))
-            if all(explains(record, c, r.trajectory, model) for c, r in usable):
+            if all(explains(record, c, r.trajectory, model, only) for c, r in usable):
                 times = {
                     "B": f"{case.batch_size}× the reference's (B = {case.batch_size})",
                     "2": "2× the reference's",
@@ -182,7 +214,7 @@ def _gradient_changes(
                 return [
                     Finding(StepDiagnosis(scale.bug, title, scale.fix, evidence), _absorbed(model))
                 ]
-        clamped = _clamp(record, base, usable, optimizer, others)
+        clamped = _clamp(record, base, usable, optimizer, others, only)
         if clamped is not None:
             return [clamped]
     return []
@@ -194,6 +226,7 @@ def _clamp(
     usable: Sequence[tuple[StepCase, Run]],
     optimizer: str,
     others: int,
+    only: str | None = None,
 ) -> Finding | None:
     """The reference's gradient clamped to ``[−c, c]``, ``c`` the largest value the step applied,
     when some of the reference's values lie beyond it and the step's sit on it."""
@@ -207,9 +240,9 @@ def _clamp(
         return None
     on_bound = int(np.sum(np.abs(values) == bound))
     model = base.with_change(GradientChange(optimizer, clamp=bound))
-    if not all(explains(record, c, r.trajectory, model) for c, r in usable):
+    if not all(explains(record, c, r.trajectory, model, only) for c, r in usable):
         return None
-    if all(explains(record, c, r.trajectory, base) for c, r in usable[:1]):
+    if all(explains(record, c, r.trajectory, base, only) for c, r in usable[:1]):
         return None  # the bound was never reached: nothing to say about a clamp
     network = _networks(record, case, optimizer)
     evidence = (
