@@ -127,20 +127,52 @@ size, its title and its fix."""
 def _generic(
     equation: Equation, runs: Sequence[tuple[Case, Outputs]], dtype: DType
 ) -> list[Diagnosis]:
-    """A scaling or a clamp of the reference's result that reproduces every run."""
-    first, got = runs[0]
-    B = batch_size(equation, first)
-    for bug, text, factor, title, fix in SCALES:
-        hypothesis = BugHypothesis(bug, title, fix, _scaled(equation, factor))
-        if all(explains(equation, hypothesis, c, dtype, g) for c, g in runs):
-            times = f"{B}× the reference's (B = {B})" if text == "B" else f"{text}× the reference's"
+    """A scaling or a clamp of the reference's result that reproduces every run; else a scaling
+    of one of the equation's bug formulas (two deviations: the formula's bug, then the scale)."""
+    B = batch_size(equation, runs[0][0])
+    bases: list[BugHypothesis | None] = [None, *equation.bugs]
+    for base in bases:
+        outputs = equation.expected if base is None else base.outputs
+        for bug, text, factor, title, fix in SCALES:
+            hypothesis = BugHypothesis(bug, title, fix, _scaled(equation, factor, outputs))
+            if base is not None and base.tolerance is not None:
+                hypothesis = BugHypothesis(bug, title, fix, hypothesis.outputs, base.tolerance)
+            if not all(explains(equation, hypothesis, c, dtype, g) for c, g in runs):
+                continue
+            times = f"{B}× " if text == "B" else f"{text}× "
             if text == "−1":
-                times = "the negative of the reference's"
+                times = "the negative of "
+            of = "the reference's" if base is None else f"what the [{base.bug}] formula gives"
             evidence = (
-                f"your outputs are exactly {times} on the minimal input, and {text}× on "
-                f"{len(runs) - 1} other inputs"
+                f"your outputs are exactly {times}{of} on the minimal input"
+                + (f" (B = {B})" if text == "B" else "")
+                + f", and {text}× on {len(runs) - 1} other inputs"
             )
-            return [Diagnosis(bug, title, fix, evidence)]
+            scaled = Diagnosis(bug, title, fix, evidence)
+            if base is None:
+                return [scaled]
+            return [
+                Diagnosis(
+                    base.bug,
+                    base.title,
+                    base.fix,
+                    f"this formula, its result scaled by {text} (named next), reproduces your "
+                    f"outputs on the minimal input and on {len(runs) - 1} other inputs",
+                ),
+                scaled,
+            ]
+        if base is None:
+            clamp = _clamp(equation, runs, dtype)
+            if clamp:
+                return clamp
+    return []
+
+
+def _clamp(
+    equation: Equation, runs: Sequence[tuple[Case, Outputs]], dtype: DType
+) -> list[Diagnosis]:
+    """The reference's result clamped to the largest output of the minimal input."""
+    got = runs[0][1]
     values = np.concatenate(
         [np.ravel(np.asarray(g, dtype=np.float64)) for g in got] or [np.zeros(0)]
     )
@@ -159,10 +191,12 @@ def _generic(
     return [Diagnosis(hypothesis.bug, hypothesis.title, hypothesis.fix, evidence)]
 
 
-def _scaled(equation: Equation, factor: Callable[[int], float]) -> Callable[[Case], Outputs]:
+def _scaled(
+    equation: Equation, factor: Callable[[int], float], of: Callable[[Case], Outputs]
+) -> Callable[[Case], Outputs]:
     def outputs(case: Case) -> Outputs:
         k = factor(batch_size(equation, case))
-        return [k * np.asarray(e, dtype=np.float64) for e in equation.expected(case)]
+        return [k * np.asarray(e, dtype=np.float64) for e in of(case)]
 
     return outputs
 

@@ -27,6 +27,12 @@ def target_clamped(reward: Any, next_q_values: Any, terminated: Any, *, gamma: f
     return rt.dqn_td_target(reward, next_q_values, terminated, gamma=gamma).clamp(-1.0, 1.0)
 
 
+def target_unmasked_and_doubled(
+    reward: Any, next_q_values: Any, terminated: Any, *, gamma: float
+) -> Any:
+    return 2.0 * (reward + gamma * next_q_values.max(dim=1).values)
+
+
 @pytest.mark.parametrize(
     ("implementation", "bug", "evidence"),
     [
@@ -44,3 +50,11 @@ def test_a_scaled_negated_or_clamped_result_is_named(
     error = caught.value
     assert error.bugs == (bug,), str(error)
     assert evidence in error.diagnosis[0].evidence
+
+
+def test_a_bug_formula_and_a_scaling_together_are_both_named_in_order() -> None:
+    with pytest.raises(EquationMismatch) as caught:
+        check_equation("dqn_td_target", target_unmasked_and_doubled, max_examples=50, shrink=False)
+    error = caught.value
+    assert error.bugs == ("no_terminal_mask", "result_doubled"), str(error)
+    assert "what the [no_terminal_mask] formula gives" in error.diagnosis[1].evidence
