@@ -72,6 +72,10 @@ def dqn_loss_halved(batch: Batch, **k: Any) -> None:
     _dqn_step(batch, clamp=None, scale=0.5, **k)
 
 
+def dqn_loss_halved_and_clamped(batch: Batch, **k: Any) -> None:
+    _dqn_step(batch, clamp=0.05, scale=0.5, **k)
+
+
 def test_an_actor_loss_summed_instead_of_averaged_is_named_with_the_batch_size() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("ddpg", ddpg_actor_loss_summed, max_examples=30)
@@ -187,3 +191,11 @@ def test_two_deviations_in_two_optimisers_are_both_named() -> None:
     error = caught.value
     assert set(error.bugs) == {"truncation_as_terminal", "gradient_times_batch_size"}, str(error)
     assert len(error.deviations) == 1
+
+
+def test_a_scaled_gradient_that_is_also_clamped_names_both() -> None:
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("dqn", dqn_loss_halved_and_clamped, max_examples=40)
+    error = caught.value
+    assert error.bugs == ("gradient_halved", "gradient_clamped_by_value"), str(error)
+    assert "before its clamp (named next)" in error.diagnosis[0].evidence

@@ -215,10 +215,7 @@ def _looked_again(
     """Absorb the first bug named in the model, search again, and add what else differs to
     ``outcome.deviations``, until nothing does, or nothing more is named, or
     :data:`MAX_DEVIATIONS` are found."""
-    absorbed = [
-        *(f.diagnosis.bug for f in findings[:1]),
-        *(d.bug for d in counterexample.problem.named[:1]),
-    ]
+    absorbed = _absorbed_names(findings, counterexample.problem)
     model = _absorb(options, options.expectation, counterexample, findings)
     while model is not None and 1 + len(outcome.deviations) < MAX_DEVIATIONS:
         again = replace(options, absorbed=model)
@@ -237,8 +234,16 @@ def _looked_again(
                 problem.kind, problem.text, diagnosis, tuple(problem.details), tuple(absorbed)
             )
         )
-        absorbed += [d.bug for d in diagnosis[:1]]
+        absorbed += _absorbed_names(named, problem)
         model = _absorb(again, model, found, named)
+
+
+def _absorbed_names(findings: list[Finding], problem: Problem) -> list[str]:
+    """The bugs the next model absorbs: the first finding's (and those absorbed with it), else the
+    first bug the problem names."""
+    if findings:
+        return [f.diagnosis.bug for f in findings if f.model is findings[0].model]
+    return [d.bug for d in problem.named[:1]]
 
 
 def _absorb(

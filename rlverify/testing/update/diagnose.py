@@ -141,7 +141,49 @@ def diagnose(
         found = _wiring_bugs(record, base, usable, others, only=failing)
         if not found:
             found = _gradient_changes(record, base, usable, failing, others, only=failing)
+        if not found:
+            found = _clamped_too(record, base, usable, failing, others)
     return found, None
+
+
+def _clamped_too(
+    record: StepAlgorithm,
+    base: Expectation,
+    usable: Sequence[tuple[StepCase, Run]],
+    optimizer: str,
+    others: int,
+) -> list[Finding]:
+    """A wiring bug or a scaled gradient whose gradient is also clamped element-wise (PyTorch's
+    DQN tutorial: a Huber loss, then ``clip_grad_value_``): both named, both absorbed."""
+    case = usable[0][0]
+    network = _networks(record, case, optimizer)
+    candidates: list[tuple[StepDiagnosis, Expectation]] = []
+    for bug in record.bugs_for(base.wiring):
+        evidence = (
+            f"this wiring, with {optimizer}'s gradient clamped (named next), reproduces every "
+            f"gradient and every network on the minimal case and on {others} other cases"
+        )
+        model = base.with_wiring(bug.wiring(base.wiring))
+        candidates.append((StepDiagnosis(bug.bug, bug.title, bug.fix, evidence), model))
+    for scale in GRADIENT_SCALES:
+        evidence = (
+            f"the gradient {optimizer} applied to {network}, before its clamp (named next), is "
+            f"exactly {scale.factor_text}× the reference's on the minimal case and on {others} "
+            f"other cases: {scale.what}"
+        )
+        diagnosis = StepDiagnosis(
+            scale.bug, scale.title.format(network=network), scale.fix, evidence
+        )
+        candidates.append((diagnosis, base.with_change(GradientChange(optimizer, scale=scale))))
+    seen: set[str] = set()
+    for diagnosis, model in candidates:
+        if diagnosis.bug in seen:
+            continue
+        seen.add(diagnosis.bug)
+        clamped = _clamp(record, model, usable, optimizer, others)
+        if clamped is not None and clamped.model is not None:
+            return [Finding(diagnosis, clamped.model), clamped]
+    return []
 
 
 def _absorbed(model: Expectation) -> Expectation:
