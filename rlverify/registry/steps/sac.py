@@ -347,5 +347,6 @@ SAC = StepAlgorithm(
     delayed=("actor_optimizer", "alpha_optimizer"),
     updates_targets=True,
     continuous=True,
+    siblings=("td3",),
 )
 """SAC's step."""

@@ -294,6 +294,6 @@ TD3 = StepAlgorithm(
     delayed=("actor_optimizer",),
     updates_targets=True,
     continuous=True,
-    siblings=("ddpg",),
+    siblings=("ddpg", "sac"),
 )
 """TD3's step."""
