@@ -72,7 +72,13 @@ class BinomialTolerance:
         dtype: DType,  # noqa: ARG002
         expected: Outputs,
     ) -> list[NDArray[np.float64]]:
-        return [self.z * np.sqrt(p * (1.0 - p) / self.draws) + 1.0 / self.draws for p in expected]
+        # A hypothesis may predict a "probability" outside [0, 1] (a doubled or negated one): the
+        # variance term is taken at the nearest probability, so no frequency fits it by accident.
+        bounds = []
+        for p in expected:
+            q = np.clip(p, 0.0, 1.0)
+            bounds.append(self.z * np.sqrt(q * (1.0 - q) / self.draws) + 1.0 / self.draws)
+        return bounds
 
     def describe(self) -> str:
         return f"{self.z:g} standard errors over {self.draws} draws"
