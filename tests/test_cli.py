@@ -143,10 +143,9 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(argv: list[str]) -> No
 
 
 def test_the_relay_of_a_checked_functions_output_outlives_its_reader() -> None:
-    """The thread that relays a checked function's output: once writing fails with a broken pipe
-    it reads the rest without writing (the child must not block on a full pipe) and raises
-    nothing."""
-    from rlverify.testing.commands import _pump
+    """The relay of a checked function's output: once writing fails with a broken pipe it reads
+    the rest without writing (the child must not block on a full pipe) and raises nothing."""
+    from rlverify.testing._remote import Relay
 
     written: list[str] = []
 
@@ -158,10 +157,19 @@ def test_the_relay_of_a_checked_functions_output_outlives_its_reader() -> None:
             return len(text)
 
     sink = GoneAfterOne()
-    source = io.StringIO("one\ntwo\nthree\n")
-    _pump(source, lambda: sink)
-    assert written == ["one\n"]
-    assert source.read() == ""
+    relay = Relay(lambda: sink)
+    source, end = os.pipe()
+    try:
+        os.set_blocking(source, False)
+        for text in ("one\n", "two\n", "three\n"):
+            os.write(end, text.encode())
+            relay.feed(source)
+        assert written == ["one\n"]
+        with pytest.raises(BlockingIOError):  # everything was read
+            os.read(source, 100)
+    finally:
+        os.close(source)
+        os.close(end)
 
 
 def test_every_argument_of_every_command_has_help() -> None:

@@ -8,21 +8,15 @@ line prints as one line.
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import importlib.util
 import json
 import math
 import os
-import secrets
-import signal
-import subprocess
 import sys
-import tempfile
-import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from rlverify.errors import ConfigError
 
@@ -205,123 +199,119 @@ def check_command(
         else f"as a {name} update step, up to {examples} examples"
     )
     print(f"Checking {target} {against}.\n", flush=True)
-    argv = [target, name, backend, str(examples), repr(deadline), repr(time_limit)]
-    argv += [repr(progress_every), kind, json.dumps(options)]
-    verdict, code, phase = _run_child(argv, time_limit)
-    if verdict is not None:  # written last, just before the child exits
-        if verdict["verdict"] == "error":
-            raise ConfigError(verdict["message"])
-        if verdict["verdict"] == "pass":
-            print("\nPASS")
-            return 0
-        if verdict["verdict"] == "fail":
-            print(f"\n{verdict['message']}")
-        print("\nFAIL")
-        return 1
+    from rlverify.testing._remote import Child
+
+    argv = [kind, target, repr(deadline)]
+    if kind == "update":
+        argv += [name, str(examples), json.dumps(options)]
+    child = Child(argv, time_limit, progress_every, counting=kind == "equation")
+    try:
+        hello = _greeted(child, target, time_limit)
+        if kind == "equation":
+            code, text = _check_equation(
+                child, hello, target, name, backend, examples, deadline, options
+            )
+        else:
+            code, text = _check_update(child, target)
+    finally:
+        # Whatever the function started ends here; what it printed was relayed before.
+        child.end()
+    # The verdict is this process's own, printed last: nothing of the child's can follow it.
+    if text:
+        print(text)
+    print("\nPASS" if code == 0 else "\nFAIL", flush=True)
+    return code
+
+
+def _greeted(child: Any, target: str, time_limit: float) -> Any:
+    """The child's greeting once it has imported the function; a ConfigError where the import
+    failed, ended the process or ran past the time limit."""
+    from rlverify.testing._remote import ChildEnded, ProtocolError, signal_name
+
     module = target.rpartition(":")[0]
-    if code is None:
-        if phase == "importing":
+    try:
+        hello = child.exchange(None)
+    except ChildEnded as ended:
+        if ended.code is None:
             raise ConfigError(
                 f"importing {module} did not finish within the time limit of {time_limit:g} s "
                 f"(--time-limit); nothing was checked"
-            )
-        ended = (
-            f"the check of {target} did not finish within the time limit of {time_limit:g} s "
-            f"(--time-limit); it was stopped"
-        )
-    else:
-        how = f"was killed by {_signal_name(-code)}" if code < 0 else f"exited with code {code}"
-        if phase == "importing":
-            raise ConfigError(
-                f"importing {module} ended the process that runs the check ({how}): does the "
-                f"module call os._exit, or crash the interpreter? Nothing was checked"
-            )
-        ended = (
-            f"the process running the check {how} while checking {target}, without a verdict: "
-            f"does the function or its module call os._exit, or crash the interpreter?"
-        )
-    print(f"\n{ended}")
-    print("\nFAIL")
-    return 1
+            ) from None
+        code = ended.code
+        how = f"was killed by {signal_name(-code)}" if code < 0 else f"exited with code {code}"
+        raise ConfigError(
+            f"importing {module} ended the process that runs the check ({how}): does the "
+            f"module call os._exit, or crash the interpreter? Nothing was checked"
+        ) from None
+    except ProtocolError as error:
+        raise ConfigError(
+            f"importing {module}: the process running it broke the protocol ({error})"
+        ) from None
+    if isinstance(hello, dict) and isinstance(hello.get("import_error"), str):
+        raise ConfigError(hello["import_error"][:4000])
+    if not isinstance(hello, dict) or "hello" not in hello:
+        raise ConfigError(f"importing {module}: the process running it broke the protocol")
+    child.importing = False
+    return hello["hello"]
 
 
-def _signal_name(number: int) -> str:
+def _check_equation(
+    child: Any,
+    hello: Any,
+    target: str,
+    name: str,
+    backend: str,
+    examples: int,
+    deadline: float,
+    options: dict[str, Any],
+) -> tuple[int, str]:
+    """Run :func:`~rlverify.testing.check_equation` here, on a stand-in that has the child
+    evaluate each call; the exit code and what to print before it."""
+    from rlverify._extras import missing_dependency
+    from rlverify.testing import Conventions, EquationMismatch, check_equation
+    from rlverify.testing._check_child import describe
+    from rlverify.testing._remote import ProtocolError, RemoteFunction, Stop
+
     try:
-        return signal.Signals(number).name
-    except ValueError:
-        return f"signal {number}"
-
-
-def _pump(source: IO[str], sink: Callable[[], IO[str]]) -> None:
-    """Relay the child's lines. Once the reader of this process's output has gone (``| head``),
-    go on reading, writing nothing, so that the child never blocks on a full pipe."""
-    writing = True
-    for line in source:
-        if not writing:
-            continue
-        try:
-            out = sink()
-            out.write(line)
-            out.flush()
-        except BrokenPipeError:
-            writing = False
-
-
-def _run_child(argv: list[str], time_limit: float) -> tuple[dict[str, Any] | None, int | None, str]:
-    """Run the check in a child process; its verdict (``None`` without one), exit code (``None``
-    when stopped at the time limit) and last phase (``"importing"``, ``"checking"``)."""
-    from rlverify.testing._check_child import TOKEN_ENV, VERDICT_ENV
-
-    token = secrets.token_hex(16)
-    with tempfile.TemporaryDirectory(prefix="rlverify-check-") as folder:
-        verdict_path = Path(folder) / "verdict.json"
-        # The child imports this very rlverify, whatever the current directory holds.
-        root = str(Path(__file__).resolve().parents[2])
-        paths = [root, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
-        environment = {
-            **os.environ,
-            TOKEN_ENV: token,
-            VERDICT_ENV: str(verdict_path),
-            "PYTHONPATH": os.pathsep.join(paths),
-            "PYTHONUNBUFFERED": "1",
-        }
-        child = subprocess.Popen(
-            [sys.executable, "-m", "rlverify.testing._check_child", *argv],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            errors="replace",
-            env=environment,
-            start_new_session=True,  # Ctrl-C reaches this process only; it ends the child's group
+        function = RemoteFunction(child, hello, target, deadline, backend == "torch")
+    except ProtocolError as error:
+        return 1, f"the process running {target} broke the protocol ({error}); the check fails"
+    try:
+        report = check_equation(
+            name,
+            function,
+            backend=backend,  # type: ignore[arg-type]
+            max_examples=examples,
+            conventions=Conventions(**options["conventions"]),
         )
-        assert child.stdout is not None
-        assert child.stderr is not None
-        pumps = [
-            threading.Thread(target=_pump, args=(child.stdout, lambda: sys.stdout), daemon=True),
-            threading.Thread(target=_pump, args=(child.stderr, lambda: sys.stderr), daemon=True),
-        ]
-        for pump in pumps:
-            pump.start()
-        code: int | None = None
-        try:
-            code = child.wait(timeout=time_limit)
-        except subprocess.TimeoutExpired:
-            code = None
-        finally:
-            # Also on Ctrl-C (KeyboardInterrupt goes on up): whatever the function started ends.
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(child.pid, signal.SIGKILL)
-            child.wait()
-            for pump in pumps:
-                pump.join(timeout=2)
-            child.stdout.close()
-            child.stderr.close()
-        try:
-            document: dict[str, Any] = json.loads(verdict_path.read_text())
-        except (OSError, ValueError):
-            return None, code, "importing"
-        if not isinstance(document, dict) or document.get("token") != token:
-            return None, code, "importing"
-        phase = str(document.get("phase"))
-        return (document if phase == "done" else None), code, phase
+    except EquationMismatch as mismatch:
+        return 1, mismatch.report()
+    except Stop as stop:
+        return 1, stop.message
+    except ConfigError:
+        raise
+    except ModuleNotFoundError as error:
+        missing = missing_dependency(error, "check")
+        if missing is None:
+            return 1, f"the check raised {describe(error)}"
+        raise ConfigError(str(missing)) from None
+    except Exception as error:  # anything else the check let through: a failure, never a pass
+        return 1, f"the check ended with {describe(error)}"
+    return 0, str(report)
+
+
+def _check_update(child: Any, target: str) -> tuple[int, str]:
+    """Wait for the child's verdict on an update step (computed there: see docs/safety.md)."""
+    from rlverify.testing._remote import ChildEnded, ProtocolError, ended_message
+
+    try:
+        verdict = child.exchange(None)
+    except ChildEnded as ended:
+        return 1, ended_message(target, ended.code, child.time_limit)
+    except ProtocolError as error:
+        return 1, f"the process running {target} broke the protocol ({error}); the check fails"
+    if not isinstance(verdict, dict) or not isinstance(verdict.get("message"), str):
+        return 1, f"the process running {target} broke the protocol; the check fails"
+    if verdict.get("verdict") == "error":
+        raise ConfigError(verdict["message"][:4000])
+    return (0 if verdict.get("verdict") == "pass" else 1), verdict["message"]
