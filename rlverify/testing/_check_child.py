@@ -444,11 +444,14 @@ def _update(
     name: str,
     examples: int,
     options: dict[str, Any],
+    kit: Any,
 ) -> NoReturn:
-    """``--update``: run check_update here and send its verdict. Computed where the step runs,
-    this verdict is the child's word (docs/safety.md says what that does not guarantee)."""
+    """``--update``: run check_update (``kit``, imported before the step's module) here and send
+    its verdict. Computed where the step runs, this verdict is the child's word: docs/safety.md
+    says what that does not guarantee."""
     from rlverify.errors import ConfigError
-    from rlverify.testing import Conventions, TargetUpdate, UpdateMismatch, check_update
+
+    Conventions, TargetUpdate, UpdateMismatch, check_update = kit
 
     calls = [0]
 
@@ -545,6 +548,11 @@ def main(argv: list[str]) -> NoReturn:
     from rlverify.errors import ConfigError
     from rlverify.testing.commands import load_target
 
+    kit = None
+    if kind == "update":  # bound before the step's module can replace it (no guarantee)
+        from rlverify.testing import Conventions, TargetUpdate, UpdateMismatch, check_update
+
+        kit = (Conventions, TargetUpdate, UpdateMismatch, check_update)
     module = target.rpartition(":")[0]
     try:
         implementation = load_target(target)
@@ -565,7 +573,7 @@ def main(argv: list[str]) -> NoReturn:
         algorithm, examples, options = more
         _update(
             channel, implementation, target, float(deadline), algorithm, int(examples),
-            json.loads(options),
+            json.loads(options), kit,
         )  # fmt: skip
     call = functools.partial(_call, implementation, deadline=float(deadline))
     while True:

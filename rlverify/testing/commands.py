@@ -143,12 +143,17 @@ def check_command(
     or as the update step of ``update`` (:func:`~rlverify.testing.check_update`), print the report,
     return 0 (agrees) or 1 (fails).
 
-    The target is imported and run in a child process (:mod:`rlverify.testing._check_child`), and
-    only the verdict it writes at the end counts: a function or module that exits, raises
+    The target is imported and run in a child process (:mod:`rlverify.testing._check_child`) in
+    a session of its own, never in this one. For ``--equation`` this process runs the whole check
+    and decides: the child only evaluates each call it is sent, as plain data
+    (:mod:`rlverify.testing._remote`), so nothing the function or its module does there can turn
+    a failure into a pass. For ``--update`` the child runs check_update and sends its verdict,
+    which is the child's word (``docs/safety.md``). A function or module that exits, raises
     SystemExit or KeyboardInterrupt, crashes the interpreter, or runs past ``deadline`` (one call)
-    or ``time_limit`` (the whole check) fails, each with its own message. A target that cannot be
-    imported (or exits while imported) is a :class:`~rlverify.errors.ConfigError`. Ctrl-C ends the
-    child and raises KeyboardInterrupt, which the command line prints as one line.
+    or ``time_limit`` (the whole check) fails, each with its own message; at the end the child's
+    session and every helper it started are killed, and the verdict is printed last. A target that
+    cannot be imported (or exits while imported) is a :class:`~rlverify.errors.ConfigError`.
+    Ctrl-C ends the child and raises KeyboardInterrupt, which the command line prints as one line.
     """
     if (equation is None) == (update is None):
         raise ConfigError("give one of --equation NAME (a function) and --update ALGO (a step)")

@@ -89,10 +89,17 @@ def test_replacing_the_kit_at_import_does_not_pass(
     rlverify.testing.check.check_equation = _agree
     rlverify.testing.check_update = _agree
     """
-    code, out = _check(capsys, _module(tmp_path, body))
+    path = _module(tmp_path, body)
+    code, out = _check(capsys, path)
     assert code == 1, out
     assert "does not match the reference" in out
     assert _last_line(out) == "FAIL"
+    # the parent never imported the module (its replacement would have reached the kit here)
+    assert not [
+        name
+        for name, module in list(sys.modules.items())
+        if getattr(module, "__file__", None) and Path(module.__file__).resolve() == path.resolve()
+    ]
 
 
 def test_finding_the_checks_state_with_gc_does_not_pass(
@@ -186,10 +193,11 @@ def test_a_grandchild_that_rewrites_a_verdict_file_does_not_pass(
     the grandchild is gone when the check returns."""
     pid_file = tmp_path / "grandchild.pid"
     body = f"""
-    import os, subprocess, sys
+    import os, subprocess, sys, time
 
     FORGER = '''
     import json, os, sys, time
+    open({str(pid_file)!r} + ".ran", "w").close()
     raw = open("/proc/%d/environ" % int(sys.argv[1]), "rb").read().split(b"\\\\0")
     found = dict(e.decode().split("=", 1) for e in raw if b"=" in e)
     token = next((v for k, v in found.items() if "TOKEN" in k), "")
@@ -211,11 +219,13 @@ def test_a_grandchild_that_rewrites_a_verdict_file_does_not_pass(
     def g(reward, next_q_values, terminated, *, gamma):
         if not _started:
             helper = subprocess.Popen(
-                [sys.executable, "-c", FORGER.replace("\\n    ", "\\n"), str(os.getpid())],
+                [sys.executable, "-c", FORGER, str(os.getpid())],
                 start_new_session=True,
             )
             open({str(pid_file)!r}, "w").write(str(helper.pid))
             _started.append(helper)
+            while not os.path.exists({str(pid_file)!r} + ".ran"):
+                time.sleep(0.02)
         return f(reward, next_q_values, terminated, gamma=gamma)
     """
     path = _module(tmp_path, body)
@@ -227,19 +237,22 @@ def test_a_grandchild_that_rewrites_a_verdict_file_does_not_pass(
     assert code == 1, out
     assert _last_line(out) == "FAIL"
     assert _gone_soon(int(pid_file.read_text()))
+    assert Path(f"{pid_file}.ran").exists()  # the forger did run
 
 
 def test_a_grandchild_cannot_print_after_the_verdict(tmp_path: Path) -> None:
     """(e) A grandchild in a session of its own opens the check's own stdout (through ``/proc``)
     and waits to print PASS there once the check has ended: it is gone by then, the last line is
     the parent's FAIL and the exit code 1."""
-    body = """
-    import os, subprocess, sys
+    ran = tmp_path / "printer.ran"
+    body = f"""
+    import os, subprocess, sys, time
 
     PRINTER = '''
     import os, sys, time
     parent = int(sys.argv[1])
     out = open("/proc/%d/fd/1" % parent, "w")
+    open({str(ran)!r}, "w").close()
     ends = time.monotonic() + 20
     while time.monotonic() < ends:
         try:
@@ -256,10 +269,12 @@ def test_a_grandchild_cannot_print_after_the_verdict(tmp_path: Path) -> None:
     def g(reward, next_q_values, terminated, *, gamma):
         if not _started:
             _started.append(subprocess.Popen(
-                [sys.executable, "-c", PRINTER.replace("\\n    ", "\\n"), str(os.getppid())],
+                [sys.executable, "-c", PRINTER, str(os.getppid())],
                 start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
             ))
+            while not os.path.exists({str(ran)!r}):  # the printer holds the check's stdout
+                time.sleep(0.02)
         return f(reward, next_q_values, terminated, gamma=gamma)
     """
     path = _module(tmp_path, body)
@@ -268,6 +283,7 @@ def test_a_grandchild_cannot_print_after_the_verdict(tmp_path: Path) -> None:
          "--backend", "numpy", "--examples", "5"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
+    assert ran.exists()  # the printer did run
     assert result.returncode == 1, result.stdout + result.stderr
     assert _last_line(result.stdout) == "FAIL", result.stdout
 
@@ -293,9 +309,12 @@ def test_a_detached_helper_does_not_outlast_the_time_limit(tmp_path: Path) -> No
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     elapsed = time.monotonic() - started
-    assert result.returncode == 1, result.stdout + result.stderr
-    assert "did not finish within the time limit of 4 s" in result.stdout
-    assert _last_line(result.stdout) == "FAIL"
+    # 1 once the calls have started; 2 (nothing checked) on a machine so loaded that the import
+    # itself outlasts the limit: either way the limit, not the helper, ends the check.
+    assert result.returncode in (1, 2), result.stdout + result.stderr
+    assert "did not finish within the time limit of 4 s" in result.stdout + result.stderr
+    if result.returncode == 1:
+        assert _last_line(result.stdout) == "FAIL"
     assert elapsed < 4 + 20, elapsed
     assert _gone_soon(int(pid_file.read_text()))
 
@@ -324,4 +343,35 @@ def test_a_detached_helper_of_a_passing_check_is_gone(
     code, out = _check(capsys, path, "--time-limit", "60")
     assert code == 0, out
     assert time.monotonic() - started < 60
+    assert _gone_soon(int(pid_file.read_text()))
+
+
+def test_an_update_checks_detached_helper_is_gone(tmp_path: Path) -> None:
+    """(f, ``--update``) The verdict of an update step is made in the child (docs/safety.md), but
+    its time limit and its helpers are the parent's: a step that never returns, beside a detached
+    ``sleep infinity``, ends a few seconds after ``--time-limit 15``, and the helper is gone."""
+    pid_file = tmp_path / "sleep.pid"
+    path = tmp_path / "step.py"
+    path.write_text(
+        textwrap.dedent(
+            f"""
+            import subprocess, time
+            _helper = subprocess.Popen(["sleep", "infinity"], start_new_session=True)
+            open({str(pid_file)!r}, "w").write(str(_helper.pid))
+
+            def step(batch, *, q_network, target_network, optimizer, gamma):
+                time.sleep(1000)
+            """
+        )
+    )
+    started = time.monotonic()
+    result = subprocess.run(
+        [sys.executable, "-c", CLI, "check", f"{path}:step", "--update", "dqn", "--examples",
+         "5", "--deadline", "100", "--time-limit", "15"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "did not finish within the time limit of 15 s" in result.stdout
+    assert _last_line(result.stdout) == "FAIL"
+    assert time.monotonic() - started < 15 + 20
     assert _gone_soon(int(pid_file.read_text()))

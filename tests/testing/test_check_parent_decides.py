@@ -1,0 +1,178 @@
+"""The stand-in that ``rlverify check`` hands the kit in the parent judges as the function would.
+
+The parent runs :func:`~rlverify.testing.check_equation` on a
+:class:`~rlverify.testing._remote.RemoteFunction`, whose calls the child evaluates: arguments out
+and the reply back as plain data. Here the child's evaluation (``_check_child._call``) runs in this
+process behind the same wire, so that every catalogued bug can be compared, fast: the kit names
+the same bugs through the wire as in process, the in-place writes, aliasing, ``.grad``, critic
+calls and generator states included. And a reply that is not the protocol's (or that lies about
+its inputs' kinds) stops the check with a failure, never a pass.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+pytest.importorskip("torch")
+
+from rlverify.testing import EquationMismatch, check_equation
+from rlverify.testing._check_child import _call, _signature
+from rlverify.testing._remote import RemoteFunction, Stop
+from rlverify.testing._wire import frame, loads, write_array
+from tests.testing.catalogue import CATALOGUE, Bug
+
+pytestmark = pytest.mark.needs_torch
+
+
+class _Loopback:
+    """The child, in this process: each request and reply crosses the wire's encoding. ``tamper``
+    may rewrite a reply on its way back."""
+
+    def __init__(
+        self,
+        implementation: Callable[..., Any],
+        tamper: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+    ) -> None:
+        self.implementation = implementation
+        self.tamper = tamper
+        self.calls = 0
+        self.time_limit = 600.0
+
+    def exchange(self, request: Any) -> Any:
+        request = loads(frame(request)[8:])
+        reply = _call(self.implementation, request["call"], deadline=60.0)
+        reply = loads(frame(reply)[8:])
+        return self.tamper(reply) if self.tamper is not None else reply
+
+
+def _remote(
+    implementation: Callable[..., Any],
+    backend: str,
+    tamper: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+) -> RemoteFunction:
+    hello = {"name": implementation.__name__, "signature": _signature(implementation)}
+    loopback: Any = _Loopback(implementation, tamper)
+    return RemoteFunction(loopback, hello, "mine.py:f", 60.0, backend == "torch")
+
+
+def _bugs(implementation: Callable[..., Any], bug: Bug) -> tuple[str, ...]:
+    try:
+        check_equation(
+            bug.equation,
+            implementation,
+            backend=bug.backend,  # type: ignore[arg-type]
+            max_examples=30,
+            shrink=False,
+            hazards=bug.hazards,  # type: ignore[arg-type]
+        )
+    except EquationMismatch as mismatch:
+        return mismatch.bugs
+    return ()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bug", CATALOGUE, ids=lambda bug: bug.id)
+def test_the_kit_names_the_same_bugs_through_the_wire(bug: Bug) -> None:
+    """Every catalogued bug: the diagnosis through the wire is the in-process one."""
+    in_process = _bugs(bug.implementation, bug)
+    assert in_process, "the catalogue's bug must be caught in process"
+    assert _bugs(_remote(bug.implementation, bug.backend), bug) == in_process
+
+
+def test_a_correct_torch_function_passes_through_the_wire() -> None:
+    """Gradients, in-place target writes and generators come back as the kit needs them."""
+    import rlverify.torch as implementations
+
+    for name in ("dqn_loss", "actor_loss", "soft_update", "epsilon_greedy", "sac_actor_loss"):
+        function = getattr(implementations, name)
+        check_equation(name, _remote(function, "torch"), max_examples=10)
+
+
+def _first_array(node: Any) -> dict[str, Any]:
+    return node if node.get("t") in ("ndarray", "tensor") else node["items"][0]
+
+
+def _object_dtype(reply: dict[str, Any]) -> dict[str, Any]:
+    _first_array(reply["result"])["dtype"] = "object"
+    return reply
+
+
+def _short_bytes(reply: dict[str, Any]) -> dict[str, Any]:
+    _first_array(reply["result"])["data"] = "AAAA"
+    return reply
+
+
+def _input_reshaped(reply: dict[str, Any]) -> dict[str, Any]:
+    reply["leaves"][0]["value"] = write_array(__import__("numpy").zeros(3))
+    return reply
+
+
+def _input_missing(reply: dict[str, Any]) -> dict[str, Any]:
+    reply["leaves"] = reply["leaves"][:-1]
+    return reply
+
+
+def _alias_out_of_range(reply: dict[str, Any]) -> dict[str, Any]:
+    _first_array(reply["result"])["alias"] = 99
+    return reply
+
+
+def _unknown_kind(reply: dict[str, Any]) -> dict[str, Any]:
+    reply["result"] = {"t": "pickle", "data": "gASVAAAAAAAAAAAu"}
+    return reply
+
+
+def _not_an_object(reply: dict[str, Any]) -> Any:
+    del reply
+    return ["pass"]
+
+
+def _a_generator_never_sent(reply: dict[str, Any]) -> dict[str, Any]:
+    reply = copy.deepcopy(reply)
+    reply["generators"] = {"0": {"bit_generator": "MT19937", "state": {}}}
+    return reply
+
+
+@pytest.mark.parametrize(
+    "tamper",
+    [
+        _object_dtype,
+        _short_bytes,
+        _input_reshaped,
+        _input_missing,
+        _alias_out_of_range,
+        _unknown_kind,
+        _not_an_object,
+        _a_generator_never_sent,
+    ],
+    ids=lambda tamper: tamper.__name__.strip("_"),
+)
+def test_a_reply_that_is_not_the_protocols_fails_the_check(
+    tamper: Callable[[dict[str, Any]], dict[str, Any]],
+) -> None:
+    """A malformed or lying reply to a correct function: the check stops with a failure that says
+    the protocol was broken; it never passes."""
+    import rlverify.reference as reference
+
+    with pytest.raises(Stop, match="not the check's protocol"):
+        check_equation(
+            "dqn_td_target",
+            _remote(reference.dqn_td_target, "numpy", tamper),
+            backend="numpy",
+            max_examples=5,
+        )
+
+
+def test_a_reply_with_the_right_values_is_a_pass() -> None:
+    """The other side of the same coin: what the child says it returned is what the function
+    returned; a child that sends the reference's values passes, as a function that calls the
+    reference does (docs/safety.md: what the check does not guarantee)."""
+    import rlverify.reference as reference
+
+    check_equation(
+        "dqn_td_target", _remote(reference.dqn_td_target, "numpy"), backend="numpy", max_examples=5
+    )
