@@ -99,10 +99,14 @@ class Relay:
         self.writing = True
 
     def feed(self, fd: int) -> None:
-        """Relay what ``fd`` (non-blocking) holds now."""
+        """Relay what ``fd`` (non-blocking) holds now; at its end, mark it :attr:`closed`."""
         with contextlib.suppress(BlockingIOError, OSError):
             while chunk := os.read(fd, 65536):
                 self.write(self.decoder.decode(chunk))
+            self.closed = True
+
+    closed = False
+    """The pipe has ended (no process holds its other end): no longer waited on."""
 
     def write(self, text: str) -> None:
         if not self.writing or not text:
@@ -202,7 +206,13 @@ class Child:
     def _wait(self) -> None:
         """Wait up to 0.1 s for the child: relay its output, take in its replies, send what is
         left of the request (:attr:`pending`)."""
-        readable = [self.replies, *self.outputs]
+        readable = [fd for fd, relay in self.outputs.items() if not relay.closed]
+        if not self.replies_closed:
+            readable.append(self.replies)
+        if not readable and not self.pending:
+            time.sleep(0.1)
+            self._progress()
+            return
         writable = [self.requests] if self.pending else []
         ready, can_write, _ = select.select(readable, writable, [], 0.1)
         for fd in ready:
@@ -212,6 +222,7 @@ class Child:
                         self.buffer += chunk
                         if len(self.buffer) > MAX_MESSAGE + 8:
                             raise ProtocolError("a reply over the limit")
+                    self.replies_closed = True
             else:
                 self._relay(fd)
         if can_write and self.pending:
@@ -223,6 +234,7 @@ class Child:
         self._progress()
 
     pending: bytes = b""
+    replies_closed = False
 
     def _message(self) -> Any | None:
         if len(self.buffer) < 8:

@@ -65,7 +65,7 @@ def _bugs(implementation: Callable[..., Any], bug: Bug) -> tuple[str, ...]:
             bug.equation,
             implementation,
             backend=bug.backend,  # type: ignore[arg-type]
-            max_examples=30,
+            max_examples=50,  # as tests/testing/test_catalogue.py
             shrink=False,
             hazards=bug.hazards,  # type: ignore[arg-type]
         )
