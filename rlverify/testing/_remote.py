@@ -522,8 +522,9 @@ def _exception(name: Any, message: Any) -> Exception:
     """The exception the child's call raised, by its name and message, as the runner reports it."""
     if not isinstance(name, str) or not isinstance(message, str):
         raise ProtocolError("an exception must be a name and a message")
+    message = message[:4000]
     base = _EXCEPTIONS.get(name, Exception)
-    shown = name if name.isidentifier() else "Exception"
+    shown = name if name.isidentifier() and len(name) <= 100 else "Exception"
     kind = type(shown, (base,), {"__str__": lambda _self: message, "__module__": "builtins"})
     error: Exception = kind(message)
     return error
@@ -535,7 +536,8 @@ def _warning(name: Any) -> type[Warning]:
     category = getattr(builtins, name, None) if name.isidentifier() else None
     if isinstance(category, type) and issubclass(category, Warning):
         return category
-    return type(name if name.isidentifier() else "UserWarning", (UserWarning,), {})
+    fits = name.isidentifier() and len(name) <= 100
+    return type(name if fits else "UserWarning", (UserWarning,), {})
 
 
 def _same_kind(array: np.ndarray[Any, Any], leaf: Any) -> None:
@@ -561,7 +563,9 @@ class RemoteFunction:
         self.deadline = deadline
         self.torch_used = torch_used
         name = hello.get("name")
-        self.__name__ = self.__qualname__ = name if isinstance(name, str) else "function"
+        # printed in reports (an adapter's text): a name, not text the child chose
+        fits = isinstance(name, str) and name.isidentifier() and len(name) <= 100
+        self.__name__ = self.__qualname__ = name if fits else "function"
         parameters = hello.get("signature")
         if parameters is not None:
             self.__signature__ = _signature(parameters)
@@ -599,7 +603,7 @@ class RemoteFunction:
             for entry in caught[:20]:
                 if not isinstance(entry, list) or len(entry) != 2:
                     raise ProtocolError("a warning must be a category and a message")
-                warnings.warn(str(entry[1]), _warning(entry[0]), stacklevel=2)
+                warnings.warn(str(entry[1])[:1000], _warning(entry[0]), stacklevel=2)
             if "raised" in reply:
                 raised = reply["raised"]
                 if not isinstance(raised, list) or len(raised) != 2:

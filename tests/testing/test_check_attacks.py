@@ -319,9 +319,7 @@ def test_a_detached_helper_does_not_outlast_the_time_limit(tmp_path: Path) -> No
     assert _gone_soon(int(pid_file.read_text()))
 
 
-def test_a_detached_helper_of_a_passing_check_is_gone(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_a_detached_helper_of_a_passing_check_is_gone(tmp_path: Path) -> None:
     """(f) The same helper beside a correct function: the check passes at once, and the helper
     is gone when it returns."""
     pid_file = tmp_path / "sleep.pid"
@@ -339,10 +337,13 @@ def test_a_detached_helper_of_a_passing_check_is_gone(
             """
         )
     )
-    started = time.monotonic()
-    code, out = _check(capsys, path, "--time-limit", "60")
-    assert code == 0, out
-    assert time.monotonic() - started < 60
+    result = subprocess.run(
+        [sys.executable, "-c", CLI, "check", f"{path}:f", "--equation", "dqn_td_target",
+         "--backend", "numpy", "--examples", "5", "--time-limit", "60"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert _last_line(result.stdout) == "PASS"
     assert _gone_soon(int(pid_file.read_text()))
 
 
