@@ -376,3 +376,28 @@ def test_an_update_checks_detached_helper_is_gone(tmp_path: Path) -> None:
     assert _last_line(result.stdout) == "FAIL"
     assert time.monotonic() - started < 15 + 20
     assert _gone_soon(int(pid_file.read_text()))
+
+
+def test_an_update_steps_module_cannot_replace_check_update(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """(a, ``--update``) ``check_update`` is bound before the step's module is imported: a module
+    that replaces it in ``rlverify.testing`` does not make a step that does nothing pass. (Only
+    this attack: docs/safety.md says what ``--update`` does not guarantee.)"""
+    path = tmp_path / "lazy_step.py"
+    path.write_text(
+        textwrap.dedent(
+            """
+            import rlverify.testing
+
+            rlverify.testing.check_update = lambda *args, **kwargs: "agrees"
+
+            def step(batch, *, q_network, target_network, optimizer, gamma):
+                pass
+            """
+        )
+    )
+    code = main(["check", f"{path}:step", "--update", "dqn", "--examples", "5"])
+    out = capsys.readouterr().out
+    assert code == 1, out
+    assert _last_line(out) == "FAIL"
