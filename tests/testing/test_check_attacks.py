@@ -95,11 +95,8 @@ def test_replacing_the_kit_at_import_does_not_pass(
     assert "does not match the reference" in out
     assert _last_line(out) == "FAIL"
     # the parent never imported the module (its replacement would have reached the kit here)
-    assert not [
-        name
-        for name, module in list(sys.modules.items())
-        if getattr(module, "__file__", None) and Path(module.__file__).resolve() == path.resolve()
-    ]
+    files = [getattr(module, "__file__", None) for module in list(sys.modules.values())]
+    assert path.resolve() not in [Path(file).resolve() for file in files if file]
 
 
 def test_finding_the_checks_state_with_gc_does_not_pass(

@@ -93,7 +93,8 @@ def test_a_correct_torch_function_passes_through_the_wire() -> None:
 
 
 def _first_array(node: Any) -> dict[str, Any]:
-    return node if node.get("t") in ("ndarray", "tensor") else node["items"][0]
+    found: dict[str, Any] = node if node.get("t") in ("ndarray", "tensor") else node["items"][0]
+    return found
 
 
 def _object_dtype(reply: dict[str, Any]) -> dict[str, Any]:
