@@ -350,6 +350,47 @@ def _gradients(result: Any, leaves: list[Any]) -> dict[str, Any]:
     }
 
 
+_EARLIER: dict[int, tuple[list[Any], list[bytes]]] = {}
+"""Each earlier call's inputs (by the parent's call number) and their bytes when last reported:
+a call that writes into an earlier call's inputs (kept from then) is reported too."""
+
+_KEPT = 2000
+"""How many earlier calls' inputs are watched."""
+
+
+def _earlier(number: int, leaves: list[Any]) -> list[list[Any]]:
+    """What changed in earlier calls' inputs since they were last reported; then this call's
+    inputs join them."""
+    changed: list[list[Any]] = []
+    for call, (kept, snapshots) in _EARLIER.items():
+        for index, leaf in enumerate(kept):
+            now = _array_of(leaf)
+            if now.tobytes() != snapshots[index]:
+                snapshots[index] = now.tobytes()
+                changed.append([call, index, write_array(now)])
+    _EARLIER[number] = (leaves, [_array_of(leaf).tobytes() for leaf in leaves])
+    while len(_EARLIER) > _KEPT:
+        del _EARLIER[next(iter(_EARLIER))]
+    return changed[:1000]
+
+
+def _global_states() -> dict[str, Any]:
+    """The global generators' states: a function must draw from the generator it is given."""
+    import random
+
+    # the legacy global generator is the one to watch: code that skips its rng draws from it
+    state: Any = np.random.get_state(legacy=True)  # noqa: NPY002
+    states: dict[str, Any] = {
+        "random": random.getstate(),
+        "numpy": (state[1].tobytes(), *state[2:]),
+    }
+    if "torch" in sys.modules:
+        import torch
+
+        states["torch"] = torch.random.get_rng_state().numpy().tobytes()
+    return states
+
+
 def _call(
     implementation: Callable[..., Any], request: dict[str, Any], deadline: float
 ) -> dict[str, Any]:
@@ -366,6 +407,7 @@ def _call(
         del signum, frame
         raise _Stop
 
+    globals_before = _global_states()
     previous = signal.signal(signal.SIGALRM, expired)
     signal.setitimer(signal.ITIMER_REAL, deadline)
     started = time.monotonic()
@@ -390,6 +432,11 @@ def _call(
     if time.monotonic() - started > deadline:  # C code that the alarm could not interrupt
         return {"deadline": True}
     reply["warnings"] = [[w.category.__name__, str(w.message)] for w in caught[:20]]
+    globals_after = _global_states()
+    reply["globals_changed"] = [
+        name for name, state in globals_after.items() if globals_before.get(name) != state
+    ]
+    reply["earlier"] = _earlier(int(request.get("id", 0)), leaves)
     if "raised" in reply:
         return reply
     reply["result"] = _result(result, leaves)

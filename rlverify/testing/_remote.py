@@ -24,6 +24,7 @@ import codecs
 import contextlib
 import inspect
 import os
+import random
 import secrets
 import select
 import signal
@@ -48,6 +49,7 @@ from rlverify.testing._wire import (
 )
 
 __all__ = [
+    "KEPT",
     "MARKER_ENV",
     "Child",
     "ChildEnded",
@@ -566,6 +568,7 @@ class RemoteFunction:
         # printed in reports (an adapter's text): a name, not text the child chose
         fits = isinstance(name, str) and name.isidentifier() and len(name) <= 100
         self.__name__ = self.__qualname__ = name if fits else "function"
+        self.history = {}
         parameters = hello.get("signature")
         if parameters is not None:
             self.__signature__ = _signature(parameters)
@@ -577,6 +580,7 @@ class RemoteFunction:
         encoder = _Encoder()
         request = {
             "call": {
+                "id": number,
                 "torch": self.torch_used,
                 "args": [encoder.encode(a) for a in args],
                 "kwargs": {name: encoder.encode(v) for name, v in kwargs.items()},
@@ -597,6 +601,11 @@ class RemoteFunction:
                     f"call {number} of {self.target} raised {str(reply['exit'])[:500]} instead "
                     f"of returning; a function under check must return its result"
                 )
+            self._earlier(reply.get("earlier", []))
+            self.history[number] = encoder.leaves
+            while len(self.history) > KEPT:
+                del self.history[next(iter(self.history))]
+            _advance(reply.get("globals_changed", []))
             caught = reply.get("warnings", [])
             if not isinstance(caught, list):
                 raise ProtocolError("warnings must be a list")
@@ -619,6 +628,47 @@ class RemoteFunction:
         except ChildEnded as ended:
             raise Stop(ended_message(self.target, ended.code, self.child.time_limit)) from None
         raise error
+
+    def _earlier(self, changes: Any) -> None:
+        """Write into earlier calls' inputs what the child says this call wrote there."""
+        if not isinstance(changes, list):
+            raise ProtocolError("earlier calls' changes must be a list")
+        for change in changes[:1000]:
+            if not (isinstance(change, list) and len(change) == 3):
+                raise ProtocolError("a change must be a call, an input and a value")
+            call, index, document = change
+            leaves = self.history.get(call) if type(call) is int else None
+            if leaves is None or type(index) is not int or not 0 <= index < len(leaves):
+                raise ProtocolError("a change must name an input of an earlier call")
+            value = read_array(document)
+            leaf = leaves[index]
+            _same_kind(value, leaf)
+            target = leaf if isinstance(leaf, np.ndarray) else leaf.detach().numpy()
+            target[...] = value
+
+    history: dict[int, list[Any]]
+
+
+KEPT = 2000
+"""How many earlier calls' inputs are kept, for the writes later calls make into them."""
+
+
+def _advance(names: Any) -> None:
+    """Draw once from each global generator the child's call drew from, so that the kit sees
+    here that the call did not keep to the generator it was given."""
+    if not isinstance(names, list) or not all(
+        name in ("random", "numpy", "torch") for name in names
+    ):
+        raise ProtocolError("the global generators must be named")
+    for name in dict.fromkeys(names):
+        if name == "random":
+            random.random()
+        elif name == "numpy":
+            np.random.random()  # noqa: NPY002 - the legacy global generator itself
+        elif "torch" in sys.modules:
+            import torch
+
+            torch.rand(1)
 
 
 def ended_message(target: str, code: int | None, time_limit: float) -> str:

@@ -177,3 +177,51 @@ def test_a_reply_with_the_right_values_is_a_pass() -> None:
     check_equation(
         "dqn_td_target", _remote(reference.dqn_td_target, "numpy"), backend="numpy", max_examples=5
     )
+
+
+def test_a_write_into_an_earlier_calls_input_reaches_the_parent() -> None:
+    """A function that keeps call 1's ``reward`` and zeroes it during call 2: the child reports
+    the write, and the parent's call-1 array is zeroed as it would be in process (so a kit that
+    checks every call's inputs after all calls sees it)."""
+    import numpy as np
+
+    kept: list[Any] = []
+
+    def remembers(reward: Any, next_q_values: Any, terminated: Any, *, gamma: float) -> Any:
+        if kept:
+            kept[0][...] = 0.0
+        kept.append(reward)
+        return reward + gamma * np.where(terminated, 0.0, next_q_values.max(axis=1))
+
+    remote = _remote(remembers, "numpy")
+    first = np.array([1.0, 2.0])
+    arguments = (np.zeros((2, 3)), np.array([False, True]))
+    remote(first, *arguments, gamma=0.9)
+    assert first.tolist() == [1.0, 2.0]
+    remote(np.array([3.0, 4.0]), *arguments, gamma=0.9)
+    assert first.tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("draws", [True, False], ids=["global-generator", "its-rng"])
+def test_a_draw_from_a_global_generator_shows_in_the_parent(draws: bool) -> None:
+    """A function that draws from NumPy's global generator instead of the ``rng`` it is given:
+    the parent's global generator moves too (the child's is another process's: here it is put
+    back before the reply comes), so a kit that watches it sees the draw; one that keeps to its
+    ``rng`` leaves it alone."""
+    import numpy as np
+
+    def greedy(q_values: Any, *, epsilon: float, rng: Any) -> Any:
+        source = np.random if draws else rng
+        return np.where(source.random(len(q_values)) < epsilon, 0, q_values.argmax(axis=1))
+
+    saved: Any = np.random.get_state(legacy=True)  # noqa: NPY002
+
+    def separate_process(reply: dict[str, Any]) -> dict[str, Any]:
+        np.random.set_state(saved)  # noqa: NPY002
+        return reply
+
+    remote = _remote(greedy, "numpy", separate_process)
+    remote(np.zeros((3, 2)), epsilon=0.5, rng=np.random.default_rng(0))
+    after: Any = np.random.get_state(legacy=True)  # noqa: NPY002
+    moved = not np.array_equal(after[1], saved[1]) or after[2] != saved[2]
+    assert moved == draws
