@@ -578,15 +578,18 @@ class RemoteFunction:
         self.child.calls += 1
         number = self.child.calls
         encoder = _Encoder()
-        request = {
-            "call": {
-                "id": number,
-                "torch": self.torch_used,
-                "args": [encoder.encode(a) for a in args],
-                "kwargs": {name: encoder.encode(v) for name, v in kwargs.items()},
-                "leaves": encoder.documents,
+        try:
+            request = {
+                "call": {
+                    "id": number,
+                    "torch": self.torch_used,
+                    "args": [encoder.encode(a) for a in args],
+                    "kwargs": {name: encoder.encode(v) for name, v in kwargs.items()},
+                    "leaves": encoder.documents,
+                }
             }
-        }
+        except TypeError as unknown:  # an argument the wire does not know: the check's own gap
+            raise Stop(f"{unknown}; nothing was judged on it") from None
         try:
             reply = self.child.exchange(request)
             if not isinstance(reply, dict):
