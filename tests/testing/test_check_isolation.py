@@ -1,5 +1,6 @@
-"""``rlverify check`` cannot be fooled into a pass: the function runs in a child process, and only
-the verdict that process writes at the end counts.
+"""``rlverify check`` cannot be fooled into a pass: the function runs in a child process, and the
+verdict is made from what that process sends back (tests/testing/test_check_attacks.py tries to
+forge one).
 
 Any exit, exception or missing verdict is a failure with its own message; a call past the deadline
 or a check past the time limit fails; an import that never returns is bounded; Ctrl-C is one line.
