@@ -354,8 +354,9 @@ _EARLIER: dict[int, tuple[list[Any], list[bytes]]] = {}
 """Each earlier call's inputs (by the parent's call number) and their bytes when last reported:
 a call that writes into an earlier call's inputs (kept from then) is reported too."""
 
-_KEPT = 2000
-"""How many earlier calls' inputs are watched."""
+_KEPT = 16
+"""How many earlier calls' inputs are watched: the ones a function that keeps its last batch
+writes into, without a cost that grows with the calls (a sampler is called thousands of times)."""
 
 
 def _earlier(number: int, leaves: list[Any]) -> list[list[Any]]:

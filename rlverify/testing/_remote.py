@@ -652,7 +652,7 @@ class RemoteFunction:
     history: dict[int, list[Any]]
 
 
-KEPT = 2000
+KEPT = 16
 """How many earlier calls' inputs are kept, for the writes later calls make into them."""
 
 
