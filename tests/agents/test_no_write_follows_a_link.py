@@ -147,14 +147,14 @@ def test_sweep_json_is_never_written_through_a_link(
     started = fake_ray.install(monkeypatch)
     root = tmp_path / "sweep"
     _finished_sweep(root, range(2))
-    plan = {"pairs": [["dqn", "CartPole-v1"]], "seeds": [0, 1], "steps": None,
+    plan = {"pairs": [["dqn", "CartPole-v1"]], "seeds": [0, 1], "steps": 1000,
             "eval_every": None, "overrides": []}  # fmt: skip
     precious = tmp_path / "precious.json"
     precious.write_text(json.dumps({"plan": plan, "starts": 1, "engine": {"nodes": []}}))
     before = precious.read_bytes()
     (root / "sweep.json").symlink_to(precious)
-    code = main(["sweep", "dqn", "CartPole-v1", "--seeds", "0-1", "--out", str(root), "--resume",
-                 "--no-progress"])  # fmt: skip
+    code = main(["sweep", "dqn", "CartPole-v1", "--seeds", "0-1", "--steps", "1000", "--out",
+                 str(root), "--resume", "--no-progress"])  # fmt: skip
     assert code == 0, capsys.readouterr().err
     assert started == []
     assert precious.read_bytes() == before
