@@ -102,6 +102,15 @@ CONTRACT_BUGS: dict[str, ContractBug] = {
             "work on a copy (.clone() in torch, .copy() in NumPy)",
         ),
         ContractBug(
+            "draws_from_global_generator",
+            "draws from a global random generator (torch's, NumPy's np.random or Python's random) "
+            "instead of the rng it is given: the same seed no longer gives the same actions, and "
+            "every other user of that generator is shifted",
+            "draw every random number from rng: torch.rand(B, generator=rng) and "
+            "torch.randint(n, (B,), generator=rng) in torch, rng.random(B) and rng.integers(n, "
+            "size=B) in NumPy",
+        ),
+        ContractBug(
             "result_aliases_input",
             "returns an input array (or a view of one) as its result: the result and that input "
             "are one memory, so changing one changes the other (a target network that is the "

@@ -212,6 +212,8 @@ def checks_done(equation: Equation, backend: Backend) -> tuple[str, ...]:
     )
     if backend == "numpy":
         checks.append("results that share no memory with the inputs")
+    if "rng" in equation.keyword:
+        checks.append("random numbers drawn from rng alone (the global generators untouched)")
     contract = equation.contract
     if critic_arguments(equation):
         checks.append("critics returning [B] and [B, 1]")

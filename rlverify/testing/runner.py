@@ -66,6 +66,27 @@ class _Call:
     writes: WriteWatch | None
     caught: list[warnings.WarningMessage] = field(default_factory=list)
     result: Any = None
+    generators: list[str] = field(default_factory=list)
+    """The global generators the call drew from (watched where the contract hands it an rng)."""
+
+
+def global_generators() -> dict[str, bytes]:
+    """The states of the generators code draws from when it ignores the ``rng`` it is given:
+    Python's ``random``, NumPy's legacy ``np.random`` and torch's default generator (where torch
+    is imported), each as bytes."""
+    import random
+    import sys
+
+    legacy: Any = np.random.get_state(legacy=True)  # noqa: NPY002 - the legacy global itself
+    states = {
+        "Python's random": repr(random.getstate()).encode(),
+        "NumPy's np.random": legacy[1].tobytes() + repr(legacy[2:]).encode(),
+    }
+    if "torch" in sys.modules:
+        import torch
+
+        states["torch's default"] = torch.random.get_rng_state().numpy().tobytes()
+    return states
 
 
 def _arrays(value: Any) -> list[NDArray[Any]]:
@@ -183,6 +204,7 @@ class Runner:
             ),
         )
         given_args, given_kwargs = self._given(named)
+        watched = global_generators() if "rng" in named else None
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
@@ -191,6 +213,11 @@ class Runner:
                 else:
                     with call.writes:
                         result = self.implementation(*given_args, **given_kwargs)
+            if watched is not None:
+                after = global_generators()
+                call.generators = [
+                    name for name, state in watched.items() if after.get(name) != state
+                ]
             call.result = self.conventions.result(equation, result)
         except Exception as error:
             outcome.kind = "crash"
@@ -308,6 +335,15 @@ class Runner:
             bug = "updates_online" if self.equation.in_place is not None else "modifies_input"
             outcome.problem = f"it modified {', '.join(modified)} in place"
             outcome.diagnosis.append(contract_diagnosis(bug, outcome.problem))
+            return
+        if call.generators:
+            outcome.problem = (
+                f"it drew from {' and '.join(call.generators)} global generator, not only from "
+                f"the rng it was given"
+            )
+            outcome.diagnosis.append(
+                contract_diagnosis("draws_from_global_generator", outcome.problem)
+            )
             return
         if self.backend == "numpy":
             # An update may write into its target and return it; any other input it returns
