@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn.functional as F  # noqa: N812 (the name everyone writes)
 from torch import Tensor, nn
@@ -404,13 +406,16 @@ def _sac_soft_target(
     from rlverify.torch import squashed_gaussian
 
     with torch.no_grad():
-        next_action, next_log_prob = squashed_gaussian(*actor(batch.next_observations), next_noise)
+        next_action, next_log_prob = squashed_gaussian(
+            *cast("tuple[Tensor, Tensor]", actor(batch.next_observations)), next_noise
+        )
         s2 = batch.next_observations
         soft = (
             torch.min(critic_1_target(s2, next_action), critic_2_target(s2, next_action)).squeeze(1)
             - alpha * next_log_prob
         )
-        return batch.rewards + gamma * (~batch.terminated).float() * soft
+        y: Tensor = batch.rewards + gamma * (~batch.terminated).float() * soft
+        return y
 
 
 def _sac_critics(
@@ -453,7 +458,9 @@ def sac_step_sb3(
     (one sample, kept for the actor loss), then the critics, then the actor, then the targets."""
     from rlverify.torch import squashed_gaussian
 
-    action, log_prob = squashed_gaussian(*actor(batch.observations), noise)
+    action, log_prob = squashed_gaussian(
+        *cast("tuple[Tensor, Tensor]", actor(batch.observations)), noise
+    )
     alpha = torch.exp(log_alpha.detach())
     alpha_loss = -(log_alpha * (log_prob + target_entropy).detach()).mean()
     alpha_optimizer.zero_grad()
@@ -494,14 +501,16 @@ def sac_step_cleanrl(
     alpha = log_alpha.exp().item()
     y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
     _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
-    pi, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+    pi, log_pi = squashed_gaussian(*cast("tuple[Tensor, Tensor]", actor(batch.observations)), noise)
     min_q = torch.min(critic_1(batch.observations, pi), critic_2(batch.observations, pi))
     actor_loss = (alpha * log_pi - min_q.view(-1)).mean()
     actor_optimizer.zero_grad()
     actor_loss.backward()
     actor_optimizer.step()
     with torch.no_grad():
-        _, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+        _, log_pi = squashed_gaussian(
+            *cast("tuple[Tensor, Tensor]", actor(batch.observations)), noise
+        )
     alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
     alpha_optimizer.zero_grad()
     alpha_loss.backward()
@@ -535,14 +544,16 @@ def sac_step_cleanrl_fresh_noise(
     alpha = log_alpha.exp().item()
     y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
     _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
-    pi, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+    pi, log_pi = squashed_gaussian(*cast("tuple[Tensor, Tensor]", actor(batch.observations)), noise)
     min_q = torch.min(critic_1(batch.observations, pi), critic_2(batch.observations, pi))
     actor_loss = (alpha * log_pi - min_q.view(-1)).mean()
     actor_optimizer.zero_grad()
     actor_loss.backward()
     actor_optimizer.step()
     with torch.no_grad():
-        _, log_pi = squashed_gaussian(*actor(batch.observations), temperature_noise)
+        _, log_pi = squashed_gaussian(
+            *cast("tuple[Tensor, Tensor]", actor(batch.observations)), temperature_noise
+        )
     alpha_loss = sac_temperature_loss(log_alpha, log_pi, target_entropy=target_entropy)
     alpha_optimizer.zero_grad()
     alpha_loss.backward()
@@ -610,13 +621,17 @@ def sac_step_cleanrl_delayed(
     y = _sac_soft_target(batch, actor, critic_1_target, critic_2_target, next_noise, alpha, gamma)
     _sac_critics(batch, critic_1, critic_2, y, critic_optimizer)
     if n_updates % policy_frequency == 0:
-        pi, log_pi = squashed_gaussian(*actor(batch.observations), noise)
+        pi, log_pi = squashed_gaussian(
+            *cast("tuple[Tensor, Tensor]", actor(batch.observations)), noise
+        )
         min_q = torch.min(critic_1(batch.observations, pi), critic_2(batch.observations, pi))
         actor_optimizer.zero_grad()
         (alpha * log_pi - min_q.view(-1)).mean().backward()
         actor_optimizer.step()
         with torch.no_grad():
-            _, log_pi = squashed_gaussian(*actor(batch.observations), temperature_noise)
+            _, log_pi = squashed_gaussian(
+                *cast("tuple[Tensor, Tensor]", actor(batch.observations)), temperature_noise
+            )
         alpha_optimizer.zero_grad()
         sac_temperature_loss(log_alpha, log_pi, target_entropy=target_entropy).backward()
         alpha_optimizer.step()

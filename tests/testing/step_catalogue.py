@@ -14,7 +14,7 @@ import statistics
 import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F  # noqa: N812 (the name everyone writes)
@@ -1215,7 +1215,7 @@ def td3_two_forgets_critic_2_target(
 def sac_sample(actor: nn.Module, states: Tensor, noise: Tensor) -> tuple[Tensor, Tensor]:
     from rlverify.torch import squashed_gaussian
 
-    action, log_prob = squashed_gaussian(*actor(states), noise)
+    action, log_prob = squashed_gaussian(*cast("tuple[Tensor, Tensor]", actor(states)), noise)
     return action, log_prob
 
 
@@ -1472,7 +1472,7 @@ def declares_delay(step: Callable[..., None]) -> Callable[..., None]:
 def sac_delayed_without_delay(batch: Batch, **k: Any) -> None:
     from tests.testing.correct_steps import sac_step_cleanrl_delayed
 
-    sac_step_cleanrl_delayed(batch, **(k | {"policy_frequency": 1}))
+    sac_step_cleanrl_delayed(batch, **cast("dict[str, Any]", k | {"policy_frequency": 1}))
 
 
 @declares_delay

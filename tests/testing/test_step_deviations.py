@@ -155,7 +155,7 @@ def td3_counted_from_zero_and_unclipped(batch: Batch, **k: Any) -> None:
             k["critic_2_target"](batch.next_observations, a),
         ).squeeze(1)
         y = batch.rewards + k["gamma"] * (~batch.terminated) * next_q
-    loss = sum(F.mse_loss(c(batch.observations, batch.actions).squeeze(1), y) for c in critics)
+    loss: Any = sum(F.mse_loss(c(batch.observations, batch.actions).squeeze(1), y) for c in critics)
     k["critic_optimizer"].zero_grad()
     loss.backward()
     k["critic_optimizer"].step()
