@@ -33,6 +33,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from rlverify.testing import _generators as generators
 from rlverify.testing._wire import MAX_MESSAGE, ProtocolError, frame, loads, read_array, write_array
 
 
@@ -375,23 +376,6 @@ def _earlier(number: int, leaves: list[Any]) -> list[list[Any]]:
     return changed[:1000]
 
 
-def _global_states() -> dict[str, Any]:
-    """The global generators' states: a function must draw from the generator it is given."""
-    import random
-
-    # the legacy global generator is the one to watch: code that skips its rng draws from it
-    state: Any = np.random.get_state(legacy=True)  # noqa: NPY002
-    states: dict[str, Any] = {
-        "random": random.getstate(),
-        "numpy": (state[1].tobytes(), *state[2:]),
-    }
-    if "torch" in sys.modules:
-        import torch
-
-        states["torch"] = torch.random.get_rng_state().numpy().tobytes()
-    return states
-
-
 def _call(
     implementation: Callable[..., Any], request: dict[str, Any], deadline: float
 ) -> dict[str, Any]:
@@ -408,7 +392,7 @@ def _call(
         del signum, frame
         raise _Stop
 
-    globals_before = _global_states()
+    globals_before = generators.states()
     previous = signal.signal(signal.SIGALRM, expired)
     signal.setitimer(signal.ITIMER_REAL, deadline)
     started = time.monotonic()
@@ -433,10 +417,7 @@ def _call(
     if time.monotonic() - started > deadline:  # C code that the alarm could not interrupt
         return {"deadline": True}
     reply["warnings"] = [[w.category.__name__, str(w.message)] for w in caught[:20]]
-    globals_after = _global_states()
-    reply["globals_changed"] = [
-        name for name, state in globals_after.items() if globals_before.get(name) != state
-    ]
+    reply["globals_changed"] = generators.moved(globals_before)
     reply["earlier"] = _earlier(int(request.get("id", 0)), leaves)
     if "raised" in reply:
         return reply

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
+from rlverify.testing import _generators as generators
 from rlverify.testing._core import Diagnosis, WriteWatch, warned
 from rlverify.testing.contract import (
     HAZARD_REASON,
@@ -68,25 +69,6 @@ class _Call:
     result: Any = None
     generators: list[str] = field(default_factory=list)
     """The global generators the call drew from (watched where the contract hands it an rng)."""
-
-
-def global_generators() -> dict[str, bytes]:
-    """The states of the generators code draws from when it ignores the ``rng`` it is given:
-    Python's ``random``, NumPy's legacy ``np.random`` and torch's default generator (where torch
-    is imported), each as bytes."""
-    import random
-    import sys
-
-    legacy: Any = np.random.get_state(legacy=True)  # noqa: NPY002 - the legacy global itself
-    states = {
-        "Python's random": repr(random.getstate()).encode(),
-        "NumPy's np.random": legacy[1].tobytes() + repr(legacy[2:]).encode(),
-    }
-    if "torch" in sys.modules:
-        import torch
-
-        states["torch's default"] = torch.random.get_rng_state().numpy().tobytes()
-    return states
 
 
 def _arrays(value: Any) -> list[NDArray[Any]]:
@@ -204,7 +186,7 @@ class Runner:
             ),
         )
         given_args, given_kwargs = self._given(named)
-        watched = global_generators() if "rng" in named else None
+        watched = generators.states() if "rng" in named else None
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
@@ -214,10 +196,7 @@ class Runner:
                     with call.writes:
                         result = self.implementation(*given_args, **given_kwargs)
             if watched is not None:
-                after = global_generators()
-                call.generators = [
-                    name for name, state in watched.items() if after.get(name) != state
-                ]
+                call.generators = [generators.NAMES[name] for name in generators.moved(watched)]
             call.result = self.conventions.result(equation, result)
         except Exception as error:
             outcome.kind = "crash"
