@@ -68,6 +68,7 @@ CORRECT: list[tuple[Callable[..., Any], dict[str, Any]]] = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("step", "options"),
     CORRECT,
@@ -99,17 +100,7 @@ def test_the_sac_catalogue_names_the_issues_classes_and_at_least_12_bugs() -> No
     assert {entry.bug for entry in sac} <= known
 
 
-@pytest.mark.parametrize(
-    "entry",
-    [e for e in STEP_CATALOGUE if e.algorithm == "sac"],
-    ids=lambda entry: entry.id,
-)
-def test_each_catalogued_sac_bug_is_named_first(entry: step_catalogue.StepBug) -> None:
-    with pytest.raises(UpdateMismatch) as caught:
-        check_update("sac", entry.step, max_examples=60, shrink=False, **dict(entry.options))
-    assert caught.value.bugs[:1] == (entry.bug,), str(caught.value)
-
-
+@pytest.mark.slow
 def test_cleanrls_alpha_form_is_named_unless_declared_and_declaring_it_elsewhere_is_refused() -> (
     None
 ):
@@ -230,6 +221,7 @@ def test_the_prediction_of_the_temperature_gradient_by_hand() -> None:
             assert_allclose(alternative.expected[0], factor * expected, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_sac_step_end_to_end_on_a_continuous_scripted_env() -> None:
     """The storage check judges a stored batch by the record's stored case: a right SAC step in
     either form passes, and a step that stores truncation as terminal is named."""

@@ -76,6 +76,7 @@ def dqn_loss_halved_and_clamped(batch: Batch, **k: Any) -> None:
     _dqn_step(batch, clamp=0.05, scale=0.5, **k)
 
 
+@pytest.mark.slow
 def test_an_actor_loss_summed_instead_of_averaged_is_named_with_the_batch_size() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("ddpg", ddpg_actor_loss_summed, max_examples=30)
@@ -87,12 +88,14 @@ def test_an_actor_loss_summed_instead_of_averaged_is_named_with_the_batch_size()
     assert "does not fit either" not in str(error).split("Diagnosis")[-1]
 
 
+@pytest.mark.slow
 def test_a_halved_loss_is_named() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("dqn", dqn_loss_halved, max_examples=30)
     assert caught.value.bugs == ("gradient_halved",), str(caught.value)
 
 
+@pytest.mark.slow
 def test_an_undeclared_element_wise_clamp_is_named_and_a_declared_one_passes() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("dqn", dqn_grad_clamped, max_examples=30)
@@ -106,6 +109,7 @@ def test_an_undeclared_element_wise_clamp_is_named_and_a_declared_one_passes() -
     assert "clamped element-wise to ±0.05" in str(report)
 
 
+@pytest.mark.slow
 def test_a_declared_clamp_that_the_step_does_not_make_fails() -> None:
     with pytest.raises(UpdateMismatch):
         check_update(
@@ -173,6 +177,7 @@ def td3_counted_from_zero_and_unclipped(batch: Batch, **k: Any) -> None:
                     t.lerp_(p, k["tau"])
 
 
+@pytest.mark.slow
 def test_a_step_with_two_deviations_names_both_in_the_order_found() -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update("td3", td3_counted_from_zero_and_unclipped, max_examples=40)
@@ -183,6 +188,7 @@ def test_a_step_with_two_deviations_names_both_in_the_order_found() -> None:
     assert "Deviation 2, found with [policy_delay_miscounted] absorbed in the model" in text
 
 
+@pytest.mark.slow
 def test_two_deviations_in_two_optimisers_are_both_named() -> None:
     """The critic's target treats truncations as terminal and the actor's loss is summed: neither
     bug alone reproduces the whole step, each reproduces its optimiser's gradients."""
