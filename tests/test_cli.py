@@ -145,7 +145,7 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(argv: list[str]) -> No
 def test_the_relay_of_a_checked_functions_output_outlives_its_reader() -> None:
     """The relay of a checked function's output: once writing fails with a broken pipe it reads
     the rest without writing (the child must not block on a full pipe) and raises nothing."""
-    from rlverify.testing._remote import Relay
+    from rlverify.testing._child_process import Relay
 
     written: list[str] = []
 

@@ -204,7 +204,7 @@ def check_command(
         else f"as a {name} update step, up to {examples} examples"
     )
     print(f"Checking {target} {against}.\n", flush=True)
-    from rlverify.testing._remote import Child
+    from rlverify.testing._child_process import Child
 
     argv = [kind, target, repr(deadline)]
     if kind == "update":
@@ -231,7 +231,8 @@ def check_command(
 def _greeted(child: Any, target: str, time_limit: float) -> Any:
     """The child's greeting once it has imported the function; a ConfigError where the import
     failed, ended the process or ran past the time limit."""
-    from rlverify.testing._remote import ChildEnded, ProtocolError, signal_name
+    from rlverify.testing._child_process import ChildEnded, signal_name
+    from rlverify.testing._wire import ProtocolError
 
     module = target.rpartition(":")[0]
     try:
@@ -275,7 +276,9 @@ def _check_equation(
     from rlverify._extras import missing_dependency
     from rlverify.testing import Conventions, EquationMismatch, check_equation
     from rlverify.testing._check_child import describe
-    from rlverify.testing._remote import ProtocolError, RemoteFunction, Stop
+    from rlverify.testing._child_process import Stop
+    from rlverify.testing._remote import RemoteFunction
+    from rlverify.testing._wire import ProtocolError
 
     try:
         function = RemoteFunction(child, hello, target, deadline, backend == "torch")
@@ -307,7 +310,8 @@ def _check_equation(
 
 def _check_update(child: Any, target: str) -> tuple[int, str]:
     """Wait for the child's verdict on an update step (computed there: see docs/safety.md)."""
-    from rlverify.testing._remote import ChildEnded, ProtocolError, ended_message
+    from rlverify.testing._child_process import ChildEnded, ended_message
+    from rlverify.testing._wire import ProtocolError
 
     try:
         verdict = child.exchange(None)

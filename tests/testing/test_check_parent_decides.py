@@ -21,7 +21,8 @@ pytest.importorskip("torch")
 
 from rlverify.testing import EquationMismatch, check_equation
 from rlverify.testing._check_child import _call, _signature
-from rlverify.testing._remote import RemoteFunction, Stop
+from rlverify.testing._child_process import Stop
+from rlverify.testing._remote import RemoteFunction
 from rlverify.testing._wire import frame, loads, write_array
 from tests.testing.catalogue import CATALOGUE, Bug
 
