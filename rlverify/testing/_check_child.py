@@ -34,7 +34,16 @@ from typing import Any, NoReturn
 import numpy as np
 
 from rlverify.testing import _generators as generators
-from rlverify.testing._wire import MAX_MESSAGE, ProtocolError, frame, loads, read_array, write_array
+from rlverify.testing._child_arguments import Arguments, leaf_from
+from rlverify.testing._child_replies import (
+    Writes,
+    array_of,
+    earlier_changes,
+    gradients_of,
+    name_torch_dtypes,
+    result_document,
+)
+from rlverify.testing._wire import MAX_MESSAGE, ProtocolError, frame, loads, write_array
 
 
 class _Stop(BaseException):
@@ -90,303 +99,17 @@ def _watch(parent: int) -> None:
             os._exit(3)
 
 
-# Rebuilding the arguments the parent described.
-
-
-class _Arguments:
-    """The arguments of one call, rebuilt, with what the reply reports on: the leaves (arrays,
-    tensors, parameters, by the parent's numbering), recording critics and generators."""
-
-    def __init__(self, leaves: list[Any]) -> None:
-        self.leaves = leaves
-        self.records: dict[int, Any] = {}
-        self.generators: dict[int, Any] = {}
-
-    def build(self, node: Any) -> Any:
-        if not isinstance(node, dict):
-            return node
-        kind = node["t"]
-        if kind == "leaf":
-            return self.leaves[node["id"]]
-        if kind in ("list", "tuple"):
-            items = [self.build(item) for item in node["items"]]
-            return items if kind == "list" else tuple(items)
-        if kind == "module":
-            return self._module(node)
-        if kind == "torch_generator":
-            import torch
-
-            generator = torch.Generator()
-            generator.set_state(torch.from_numpy(read_array(node["state"])))
-            self.generators[node["id"]] = generator
-            return generator
-        if kind == "numpy_generator":
-            bit_generator = getattr(np.random, node["bit_generator"])()
-            bit_generator.state = node["state"]
-            drawn = np.random.Generator(bit_generator)
-            self.generators[node["id"]] = drawn
-            return drawn
-        if kind == "np_mlp":
-            from rlverify.reference.networks import MLP
-
-            weights = [self.build(w) for w in node["weights"]]
-            biases = [self.build(b) for b in node["biases"]]
-            network = MLP(
-                weights,
-                biases,
-                hidden_activation=node["hidden"],
-                output_activation=node["output"],
-            )
-            network.weights, network.biases = weights, biases  # the leaves themselves
-            return network
-        if kind == "np_actor":
-            from rlverify.reference.networks import MLPActor
-
-            return MLPActor(self.build(node["network"]))
-        if kind == "np_critic":
-            from rlverify.reference.networks import MLPCritic
-
-            return MLPCritic(self.build(node["network"]), node["state_features"])
-        if kind == "np_gaussian_actor":
-            from rlverify.reference.networks import GaussianActor
-
-            return GaussianActor(
-                self.build(node["network"]), log_std_min=node["low"], log_std_max=node["high"]
-            )
-        if kind == "np_recording_critic":
-            from rlverify.testing.recording import RecordingNumpyCritic
-
-            critic = RecordingNumpyCritic(self.build(node["critic"]), column=node["column"])
-            self.records[node["id"]] = critic
-            return critic
-        raise ProtocolError(f"unknown argument kind {kind!r}")
-
-    def _module(self, node: dict[str, Any]) -> Any:
-        from torch import nn
-
-        from rlverify.registry import torch_networks
-
-        kind = node["kind"]
-        if kind == "sequential":
-            return nn.Sequential(*(self._module(layer) for layer in node["layers"]))
-        if kind == "linear":
-            weight, bias = self.leaves[node["weight"]], self.leaves[node["bias"]]
-            layer = nn.Linear(weight.shape[1], weight.shape[0], dtype=weight.dtype)
-            layer.weight, layer.bias = weight, bias
-            return layer
-        if kind in ("tanh", "relu", "identity"):
-            return {"tanh": nn.Tanh, "relu": nn.ReLU, "identity": nn.Identity}[kind]()
-        if kind == "concat_critic":
-            return torch_networks.ConcatCritic(self._module(node["network"]))
-        if kind == "gaussian_actor":
-            return torch_networks.GaussianActor(
-                self._module(node["network"]), node["low"], node["high"]
-            )
-        if kind == "recording_critic":
-            critic = torch_networks.RecordingCritic(
-                self._module(node["critic"]), squeeze=node["squeeze"]
-            )
-            self.records[node["id"]] = critic
-            return critic
-        if kind == "tensor_module":
-            module = nn.Module()
-            module.tensors = nn.ParameterList([self.leaves[i] for i in node["tensors"]])
-            return module
-        raise ProtocolError(f"unknown module kind {kind!r}")
-
-
-def _leaf(document: dict[str, Any]) -> Any:
-    array = read_array(document)
-    if document["kind"] == "ndarray":
-        return array
-    import torch
-
-    tensor = torch.from_numpy(array)
-    if document["kind"] == "parameter":
-        return torch.nn.Parameter(tensor, requires_grad=document["requires_grad"])
-    return tensor.requires_grad_(document["requires_grad"])
-
-
-# Writing what the call did.
-
-
-def _storage(value: Any) -> int | None:
-    try:
-        return int(value.untyped_storage().data_ptr())
-    except Exception:
-        return None
-
-
-class _Writes:
-    """The leaves' storages that an in-place torch op wrote into during the call."""
-
-    def __init__(self, leaves: list[Any]) -> None:
-        import torch
-        from torch.overrides import TorchFunctionMode
-
-        pointers = {_storage(t): i for i, t in enumerate(leaves) if isinstance(t, torch.Tensor)}
-        self.written: set[int] = set()
-        outer = self
-
-        class Mode(TorchFunctionMode):
-            def __torch_function__(
-                self, func: Any, types: Any, args: Any = (), kwargs: Any = None
-            ) -> Any:
-                name = getattr(func, "__name__", "")
-                in_place = name.endswith("_") and not name.endswith("__")
-                if (in_place or name.startswith("__i")) and args:
-                    first = args[0]
-                    for t in first if isinstance(first, (list, tuple)) else (first,):
-                        if isinstance(t, torch.Tensor) and _storage(t) in pointers:
-                            outer.written.add(pointers[_storage(t)])
-                return func(*args, **(kwargs or {}))
-
-        self.mode = Mode()
-
-
-def _result(value: Any, leaves: list[Any], depth: int = 0) -> Any:
-    """The result as plain data; an array or tensor that shares memory with an input names it."""
-    if depth > 8:
-        return {"t": "opaque", "type": "deeply nested value"}
-    if value is None or isinstance(value, (bool, int, float, str)):
-        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**63:
-            return {"t": "opaque", "type": "int"}
-        return value
-    if isinstance(value, (list, tuple)):
-        return {
-            "t": "list" if isinstance(value, list) else "tuple",
-            "items": [_result(item, leaves, depth + 1) for item in value[:10_000]],
-        }
-    if isinstance(value, np.generic) and value.dtype.name in _wire_dtypes():
-        return {"t": "npscalar", **write_array(np.asarray(value))}
-    if isinstance(value, np.ndarray) and value.dtype.name in _wire_dtypes():
-        alias = next(
-            (
-                i
-                for i, leaf in enumerate(leaves)
-                if isinstance(leaf, np.ndarray) and np.shares_memory(value, leaf)
-            ),
-            None,
-        )
-        same = alias is not None and value is leaves[alias]
-        return {"t": "ndarray", "alias": alias, "same": same, **write_array(value)}
-    if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
-        import torch
-
-        if isinstance(value, torch.Tensor) and value.dtype in _TORCH_NAMES:
-            pointer = _storage(value)
-            alias = next(
-                (
-                    i
-                    for i, leaf in enumerate(leaves)
-                    if isinstance(leaf, torch.Tensor) and pointer == _storage(leaf)
-                ),
-                None,
-            )
-            array = value.detach().cpu().resolve_conj().resolve_neg().numpy()
-            return {
-                "t": "tensor",
-                "alias": alias,
-                "same": alias is not None and value is leaves[alias],
-                "requires_grad": bool(value.requires_grad),
-                **write_array(array),
-            }
-    return {"t": "opaque", "type": type(value).__name__}
-
-
-def _wire_dtypes() -> tuple[str, ...]:
-    from rlverify.testing._wire import DTYPES
-
-    return DTYPES
-
-
-_TORCH_NAMES: dict[Any, str] = {}
-
-
-def _torch_names() -> None:
-    import torch
-
-    _TORCH_NAMES.update(
-        {
-            torch.bool: "bool",
-            torch.uint8: "uint8",
-            torch.int8: "int8",
-            torch.int16: "int16",
-            torch.int32: "int32",
-            torch.int64: "int64",
-            torch.float16: "float16",
-            torch.float32: "float32",
-            torch.float64: "float64",
-        }
-    )
-
-
-def _array_of(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value
-    return value.detach().cpu().numpy()
-
-
-def _gradients(result: Any, leaves: list[Any]) -> dict[str, Any]:
-    """The gradient of the result's first tensor, summed, w.r.t. each leaf that requires one."""
-    import torch
-
-    tensors = [result] if isinstance(result, torch.Tensor) else []
-    if isinstance(result, (list, tuple)):
-        tensors = [t for t in result if isinstance(t, torch.Tensor)]
-    if not tensors or not tensors[0].requires_grad:
-        return {}
-    wanted = [i for i, t in enumerate(leaves) if isinstance(t, torch.Tensor) and t.requires_grad]
-    try:
-        grads = torch.autograd.grad(
-            tensors[0].sum(), [leaves[i] for i in wanted], allow_unused=True, retain_graph=True
-        )
-    except Exception as error:
-        return {"grad_error": f"{type(error).__name__}: {error}"}
-    return {
-        "grads": [
-            [i, None if g is None else write_array(g.detach().cpu().numpy())]
-            for i, g in zip(wanted, grads, strict=True)
-        ]
-    }
-
-
-_EARLIER: dict[int, tuple[list[Any], list[bytes]]] = {}
-"""Each earlier call's inputs (by the parent's call number) and their bytes when last reported:
-a call that writes into an earlier call's inputs (kept from then) is reported too."""
-
-_KEPT = 16
-"""How many earlier calls' inputs are watched: the ones a function that keeps its last batch
-writes into, without a cost that grows with the calls (a sampler is called thousands of times)."""
-
-
-def _earlier(number: int, leaves: list[Any]) -> list[list[Any]]:
-    """What changed in earlier calls' inputs since they were last reported; then this call's
-    inputs join them."""
-    changed: list[list[Any]] = []
-    for call, (kept, snapshots) in _EARLIER.items():
-        for index, leaf in enumerate(kept):
-            now = _array_of(leaf)
-            if now.tobytes() != snapshots[index]:
-                snapshots[index] = now.tobytes()
-                changed.append([call, index, write_array(now)])
-    _EARLIER[number] = (leaves, [_array_of(leaf).tobytes() for leaf in leaves])
-    while len(_EARLIER) > _KEPT:
-        del _EARLIER[next(iter(_EARLIER))]
-    return changed[:1000]
-
-
 def _call(
     implementation: Callable[..., Any], request: dict[str, Any], deadline: float
 ) -> dict[str, Any]:
     torch_used = request["torch"]
     if torch_used:
-        _torch_names()
-    leaves = [_leaf(document) for document in request["leaves"]]
-    arguments = _Arguments(leaves)
+        name_torch_dtypes()
+    leaves = [leaf_from(document) for document in request["leaves"]]
+    arguments = Arguments(leaves)
     args = [arguments.build(node) for node in request["args"]]
     kwargs = {name: arguments.build(node) for name, node in request["kwargs"].items()}
-    writes = _Writes(leaves) if torch_used else None
+    writes = Writes(leaves) if torch_used else None
 
     def expired(signum: int, frame: Any) -> None:
         del signum, frame
@@ -418,13 +141,13 @@ def _call(
         return {"deadline": True}
     reply["warnings"] = [[w.category.__name__, str(w.message)] for w in caught[:20]]
     reply["globals_changed"] = generators.moved(globals_before)
-    reply["earlier"] = _earlier(int(request.get("id", 0)), leaves)
+    reply["earlier"] = earlier_changes(int(request.get("id", 0)), leaves)
     if "raised" in reply:
         return reply
-    reply["result"] = _result(result, leaves)
+    reply["result"] = result_document(result, leaves)
     reply["leaves"] = [
         {
-            "value": write_array(_array_of(leaf)),
+            "value": write_array(array_of(leaf)),
             "written": writes is not None and i in writes.written,
             "grad": (
                 None
@@ -450,7 +173,7 @@ def _call(
         for key, generator in arguments.generators.items()
     }
     if torch_used:
-        reply |= _gradients(result, leaves)
+        reply |= gradients_of(result, leaves)
     return reply
 
 
