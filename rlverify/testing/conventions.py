@@ -3,7 +3,8 @@ and :func:`~rlverify.testing.check_update` alike.
 
 One :class:`Conventions` value says how the kit hands its inputs over: ``[B, 1]`` columns, float or
 int done flags, an inverted ``done_mask = 1 − d``, modules instead of lists of tensors for a target
-update; and, for a step, an element-wise gradient clamp it makes by design. The kit keeps its cases in its own layout and judges by the same reference either way; only
+update; and, for a step, what it makes of its gradients by design: an element-wise clamp, a
+factor in front of its critics' loss. The kit keeps its cases in its own layout and judges by the same reference either way; only
 what the implementation receives (and, for ``[B, 1]`` columns, the shape it may return) changes.
 Importing this module loads no torch.
 """
@@ -62,6 +63,13 @@ class Conventions:
     ``max_grad_norm`` (which scales the whole gradient to a norm); with both, the norm is clipped
     first. ``None``: no clamp; an undeclared clamp is named ``gradient_clamped_by_value``.
     :func:`~rlverify.testing.check_equation` takes no such option."""
+    critic_loss_scale: float = 1.0
+    """A step (DDPG, TD3, SAC) minimises this multiple of the reference's critic loss, so every
+    critic optimiser applies this multiple of the reference's gradient: ``0.5`` for
+    Stable-Baselines3's SAC, whose critic loss is ``0.5 · Σ_k MSE(Q_k, y)`` where the reference
+    (and CleanRL) sums the critics' MSEs. The kit scales the reference's critic gradient the same
+    way (before any clamp). Undeclared, a factor 2 or ½ is named ``gradient_doubled`` or
+    ``gradient_halved``. :func:`~rlverify.testing.check_equation` takes no such option."""
 
     def __post_init__(self) -> None:
         if self.flags not in ("bool", "float", "int"):
@@ -76,6 +84,13 @@ class Conventions:
             or not (0.0 < clamp < float("inf"))
         ):
             raise ValueError(f"clip_grad_value must be a positive number or None, got {clamp!r}")
+        scale = self.critic_loss_scale
+        if (
+            isinstance(scale, bool)
+            or not isinstance(scale, (int, float))
+            or not (0.0 < scale < float("inf"))
+        ):
+            raise ValueError(f"critic_loss_scale must be a positive number, got {scale!r}")
 
     def describe(self) -> str:
         parts = []
@@ -89,6 +104,8 @@ class Conventions:
             parts.append("target updates on modules")
         if self.clip_grad_value is not None:
             parts.append(f"gradients clamped element-wise to ±{self.clip_grad_value:g}")
+        if self.critic_loss_scale != 1.0:
+            parts.append(f"critic loss scaled by {self.critic_loss_scale:g}")
         return ", ".join(parts) or "rlverify's layout ([B] columns, bool flags)"
 
     def code(self) -> str:
@@ -165,6 +182,10 @@ class Conventions:
         if self.clip_grad_value is not None:
             problems.append(
                 "clip_grad_value: a gradient clamp belongs to an update step (check_update)"
+            )
+        if self.critic_loss_scale != 1.0:
+            problems.append(
+                "critic_loss_scale: a critic loss's factor belongs to an update step (check_update)"
             )
         return problems
 

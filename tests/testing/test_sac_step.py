@@ -249,3 +249,117 @@ def test_the_sac_step_end_to_end_on_a_continuous_scripted_env() -> None:
             env, batch, algorithm="sac", step=step_catalogue.sac_done_is_terminated_or_truncated
         )
     assert caught.value.bugs[0] == "truncation_as_terminal"
+
+
+def _epsilon_squashed_gaussian(
+    mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Stable-Baselines3's and CleanRL's log-density: the Gaussian at u, less log(1 − a² + 1e-6)."""
+    u = mean + log_std.exp() * noise
+    a = torch.tanh(u)
+    normal = torch.distributions.Normal(mean, log_std.exp())
+    return a, (normal.log_prob(u) - torch.log(1 - a**2 + 1e-6)).sum(1)
+
+
+def _sb3_shaped_step(*, epsilon: bool, half: bool) -> Callable[..., None]:
+    """Stable-Baselines3's SAC.train written out: its order, its ``+ 1e-6`` in the log-determinant
+    (with ``epsilon``) and its ``0.5 · Σ MSE`` critic loss (with ``half``)."""
+    sample = _epsilon_squashed_gaussian if epsilon else None
+
+    def step(
+        batch: Batch,
+        *,
+        actor: torch.nn.Module,
+        critic_1: torch.nn.Module,
+        critic_2: torch.nn.Module,
+        critic_1_target: torch.nn.Module,
+        critic_2_target: torch.nn.Module,
+        log_alpha: torch.Tensor,
+        actor_optimizer: torch.optim.Optimizer,
+        alpha_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        target_entropy: float,
+        noise: torch.Tensor,
+        next_noise: torch.Tensor,
+    ) -> None:
+        from rlverify.torch import squashed_gaussian
+
+        squash = squashed_gaussian if sample is None else sample
+        action, log_prob = squash(*actor(batch.observations), noise)
+        alpha = torch.exp(log_alpha.detach())
+        alpha_loss = -(log_alpha * (log_prob + target_entropy).detach()).mean()
+        alpha_optimizer.zero_grad()
+        alpha_loss.backward()
+        alpha_optimizer.step()
+        with torch.no_grad():
+            s2 = batch.next_observations
+            next_action, next_log_prob = squash(*actor(s2), next_noise)
+            soft = torch.min(critic_1_target(s2, next_action), critic_2_target(s2, next_action))
+            y = batch.rewards + gamma * (~batch.terminated).float() * (
+                soft.squeeze(1) - alpha * next_log_prob
+            )
+        q_1 = critic_1(batch.observations, batch.actions).squeeze(1)
+        q_2 = critic_2(batch.observations, batch.actions).squeeze(1)
+        critic_loss = (0.5 if half else 1.0) * (
+            torch.nn.functional.mse_loss(q_1, y) + torch.nn.functional.mse_loss(q_2, y)
+        )
+        critic_optimizer.zero_grad()
+        critic_loss.backward()
+        critic_optimizer.step()
+        q = torch.min(critic_1(batch.observations, action), critic_2(batch.observations, action))
+        actor_loss = (alpha * log_prob - q.squeeze(1)).mean()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+        with torch.no_grad():
+            for target, online in ((critic_1_target, critic_1), (critic_2_target, critic_2)):
+                for t, p in zip(target.parameters(), online.parameters(), strict=True):
+                    t.lerp_(p, tau)
+
+    return step
+
+
+@pytest.mark.slow
+def test_the_epsilon_in_the_log_determinant_is_named_at_step_level_and_declarable() -> None:
+    """log(1 − tanh² u + 1e-6) moves every log π by about 1e-6 / (1 − a²): within 64 times the
+    rounding tolerance, yet outside it; the kit names it by the formula that fits within the
+    tolerance itself, and a step that declares it (log_det_epsilon=1e-6) passes, as does the exact
+    form under that declaration (the ε is below its rounding there)."""
+    step = _sb3_shaped_step(epsilon=True, half=False)
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("sac", step, max_examples=40, shrink=False)
+    assert caught.value.bugs[:1] == ("epsilon_in_log_det",), str(caught.value)
+    assert "log_det_epsilon=1e-06" in caught.value.diagnosis[0].fix
+    check_update("sac", step, max_examples=20, log_det_epsilon=1e-6)
+    with pytest.raises(ConfigError, match="log_det_epsilon does not apply to 'td3'"):
+        check_update("td3", cs.td3_step, log_det_epsilon=1e-6)
+    with pytest.raises(ConfigError, match=r"log_det_epsilon must be a number in \(0, 1\)"):
+        check_update("sac", step, log_det_epsilon=0.0)
+
+
+@pytest.mark.slow
+def test_a_halved_critic_loss_is_named_unless_declared_as_a_critic_loss_scale() -> None:
+    """Stable-Baselines3's SAC minimises 0.5 · Σ_k MSE(Q_k, y): undeclared, its critic gradient is
+    named gradient_halved, with the declaration in the fix; declared, the kit scales the
+    reference's critic gradient (and only it) the same way."""
+    from rlverify.testing import Conventions, check_equation
+
+    step = _sb3_shaped_step(epsilon=False, half=True)
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("sac", step, max_examples=20, shrink=False)
+    assert caught.value.bugs[:1] == ("gradient_halved",), str(caught.value)
+    assert "Conventions(critic_loss_scale=0.5)" in caught.value.diagnosis[0].fix
+    half = Conventions(critic_loss_scale=0.5)
+    report = check_update("sac", step, max_examples=20, conventions=half)
+    assert "critic loss scaled by 0.5" in report.conventions
+    with pytest.raises(UpdateMismatch) as whole:
+        check_update("sac", cs.sac_step_sb3, max_examples=20, shrink=False, conventions=half)
+    assert whole.value.bugs[:1] == ("gradient_doubled",), str(whole.value)
+    with pytest.raises(ConfigError, match="does not apply to 'dqn'"):
+        check_update("dqn", cs.dqn_step, conventions=half)
+    with pytest.raises(ConfigError, match="critic_loss_scale"):
+        check_equation("critic_loss", lambda q_values, target: q_values, conventions=half)
+    with pytest.raises(ValueError, match="critic_loss_scale must be a positive number"):
+        Conventions(critic_loss_scale=0.0)

@@ -7,7 +7,9 @@ next_noise)``: the critic step on the sum of both critics' squared errors to
 Gaussian of the *online* actor at ``s'`` with ``next_noise``; the actor step on
 ``mean(α log π(ã|s) − min_k Q_k(s, ã))`` with ``noise``; the temperature step on
 ``−log α·(log π + H̄)`` (log π detached; CleanRL's ``−α·(log π + H̄)`` is declared with
-``check_update(..., temperature_loss="alpha")``); the soft update of both critic targets. α is
+``check_update(..., temperature_loss="alpha")``); the soft update of both critic targets. Every
+log π is the exact squashed Gaussian's; the common ``log(1 − tanh² u + ε)`` is declared with
+``check_update(..., log_det_epsilon=ε)`` (undeclared: ``epsilon_in_log_det``). α is
 ``exp(log_alpha)`` as the call found it, wherever it is used. The temperature's log π is the
 actor's before its step at ``noise`` (Stable-Baselines3's order: temperature, critics, actor) or
 after it (CleanRL's: critics, actor, temperature), at ``noise`` or at ``temperature_noise``, the
@@ -177,6 +179,26 @@ TARGET_ENTROPY_IGNORED: tuple[StepBug, ...] = tuple(
     )
 )
 
+EPSILON_IN_LOG_DET: tuple[StepBug, ...] = tuple(
+    StepBug(
+        "epsilon_in_log_det",
+        f"writes the tanh correction of log π as log(1 − tanh² u + {epsilon:.3g}) ({whose}): "
+        "finite, but biased where 1 − tanh² u is not large against the ε; a deviation to "
+        "declare, not the exact form",
+        "use the exact, stable 2 * (log(2) - u - softplus(-2 * u)) "
+        "(rlverify.torch.squashed_gaussian), or, if the ε is meant, declare it: "
+        f"check_update(..., log_det_epsilon={epsilon!r})",
+        {"log_det_epsilon": epsilon},
+    )
+    for epsilon, whose in (
+        (1e-6, "Stable-Baselines3's and CleanRL's ε"),
+        (float(np.finfo(np.float32).eps), "Tianshou's ε, float32's machine epsilon"),
+    )
+)
+"""The common ``+ 1e-6`` (or float32 eps) inside the log-determinant, named as the equation
+check names it (``check_equation("squashed_gaussian", ...)``); declared with
+``check_update(..., log_det_epsilon=ε)``."""
+
 CRITIC_TARGETS_NOT_UPDATED = StepBug(
     "targets_not_updated",
     "updates neither critic target",
@@ -326,6 +348,7 @@ SAC = StepAlgorithm(
         ALPHA_FORM_TEMPERATURE_LOSS,
         LOG_ALPHA_FORM_TEMPERATURE_LOSS,
         *TARGET_ENTROPY_IGNORED,
+        *EPSILON_IN_LOG_DET,
         CRITIC_TARGETS_NOT_UPDATED,
         SOFT_UPDATE_BEFORE_STEP,
         HARD_COPY_INSTEAD_OF_SOFT,

@@ -54,6 +54,7 @@ __all__ = [
     "SACWiring",
     "predict_sac_call",
     "sac_target",
+    "squashed_log_prob",
     "temperature_of",
 ]
 
@@ -141,6 +142,10 @@ class SACWiring(DDPGWiring):
     target_entropy: float | Literal["-A"] | None = None
     """The target entropy used: ``None`` is the argument, ``"-A"`` minus the action dimension
     (Stable-Baselines3's ``"auto"``)."""
+    log_det_epsilon: float | None = None
+    """The tanh correction of every log π: the exact ``log(1 − tanh² u)`` (``None``), or
+    ``log(1 − tanh² u + ε)`` with this ε (Stable-Baselines3's and CleanRL's ``1e-6``), a declared
+    convention."""
 
 
 def temperature_of(case: StepCase, call: CallRecord) -> float:
@@ -151,14 +156,42 @@ def temperature_of(case: StepCase, call: CallRecord) -> float:
     return math.exp(float(np.asarray(call.start["log_alpha"][0])))
 
 
+def _epsilon_shift(u: NDArray[np.float64], epsilon: float | None) -> NDArray[np.float64]:
+    """Each row's ``Σ_j [log(1 − tanh² u_j) − log(1 − tanh² u_j + ε)]``: what log π gains when
+    its tanh correction carries ε (zeros for the exact form), from the exact ``log(1 − tanh² u)
+    = 2(log 2 − u − softplus(−2u))`` so that it is finite for any ``u``."""
+    if epsilon is None:
+        return np.zeros(u.shape[0])
+    exact = 2.0 * (np.log(2.0) - u - np.logaddexp(0.0, -2.0 * u))
+    return np.asarray(np.sum(exact - np.logaddexp(exact, np.log(epsilon)), axis=1))
+
+
+def squashed_log_prob(
+    actor: MLPParams,
+    states: NDArray[np.float64],
+    noise: NDArray[np.float64],
+    epsilon: float | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The squashed Gaussian's action and log π of ``actor`` at ``states`` with ``noise``: the
+    reference's, with the tanh correction ``log(1 − tanh² u + ε)`` where ``epsilon`` is given."""
+    mean, log_std = actor.numpy_gaussian_actor()(states)
+    actions, log_prob = reference.squashed_gaussian(mean, log_std, noise)
+    return actions, log_prob + _epsilon_shift(mean + np.exp(log_std) * noise, epsilon)
+
+
 def _log_prob_size(
-    actor: MLPParams, states: NDArray[np.float64], noise: NDArray[np.float64]
+    actor: MLPParams,
+    states: NDArray[np.float64],
+    noise: NDArray[np.float64],
+    epsilon: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Each row's log π and a bound on what a float32 computation of it rounds: the terms of the
-    log-density, and the slopes of log π in μ and log σ times the size of the actor's output."""
+    log-density, and the slopes of log π in μ and log σ times the size of the actor's output;
+    with ``epsilon``, also the cancellation in ``1 − tanh² u + ε`` (an ulp of ``tanh² u``, and
+    all of ``1 − tanh² u`` where tanh rounds to ±1), relative to what the logarithm sees."""
     gaussian = actor.numpy_gaussian_actor()
     mean, log_std = gaussian(states)
-    _, log_prob = reference.squashed_gaussian(mean, log_std, noise)
+    _, log_prob = squashed_log_prob(actor, states, noise, epsilon)
     sigma = np.exp(log_std)
     u = mean + sigma * noise
     out = abs_forward(actor, states)
@@ -166,6 +199,9 @@ def _log_prob_size(
     spread = 1.0 + 0.5 * (gaussian.log_std_max - gaussian.log_std_min)
     terms = 0.5 * noise**2 + np.abs(log_std) + 2.0 * np.abs(u) + 2.0
     slopes = (2.0 + (1.0 + 2.0 * sigma * np.abs(noise)) * spread) * (out[:, :A] + out[:, A:] + 1)
+    if epsilon is not None:
+        a = np.tanh(u)
+        terms = terms + 4.0 / (1.0 - a**2 + epsilon)
     return log_prob, np.sum(terms + slopes, axis=1)
 
 
@@ -190,10 +226,10 @@ def sac_target(
     flags = mask_flags(batch, wiring.mask)
     noise = (case.next_noises if wiring.next_noise == "next_noise" else case.noises)[index]
     alpha = temperature_of(case, call)
-    mean, log_std = actor.numpy_gaussian_actor()(s_next)
-    actions, log_prob = reference.squashed_gaussian(mean, log_std, noise)
-    _, log_prob_size = _log_prob_size(actor, s_next, noise)
-    if wiring.twin == "min" and wiring.entropy_in_target == "minus":
+    epsilon = wiring.log_det_epsilon
+    actions, log_prob = squashed_log_prob(actor, s_next, noise, epsilon)
+    _, log_prob_size = _log_prob_size(actor, s_next, noise, epsilon)
+    if wiring.twin == "min" and wiring.entropy_in_target == "minus" and epsilon is None:
         # The handout's SAC target, from the reference.
         y = reference.sac_critic_target(
             reward,
@@ -206,7 +242,8 @@ def sac_target(
             alpha=alpha,
         )
     else:
-        # The same steps with the maximum, or another entropy term (no reference for those).
+        # The same steps with the maximum, another entropy term or the ε in the log-density (no
+        # reference for those).
         inputs = np.concatenate([s_next, actions], axis=1)
         values = np.stack([forward(c, inputs)[:, 0] for c in critics])
         bootstrap = np.max(values, axis=0) if wiring.twin == "max" else np.min(values, axis=0)
@@ -222,22 +259,49 @@ def _critic_magnitude(critics: list[MLPParams]) -> float:
     return max(c.magnitude() for c in critics)
 
 
+def _epsilon_gradient(
+    actor: MLPParams,
+    states: NDArray[np.float64],
+    noise: NDArray[np.float64],
+    alpha: float,
+    epsilon: float,
+) -> Arrays:
+    """∇_θ of ``α/N Σ_i`` :func:`_epsilon_shift`: with ``c = ∂/∂u [log(1 − a²) − log(1 − a² + ε)]
+    = −2a·ε/(1 − a² + ε)``, ``α/N Σ_ij c_ij (∇_θ μ_j + σ_j ε_j ∇_θ log σ_j)``."""
+    gaussian = actor.numpy_gaussian_actor()
+    mean, log_std = gaussian(states)
+    sigma = np.exp(log_std)
+    a = np.tanh(mean + sigma * noise)
+    slope = alpha * (-2.0 * a * epsilon / (1.0 - a**2 + epsilon)) / states.shape[0]
+    gradient = [np.zeros_like(theta) for theta in actor.parameters()]
+    for i in range(states.shape[0]):
+        jac_mean, jac_log_std = gaussian.parameter_jacobian(states[i])
+        for j in range(len(gradient)):
+            gradient[j] += np.tensordot(slope[i], jac_mean[j], axes=(0, 0))
+            gradient[j] += np.tensordot(slope[i] * sigma[i] * noise[i], jac_log_std[j], axes=(0, 0))
+    return gradient
+
+
 def _actor_gradient(
     actor: MLPParams,
     critics: list[MLPParams],
     states: NDArray[np.float64],
     noise: NDArray[np.float64],
     alpha: float,
+    epsilon: float | None = None,
 ) -> tuple[Arrays, Arrays]:
     """The reference's gradient of ``mean(α log π(ã|s) − min_k Q_k(s, ã))`` in the actor's
-    parameters, and its rounding tolerance."""
+    parameters (log π with ε in its tanh correction where given), and its rounding tolerance."""
     gradient = sac_actor_loss_gradient(
         {"actor": actor, "critics": critics, "states": states, "noise": noise, "alpha": alpha}
     )
+    if epsilon is not None and alpha != 0.0:
+        shift = _epsilon_gradient(actor, states, noise, alpha, epsilon)
+        gradient = [g + x for g, x in zip(gradient, shift, strict=True)]
     B, A = noise.shape
     log_std = actor.numpy_gaussian_actor()(states)[1]
     reach = 1.0 + np.exp(log_std) * np.abs(noise)
-    _, log_prob_size = _log_prob_size(actor, states, noise)
+    _, log_prob_size = _log_prob_size(actor, states, noise, epsilon)
     per_row = (_critic_magnitude(critics) + alpha * 4.0) * reach
     weights = np.concatenate([per_row, per_row], axis=1) / B
     weights += (alpha * log_prob_size / B)[:, None]
@@ -276,7 +340,7 @@ def _temperature_gradient(
 ) -> Alternative:
     """The gradient in ``log_alpha`` of the temperature loss at log π of ``actor`` with
     ``noise``."""
-    log_prob, size = _log_prob_size(actor, states, noise)
+    log_prob, size = _log_prob_size(actor, states, noise, wiring.log_det_epsilon)
     entropy = wiring.target_entropy
     if entropy is None:
         entropy = case.target_entropy
@@ -355,12 +419,13 @@ def predict_sac_call(
             ]
         if wiring.actor_critics == "first":
             at = at[:1]
-        g, bound = _actor_gradient(actor, at, s, noise, actor_alpha)
+        epsilon = wiring.log_det_epsilon
+        g, bound = _actor_gradient(actor, at, s, noise, actor_alpha, epsilon)
         if wiring.temperature_into_actor and case.form != FIXED:
             # −c·∇θ mean log π, with c = log α (or α): the temperature loss's backward through
             # a log π that was not detached.
-            with_entropy, _ = _actor_gradient(actor, at, s, noise, 1.0)
-            without, _ = _actor_gradient(actor, at, s, noise, 0.0)
+            with_entropy, _ = _actor_gradient(actor, at, s, noise, 1.0, epsilon)
+            without, _ = _actor_gradient(actor, at, s, noise, 0.0, epsilon)
             c = wiring.temperature_sign * (
                 alpha if wiring.temperature_loss == "alpha" else math.log(alpha)
             )

@@ -1,5 +1,5 @@
-"""Stable-Baselines3 (tested with 2.9.2): ``polyak_update``, and the real ``DQN`` and ``TD3``/
-``DDPG`` ``train`` steps (a ``TD3`` as a ``"td3"`` step, or as a ``"ddpg"`` one to show how it
+"""Stable-Baselines3 (tested with 2.9.2): ``polyak_update``, and the real ``DQN``, ``TD3``/``DDPG``
+and ``SAC`` ``train`` steps (a ``TD3`` as a ``"td3"`` step, or as a ``"ddpg"`` one to show how it
 deviates from DDPG).
 
 The step adapters drive the library's own ``train(gradient_steps=1)`` on a model you built (any env
@@ -7,7 +7,10 @@ with the right spaces): for each call they put the kit's networks and optimisers
 set its ``gamma`` (and ``tau``), give it a constant learning-rate schedule at the kit optimiser's
 rate (``train`` rewrites every optimiser's learning rate from the schedule), and replace its replay
 buffer by one that returns the kit's batch as a ``ReplayBufferSamples``. SB3's conventions are
-declared, not adapted away: ``[B, 1]`` float columns, Huber loss and gradient clipping for DQN.
+declared, not adapted away: ``[B, 1]`` float columns, Huber loss and gradient clipping for DQN;
+for SAC its ``0.5 · Σ_k MSE(Q_k, y)`` critic loss (``Conventions(critic_loss_scale=0.5)``) and its
+``log(1 − tanh² u + 1e-6)`` in the log-density (``log_det_epsilon``, read from its
+``SquashedDiagGaussianDistribution``).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from torch import Tensor, nn
 from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.update import Batch, Conventions
 
-__all__ = ["COLUMNS", "ddpg", "dqn", "hard_update", "soft_update", "td3"]
+__all__ = ["COLUMNS", "ddpg", "dqn", "hard_update", "sac", "soft_update", "td3"]
 
 COLUMNS = Conventions(columns=True, flags="float")
 """SB3's ``ReplayBufferSamples`` layout: ``[B, 1]`` columns, float dones."""
@@ -288,4 +291,121 @@ def td3(model: Any) -> StepAdapter:
 
     return StepAdapter(
         f"stable-baselines3 {sb3.__version__} (TD3)", "td3", step, {"conventions": COLUMNS}
+    )
+
+
+class _GaussianActor(nn.Module):
+    """The kit's actor as SB3's SAC ``Actor``: ``action_log_prob(obs)`` runs SB3's own
+    ``SquashedDiagGaussianDistribution`` on the kit actor's ``(mean, log_std)`` (the kit's actor
+    bounds its own log σ, as SB3's clamps it to [−20, 2]); its optimiser as ``.optimizer``."""
+
+    def __init__(
+        self, actor: nn.Module, optimizer: torch.optim.Optimizer, distribution: Any
+    ) -> None:
+        super().__init__()
+        self.actor = actor
+        self.optimizer = optimizer
+        self.action_dist = distribution
+
+    def action_log_prob(self, observations: Tensor) -> tuple[Tensor, Tensor]:
+        mean, log_std = self.actor(observations)
+        actions, log_prob = self.action_dist.log_prob_from_params(mean, log_std)
+        return actions, log_prob
+
+    def reset_noise(self, batch_size: int = 1) -> None:  # pragma: no cover - use_sde only
+        raise NotImplementedError("the adapter does not cover gSDE (use_sde=True)")
+
+
+def sac(model: Any) -> StepAdapter:
+    """The ``train`` step of a ``stable_baselines3.SAC`` model (two critics), as a ``"sac"`` step,
+    batches in :data:`COLUMNS`: with ``ent_coef="auto"`` (the default) in the automatic-temperature
+    form, with a number (``ent_coef=0.2``) in the fixed form (``alpha``). For each call the
+    adapter puts the kit's networks, optimisers, ``log_alpha`` (or α) and target entropy into the
+    model, sets its ``gamma`` and ``tau``, and hands its two ``rsample`` draws the kit's noise
+    (``noise`` at the observations, first; ``next_noise`` at the next observations). Its critic
+    loss ``0.5 · Σ_k MSE`` and its ``+ ε`` in the log-determinant are declared."""
+    sb3 = _sb3()
+    if not isinstance(model, sb3.SAC):
+        raise TypeError(f"model must be a stable_baselines3.SAC, got {type(model).__name__}")
+    critics = int(model.policy.critic_kwargs["n_critics"])
+    if critics != 2:
+        raise ValueError(f"a sac step has two critics; the model has n_critics={critics}")
+    if model.use_sde:
+        raise ValueError("the adapter does not cover gSDE: build the model with use_sde=False")
+    from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+
+    from rlverify.testing.adapters._noise import kit_rsample
+
+    epsilon = float(model.actor.action_dist.epsilon)
+    fixed = model.ent_coef_optimizer is None
+
+    def run(
+        batch: Batch,
+        actor: nn.Module,
+        pairs: tuple[tuple[nn.Module, nn.Module], tuple[nn.Module, nn.Module]],
+        actor_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        noises: tuple[Tensor, Tensor],
+    ) -> None:
+        distribution = SquashedDiagGaussianDistribution(int(noises[0].shape[1]), epsilon=epsilon)
+        model.actor = _GaussianActor(actor, actor_optimizer, distribution)
+        model.critic = _Critics((pairs[0][0], pairs[1][0]), critic_optimizer)
+        model.critic_target = _Critics((pairs[0][1], pairs[1][1]), None)
+        model.batch_norm_stats = model.batch_norm_stats_target = []
+        model.gamma, model.tau, model.target_update_interval = gamma, tau, 1
+        _prepare(model, batch, critic_optimizer.param_groups[0]["lr"])
+        with kit_rsample(noises):
+            model.train(gradient_steps=1, batch_size=len(batch))
+
+    def automatic(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        log_alpha: Tensor,
+        actor_optimizer: torch.optim.Optimizer,
+        alpha_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        target_entropy: float,
+        noise: Tensor,
+        next_noise: Tensor,
+    ) -> None:
+        model.log_ent_coef, model.ent_coef_optimizer = log_alpha, alpha_optimizer
+        model.target_entropy = float(target_entropy)
+        pairs = ((critic_1, critic_1_target), (critic_2, critic_2_target))
+        run(batch, actor, pairs, actor_optimizer, critic_optimizer, gamma, tau, (noise, next_noise))
+
+    def fixed_alpha(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        actor_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        noise: Tensor,
+        next_noise: Tensor,
+        alpha: float,
+    ) -> None:
+        model.ent_coef_tensor = torch.tensor(float(alpha))
+        pairs = ((critic_1, critic_1_target), (critic_2, critic_2_target))
+        run(batch, actor, pairs, actor_optimizer, critic_optimizer, gamma, tau, (noise, next_noise))
+
+    layout = Conventions(columns=True, flags="float", critic_loss_scale=0.5)
+    return StepAdapter(
+        f"stable-baselines3 {sb3.__version__} (SAC)",
+        "sac",
+        fixed_alpha if fixed else automatic,
+        {"conventions": layout, "log_det_epsilon": epsilon},
     )

@@ -42,7 +42,7 @@ from rlverify.testing.update.diagnose import (
     diagnose,
     diagnose_case,
 )
-from rlverify.testing.update.expectation import Expectation
+from rlverify.testing.update.expectation import Expectation, is_critic_optimizer
 from rlverify.testing.update.judge import Verdict, judge
 from rlverify.testing.update.report import (
     Deviation,
@@ -271,6 +271,7 @@ def check_update(
     shrink: bool = True,
     target_update: TargetUpdate | None = None,
     temperature_loss: Literal["log_alpha", "alpha"] | None = None,
+    log_det_epsilon: float | None = None,
 ) -> UpdateReport:
     """Check a whole update step of ``algorithm`` against rlverify's reference.
 
@@ -338,6 +339,11 @@ def check_update(
         temperature_loss: for ``"sac"``, the temperature loss the step minimises:
             ``"log_alpha"`` (``−log α·(log π + H̄)``, the default) or ``"alpha"``
             (``−α·(log π + H̄)``, CleanRL's).
+        log_det_epsilon: for ``"sac"``, the ε of a step that writes the tanh correction of its
+            log-density as ``log(1 − tanh² u + ε)`` (Stable-Baselines3's and CleanRL's ``1e-6``,
+            Tianshou's float32 machine epsilon) instead of the exact ``2(log 2 − u −
+            softplus(−2u))``; the kit computes log π the same way. ``None`` (the default): the
+            exact form; an undeclared ε is named ``epsilon_in_log_det``.
 
     Returns:
         An :class:`UpdateReport` when every example agrees.
@@ -360,8 +366,10 @@ def check_update(
         raise ConfigError(f"max_examples must be at least 1, got {max_examples!r}")
     _check_target_update(algorithm, target_update)
     declared = _declared_temperature(algorithm, temperature_loss)
+    declared |= _declared_log_det(algorithm, log_det_epsilon)
     calls = 2 if target_update is None else max(2, target_update.every)
     layout = conventions or Conventions()
+    _check_critic_scale(algorithm, layout)
 
     def explore(record: StepAlgorithm, form: int, wiring: Wiring, started: float) -> _Outcome:
         options = Options(record, step, wiring, optimizer or default_optimizer, layout, form)
@@ -445,6 +453,36 @@ def _declared_temperature(algorithm: str, temperature_loss: object) -> dict[str,
             f"temperature_loss must be 'log_alpha' or 'alpha', got {temperature_loss!r}"
         )
     return {"temperature_loss": temperature_loss}
+
+
+def _declared_log_det(algorithm: str, log_det_epsilon: object) -> dict[str, Any]:
+    if log_det_epsilon is None:
+        return {}
+    wiring = step_algorithm(algorithm).wiring
+    if "log_det_epsilon" not in {f.name for f in fields(wiring)}:
+        raise ConfigError(
+            f"log_det_epsilon does not apply to {algorithm!r}: its step has no log-density"
+        )
+    if (
+        isinstance(log_det_epsilon, bool)
+        or not isinstance(log_det_epsilon, (int, float))
+        or not (0.0 < log_det_epsilon < 1.0)
+    ):
+        raise ConfigError(
+            f"log_det_epsilon must be a number in (0, 1) or None, got {log_det_epsilon!r}"
+        )
+    return {"log_det_epsilon": float(log_det_epsilon)}
+
+
+def _check_critic_scale(algorithm: str, layout: Conventions) -> None:
+    if layout.critic_loss_scale == 1.0:
+        return
+    record = step_algorithm(algorithm)
+    if not any(is_critic_optimizer(name) for form in record.forms for name in form.optimizers):
+        raise ConfigError(
+            f"Conventions(critic_loss_scale=...) does not apply to {algorithm!r}: its step has "
+            "no critic"
+        )
 
 
 def _check_target_update(algorithm: str, target_update: object) -> None:

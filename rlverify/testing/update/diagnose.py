@@ -17,11 +17,16 @@ import numpy as np
 
 from rlverify.registry.steps.algorithms import STEP_ALGORITHMS
 from rlverify.registry.steps.cases import StepCase
-from rlverify.registry.steps.hypotheses import GRADIENT_CLAMPED, GRADIENT_SCALES
+from rlverify.registry.steps.hypotheses import GRADIENT_CLAMPED, GRADIENT_SCALES, GradientScale
 from rlverify.registry.steps.model import observed_predictions, within
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.trajectory import Trajectory
-from rlverify.testing.update.expectation import Expectation, GradientChange, predict
+from rlverify.testing.update.expectation import (
+    Expectation,
+    GradientChange,
+    is_critic_optimizer,
+    predict,
+)
 from rlverify.testing.update.judge import structure
 from rlverify.testing.update.report import Problem, StepDiagnosis
 from rlverify.testing.update.runner import Run, run_step
@@ -59,24 +64,23 @@ def explains(
     trajectory: Trajectory,
     model: Expectation,
     only: str | None = None,
+    slack: float = HYPOTHESIS_SLACK,
 ) -> bool:
-    """Whether a step judged by ``model`` reproduces ``trajectory`` within
-    :data:`HYPOTHESIS_SLACK` times the rounding tolerance (``only``: the gradients of that one
+    """Whether a step judged by ``model`` reproduces ``trajectory`` within ``slack`` (by default
+    :data:`HYPOTHESIS_SLACK`) times the rounding tolerance (``only``: the gradients of that one
     optimiser)."""
     try:
         predictions = predict(record, case, trajectory, model)
     except (ValueError, FloatingPointError, IndexError):
         return False
     if only is None:
-        return observed_predictions(trajectory, predictions, HYPOTHESIS_SLACK)
+        return observed_predictions(trajectory, predictions, slack)
     for call, prediction in zip(trajectory.calls, predictions, strict=True):
         event = call.event(only)
         alternatives = prediction.gradients.get(only)
         if alternatives is None:
             continue
-        if event is None or not any(
-            within(event.gradient, alt, HYPOTHESIS_SLACK) for alt in alternatives
-        ):
+        if event is None or not any(within(event.gradient, alt, slack) for alt in alternatives):
             return False
     return True
 
@@ -124,6 +128,9 @@ def diagnose(
     if not usable or usable[0][0] is not minimal.case:
         return [], None
     if all(explains(record, case, run.trajectory, base) for case, run in usable):
+        small = _small_wiring_bugs(record, base, usable, len(usable) - 1)
+        if small:
+            return small, None
         return [], (
             f"within {HYPOTHESIS_SLACK:g} times the rounding tolerance the step agrees with the "
             "reference on every case the diagnosis ran: a rounding difference, or a bug that "
@@ -172,7 +179,7 @@ def _clamped_too(
             f"other cases: {scale.what}"
         )
         diagnosis = StepDiagnosis(
-            scale.bug, scale.title.format(network=network), scale.fix, evidence
+            scale.bug, scale.title.format(network=network), _scale_fix(scale, optimizer), evidence
         )
         candidates.append((diagnosis, base.with_change(GradientChange(optimizer, scale=scale))))
     seen: set[str] = set()
@@ -220,6 +227,32 @@ def _wiring_bugs(
     return found
 
 
+def _small_wiring_bugs(
+    record: StepAlgorithm,
+    base: Expectation,
+    usable: Sequence[tuple[StepCase, Run]],
+    others: int,
+) -> list[Finding]:
+    """The wiring bugs that reproduce everything within the rounding tolerance itself, for a step
+    that is off by less than :data:`HYPOTHESIS_SLACK` times it (a constant ε in a logarithm): a
+    formula that fits as closely as a right step must, where the reference does not."""
+    found: list[Finding] = []
+    for bug in record.bugs_for(base.wiring):
+        model = base.with_wiring(bug.wiring(base.wiring))
+        if any(f.diagnosis.bug == bug.bug for f in found):
+            continue
+        if all(explains(record, c, r.trajectory, model, slack=1.0) for c, r in usable):
+            evidence = (
+                "this wiring reproduces every gradient and every network after each call within "
+                f"the rounding tolerance itself on the minimal case and on {others} other cases "
+                f"(the reference is off by less than {HYPOTHESIS_SLACK:g} times it)"
+            )
+            found.append(
+                Finding(StepDiagnosis(bug.bug, bug.title, bug.fix, evidence), _absorbed(model))
+            )
+    return found
+
+
 def _networks(record: StepAlgorithm, case: StepCase, optimizer: str) -> str:
     return " and ".join(record.forms[case.form].optimizers[optimizer])
 
@@ -253,13 +286,24 @@ def _gradient_changes(
                     f"minimal case, and {scale.factor_text}× on {others} other cases: {scale.what}"
                 )
                 title = scale.title.format(network=network)
-                return [
-                    Finding(StepDiagnosis(scale.bug, title, scale.fix, evidence), _absorbed(model))
-                ]
+                fix = _scale_fix(scale, optimizer)
+                return [Finding(StepDiagnosis(scale.bug, title, fix, evidence), _absorbed(model))]
         clamped = _clamp(record, base, usable, optimizer, others, only)
         if clamped is not None:
             return [clamped]
     return []
+
+
+def _scale_fix(scale: GradientScale, optimizer: str) -> str:
+    """The fix of a scaled gradient; for a critic's factor 2 or ½, also how to declare it."""
+    if not is_critic_optimizer(optimizer) or scale.factor_text not in ("2", "½"):
+        return scale.fix
+    factor = 0.5 if scale.factor_text == "½" else 2.0
+    return (
+        f"{scale.fix}; or, if the factor is meant (Stable-Baselines3's SAC minimises 0.5 · Σ_k "
+        f"MSE(Q_k, y)), declare it: check_update(..., conventions=Conventions("
+        f"critic_loss_scale={factor:g}))"
+    )
 
 
 def _clamp(

@@ -2,8 +2,8 @@
 absorbed into it.
 
 An :class:`Expectation` is a wiring (:mod:`rlverify.registry.steps.wiring`) plus what the record's
-prediction does not express: a gradient clamp the user declared (``Conventions(clip_grad_value=)``),
-and, once the diagnosis has named a bug, that bug taken into the model so that the check can look
+prediction does not express: a gradient clamp and a critic loss's factor the user declared
+(``Conventions(clip_grad_value=, critic_loss_scale=)``), and, once the diagnosis has named a bug, that bug taken into the model so that the check can look
 for what else differs (a gradient scaled or clamped, a delayed optimiser counting its calls from
 0). A wiring bug is absorbed as its wiring; the rest lives here.
 """
@@ -21,20 +21,22 @@ from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.trajectory import CallRecord, Trajectory
 from rlverify.registry.steps.wiring import Wiring
 
-__all__ = ["Expectation", "GradientChange", "actor_due", "predict"]
+__all__ = ["Expectation", "GradientChange", "actor_due", "is_critic_optimizer", "predict"]
 
 
 @dataclass(frozen=True)
 class GradientChange:
-    """The gradient one optimiser applies, scaled by a :class:`GradientScale` or clamped
-    element-wise to ``[−clamp, clamp]`` (after any norm clipping of the wiring)."""
+    """The gradient one optimiser applies, scaled by a :class:`GradientScale` (or by a declared
+    ``factor``) or clamped element-wise to ``[−clamp, clamp]`` (after any norm clipping of the
+    wiring)."""
 
     optimizer: str
     scale: GradientScale | None = None
     clamp: float | None = None
+    factor: float = 1.0
 
     def apply(self, case: StepCase, alternative: Alternative) -> Alternative:
-        factor = 1.0 if self.scale is None else self.scale.factor(case.batch_size)
+        factor = self.factor * (1.0 if self.scale is None else self.scale.factor(case.batch_size))
         expected = [factor * e for e in alternative.expected]
         if self.clamp is not None:
             expected = [np.clip(e, -self.clamp, self.clamp) for e in expected]
@@ -52,6 +54,9 @@ class Expectation:
     """Changes to single optimisers' gradients, applied in order."""
     clamp: float | None = None
     """Every optimiser's gradient clamped element-wise to ``[−clamp, clamp]`` (declared)."""
+    critic_scale: float = 1.0
+    """Every critic optimiser's gradient (``critic_optimizer``, ``critic_1_optimizer``, ...) this
+    multiple of the reference's (declared: ``Conventions(critic_loss_scale=)``)."""
     counted_from: int = 1
     """What a delayed optimiser's counter reads on the first call: 1 (the contract's
     ``n_updates``), or 0 (a counter incremented after its check)."""
@@ -64,6 +69,12 @@ class Expectation:
 
     def with_change(self, change: GradientChange) -> Expectation:
         return replace(self, changes=(*self.changes, change))
+
+
+def is_critic_optimizer(name: str) -> bool:
+    """Whether the optimiser ``name`` trains critics (``critic_optimizer``, ``critic_1_optimizer``,
+    ...)."""
+    return name.startswith("critic")
 
 
 def actor_due(case: StepCase, index: int, counted_from: int = 1) -> bool:
@@ -98,12 +109,15 @@ def predict(
                 )
             )
             previous = call
-    changes = list(expectation.changes)
+    optimizers = record.forms[case.form].optimizers
+    changes = [
+        GradientChange(name, factor=expectation.critic_scale)
+        for name in optimizers
+        if expectation.critic_scale != 1.0 and is_critic_optimizer(name)
+    ]
+    changes += expectation.changes
     if expectation.clamp is not None:
-        changes += [
-            GradientChange(name, clamp=expectation.clamp)
-            for name in record.forms[case.form].optimizers
-        ]
+        changes += [GradientChange(name, clamp=expectation.clamp) for name in optimizers]
     if not changes:
         return predictions
     for prediction in predictions:

@@ -80,7 +80,11 @@ class Options:
     def expectation(self) -> Expectation:
         if self.absorbed is not None:
             return self.absorbed
-        return Expectation(self.wiring, clamp=self.conventions.clip_grad_value)
+        return Expectation(
+            self.wiring,
+            clamp=self.conventions.clip_grad_value,
+            critic_scale=self.conventions.critic_loss_scale,
+        )
 
     def run(self, case: StepCase) -> tuple[Run, Verdict]:
         run = run_step(
