@@ -1,5 +1,5 @@
 """TorchRL (tested with 0.15.0): ``SoftUpdate`` for ``check_equation``, and one optimiser step of
-its ``DQNLoss``, ``DDPGLoss`` and ``TD3Loss`` for ``check_update``.
+its ``DQNLoss``, ``DDPGLoss``, ``TD3Loss`` and ``SACLoss`` for ``check_update``.
 
 TorchRL's losses are modules that hold the online parameters (shared with the network they wrap)
 and their own copy of the target parameters, and read a TensorDict batch (``"observation"``,
@@ -21,6 +21,14 @@ rest follows TorchRL's own TD3 script: the actor loss (``actor_loss``, on row 0,
 critic parameters) after the critic step and ``SoftUpdate``, both only when ``n_updates %
 policy_delay == 0`` (the delay is the training loop's in TorchRL); the smoothing noise is the
 kit's in place of its ``torch.randn_like`` draw (``policy_noise = 1``).
+
+``SACLoss`` keeps its critics stacked the same way and is loaded and read back the same way; its
+actor is a ``ProbabilisticActor`` with TorchRL's ``TanhNormal`` on the kit actor's ``(mean,
+exp(log_std))``, and its ``log_alpha`` is the kit's parameter itself. The step is TorchRL's own SAC
+script's: one backward through the sum of ``loss_actor``, ``loss_qvalue`` and ``loss_alpha`` (the
+actor loss reads the critics through detached parameters, the temperature loss a detached log π:
+each gradient is its own loss's), the three optimisers stepped, then ``SoftUpdate``. Its two
+``rsample`` draws are the kit's ``next_noise`` (the target, computed first) and ``noise``.
 """
 
 from __future__ import annotations
@@ -35,7 +43,7 @@ from torch import Tensor, nn
 from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.update import Batch
 
-__all__ = ["ddpg", "dqn", "soft_update", "td3"]
+__all__ = ["ddpg", "dqn", "sac", "soft_update", "td3"]
 
 
 def _torchrl() -> Any:
@@ -314,4 +322,93 @@ def td3(*, loss_function: str = "l2") -> StepAdapter:
     huber = loss_function == "smooth_l1"
     return StepAdapter(
         f"torchrl {torchrl.__version__}", "td3", step, {"loss": "huber"} if huber else {}
+    )
+
+
+class _LocScale(nn.Module):
+    """The kit's actor as TorchRL's ``TanhNormal`` parameters: ``(loc, scale) = (mean,
+    exp(log_std))``."""
+
+    def __init__(self, actor: nn.Module) -> None:
+        super().__init__()
+        self.actor = actor
+
+    def forward(self, observation: Tensor) -> tuple[Tensor, Tensor]:
+        mean, log_std = self.actor(observation)
+        return mean, log_std.exp()
+
+
+def sac(*, loss_function: str = "l2") -> StepAdapter:
+    """One update of ``torchrl.objectives.SACLoss(actor, critic, num_qvalue_nets=2,
+    delay_actor=False, delay_qvalue=True, target_entropy=...)`` with ``SoftUpdate``, as a
+    ``"sac"`` step (automatic temperature), as TorchRL's own SAC script runs it
+    (``loss_function="l2"`` there; SACLoss's default ``"smooth_l1"`` is declared as Huber)."""
+    torchrl = _torchrl()
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+    from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+
+    from rlverify.testing.adapters._noise import kit_rsample
+
+    def step(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        log_alpha: Tensor,
+        actor_optimizer: torch.optim.Optimizer,
+        alpha_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        target_entropy: float,
+        noise: Tensor,
+        next_noise: Tensor,
+    ) -> None:
+        module = TensorDictModule(
+            _LocScale(actor), in_keys=["observation"], out_keys=["loc", "scale"]
+        )
+        policy = ProbabilisticActor(
+            module,
+            in_keys=["loc", "scale"],
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": -1.0, "high": 1.0, "tanh_loc": False},
+        )
+        value = ValueOperator(_Critic(critic_1), in_keys=["observation", "action"])
+        loss = SACLoss(
+            policy,
+            value,
+            num_qvalue_nets=2,
+            loss_function=loss_function,
+            delay_actor=False,
+            delay_qvalue=True,
+            target_entropy=float(target_entropy),
+        )
+        loss.log_alpha = log_alpha  # the kit's parameter: its gradient lands where the kit reads
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+        updater = SoftUpdate(loss, tau=tau)
+        critics, targets = (critic_1, critic_2), (critic_1_target, critic_2_target)
+        _load_rows(loss.qvalue_network_params, critics)
+        _load_rows(loss.target_qvalue_network_params, targets)
+        with kit_rsample((next_noise, noise)):
+            values = loss(_td(batch, batch.actions))
+        (values["loss_actor"] + values["loss_qvalue"] + values["loss_alpha"]).sum().backward()
+        leaves = list(loss.qvalue_network_params.values(include_nested=True, leaves_only=True))
+        for row, critic in enumerate(critics):
+            for leaf, p in zip(leaves, critic.parameters(), strict=True):
+                p.grad = None if leaf.grad is None else leaf.grad[row].clone()
+        for optimizer in (actor_optimizer, critic_optimizer, alpha_optimizer):
+            optimizer.step()
+        for optimizer in (actor_optimizer, critic_optimizer, alpha_optimizer):
+            optimizer.zero_grad(set_to_none=True)
+        _load_rows(loss.qvalue_network_params, critics)
+        updater.step()
+        _store_rows(loss.target_qvalue_network_params, targets)
+
+    huber = loss_function == "smooth_l1"
+    return StepAdapter(
+        f"torchrl {torchrl.__version__}", "sac", step, {"loss": "huber"} if huber else {}
     )
