@@ -107,6 +107,25 @@ def _sb3_td3() -> Any:
     return sb3.td3(_sb3("TD3")("MlpPolicy", "Pendulum-v1", device="cpu"))
 
 
+def _sb3_sac(**options: Any) -> Callable[[], Any]:
+    def make() -> Any:
+        from rlverify.testing.adapters import sb3
+
+        return sb3.sac(_sb3("SAC")("MlpPolicy", "Pendulum-v1", device="cpu", **options))
+
+    return make
+
+
+def _sb3_sac_undeclared() -> Any:
+    """SB3's SAC with its batch layout declared and nothing else."""
+    from dataclasses import replace
+
+    from rlverify.testing.adapters import sb3
+
+    adapter = _sb3_sac()()
+    return replace(adapter, options={"conventions": sb3.COLUMNS})
+
+
 def _adapter(module: str, factory: str, **options: Any) -> Callable[[], Any]:
     def make() -> Any:
         return getattr(importlib.import_module(f"rlverify.testing.adapters.{module}"), factory)(
@@ -121,6 +140,15 @@ def _function(module: str, name: str) -> Callable[[], Callable[..., Any]]:
 
 
 SB3_COLUMNS = "[B, 1] float columns"
+SB3_SAC = (
+    "its critic loss 0.5 · Σ_k MSE (Conventions(critic_loss_scale=0.5)); log(1 − tanh² u + 1e-6) "
+    "(log_det_epsilon=1e-6); the kit's noise and next_noise for its two rsample draws"
+)
+TORCHRL_SAC = (
+    "its stacked [2, ...] critic parameters loaded from the kit's two critics, their gradients "
+    "handed to the kit's critic_optimizer; its TanhNormal on the kit actor's (mean, exp log σ); "
+    "its log_alpha the kit's; the kit's next_noise and noise for its two rsample draws"
+)
 
 ROWS: tuple[Row, ...] = (
     Row(
@@ -186,6 +214,43 @@ ROWS: tuple[Row, ...] = (
         "call",
     ),
     Row(
+        "Stable-Baselines3",
+        "stable-baselines3",
+        "SAC.train (ent_coef='auto', the default)",
+        "sac step",
+        _step(_sb3_sac()),
+        "agrees",
+        declared=f"{SB3_COLUMNS}; {SB3_SAC}",
+        why="its order: the temperature first (at log π of the actor before its step, with "
+        "−log α·(log π + H̄), the reference's form), then the critics, the actor (at the "
+        "updated critics) and the targets; α is the one before the temperature's step throughout",
+    ),
+    Row(
+        "Stable-Baselines3",
+        "stable-baselines3",
+        "SAC.train(ent_coef=0.2)",
+        "sac step",
+        _step(_sb3_sac(ent_coef=0.2)),
+        "agrees",
+        declared=f"{SB3_COLUMNS}; {SB3_SAC}; the kit's α as its ent_coef_tensor",
+        why="the fixed-temperature form: no log_alpha, no temperature step",
+    ),
+    Row(
+        "Stable-Baselines3",
+        "stable-baselines3",
+        "SAC.train (ent_coef='auto'), its critic-loss factor and ε undeclared",
+        "sac step",
+        _step(_sb3_sac_undeclared),
+        "deviates",
+        ("gradient_halved",),
+        declared=SB3_COLUMNS,
+        why="its critic loss is 0.5 · Σ_k MSE(Q_k, y) where the reference sums the critics' "
+        "MSEs: critic_optimizer applies exactly ½ the reference's gradient (the fix says to "
+        "declare Conventions(critic_loss_scale=0.5)); with that absorbed, the second search "
+        "judges at 64 times the rounding tolerance, under which its + 1e-6 in the "
+        "log-determinant is not seen (declared, as in the rows above, both are checked)",
+    ),
+    Row(
         "Tianshou",
         "tianshou",
         "utils.lagged_network.polyak_parameter_update",
@@ -238,6 +303,22 @@ ROWS: tuple[Row, ...] = (
         "noise to the lagged actor's action and does not clip the sum to the action bounds "
         "[−1, 1]; with both absorbed the kit's model reproduces every gradient and every network "
         "of its update",
+    ),
+    Row(
+        "Tianshou",
+        "tianshou",
+        "algorithm.SAC(alpha=AutoAlpha(...))",
+        "sac step",
+        _step(_adapter("tianshou", "sac")),
+        "agrees",
+        declared="its two critic optimisers as stand-ins for the kit's one critic_optimizer (the "
+        "second steps it once, on both critics' gradients); log(1 − tanh² u + ε) with ε = "
+        "float32's machine epsilon 1.19e-7 (log_det_epsilon); the kit's next_noise and noise "
+        "for its two rsample draws",
+        why="its order: the critics (each on its own MSE, one after the other), the actor (at the "
+        "updated critics), then AutoAlpha at log π of the actor before its step, with "
+        "−log α·(log π + H̄), the reference's form; its ε is below the float32 rounding of log π "
+        "here: undeclared, the step agrees too",
     ),
     Row(
         "TorchRL",
@@ -318,6 +399,29 @@ ROWS: tuple[Row, ...] = (
         declared="Huber loss; stacked critic parameters as above",
     ),
     Row(
+        "TorchRL",
+        "torchrl",
+        "objectives.SACLoss(loss_function='l2') + SoftUpdate",
+        "sac step",
+        _step(_adapter("torchrl", "sac")),
+        "agrees",
+        declared=TORCHRL_SAC,
+        why="as TorchRL's own SAC script runs it: one backward through loss_actor + loss_qvalue + "
+        "loss_alpha, then the three optimisers (the actor's gradient at the old critics, "
+        "through detached critic parameters), then SoftUpdate; its temperature loss is "
+        "−log α·(log π + H̄), the reference's form; its TanhNormal takes torch's exact "
+        "log-determinant 2(log 2 − u − softplus(−2u)): no ε to declare",
+    ),
+    Row(
+        "TorchRL",
+        "torchrl",
+        "objectives.SACLoss() (loss_function='smooth_l1', the default) + SoftUpdate",
+        "sac step",
+        _step(_adapter("torchrl", "sac", loss_function="smooth_l1")),
+        "agrees",
+        declared=f"Huber loss; {TORCHRL_SAC}",
+    ),
+    Row(
         "CleanRL",
         None,
         "dqn.py update",
@@ -345,6 +449,21 @@ ROWS: tuple[Row, ...] = (
         "agrees",
         declared="the kit's noise for randn_like · policy_noise; n_updates for global_step",
         why="the delay kept: the actor and the targets update when n_updates % policy_delay == 0",
+    ),
+    Row(
+        "CleanRL",
+        None,
+        "sac_continuous_action.py update (autotune)",
+        "sac step",
+        _step(_adapter("cleanrl", "sac")),
+        "agrees",
+        declared="the temperature loss −α·(log π + H̄) (temperature_loss='alpha'); "
+        "log(1 − tanh² u + 1e-6) (log_det_epsilon=1e-6); the kit's noise, next_noise and "
+        "temperature_noise for its three rsample draws; n_updates for global_step",
+        why="its order: the critics, then, when n_updates % policy_frequency == 0, the actor (at "
+        "the updated critics) and the temperature at a fresh sample of the stepped actor; the "
+        "targets every update; written with one actor step on those calls where the script "
+        "loops policy_frequency times (the kit judges one step per optimiser a call)",
     ),
 )
 

@@ -1325,6 +1325,29 @@ def sac_done_is_terminated_or_truncated(batch: Batch, **k: Any) -> None:
     sac_sb3_order(batch, k, y)
 
 
+def sac_log_det_with_epsilon(batch: Batch, **k: Any) -> None:
+    """Stable-Baselines3's order with its log-density: log(1 − tanh² u + 1e-6) for every log π."""
+
+    def sample(states: Tensor, noise: Tensor) -> tuple[Tensor, Tensor]:
+        mean, log_std = cast("tuple[Tensor, Tensor]", k["actor"](states))
+        u = mean + log_std.exp() * noise
+        a = torch.tanh(u)
+        gaussian = torch.distributions.Normal(mean, log_std.exp()).log_prob(u)
+        return a, (gaussian - torch.log(1 - a**2 + 1e-6)).sum(1)
+
+    action, log_prob = sample(batch.observations, k["noise"])
+    alpha = sac_alpha(k)
+    sac_temperature_step(k, log_prob)
+    with torch.no_grad():
+        s2 = batch.next_observations
+        next_action, next_log_prob = sample(s2, k["next_noise"])
+        soft = sac_min(k, s2, next_action, "_target") - alpha * next_log_prob
+        y = batch.rewards + k["gamma"] * not_done(batch) * soft
+    sac_critic_step(batch, k, y)
+    sac_actor_step(batch, k, action, log_prob, alpha)
+    sac_soft_updates(k)
+
+
 def sac_actor_on_target_critics(batch: Batch, **k: Any) -> None:
     action, log_prob = sac_sample(k["actor"], batch.observations, k["noise"])
     alpha = sac_alpha(k)
@@ -1612,6 +1635,7 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("sac", "no_entropy_in_target", sac_fixed_alpha_target_without_entropy),
     StepBug("sac", "policy_delay_ignored", sac_delayed_without_delay),
     StepBug("sac", "policy_delay_miscounted", sac_delay_counted_from_zero),
+    StepBug("sac", "epsilon_in_log_det", sac_log_det_with_epsilon),
 )
 
 

@@ -10,7 +10,7 @@ hands a SAC step what its signature declares.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -101,7 +101,12 @@ def test_the_sac_catalogue_names_the_issues_classes_and_at_least_12_bugs() -> No
 
 @pytest.mark.parametrize(
     "entry",
-    [e for e in STEP_CATALOGUE if e.algorithm == "sac"],
+    [
+        # the ε entry takes a second look at the tolerance itself: slow, and run by its own test
+        pytest.param(e, marks=pytest.mark.slow) if e.bug == "epsilon_in_log_det" else e
+        for e in STEP_CATALOGUE
+        if e.algorithm == "sac"
+    ],
     ids=lambda entry: entry.id,
 )
 def test_each_catalogued_sac_bug_is_named_first(entry: step_catalogue.StepBug) -> None:
@@ -287,7 +292,8 @@ def _sb3_shaped_step(*, epsilon: bool, half: bool) -> Callable[..., None]:
         from rlverify.torch import squashed_gaussian
 
         squash = squashed_gaussian if sample is None else sample
-        action, log_prob = squash(*actor(batch.observations), noise)
+        mean, log_std = cast("tuple[torch.Tensor, torch.Tensor]", actor(batch.observations))
+        action, log_prob = squash(mean, log_std, noise)
         alpha = torch.exp(log_alpha.detach())
         alpha_loss = -(log_alpha * (log_prob + target_entropy).detach()).mean()
         alpha_optimizer.zero_grad()
@@ -295,7 +301,8 @@ def _sb3_shaped_step(*, epsilon: bool, half: bool) -> Callable[..., None]:
         alpha_optimizer.step()
         with torch.no_grad():
             s2 = batch.next_observations
-            next_action, next_log_prob = squash(*actor(s2), next_noise)
+            next_mean, next_log_std = cast("tuple[torch.Tensor, torch.Tensor]", actor(s2))
+            next_action, next_log_prob = squash(next_mean, next_log_std, next_noise)
             soft = torch.min(critic_1_target(s2, next_action), critic_2_target(s2, next_action))
             y = batch.rewards + gamma * (~batch.terminated).float() * (
                 soft.squeeze(1) - alpha * next_log_prob

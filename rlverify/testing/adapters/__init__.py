@@ -4,17 +4,18 @@ and :func:`~rlverify.testing.check_equation` call.
 Each library's adapters live in their own module and import that library when they are used:
 
 - :mod:`rlverify.testing.adapters.sb3`: Stable-Baselines3's ``polyak_update``, and the ``train`` of
-  its real ``DQN``, ``DDPG`` and ``TD3`` classes (``TD3`` as a ``"td3"`` step, with the kit's
-  smoothing noise);
+  its real ``DQN``, ``DDPG``, ``TD3`` and ``SAC`` classes (``TD3`` as a ``"td3"`` step, with the
+  kit's smoothing noise; ``SAC`` with the kit's reparameterisation noise);
 - :mod:`rlverify.testing.adapters.tianshou`: Tianshou's ``polyak_parameter_update``, and one update
-  of its real ``DQN`` and ``TD3`` (``TD3`` in the kit's one-optimiser-per-critic form);
+  of its real ``DQN``, ``TD3`` (in the kit's one-optimiser-per-critic form) and ``SAC``;
 - :mod:`rlverify.testing.adapters.torchrl`: TorchRL's ``SoftUpdate``, and one optimiser step of its
-  ``DQNLoss``, ``DDPGLoss`` and ``TD3Loss``;
-- :mod:`rlverify.testing.adapters.cleanrl`: CleanRL's DQN and DDPG update blocks, written out as a
-  worked example (CleanRL is a set of scripts, not a package).
+  ``DQNLoss``, ``DDPGLoss``, ``TD3Loss`` and ``SACLoss``;
+- :mod:`rlverify.testing.adapters.cleanrl`: CleanRL's DQN, DDPG, TD3 and SAC update blocks, written
+  out as a worked example (CleanRL is a set of scripts, not a package).
 
 A step adapter is a :class:`StepAdapter`: the step, the algorithm it is checked as, and the options
-that declare the library's conventions (its batch layout, its loss, its gradient clipping), so that
+that declare the library's conventions (its batch layout, its loss, its gradient clipping, SAC's
+ε in the log-density), so that
 ``check_update(adapter.algorithm, adapter.step, **adapter.options)`` checks the library's own code.
 """
 
@@ -34,7 +35,8 @@ class StepAdapter:
     library: str
     """The library and its version, e.g. ``"stable-baselines3 2.9.2"``."""
     algorithm: str
-    """What the step is checked as: ``"dqn"``, ``"double_dqn"``, ``"ddpg"`` or ``"td3"``."""
+    """What the step is checked as: ``"dqn"``, ``"double_dqn"``, ``"ddpg"``, ``"td3"`` or
+    ``"sac"``."""
     step: Callable[..., None]
     options: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of ``check_update`` that declare the library's conventions."""

@@ -1,5 +1,5 @@
 """Tianshou (tested with 2.1.0): ``polyak_parameter_update`` for ``check_equation``, and one update
-of its real ``DQN`` and ``TD3`` algorithms for ``check_update``.
+of its real ``DQN``, ``TD3`` and ``SAC`` algorithms for ``check_update``.
 
 Tianshou's target updates take *modules*, target first; the adapter gives it modules whose
 parameters share the kit's tensors. Its DQN keeps its own copy of the target network (a "lagged
@@ -20,6 +20,16 @@ into its lagged copies (and writes them back after the update), sets its actor-u
 counts from 0 and increments after its ``_cnt % update_actor_freq == 0`` check, so the actor steps
 on calls 1, 1 + policy_delay, ...: the kit names that ``policy_delay_miscounted``, as shipped), and
 hands it the kit's smoothing noise in place of its ``torch.randn`` draw (``policy_noise = 1``).
+
+Its ``SAC`` (with ``AutoAlpha``) also steps each critic with its own optimiser, one after the
+other, each on its own MSE; the kit's SAC step has one ``critic_optimizer`` over both, so the
+adapter hands Tianshou two stand-in optimisers: the first clears and keeps ``critic_1``'s
+gradient, the second clears ``critic_2``'s and then steps the kit's ``critic_optimizer`` once on
+both (the critics' losses are independent: the same update). Its ``AutoAlpha`` steps the kit's
+``log_alpha`` with the kit's ``alpha_optimizer``; its actor is the kit's ``(mean, exp(log_std))``;
+its two ``Normal.rsample`` draws are the kit's ``next_noise`` (the target, computed first, in
+``_preprocess_batch``) and ``noise``. Its log-density subtracts ``log(1 − tanh² u + ε)`` with ε
+float32's machine epsilon (``correct_log_prob_gaussian_tanh``), declared.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.conventions import tensor_module
 from rlverify.testing.update import Batch
 
-__all__ = ["dqn", "soft_update", "td3"]
+__all__ = ["dqn", "sac", "soft_update", "td3"]
 
 
 def _tianshou() -> Any:
@@ -273,3 +283,119 @@ def td3() -> StepAdapter:
             _copy(copy, target)
 
     return StepAdapter(f"tianshou {tianshou.__version__}", "td3", step, {})
+
+
+class _ProbabilisticActor(nn.Module):
+    """The kit's actor as a Tianshou probabilistic actor: ``((loc, scale), state)`` with ``scale =
+    exp(log_std)``."""
+
+    def __init__(self, network: nn.Module) -> None:
+        super().__init__()
+        self.network = network
+
+    def forward(
+        self,
+        obs: Any,
+        state: Any = None,
+        info: Any = None,  # noqa: ARG002
+    ) -> tuple[tuple[Tensor, Tensor], Any]:
+        mean, log_std = self.network(_as_tensor(obs))
+        return (mean, log_std.exp()), state
+
+
+class _Share:
+    """A stand-in optimiser for one of Tianshou's two critic optimisers: ``zero_grad`` clears its
+    critic's gradients, ``step`` keeps them (the first) or steps the kit's one
+    ``critic_optimizer`` on both critics (the second)."""
+
+    def __init__(self, critic: nn.Module, then: torch.optim.Optimizer | None) -> None:
+        self.critic = critic
+        self.then = then
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for p in self.critic.parameters():
+            p.grad = None if set_to_none else (None if p.grad is None else p.grad.zero_())
+
+    def step(self) -> None:
+        if self.then is not None:
+            self.then.step()
+
+    def state_dict(self) -> dict[str, Any]:  # pragma: no cover - Tianshou saves, the kit does not
+        return {}
+
+
+def _shared(share: _Share) -> Any:
+    from tianshou.algorithm.optim import OptimizerFactory
+
+    class Shared(OptimizerFactory):  # type: ignore[misc]
+        def _create_optimizer_for_params(self, params: Any) -> Any:  # noqa: ARG002
+            return share
+
+    return Shared()
+
+
+def sac() -> StepAdapter:
+    """One update of ``tianshou.algorithm.SAC`` with ``AutoAlpha`` (two critics) as a ``"sac"``
+    step in the automatic-temperature form, with the kit's noises, γ, τ and target entropy; its
+    ε in the log-determinant declared (``log_det_epsilon``)."""
+    tianshou = _tianshou()
+    import gymnasium as gym
+    from tianshou.algorithm import SAC
+    from tianshou.algorithm.modelfree.sac import AutoAlpha, SACPolicy
+    from tianshou.utils.torch_utils import policy_within_training_step
+
+    from rlverify.testing.adapters._noise import kit_rsample
+
+    epsilon = float(np.finfo(np.float32).eps)
+
+    def step(
+        batch: Batch,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        log_alpha: Tensor,
+        actor_optimizer: torch.optim.Optimizer,
+        alpha_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        target_entropy: float,
+        noise: Tensor,
+        next_noise: Tensor,
+    ) -> None:
+        A = int(batch.actions.shape[1])
+        policy = SACPolicy(
+            actor=_ProbabilisticActor(actor),
+            action_space=gym.spaces.Box(-1.0, 1.0, (A,), dtype=np.float32),
+        )
+        alpha = AutoAlpha(float(target_entropy), float(log_alpha), _given(alpha_optimizer))
+        alpha._log_alpha = log_alpha  # the kit's parameter, which alpha_optimizer owns
+        algorithm = SAC(
+            policy=policy,
+            policy_optim=_given(actor_optimizer),
+            critic=_Critic(critic_1),
+            critic_optim=_shared(_Share(critic_1, None)),
+            critic2=_Critic(critic_2),
+            critic2_optim=_shared(_Share(critic_2, critic_optimizer)),
+            tau=tau,
+            gamma=gamma,
+            alpha=alpha,
+        )
+        lagged = (
+            (algorithm.critic_old.module.network, critic_1_target),
+            (algorithm.critic2_old.module.network, critic_2_target),
+        )
+        for copy, target in lagged:
+            _copy(target, copy)
+        buffer = _buffer(batch, Tensor.numpy)
+        with policy_within_training_step(policy), kit_rsample((next_noise, noise)):
+            algorithm.update(buffer=buffer, sample_size=0)
+        for copy, target in lagged:
+            _copy(copy, target)
+
+    return StepAdapter(
+        f"tianshou {tianshou.__version__}", "sac", step, {"log_det_epsilon": epsilon}
+    )

@@ -160,7 +160,7 @@ def _check(
             algorithm=record.name,
             examples=outcome.examples,
             seconds=time.perf_counter() - started,
-            checks=record.what_is_checked(wiring, form),
+            checks=(*record.what_is_checked(wiring, form), *_declared_clauses(declared or {})),
             conventions=layout,
             order=_order(outcome.verdicts),
             actor_gradient_at=_actor_at(outcome.verdicts) if record.actors else None,
@@ -326,7 +326,9 @@ def check_update(
             (``p.grad.clamp_(-c, c)``, ``clip_grad_value_``) is declared as
             ``conventions=Conventions(clip_grad_value=c)``.
         conventions: the batch layout the step expects (default: :class:`~rlverify.testing.Batch`'s),
-            and an element-wise gradient clamp the step makes by design.
+            and what the step makes of its gradients by design: an element-wise clamp
+            (``clip_grad_value``), a factor in front of its critics' loss
+            (``critic_loss_scale``, Stable-Baselines3's SAC's ``0.5``).
         optimizer: builds the optimiser of each online network from its parameters (default: SGD,
             lr = 0.1). Any torch optimiser works: the kit judges the gradient each one applied.
         shrink: shrink a failing case to a minimal one (the default).
@@ -453,6 +455,19 @@ def _declared_temperature(algorithm: str, temperature_loss: object) -> dict[str,
             f"temperature_loss must be 'log_alpha' or 'alpha', got {temperature_loss!r}"
         )
     return {"temperature_loss": temperature_loss}
+
+
+def _declared_clauses(declared: dict[str, Any]) -> tuple[str, ...]:
+    """The report's clauses for the formula conventions a check was told of."""
+    clauses = []
+    if declared.get("temperature_loss") == "alpha":
+        clauses.append("the temperature loss in CleanRL's form −α·(log π + H̄), as declared")
+    if declared.get("log_det_epsilon") is not None:
+        clauses.append(
+            f"every log π with log(1 − tanh² u + {declared['log_det_epsilon']:.3g}) as its tanh "
+            "correction, as declared"
+        )
+    return tuple(clauses)
 
 
 def _declared_log_det(algorithm: str, log_det_epsilon: object) -> dict[str, Any]:
