@@ -142,12 +142,15 @@ def _function(module: str, name: str) -> Callable[[], Callable[..., Any]]:
 SB3_COLUMNS = "[B, 1] float columns"
 SB3_SAC = (
     "its critic loss 0.5 · Σ_k MSE (Conventions(critic_loss_scale=0.5)); log(1 − tanh² u + 1e-6) "
-    "(log_det_epsilon=1e-6); the kit's noise and next_noise for its two rsample draws"
+    "(log_det_epsilon=1e-6); its target_entropy the kit's (where 'auto' gives −A); the kit's "
+    "noise and next_noise for its two rsample draws"
 )
 TORCHRL_SAC = (
     "its stacked [2, ...] critic parameters loaded from the kit's two critics, their gradients "
-    "handed to the kit's critic_optimizer; its TanhNormal on the kit actor's (mean, exp log σ); "
-    "its log_alpha the kit's; the kit's next_noise and noise for its two rsample draws"
+    "handed to the kit's critic_optimizer; its TanhNormal on the kit actor's (mean, exp log σ) "
+    "(the script's biased-softplus scale is its network's); its log_alpha and target_entropy "
+    "the kit's (the script keeps 'auto', −A); the kit's next_noise and noise for its two "
+    "rsample draws"
 )
 
 ROWS: tuple[Row, ...] = (
