@@ -364,6 +364,7 @@ def test_a_halved_critic_loss_is_named_unless_declared_as_a_critic_loss_scale() 
     with pytest.raises(UpdateMismatch) as whole:
         check_update("sac", cs.sac_step_sb3, max_examples=20, shrink=False, conventions=half)
     assert whole.value.bugs[:1] == ("gradient_doubled",), str(whole.value)
+    assert "drop the declared Conventions(critic_loss_scale=0.5)" in whole.value.diagnosis[0].fix
     with pytest.raises(ConfigError, match="does not apply to 'dqn'"):
         check_update("dqn", cs.dqn_step, conventions=half)
     with pytest.raises(ConfigError, match="critic_loss_scale"):

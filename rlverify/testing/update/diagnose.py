@@ -4,8 +4,11 @@ did, on the minimal case and on a dozen more.
 In this order: the record's wiring bugs; then, on the optimiser whose gradient differs, a gradient
 exactly B, 2 or ½ times the reference's, or its negative, or clamped element-wise to a bound
 (:data:`~rlverify.registry.steps.hypotheses.GRADIENT_SCALES`); then the record's siblings (a
-Double DQN step checked as DQN is a correct step of another algorithm). Each :class:`Finding`
-carries the model with its bug absorbed, so that the check can look again for what else differs.
+Double DQN step checked as DQN is a correct step of another algorithm). A step that the reference
+explains within the hypotheses' slack, but not within the rounding tolerance itself, is named by
+a wiring bug that fits within the tolerance itself (a constant ε inside a logarithm), if one
+does. Each :class:`Finding` carries the model with its bug absorbed, so that the check can look
+again for what else differs.
 """
 
 from __future__ import annotations
@@ -178,9 +181,8 @@ def _clamped_too(
             f"exactly {scale.factor_text}× the reference's on the minimal case and on {others} "
             f"other cases: {scale.what}"
         )
-        diagnosis = StepDiagnosis(
-            scale.bug, scale.title.format(network=network), _scale_fix(scale, optimizer), evidence
-        )
+        fix = _scale_fix(scale, optimizer, base.critic_scale)
+        diagnosis = StepDiagnosis(scale.bug, scale.title.format(network=network), fix, evidence)
         candidates.append((diagnosis, base.with_change(GradientChange(optimizer, scale=scale))))
     seen: set[str] = set()
     for diagnosis, model in candidates:
@@ -286,7 +288,7 @@ def _gradient_changes(
                     f"minimal case, and {scale.factor_text}× on {others} other cases: {scale.what}"
                 )
                 title = scale.title.format(network=network)
-                fix = _scale_fix(scale, optimizer)
+                fix = _scale_fix(scale, optimizer, base.critic_scale)
                 return [Finding(StepDiagnosis(scale.bug, title, fix, evidence), _absorbed(model))]
         clamped = _clamp(record, base, usable, optimizer, others, only)
         if clamped is not None:
@@ -294,11 +296,14 @@ def _gradient_changes(
     return []
 
 
-def _scale_fix(scale: GradientScale, optimizer: str) -> str:
-    """The fix of a scaled gradient; for a critic's factor 2 or ½, also how to declare it."""
+def _scale_fix(scale: GradientScale, optimizer: str, declared: float) -> str:
+    """The fix of a scaled gradient; for a critic's factor 2 or ½, also how to declare it (the
+    factor times the one ``declared`` already)."""
     if not is_critic_optimizer(optimizer) or scale.factor_text not in ("2", "½"):
         return scale.fix
-    factor = 0.5 if scale.factor_text == "½" else 2.0
+    factor = declared * (0.5 if scale.factor_text == "½" else 2.0)
+    if factor == 1.0:
+        return f"{scale.fix}; or drop the declared Conventions(critic_loss_scale={declared:g})"
     return (
         f"{scale.fix}; or, if the factor is meant (Stable-Baselines3's SAC minimises 0.5 · Σ_k "
         f"MSE(Q_k, y)), declare it: check_update(..., conventions=Conventions("

@@ -3,8 +3,8 @@ absorbed into it.
 
 An :class:`Expectation` is a wiring (:mod:`rlverify.registry.steps.wiring`) plus what the record's
 prediction does not express: a gradient clamp and a critic loss's factor the user declared
-(``Conventions(clip_grad_value=, critic_loss_scale=)``), and, once the diagnosis has named a bug, that bug taken into the model so that the check can look
-for what else differs (a gradient scaled or clamped, a delayed optimiser counting its calls from
+(``Conventions(clip_grad_value=, critic_loss_scale=)``), and, once the diagnosis has named a bug,
+that bug taken into the model so that the check can look for what else differs (a gradient scaled or clamped, a delayed optimiser counting its calls from
 0). A wiring bug is absorbed as its wiring; the rest lives here.
 """
 
