@@ -18,12 +18,15 @@ NAMES = {
 """Each generator's key, and its name in a report."""
 
 
-def states() -> dict[str, bytes]:
-    """Each global generator's state as bytes (torch's only where torch is imported)."""
+def states() -> dict[str, Any]:
+    """Each global generator's state (torch's only where torch is imported), as a value equal
+    only to the same state. Taken before and after every call of a sampler (thousands in one
+    check), so nothing is formatted: Python's state is its tuple, NumPy's its key's bytes and the
+    rest of its tuple."""
     legacy: Any = np.random.get_state(legacy=True)  # noqa: NPY002 - the legacy global generator itself
-    found = {
-        "random": repr(random.getstate()).encode(),
-        "numpy": legacy[1].tobytes() + repr(legacy[2:]).encode(),
+    found: dict[str, Any] = {
+        "random": random.getstate(),
+        "numpy": (legacy[1].tobytes(), *legacy[2:]),
     }
     if "torch" in sys.modules:
         import torch
@@ -32,6 +35,6 @@ def states() -> dict[str, bytes]:
     return found
 
 
-def moved(before: dict[str, bytes]) -> list[str]:
+def moved(before: dict[str, Any]) -> list[str]:
     """The keys of the generators whose state differs from ``before``."""
     return [name for name, state in states().items() if before.get(name) != state]
