@@ -12,7 +12,7 @@ transitions: end to end, from ``env.step`` to the target your update uses.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlverify.errors import ConfigError
+from rlverify.registry.steps.common import LIBRARIES, library_key
 from rlverify.testing.scripted_env import ScriptedEnv, Transition
 
 __all__ = ["StorageMismatch", "StorageProblem", "StorageReport", "check_storage"]
@@ -86,6 +87,21 @@ _STORAGE_BUGS: dict[str, tuple[str, str]] = {
     ),
 }
 """Storage bugs, by identifier: (title, fix)."""
+
+_LIBRARY_FIXES: dict[str, dict[str, str]] = {
+    "truncation_stored_as_terminal": {
+        "stable-baselines3": (
+            "keep the replay buffer's handle_timeout_termination=True (its default; "
+            "replay_buffer_kwargs=dict(handle_timeout_termination=True)): it stores "
+            "infos[i]['TimeLimit.truncated'] as a timeout and samples dones · (1 − timeouts)"
+        ),
+        "cleanrl": (
+            "store terminations alone: rb.add(obs, real_next_obs, actions, rewards, terminations, "
+            "infos), not terminations | truncations"
+        ),
+    },
+}
+"""Storage bugs' fixes in a library's own terms, by identifier and library."""
 
 
 @dataclass(frozen=True)
@@ -313,6 +329,7 @@ def check_storage(
     done_mask: bool = False,
     algorithm: str | None = None,
     step: Callable[..., Any] | None = None,
+    library: str | None = None,
     **update_options: Any,
 ) -> StorageReport:
     """Check what a collection loop stored from :class:`ScriptedEnv` against what the env did.
@@ -329,6 +346,9 @@ def check_storage(
         step: an update step (the contract of :func:`~rlverify.testing.check_update`); it is run
             on ``batch`` as stored and judged against the reference computed from the true
             transitions, with networks the kit draws.
+        library: the library that stored the batch (``"stable-baselines3"``, ``"cleanrl"``,
+            ...; as in :func:`~rlverify.testing.check_update`): a wrong row's fix is then given
+            in that library's own terms where one is known.
         update_options: for the step: ``loss``, ``max_grad_norm``, ``optimizer`` as in
             :func:`~rlverify.testing.check_update`.
 
@@ -375,6 +395,14 @@ def check_storage(
             "run the loop for more steps (the default script has each within 13 steps) and store "
             "every transition"
         )
+    if library is not None:
+        key = library_key(library) if isinstance(library, str) else None
+        if key is None:
+            raise ConfigError(
+                f"library must be one of {', '.join(repr(name) for name in LIBRARIES)} or None, "
+                f"got {library!r}"
+            )
+        problems = [replace(p, fix=_LIBRARY_FIXES.get(p.bug, {}).get(key, p.fix)) for p in problems]
     step_report = None
     step_failure = None
     if step is not None:

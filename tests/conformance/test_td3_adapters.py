@@ -26,6 +26,10 @@ def test_tianshou_td3_as_shipped_deviates_in_its_delay_counter_and_in_the_action
     assert second.kind == "value"
     assert "critic_1_optimizer applied to critic_1" in second.problem
     assert "reproduces every gradient and every network" in second.diagnosis[0].evidence
+    # the adapter says its library: each fix is in Tianshou's own terms
+    delay, clip = error.diagnosis[0], second.diagnosis[0]
+    assert "self._cnt" in delay.fix and "algorithm._cnt = 1" in delay.fix, delay.fix
+    assert "_target_q_compute_action" in clip.fix, clip.fix
 
 
 def test_torchrl_td3loss_agrees_in_the_one_optimiser_form_with_the_actor_at_the_updated_critic() -> (

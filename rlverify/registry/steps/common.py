@@ -10,12 +10,21 @@ This module uses NumPy only.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 from rlverify.registry.steps.wiring import Wiring
 
-__all__ = ["COMMON_BUGS", "STEP_CONTRACT_BUGS", "StepBug", "StepContractBug"]
+__all__ = [
+    "COMMON_BUGS",
+    "LIBRARIES",
+    "STEP_CONTRACT_BUGS",
+    "StepBug",
+    "StepContractBug",
+    "fix_in",
+    "library_key",
+]
 
 W = TypeVar("W", bound=Wiring)
 
@@ -29,6 +38,9 @@ class StepBug:
     fix: str
     changes: dict[str, Any] = field(hash=False)
     """The :class:`Wiring` fields this bug changes."""
+    fixes: Mapping[str, str] = field(default_factory=dict, hash=False)
+    """The fix in a library's own terms, by library (:data:`LIBRARIES`), where the general
+    :attr:`fix` is not what a user of that library would change."""
 
     def wiring(self, base: W) -> W:
         """``base`` (the right wiring, with the options the user declared) with this bug in it."""
@@ -45,6 +57,26 @@ class StepContractBug:
     bug: str
     title: str
     fix: str
+    fixes: Mapping[str, str] = field(default_factory=dict, hash=False)
+    """As :attr:`StepBug.fixes`."""
+
+
+LIBRARIES = ("stable-baselines3", "tianshou", "torchrl", "cleanrl")
+"""The libraries a bug's :attr:`StepBug.fixes` may name: what ``check_update(..., library=)``
+accepts, and what the adapters of :mod:`rlverify.testing.adapters` declare."""
+
+
+def library_key(library: str) -> str | None:
+    """The :data:`LIBRARIES` entry ``library`` names (``"stable-baselines3 2.9.2 (DDPG)"``,
+    ``"CleanRL (written out)"``: its first word, in lower case), or ``None``."""
+    words = library.split()
+    key = words[0].lower() if words else ""
+    return key if key in LIBRARIES else None
+
+
+def fix_in(known: StepBug | StepContractBug, library: str | None) -> str:
+    """``known``'s fix in ``library``'s own terms where its record has one, else its fix."""
+    return known.fixes.get(library, known.fix) if library is not None else known.fix
 
 
 _MASK_FIX = (
@@ -59,6 +91,18 @@ COMMON_BUGS: tuple[StepBug, ...] = (
         "truncated, so episodes cut by the time limit do not bootstrap",
         _MASK_FIX + " (do not store done = terminated or truncated in the buffer)",
         {"mask": "done"},
+        {
+            "stable-baselines3": (
+                "keep the replay buffer's handle_timeout_termination=True (its default; "
+                "replay_buffer_kwargs=dict(handle_timeout_termination=True)): it stores "
+                "infos[i]['TimeLimit.truncated'] as a timeout and masks the target with "
+                "dones · (1 − timeouts)"
+            ),
+            "cleanrl": (
+                "store terminations alone: rb.add(obs, real_next_obs, actions, rewards, "
+                "terminations, infos), not terminations | truncations"
+            ),
+        },
     ),
     StepBug(
         "terminal_at_limit_bootstraps",
@@ -197,6 +241,14 @@ STEP_CONTRACT_BUGS: dict[str, StepContractBug] = {
             "updates the actor on the wrong calls: the policy delay is counted differently",
             "count the updates from 1 (Stable-Baselines3's _n_updates, incremented before the "
             "check) and use the policy_delay argument: n_updates % policy_delay == 0",
+            {
+                "tianshou": (
+                    "Tianshou's TD3 tests self._cnt % update_actor_freq == 0 before it increments "
+                    "self._cnt, which starts at 0, so its actor steps on the first update: start "
+                    "the count at 1 (set algorithm._cnt = 1 before training) for the actor to "
+                    "step on update update_actor_freq, then every update_actor_freq updates"
+                ),
+            },
         ),
         StepContractBug(
             "online_gradient_missing",

@@ -45,6 +45,7 @@ __all__ = [
     "StepBug",
     "StepContractBug",
     "Wiring",
+    "library_fix",
     "step_bugs",
 ]
 
@@ -63,6 +64,16 @@ def _gathered() -> tuple[StepBug, ...]:
 STEP_BUGS: tuple[StepBug, ...] = _gathered()
 """Every step hypothesis of every registered algorithm: each algorithm's own, then the common
 ones."""
+
+
+def library_fix(bug: str, library: str) -> str | None:
+    """The fix of ``bug`` in ``library``'s own terms (a :data:`~rlverify.registry.steps.common.
+    LIBRARIES` entry), where its record has one."""
+    known: list[StepBug | StepContractBug] = [*STEP_BUGS, *STEP_CONTRACT_BUGS.values()]
+    for record in known:
+        if record.bug == bug and library in record.fixes:
+            return record.fixes[library]
+    return None
 
 
 def step_bugs(algorithm: str, base: Wiring) -> list[StepBug]:

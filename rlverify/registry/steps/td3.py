@@ -116,6 +116,13 @@ TARGET_ACTION_NOT_CLIPPED = StepBug(
     "and DDPG until their pull request #240)",
     _SMOOTHING_FIX,
     {"action_clip": False},
+    {
+        "tianshou": (
+            "Tianshou's TD3._target_q_compute_action adds the clipped noise to the lagged actor's "
+            "action and returns the sum unclipped: override it to return (act_ + noise).clamp(-1, "
+            "1), or clip to the action space's bounds"
+        ),
+    },
 )
 
 NO_TARGET_SMOOTHING = StepBug(

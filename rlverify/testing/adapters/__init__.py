@@ -45,7 +45,10 @@ class StepAdapter:
     then expected to fail, and the docs' conformance table says why)."""
 
     def check(self, **overrides: Any) -> Any:
-        """``check_update(self.algorithm, self.step, **self.options, **overrides)``."""
+        """``check_update(self.algorithm, self.step, **self.options, **overrides)``, with
+        ``library`` the adapter's (so that a named bug's fix is in the library's own terms)."""
+        from rlverify.registry.steps.common import library_key
         from rlverify.testing import check_update
 
-        return check_update(self.algorithm, self.step, **(self.options | overrides))
+        declared: dict[str, Any] = {"library": library_key(self.library)} | self.options
+        return check_update(self.algorithm, self.step, **(declared | overrides))

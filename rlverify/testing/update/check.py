@@ -31,6 +31,7 @@ from typing import Any, Literal
 from rlverify.errors import ConfigError
 from rlverify.registry.steps.algorithms import STEP_ALGORITHMS, step_algorithm
 from rlverify.registry.steps.cases import StepCase, calls_per_case
+from rlverify.registry.steps.common import LIBRARIES, library_key
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import TargetUpdate, Wiring
 from rlverify.testing._core import single_threaded
@@ -51,6 +52,7 @@ from rlverify.testing.update.report import (
     UpdateMismatch,
     UpdateReport,
     contract,
+    in_library,
 )
 from rlverify.testing.update.runner import OptimizerFactory, default_optimizer, run_step
 from rlverify.testing.update.search import Counterexample, Options, Search, search_cases
@@ -128,6 +130,7 @@ def _check(
     explore: Explore,
     target_update: TargetUpdate | None = None,
     declared: dict[str, Any] | None = None,
+    library: str | None = None,
 ) -> tuple[UpdateReport | None, UpdateMismatch | None]:
     """The one sequence of a step check: the record, the signature, the runs, then the report or
     the mismatch with its diagnosis."""
@@ -173,7 +176,7 @@ def _check(
         problem=problem.text,
         case=outcome.case,
         details=problem.details,
-        diagnosis=[*outcome.diagnosis, *problem.named],
+        diagnosis=in_library([*outcome.diagnosis, *problem.named], library),
         examples=outcome.examples,
         seconds_to_counterexample=(
             elapsed if outcome.first_failure is None else outcome.first_failure
@@ -182,7 +185,10 @@ def _check(
         conventions=layout,
         flaky=outcome.flaky,
         note=outcome.note,
-        deviations=outcome.deviations,
+        deviations=[
+            replace(d, diagnosis=tuple(in_library(d.diagnosis, library)))
+            for d in outcome.deviations
+        ],
     )
 
 
@@ -272,6 +278,7 @@ def check_update(
     target_update: TargetUpdate | None = None,
     temperature_loss: Literal["log_alpha", "alpha"] | None = None,
     log_det_epsilon: float | None = None,
+    library: str | None = None,
 ) -> UpdateReport:
     """Check a whole update step of ``algorithm`` against rlverify's reference.
 
@@ -346,6 +353,10 @@ def check_update(
             Tianshou's float32 machine epsilon) instead of the exact ``2(log 2 − u −
             softplus(−2u))``; the kit computes log π the same way. ``None`` (the default): the
             exact form; an undeclared ε is named ``epsilon_in_log_det``.
+        library: the library the step comes from (``"stable-baselines3"``, ``"tianshou"``,
+            ``"torchrl"``, ``"cleanrl"``; the adapters of :mod:`rlverify.testing.adapters` say
+            theirs): where a named bug's record has a fix in that library's own terms (a setting,
+            a line), the report gives that fix instead of the general one.
 
     Returns:
         An :class:`UpdateReport` when every example agrees.
@@ -367,6 +378,7 @@ def check_update(
     if max_examples < 1:
         raise ConfigError(f"max_examples must be at least 1, got {max_examples!r}")
     _check_target_update(algorithm, target_update)
+    key = _library(library)
     declared = _declared_temperature(algorithm, temperature_loss)
     declared |= _declared_log_det(algorithm, log_det_epsilon)
     calls = 2 if target_update is None else max(2, target_update.every)
@@ -400,6 +412,7 @@ def check_update(
         explore=explore,
         target_update=target_update,
         declared=declared,
+        library=key,
     )
     if mismatch is not None:
         raise mismatch
@@ -442,6 +455,18 @@ def check_on_case(
         layout="as stored",
         explore=explore,
     )
+
+
+def _library(library: object) -> str | None:
+    if library is None:
+        return None
+    key = library_key(library) if isinstance(library, str) else None
+    if key is None:
+        raise ConfigError(
+            f"library must be one of {', '.join(repr(name) for name in LIBRARIES)} or None, "
+            f"got {library!r}"
+        )
+    return key
 
 
 def _declared_temperature(algorithm: str, temperature_loss: object) -> dict[str, Any]:

@@ -5,11 +5,12 @@ known bug that explains it."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from rlverify.registry.steps.cases import StepCase
 from rlverify.registry.steps.common import STEP_CONTRACT_BUGS
+from rlverify.registry.steps.hypotheses import library_fix
 from rlverify.testing._core import Diagnosis
 from rlverify.testing.update.describe import format_case
 
@@ -21,6 +22,7 @@ __all__ = [
     "UpdateMismatch",
     "UpdateReport",
     "contract",
+    "in_library",
 ]
 
 Kind = Literal["signature", "crash", "structure", "value", "contract"]
@@ -84,6 +86,13 @@ class Deviation:
     details: tuple[str, ...] = ()
     absorbed: tuple[str, ...] = ()
     """The bugs absorbed in the model when it was found."""
+
+
+def in_library(diagnosis: Sequence[StepDiagnosis], library: str | None) -> list[StepDiagnosis]:
+    """Each diagnosis with its fix in ``library``'s own terms, where its bug's record has one."""
+    if library is None:
+        return list(diagnosis)
+    return [replace(d, fix=library_fix(d.bug, library) or d.fix) for d in diagnosis]
 
 
 def contract(bug: str, evidence: str) -> StepDiagnosis:
