@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser(
         "train",
-        help="train DQN or DDPG on a Gymnasium environment",
+        help="train DQN, DDPG or SAC on a Gymnasium environment",
         description="Train the tuned preset for ENV_ID (or the defaults for another env) and write "
         "checkpoint.pt, metrics.csv, evaluations.csv, learning_curve.png and summary.json to the "
         "run folder.",
@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
         "checkpoint is also written every 10,000 steps. See a preset's fields with "
         "'rlverify presets ALGO ENV_ID'.",
     )
-    train.add_argument("algo", choices=("dqn", "ddpg"), help="the agent: dqn or ddpg")
+    train.add_argument("algo", choices=("dqn", "ddpg", "sac"), help="the agent: dqn, ddpg or sac")
     train.add_argument("env_id", metavar="ENV_ID", help="a Gymnasium env id, e.g. CartPole-v1")
     _add_run_options(train)
     train.add_argument("--seed", type=int, default=0, help="random seed of the run (default: 0)")
@@ -209,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
         "changed with --set FIELD=VALUE on train and sweep.",
     )
     presets.add_argument(
-        "algo", nargs="?", choices=("dqn", "ddpg"), help="the agent whose fields to print"
+        "algo", nargs="?", choices=("dqn", "ddpg", "sac"), help="the agent whose fields to print"
     )
     presets.add_argument(
         "env_id",

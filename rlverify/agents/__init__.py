@@ -1,4 +1,4 @@
-"""DQN and DDPG agents built from :mod:`rlverify.torch`, with presets, a replay buffer and noise.
+"""DQN, DDPG and SAC agents built from :mod:`rlverify.torch`, with presets, a replay buffer and noise.
 
 >>> from rlverify.agents import DQN
 >>> agent = DQN.from_preset("CartPole-v1", seed=0)  # doctest: +SKIP
@@ -8,17 +8,27 @@
 
 from rlverify.agents.base import KeepBest
 from rlverify.agents.buffer import Batch, ReplayBuffer
-from rlverify.agents.config import DDPGConfig, DQNConfig
+from rlverify.agents.config import DDPGConfig, DQNConfig, SACConfig
 from rlverify.agents.ddpg import DDPG
 from rlverify.agents.dqn import DQN
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
-from rlverify.agents.presets import DDPG_PRESETS, DQN_PRESETS, ddpg_config, dqn_config
+from rlverify.agents.presets import (
+    DDPG_PRESETS,
+    DQN_PRESETS,
+    SAC_PRESETS,
+    ddpg_config,
+    dqn_config,
+    sac_config,
+)
+from rlverify.agents.sac import SAC
 
 __all__ = [
     "DDPG",
     "DDPG_PRESETS",
     "DQN",
     "DQN_PRESETS",
+    "SAC",
+    "SAC_PRESETS",
     "ActionNoise",
     "Batch",
     "DDPGConfig",
@@ -28,6 +38,8 @@ __all__ = [
     "NoNoise",
     "OrnsteinUhlenbeckNoise",
     "ReplayBuffer",
+    "SACConfig",
     "ddpg_config",
     "dqn_config",
+    "sac_config",
 ]

@@ -24,7 +24,7 @@ import torch
 from rlverify.agents import _signals, _undo, checkpoint, loop, persistence
 from rlverify.agents._env import flat, make_env, observation_dim, rng_state, set_rng_state
 from rlverify.agents.buffer import ReplayBuffer
-from rlverify.agents.config import DDPGConfig, DQNConfig
+from rlverify.agents.config import DDPGConfig, DQNConfig, SACConfig
 from rlverify.agents.episode import LOG_COLUMNS, Episode, EpisodeLog
 from rlverify.agents.keep_best import KEEP_BEST_SEED, KeepBest
 from rlverify.agents.noise import ActionNoise
@@ -38,7 +38,7 @@ __all__ = [
     "check_steps",
 ]  # fmt: skip
 
-ConfigT = TypeVar("ConfigT", DQNConfig, DDPGConfig)
+ConfigT = TypeVar("ConfigT", DQNConfig, DDPGConfig, SACConfig)
 AgentT = TypeVar("AgentT", bound="OffPolicyAgent[Any]")
 
 
@@ -70,10 +70,10 @@ class OffPolicyAgent(ABC, Generic[ConfigT]):
     """
 
     algo: ClassVar[str]
-    """``"dqn"`` or ``"ddpg"``: names the checkpoint's algorithm."""
+    """``"dqn"``, ``"ddpg"`` or ``"sac"``: names the checkpoint's algorithm."""
     loss_names: ClassVar[tuple[str, ...]]
     """The losses one gradient step returns, in order; each is a column of the episode log."""
-    config_class: ClassVar[type[DQNConfig] | type[DDPGConfig]]
+    config_class: ClassVar[type[DQNConfig] | type[DDPGConfig] | type[SACConfig]]
 
     def __init__(
         self, env: gym.Env[Any, Any] | str, config: ConfigT | None = None, seed: int = 0

@@ -82,8 +82,8 @@ def write(path: str | os.PathLike[str], payload: dict[str, Any]) -> Path:
 
 
 def read(path: str | os.PathLike[str], *, algo: str | None) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`write` for ``algo``: ``"dqn"``, ``"ddpg"`` or ``None``
-    (either).
+    """Read a checkpoint written by :func:`write` for ``algo``: ``"dqn"``, ``"ddpg"``, ``"sac"`` or
+    ``None`` (any).
 
     Raises:
         CheckpointError: the file is missing, truncated, not a checkpoint, of another format
@@ -122,7 +122,7 @@ def read(path: str | os.PathLike[str], *, algo: str | None) -> dict[str, Any]:
             f"version {FORMAT_VERSION}"
         )
     found = document.get("algo")
-    if found not in ("dqn", "ddpg"):
+    if found not in ("dqn", "ddpg", "sac"):
         raise CheckpointError(f"{str(source)!r} names an unknown algorithm {found!r}")
     if algo is not None and found != algo:
         raise CheckpointError(

@@ -24,7 +24,7 @@ from rlverify._version import __version__
 from rlverify.agents import _signals, checkpoint
 from rlverify.agents._env import make_env
 from rlverify.agents.base import OffPolicyAgent, check_seed, check_steps
-from rlverify.agents.config import DDPGConfig, DQNConfig, config_to_dict
+from rlverify.agents.config import AgentConfig, config_to_dict
 from rlverify.agents.ddpg import DDPG
 from rlverify.agents.dqn import DQN
 from rlverify.agents.keep_best import KEEP_BEST_SEED
@@ -48,8 +48,10 @@ from rlverify.agents.overrides import (
     field_type,
     parse_overrides,
 )
-from rlverify.agents.presets import THRESHOLDS
+from rlverify.agents.presets import SAC_THRESHOLDS, THRESHOLDS
+from rlverify.agents.presets import threshold as threshold_of
 from rlverify.agents.runfolder import RunFolder, checkpoint_bytes, say, signal_name, write_text
+from rlverify.agents.sac import SAC
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
 
 __all__ = [
@@ -76,13 +78,14 @@ EVAL_SEED = 10_000
 CHECKPOINT_EVERY = 10_000
 """Environment steps between two periodic checkpoints (the last good one survives a divergence)."""
 
-_AGENTS: dict[str, type[DQN] | type[DDPG]] = {"dqn": DQN, "ddpg": DDPG}
+Agent = DQN | DDPG | SAC
+_AGENTS: dict[str, type[Agent]] = {"dqn": DQN, "ddpg": DDPG, "sac": SAC}
 
 
-def _agent_class(algo: str) -> type[DQN] | type[DDPG]:
+def _agent_class(algo: str) -> type[Agent]:
     cls = _AGENTS.get(algo.lower() if isinstance(algo, str) else "")
     if cls is None:
-        raise ConfigError(f"algo must be one of dqn, ddpg; got {algo!r}")
+        raise ConfigError(f"algo must be one of dqn, ddpg, sac; got {algo!r}")
     return cls
 
 
@@ -128,7 +131,7 @@ class _StopOnSignal:
             signal.signal(signum, handler)
 
 
-def _differences(config: DQNConfig | DDPGConfig, preset: DQNConfig | DDPGConfig) -> dict[str, Any]:
+def _differences(config: AgentConfig, preset: AgentConfig) -> dict[str, Any]:
     """The fields where ``config`` differs from ``preset`` (the ``--set`` overrides), JSON-able."""
     mine, theirs = config_to_dict(config), config_to_dict(preset)
     return {name: value for name, value in mine.items() if theirs[name] != value}
@@ -174,7 +177,7 @@ def train_command(
     path = directory / CHECKPOINT
     # Small networks gain nothing from more threads, and a fixed count keeps runs bit-for-bit equal.
     torch.set_num_threads(1)
-    fresh: DQN | DDPG | None = None
+    fresh: Agent | None = None
     if resume and not path.is_file():
         raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
     if not resume:  # bad overrides or env ids are refused before the folder is made
@@ -190,11 +193,11 @@ def train_command(
 
 def _train_in(
     folder: RunFolder,
-    cls: type[DQN] | type[DDPG],
+    cls: type[Agent],
     env_id: str,
     seed: int,
     steps: int | None,
-    fresh: DQN | DDPG | None,
+    fresh: Agent | None,
     progress: bool,
     overrides: Sequence[str],
     eval_every: int | None,
@@ -206,7 +209,7 @@ def _train_in(
     algo = cls.algo
     directory = folder.path
     path = directory / CHECKPOINT
-    agent: DQN | DDPG
+    agent: Agent
     evaluations: list[dict[str, float]] = []
     if fresh is None:
         if not path.is_file():
@@ -325,7 +328,7 @@ def _train_in(
     with folder.uninterrupted(held):
         agent.save(path)
         write_metrics(agent, directory / METRICS)
-    threshold = THRESHOLDS.get((algo, env_id))
+    threshold = threshold_of(algo, env_id)
     mean: float | None = None
     std: float | None = None
     stopped: str | None = None
@@ -402,7 +405,7 @@ def _train_in(
     return 0
 
 
-def load_agent(path: str | Path) -> DQN | DDPG:
+def load_agent(path: str | Path) -> Agent:
     """Load a checkpoint file, or the ``checkpoint.pt`` in a run directory, whichever algorithm."""
     source = Path(path)
     if not source.exists():
@@ -433,19 +436,18 @@ def presets_command(algo: str | None, env_id: str | None) -> int:
     """Print the presets (no arguments), or one config's fields with values and one-line docs."""
     if algo is None:
         print(f"{'algo':<6} {'environment':<26} {'threshold':>9} {'steps':>8}")
-        for (name, env), threshold in THRESHOLDS.items():
+        for (name, env), value in {**THRESHOLDS, **SAC_THRESHOLDS}.items():
             config = _agent_class(name).default_config(env)
-            print(f"{name:<6} {env:<26} {threshold:>9g} {config.total_timesteps:>8}")
+            print(f"{name:<6} {env:<26} {value:>9g} {config.total_timesteps:>8}")
         print("fields of one: rlverify presets ALGO ENV_ID; change one: --set FIELD=VALUE")
         return 0
     cls = _agent_class(algo)
     config = cls.default_config(env_id)
-    if env_id is not None and (cls.algo, env_id) in THRESHOLDS:
-        title = (
-            f"{cls.algo.upper()} preset for {env_id} (threshold {THRESHOLDS[(cls.algo, env_id)]:g})"
-        )
+    preset_threshold = None if env_id is None else threshold_of(cls.algo, env_id)
+    if env_id is not None and preset_threshold is not None:
+        title = f"{cls.algo.upper()} preset for {env_id} (threshold {preset_threshold:g})"
     else:
-        named = ", ".join(env for name, env in THRESHOLDS if name == cls.algo)
+        named = ", ".join(env for name, env in {**THRESHOLDS, **SAC_THRESHOLDS} if name == cls.algo)
         where = f"no preset for {env_id}; " if env_id is not None else ""
         title = f"{cls.algo.upper()} defaults ({where}presets: {named})"
     print(f"{title}; change a field with --set FIELD=VALUE")

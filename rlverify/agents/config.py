@@ -1,4 +1,4 @@
-"""Typed hyperparameters of the two agents, one docstring per field.
+"""Typed hyperparameters of the agents, one docstring per field.
 
 Every field is checked when the dataclass is built, so a bad value fails at once with a
 :class:`~rlverify.errors.ConfigError` naming the field and the value, not thousands of steps later.
@@ -10,7 +10,7 @@ import dataclasses
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal, TypeAlias, TypeVar
 
 from rlverify.agents.buffer import (
     check_fits_in_memory,
@@ -19,7 +19,7 @@ from rlverify.agents.buffer import (
 )
 from rlverify.errors import ConfigError
 
-_C = TypeVar("_C", "DQNConfig", "DDPGConfig")
+_C = TypeVar("_C", "DQNConfig", "DDPGConfig", "SACConfig")
 _PRECISIONS = ("float32", "bfloat16")
 
 
@@ -72,7 +72,7 @@ def _optional_positive(owner: str, name: str, value: object) -> None:
         _real(owner, name, value, low=0.0, low_open=True)
 
 
-def _check_replay(owner: str, config: DQNConfig | DDPGConfig) -> None:
+def _check_replay(owner: str, config: DQNConfig | DDPGConfig | SACConfig) -> None:
     """What fails only once training runs, refused when the config is built instead: a buffer no
     machine of this size can hold, or a first gradient step with fewer transitions than a batch."""
     if config.batch_size > config.buffer_size:
@@ -302,7 +302,93 @@ class DDPGConfig(OffPolicyConfig):
             _integer(owner, "keep_best_every", self.keep_best_every, 1)
 
 
-def config_to_dict(config: DQNConfig | DDPGConfig) -> dict[str, Any]:
+@dataclass(frozen=True, kw_only=True)
+class SACConfig(OffPolicyConfig):
+    """Hyperparameters of :class:`~rlverify.agents.SAC`; step counts are environment steps.
+
+    Actions are learnt in ``[-1, 1]`` per dimension (the squashed Gaussian ends in ``tanh``) and
+    scaled to the environment's Box bounds. The temperature ``α`` is learnt towards
+    :attr:`target_entropy` unless :attr:`alpha` fixes it. The fields it shares with
+    :class:`DDPGConfig` are those of ``OffPolicyConfig``.
+    """
+
+    # The shared fields whose defaults differ, documented again where Sphinx renders them.
+    total_timesteps: int = 50_000
+    """Length of a training run when none is given (``rlverify train`` without ``--steps``)."""
+
+    buffer_size: int = 1_000_000
+    """Capacity of the replay buffer in transitions; the oldest are overwritten."""
+
+    batch_size: int = 256
+    """Transitions per gradient step."""
+
+    actor_learning_rate: float = 3e-4
+    """Adam's learning rate for the actor."""
+
+    critic_learning_rate: float = 3e-4
+    """Adam's learning rate for the two critics (one optimiser over both)."""
+
+    alpha_learning_rate: float = 3e-4
+    """Adam's learning rate for ``log α`` (unused when :attr:`alpha` fixes the temperature)."""
+
+    tau: float = 0.005
+    """Soft update rate ``τ`` of both target critics, applied after every gradient step."""
+
+    actor_hidden_sizes: tuple[int, ...] = (256, 256)
+    """Widths of the actor's hidden ReLU layers; its last layer gives the mean and ``log σ``."""
+
+    critic_hidden_sizes: tuple[int, ...] = (256, 256)
+    """Widths of each critic's hidden ReLU layers; it reads the state and the action concatenated."""
+
+    alpha: float | None = None
+    """A fixed temperature ``α >= 0``; ``None`` learns ``log α`` on the temperature loss."""
+
+    initial_alpha: float = 1.0
+    """The learnt temperature's starting value ``α_0 > 0`` (``log α`` starts at ``log α_0``)."""
+
+    target_entropy: float | None = None
+    """The entropy ``H̄`` the learnt temperature aims the policy at; ``None`` takes ``-dim(A)``."""
+
+    max_grad_norm: float | None = None
+    """Clip each network's gradient norm to this value before its step; ``None`` does not clip."""
+
+    def __post_init__(self) -> None:
+        owner = "SACConfig"
+        for name, minimum in (
+            ("total_timesteps", 1),
+            ("buffer_size", 1),
+            ("batch_size", 1),
+            ("learning_starts", 0),
+            ("train_freq", 1),
+            ("gradient_steps", 0),
+            ("keep_best_episodes", 1),
+        ):
+            _integer(owner, name, getattr(self, name), minimum)
+        for name in ("actor_learning_rate", "critic_learning_rate", "alpha_learning_rate"):
+            _real(owner, name, getattr(self, name), low=0.0, low_open=True)
+        for name in ("gamma", "tau"):
+            _real(owner, name, getattr(self, name), low=0.0, high=1.0)
+        if self.tau == 0.0:
+            raise ConfigError(f"{owner}.tau must be > 0 (0 never updates the targets), got 0")
+        _check_replay(owner, self)
+        _hidden(owner, "actor_hidden_sizes", self.actor_hidden_sizes)
+        _hidden(owner, "critic_hidden_sizes", self.critic_hidden_sizes)
+        if self.alpha is not None:
+            _real(owner, "alpha", self.alpha, low=0.0)
+        _real(owner, "initial_alpha", self.initial_alpha, low=0.0, low_open=True)
+        if self.target_entropy is not None:
+            _real(owner, "target_entropy", self.target_entropy)
+        _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
+        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
+        if self.keep_best_every is not None:
+            _integer(owner, "keep_best_every", self.keep_best_every, 1)
+
+
+AgentConfig: TypeAlias = DQNConfig | DDPGConfig | SACConfig
+"""Any agent's config."""
+
+
+def config_to_dict(config: AgentConfig) -> dict[str, Any]:
     """The config as plain JSON-able values (tuples become lists)."""
     out: dict[str, Any] = {}
     for field in dataclasses.fields(config):

@@ -1,4 +1,5 @@
-"""The agents' networks: plain ReLU MLPs, an actor that ends in ``tanh``, a state-action critic."""
+"""The agents' networks: plain ReLU MLPs, an actor that ends in ``tanh``, SAC's Gaussian actor, a
+state-action critic."""
 
 from __future__ import annotations
 
@@ -114,6 +115,39 @@ class Actor(nn.Module):
 
     def forward(self, states: Tensor) -> Tensor:
         return torch.tanh(self.net(states))
+
+
+LOG_STD_MIN = -20.0
+"""The smallest ``log σ`` :class:`GaussianActor` returns (``σ ≈ 2e-9``)."""
+LOG_STD_MAX = 2.0
+"""The largest ``log σ`` :class:`GaussianActor` returns (``σ ≈ 7.4``)."""
+
+
+class GaussianActor(nn.Module):
+    """SAC's actor: maps states ``[B, F]`` to ``(mean [B, A], log_std [B, A])`` of the Gaussian
+    that :func:`rlverify.torch.squashed_gaussian` squashes into ``[-1, 1]``.
+
+    One MLP gives both halves. ``log_std`` is clamped to ``[LOG_STD_MIN, LOG_STD_MAX]`` here, in
+    the network, so that ``exp(log_std)`` neither underflows to a zero scale nor explodes early in
+    training; the clamp passes no gradient outside that range.
+    """
+
+    def __init__(
+        self,
+        observation_dim: int,
+        action_dim: int,
+        hidden_sizes: tuple[int, ...],
+        *,
+        hidden_dtype: torch.dtype = torch.float32,
+    ) -> None:
+        super().__init__()
+        self.action_dim = action_dim
+        self.net = MLP(observation_dim, hidden_sizes, 2 * action_dim, hidden_dtype=hidden_dtype)
+
+    def forward(self, states: Tensor) -> tuple[Tensor, Tensor]:
+        out: Tensor = self.net(states)
+        mean, log_std = out.split(self.action_dim, dim=1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
 
 class Critic(nn.Module):

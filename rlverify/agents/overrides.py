@@ -20,7 +20,7 @@ import typing
 from collections.abc import Sequence
 from typing import Any, Literal, Union
 
-from rlverify.agents.config import DDPGConfig, DQNConfig
+from rlverify.agents.config import AgentConfig, DDPGConfig, DQNConfig, SACConfig
 from rlverify.errors import ConfigError
 
 _NONE = ("none", "null")
@@ -74,11 +74,11 @@ def _read(annotation: Any, text: str) -> Any:
     raise ValueError(f"a value of {annotation}")  # pragma: no cover - no such field
 
 
-def _hints(cls: type[DQNConfig] | type[DDPGConfig]) -> dict[str, Any]:
+def _hints(cls: type[DQNConfig] | type[DDPGConfig] | type[SACConfig]) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
-def field_type(cls: type[DQNConfig] | type[DDPGConfig], name: str) -> str:
+def field_type(cls: type[DQNConfig] | type[DDPGConfig] | type[SACConfig], name: str) -> str:
     """The field's annotation as written in the dataclass (``"float | None"``)."""
     for field in dataclasses.fields(cls):
         if field.name == name:
@@ -87,7 +87,7 @@ def field_type(cls: type[DQNConfig] | type[DDPGConfig], name: str) -> str:
 
 
 def parse_overrides(
-    cls: type[DQNConfig] | type[DDPGConfig], items: Sequence[str]
+    cls: type[DQNConfig] | type[DDPGConfig] | type[SACConfig], items: Sequence[str]
 ) -> dict[str, Any]:
     """``["gamma=0.9", "hidden_sizes=64,64"]`` → ``{"gamma": 0.9, "hidden_sizes": (64, 64)}``.
 
@@ -121,8 +121,8 @@ def parse_overrides(
 
 
 def apply_overrides(
-    config: DQNConfig | DDPGConfig, items: Sequence[str]
-) -> tuple[DQNConfig | DDPGConfig, dict[str, Any]]:
+    config: AgentConfig, items: Sequence[str]
+) -> tuple[AgentConfig, dict[str, Any]]:
     """``config`` with the ``--set`` items applied and checked, and the parsed values.
 
     Raises:
@@ -133,14 +133,14 @@ def apply_overrides(
     if not values:
         return config, values
     try:
-        changed: DQNConfig | DDPGConfig = dataclasses.replace(config, **values)
+        changed: AgentConfig = dataclasses.replace(config, **values)
         return changed, values
     except ConfigError as error:
         given = " ".join(f"--set {item}" for item in items)
         raise ConfigError(f"{given}: {error}") from None
 
 
-def check_matches(config: DQNConfig | DDPGConfig, values: dict[str, Any], where: str) -> None:
+def check_matches(config: AgentConfig, values: dict[str, Any], where: str) -> None:
     """Refuse overrides that contradict a saved run's config (``--resume`` with ``--set``).
 
     Raises:
@@ -158,7 +158,7 @@ def check_matches(config: DQNConfig | DDPGConfig, values: dict[str, Any], where:
 _SENTENCE_END = re.compile(r"(?<!\.)\.\s+(?=[A-Z`:])")
 
 
-def field_docs(cls: type[DQNConfig] | type[DDPGConfig]) -> dict[str, str]:
+def field_docs(cls: type[DQNConfig] | type[DDPGConfig] | type[SACConfig]) -> dict[str, str]:
     """The first sentence of each field's docstring (the string literal under the field), from
     the class or the nearest base that documents it."""
     docs: dict[str, str] = {}

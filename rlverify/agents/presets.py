@@ -11,7 +11,7 @@ docs/presets.md).
 
 from __future__ import annotations
 
-from rlverify.agents.config import DDPGConfig, DQNConfig
+from rlverify.agents.config import DDPGConfig, DQNConfig, SACConfig
 
 DQN_PRESETS: dict[str, DQNConfig] = {
     # Soft target updates, an annealed learning rate and keep-best, because late fall-backs from
@@ -96,6 +96,22 @@ DDPG_PRESETS: dict[str, DDPGConfig] = {
     ),
 }
 
+SAC_PRESETS: dict[str, SACConfig] = {
+    "Pendulum-v1": SACConfig(
+        total_timesteps=15_000,
+        actor_learning_rate=1e-3,
+        critic_learning_rate=1e-3,
+        alpha_learning_rate=1e-3,
+        buffer_size=100_000,
+        batch_size=256,
+        gamma=0.99,
+        tau=0.005,
+        learning_starts=1_000,
+        actor_hidden_sizes=(64, 64),
+        critic_hidden_sizes=(64, 64),
+    ),
+}
+
 
 def dqn_config(env_id: str | None) -> DQNConfig:
     """The tuned preset for ``env_id``, or :class:`DQNConfig`'s defaults for any other env."""
@@ -107,6 +123,11 @@ def ddpg_config(env_id: str | None) -> DDPGConfig:
     return DDPG_PRESETS.get(env_id or "", DDPGConfig())
 
 
+def sac_config(env_id: str | None) -> SACConfig:
+    """The tuned preset for ``env_id``, or :class:`SACConfig`'s defaults for any other env."""
+    return SAC_PRESETS.get(env_id or "", SACConfig())
+
+
 THRESHOLDS: dict[tuple[str, str], float] = {
     ("dqn", "CartPole-v1"): 475.0,
     ("dqn", "Acrobot-v1"): -100.0,
@@ -114,3 +135,15 @@ THRESHOLDS: dict[tuple[str, str], float] = {
     ("ddpg", "MountainCarContinuous-v0"): 90.0,
 }
 """The mean return over 20 deterministic evaluation episodes each preset must reach (DESIGN.md)."""
+
+SAC_THRESHOLDS: dict[tuple[str, str], float] = {
+    ("sac", "Pendulum-v1"): -200.0,
+}
+"""SAC's preset held to DDPG's Pendulum-v1 threshold. Kept apart from :data:`THRESHOLDS`, which is
+the regression tier's list (``rlverify sweep presets``): SAC is checked on its own seeds, not in
+that tier."""
+
+
+def threshold(algo: str, env_id: str) -> float | None:
+    """The threshold of ``algo``'s preset for ``env_id``, or ``None`` where there is none."""
+    return THRESHOLDS.get((algo, env_id), SAC_THRESHOLDS.get((algo, env_id)))
