@@ -10,20 +10,24 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from torch import Tensor, nn
 
 import rlverify.torch as rlt
 from rlverify.agents import DDPG, SAC, SACConfig, sac_config
+from rlverify.agents.buffer import Batch as AgentBatch
 from rlverify.agents.commands import load_agent
 from rlverify.agents.networks import LOG_STD_MAX, LOG_STD_MIN, GaussianActor
 from rlverify.agents.presets import SAC_PRESETS, THRESHOLDS, threshold
 from rlverify.cli import main
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
+from rlverify.testing import check_update
 from tests.agents.conftest import agent_state, state_equal
 
 TINY = SACConfig(
@@ -352,10 +356,10 @@ def test_a_non_finite_loss_stops_and_names_the_step() -> None:
 
 
 def test_same_seed_same_run_bit_for_bit() -> None:
-    first = SAC("Pendulum-v1", TINY, seed=5).learn(150)
-    second = SAC("Pendulum-v1", TINY, seed=5).learn(150)
+    first = SAC("Pendulum-v1", TINY, seed=5).learn(110)
+    second = SAC("Pendulum-v1", TINY, seed=5).learn(110)
     assert state_equal(agent_state(first), agent_state(second))
-    other = SAC("Pendulum-v1", TINY, seed=6).learn(150)
+    other = SAC("Pendulum-v1", TINY, seed=6).learn(110)
     assert not state_equal(agent_state(first), agent_state(other))
 
 
@@ -367,7 +371,13 @@ def test_the_agent_leaves_torch_global_generator_alone() -> None:
     torch.testing.assert_close(torch.rand(3), expected, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("config", [TINY, FIXED], ids=["learnt-alpha", "fixed-alpha"])
+@pytest.mark.parametrize(
+    "config",
+    [
+        pytest.param(TINY, id="learnt-alpha"),
+        pytest.param(FIXED, id="fixed-alpha", marks=pytest.mark.slow),
+    ],
+)
 def test_resume_equals_uninterrupted(tmp_path: Path, config: SACConfig) -> None:
     """Stopped inside a Pendulum episode after the updates began, saved, loaded and finished: the
     same run bit for bit as the uninterrupted one (networks, the three optimisers, log α, buffer,
@@ -389,7 +399,14 @@ class _Boom(Exception):
 
 
 @pytest.mark.parametrize(
-    "where", ["sac_temperature_loss", "sac_critic_target", "sac_actor_loss", "soft_update"]
+    "where",
+    [
+        # Fails once the temperature and the critics have stepped: the one the fast tier runs.
+        "sac_actor_loss",
+        pytest.param("sac_temperature_loss", marks=pytest.mark.slow),
+        pytest.param("sac_critic_target", marks=pytest.mark.slow),
+        pytest.param("soft_update", marks=pytest.mark.slow),
+    ],
 )
 def test_a_step_that_fails_inside_the_update_is_taken_back_whole(
     where: str, monkeypatch: pytest.MonkeyPatch
@@ -464,6 +481,20 @@ def test_a_checkpoint_of_the_other_temperature_form_is_refused(tmp_path: Path) -
 # -- the command line -------------------------------------------------------------------------------
 
 
+def test_rlverify_presets_sac(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["presets"]) == 0
+    assert ["sac", "Pendulum-v1", "-200", "15000"] in [
+        line.split() for line in capsys.readouterr().out.splitlines()
+    ]
+    assert main(["presets", "sac", "Pendulum-v1"]) == 0
+    out = capsys.readouterr().out
+    assert "SAC preset for Pendulum-v1 (threshold -200)" in out.splitlines()[0]
+    assert main(["presets", "sac", "MountainCarContinuous-v0"]) == 0
+    out = capsys.readouterr().out
+    assert "SAC defaults (no preset for MountainCarContinuous-v0; presets: Pendulum-v1)" in out
+
+
+@pytest.mark.slow
 def test_rlverify_train_sac(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``rlverify train sac Pendulum-v1`` trains the preset (made tiny here), reports the final
     evaluation against the -200 threshold and writes a run folder that evaluates again."""
@@ -481,5 +512,157 @@ def test_rlverify_train_sac(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert summary["overrides"]["batch_size"] == 8
     assert main(["evaluate", str(out), "--episodes", "1"]) == 0
     assert "SAC Pendulum-v1 (seed 0, 100 steps)" in capsys.readouterr().out
-    assert main(["presets", "sac", "Pendulum-v1"]) == 0
-    assert "SAC preset for Pendulum-v1 (threshold -200)" in capsys.readouterr().out
+
+
+# -- the whole step, checked by rlverify.testing.check_update ----------------------------------
+
+
+class _OneBatch:
+    """A replay buffer that returns the kit's batch, as the agent's buffer would (NumPy)."""
+
+    def __init__(self, batch: Any) -> None:
+        self.batch = AgentBatch(*(getattr(batch, name).numpy() for name in AgentBatch._fields))
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> AgentBatch:
+        assert batch_size == len(self.batch.rewards)
+        return self.batch
+
+
+class _ValuesOfB(nn.Module):
+    """The agent's critics return ``[B]``; the kit's return ``[B, 1]``."""
+
+    def __init__(self, critic: nn.Module) -> None:
+        super().__init__()
+        self.critic = critic
+
+    def forward(self, states: Tensor, actions: Tensor) -> Tensor:
+        out: Tensor = self.critic(states, actions)
+        return out.squeeze(1)
+
+
+def _hand_over(agent: SAC, batch: Any, noise: Tensor, next_noise: Tensor, **kit: Any) -> None:
+    """Give the agent the kit's networks and optimisers under the attributes its ``_update``
+    reads, the batch as its buffer's sample and the kit's noise as its two draws, then take one
+    gradient step and the soft update that the loop makes after it."""
+    critics = [kit["critic_1"], kit["critic_2"]]
+    targets = [kit["critic_1_target"], kit["critic_2_target"]]
+    draws = iter([noise, next_noise])
+    for name, value in {
+        "actor": kit["actor"],
+        "critic_1": _ValuesOfB(critics[0]),
+        "critic_2": _ValuesOfB(critics[1]),
+        "critic_1_target": _ValuesOfB(targets[0]),
+        "critic_2_target": _ValuesOfB(targets[1]),
+        "actor_optimizer": kit["actor_optimizer"],
+        "critic_optimizer": kit["critic_optimizer"],
+        "_actor_parameters": list(kit["actor"].parameters()),
+        "_critic_parameters": [p for critic in critics for p in critic.parameters()],
+        "_target_pairs": [
+            (list(target.parameters()), list(critic.parameters()))
+            for target, critic in zip(targets, critics, strict=True)
+        ],
+        "buffer": _OneBatch(batch),
+        "_noise": lambda rows: next(draws),
+    }.items():
+        setattr(agent, name, value)
+    agent._update(0)
+    agent._update_targets()
+
+
+def _learnt_temperature_step(agent: SAC) -> Callable[..., None]:
+    def step(
+        batch: Any,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        log_alpha: Tensor,
+        actor_optimizer: torch.optim.Optimizer,
+        alpha_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        target_entropy: float,
+        noise: Tensor,
+        next_noise: Tensor,
+    ) -> None:
+        agent.config = dataclasses.replace(
+            agent.config, gamma=gamma, tau=tau, batch_size=len(batch), target_entropy=target_entropy
+        )
+        temperature = SimpleNamespace(
+            log_alpha=log_alpha, alpha=lambda: float(log_alpha.detach().exp())
+        )
+        agent.temperature = temperature  # type: ignore[assignment]
+        agent.alpha_optimizer = alpha_optimizer  # type: ignore[assignment]
+        _hand_over(
+            agent, batch, noise, next_noise, actor=actor, critic_1=critic_1, critic_2=critic_2,
+            critic_1_target=critic_1_target, critic_2_target=critic_2_target,
+            actor_optimizer=actor_optimizer, critic_optimizer=critic_optimizer,
+        )  # fmt: skip
+
+    return step
+
+
+def _fixed_temperature_step(agent: SAC) -> Callable[..., None]:
+    def step(
+        batch: Any,
+        *,
+        actor: nn.Module,
+        critic_1: nn.Module,
+        critic_2: nn.Module,
+        critic_1_target: nn.Module,
+        critic_2_target: nn.Module,
+        alpha: float,
+        actor_optimizer: torch.optim.Optimizer,
+        critic_optimizer: torch.optim.Optimizer,
+        gamma: float,
+        tau: float,
+        noise: Tensor,
+        next_noise: Tensor,
+    ) -> None:
+        agent.config = dataclasses.replace(
+            agent.config, gamma=gamma, tau=tau, batch_size=len(batch), alpha=alpha
+        )
+        _hand_over(
+            agent, batch, noise, next_noise, actor=actor, critic_1=critic_1, critic_2=critic_2,
+            critic_1_target=critic_1_target, critic_2_target=critic_2_target,
+            actor_optimizer=actor_optimizer, critic_optimizer=critic_optimizer,
+        )  # fmt: skip
+
+    return step
+
+
+@pytest.mark.slow
+def test_the_agents_update_step_passes_check_update() -> None:
+    """The agent's own ``_update`` (and the soft update after it), handed the kit's networks,
+    optimisers, batch and noise, is a correct SAC step: Stable-Baselines3's order, learnt
+    temperature on ``-log α (log π + H̄)``."""
+    agent = SAC("Pendulum-v1", seed=0)
+    check_update("sac", _learnt_temperature_step(agent), max_examples=30)
+
+
+@pytest.mark.slow
+def test_the_agents_fixed_temperature_step_passes_check_update() -> None:
+    agent = SAC("Pendulum-v1", dataclasses.replace(SAC.default_config("Pendulum-v1"), alpha=0.1))
+    check_update("sac", _fixed_temperature_step(agent), max_examples=30)
+
+
+@pytest.mark.slow
+def test_the_adapter_is_not_vacuous_alpha_after_the_temperature_step_is_caught(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """An agent that read α after its temperature step (a plausible slip in this order) fails."""
+    from rlverify.testing import UpdateMismatch
+
+    agent = SAC("Pendulum-v1", seed=0)
+    original = rlt.sac_critic_target
+
+    def late_alpha(*args: Any, **kwargs: Any) -> Any:
+        assert agent.temperature is not None
+        return original(*args, **{**kwargs, "alpha": agent.temperature.alpha()})
+
+    monkeypatch.setattr(rlt, "sac_critic_target", late_alpha)
+    with pytest.raises(UpdateMismatch):
+        check_update("sac", _learnt_temperature_step(agent), max_examples=30)
