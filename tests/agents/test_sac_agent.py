@@ -24,6 +24,7 @@ from rlverify.agents import DDPG, SAC, SACConfig, sac_config
 from rlverify.agents.buffer import Batch as AgentBatch
 from rlverify.agents.commands import load_agent
 from rlverify.agents.networks import LOG_STD_MAX, LOG_STD_MIN, GaussianActor
+from rlverify.agents.overrides import field_docs
 from rlverify.agents.presets import SAC_PRESETS, THRESHOLDS, threshold
 from rlverify.cli import main
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
@@ -160,6 +161,16 @@ def test_the_defaults_learn_the_temperature_towards_minus_the_action_dimension()
     assert fixed.temperature is None
     assert fixed.alpha_optimizer is None
     assert fixed.alpha == 0.2
+
+
+def test_every_field_is_documented_in_a_whole_sentence() -> None:
+    """``rlverify presets sac`` prints each field's first docstring sentence, as for the others."""
+    docs = field_docs(SACConfig)
+    assert set(docs) == {field.name for field in dataclasses.fields(SACConfig)}
+    for name, text in docs.items():
+        assert text and text == text.strip(), (name, text)
+        assert not text.endswith((",", "(", "...")), (name, text)
+        assert text.count("(") == text.count(")"), (name, text)
 
 
 def test_the_actor_clamps_log_std_inside_the_network() -> None:
