@@ -15,7 +15,9 @@ def test_every_adapter_module_has_its_section_on_the_page() -> None:
     """A new library's adapter module without a section would leave its functions undocumented."""
     page = (DOCS / "api" / "adapters.rst").read_text()
     modules = ["rlverify.testing.adapters"] + [
-        f"rlverify.testing.adapters.{info.name}" for info in pkgutil.iter_modules(adapters.__path__)
+        f"rlverify.testing.adapters.{info.name}"
+        for info in pkgutil.iter_modules(adapters.__path__)
+        if not info.name.startswith("_")  # a private helper of the adapters has no API
     ]
     missing = [m for m in modules if f".. rlverify-api:: {m}\n" not in page]
     assert not missing
