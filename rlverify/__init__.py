@@ -15,13 +15,14 @@ from typing import TYPE_CHECKING, Any
 from rlverify._version import __version__
 
 if TYPE_CHECKING:
-    from rlverify.agents import DDPG, DQN
+    from rlverify.agents import DDPG, DQN, SAC
     from rlverify.equations import EQUATIONS, Equation, get_equation
     from rlverify.testing import EquationMismatch, check_equation
 
 _LAZY = {
     "DQN": "rlverify.agents",
     "DDPG": "rlverify.agents",
+    "SAC": "rlverify.agents",
     "EQUATIONS": "rlverify.equations",
     "Equation": "rlverify.equations",
     "get_equation": "rlverify.equations",
@@ -33,6 +34,7 @@ __all__ = [
     "DDPG",
     "DQN",
     "EQUATIONS",
+    "SAC",
     "Equation",
     "EquationMismatch",
     "__version__",

@@ -229,9 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument(
         "algo",
-        choices=("dqn", "ddpg", "presets"),
+        choices=("dqn", "ddpg", "sac", "presets"),
         metavar="ALGO",
-        help="dqn, ddpg, or presets (the four tuned presets)",
+        help="dqn, ddpg, sac, or presets (the four tuned presets of the regression tier)",
     )
     sweep.add_argument(
         "env_ids", nargs="*", metavar="ENV_ID", help="the envs to train on (none with presets)"

@@ -10,14 +10,15 @@ otherwise count as one of the sweep's seeds.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from rlverify.agents import checkpoint
 from rlverify.agents.commands import CHECKPOINT, default_out
-from rlverify.agents.config import DDPGConfig, DQNConfig, config_to_dict
+from rlverify.agents.config import DDPGConfig, DQNConfig, SACConfig, config_to_dict
 from rlverify.agents.overrides import apply_overrides
-from rlverify.agents.presets import ddpg_config, dqn_config
+from rlverify.agents.presets import ddpg_config, dqn_config, sac_config
 from rlverify.errors import RlverifyError
 from rlverify.sweep.plan import Plan
 
@@ -35,8 +36,15 @@ def planned(document: object) -> Plan | None:
         return None
 
 
-def _preset(algo: str, env_id: str) -> DQNConfig | DDPGConfig:
-    return dqn_config(env_id) if algo == "dqn" else ddpg_config(env_id)
+_PRESETS: dict[str, Callable[[str], DQNConfig | DDPGConfig | SACConfig]] = {
+    "dqn": dqn_config,
+    "ddpg": ddpg_config,
+    "sac": sac_config,
+}
+
+
+def _preset(algo: str, env_id: str) -> DQNConfig | DDPGConfig | SACConfig:
+    return _PRESETS[algo](env_id)
 
 
 def _first_difference(found: dict[str, Any], expected: dict[str, Any], source: str) -> str | None:
@@ -56,8 +64,8 @@ def refusal(folder: Path, summary: dict[str, Any], plan: Plan | None) -> str | N
     of the same run, at the same step, with the same config.
     """
     algo, env_id, seed = summary["algo"], summary["env_id"], summary["seed"]
-    if algo not in ("dqn", "ddpg"):
-        return f"summary.json names the algorithm {algo!r}, not dqn or ddpg"
+    if algo not in _PRESETS:
+        return f"summary.json names the algorithm {algo!r}, not dqn, ddpg or sac"
     name = default_out(algo, env_id, seed).name
     if folder.name != name:
         return f"summary.json is of {algo} on {env_id} with seed {seed}, whose folder is {name!r}"

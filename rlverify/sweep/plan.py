@@ -163,8 +163,8 @@ def pairs_for(algo: str, env_ids: list[str]) -> tuple[tuple[str, str], ...]:
             )
         assert set(PRESET_ORDER) == set(THRESHOLDS)
         return PRESET_ORDER
-    if algo not in ("dqn", "ddpg"):
-        raise ConfigError(f"algo must be one of dqn, ddpg, presets; got {algo!r}")
+    if algo not in ("dqn", "ddpg", "sac"):
+        raise ConfigError(f"algo must be one of dqn, ddpg, sac, presets; got {algo!r}")
     if not env_ids:
         raise ConfigError(f"'rlverify sweep {algo}' needs at least one ENV_ID")
     if len(set(env_ids)) != len(env_ids):

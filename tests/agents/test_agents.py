@@ -359,6 +359,7 @@ def test_top_level_names_are_the_agents() -> None:
 
     assert rlverify.DQN is rlverify.agents.DQN
     assert rlverify.DDPG is rlverify.agents.DDPG
+    assert rlverify.SAC is rlverify.agents.SAC
 
 
 def test_exploratory_predict(tiny_dqn: DQNConfig, tiny_ddpg: DDPGConfig) -> None:

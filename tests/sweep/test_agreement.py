@@ -76,9 +76,17 @@ def test_a_run_that_agrees_with_its_plan_is_in_the_report(sweep: Path) -> None:
             lambda s: s["config"].update(gamma=0.5),
             "summary.json's config has gamma=0.5, the plan gives 0.995",
         ),
-        (lambda s: s.update(algo="sac"), "summary.json names the algorithm 'sac', not dqn or ddpg"),
+        (
+            lambda s: s.update(algo="ppo"),
+            "summary.json names the algorithm 'ppo', not dqn, ddpg or sac",
+        ),
+        (
+            lambda s: s.update(algo="sac"),
+            "summary.json is of sac on CartPole-v1 with seed 0, whose folder is "
+            "'sac-CartPole-v1-seed0'",
+        ),
     ],
-    ids=["steps", "env-id", "config", "algo"],
+    ids=["steps", "env-id", "config", "algo", "another-algo"],
 )
 def test_an_edited_summary_is_refused_and_named(
     sweep: Path, change: Callable[[dict[str, Any]], None], why: str

@@ -98,3 +98,12 @@ def test_without_ray_the_sweep_says_how_to_install_it(
         err
         == "rlverify sweep: error: rlverify sweep needs Ray Tune: pip install 'rlverify[sweep]'\n"
     )
+
+
+def test_a_sac_sweep_plans_its_runs_as_rlverify_train_sac_names_them() -> None:
+    plan = Plan(pairs=pairs_for("sac", ["Pendulum-v1"]), seeds=(0, 1))
+    assert [trial.name for trial in plan.trials] == [
+        "sac-Pendulum-v1-seed0",
+        "sac-Pendulum-v1-seed1",
+    ]
+    assert Plan.from_dict(plan.to_dict()) == plan
