@@ -87,7 +87,9 @@ _DESELECTED = _ADDOPTS[_ADDOPTS.index("-m") + 1]
 
 
 def _pytest_workers() -> list[str]:
-    return ["-n", os.environ.get("RLVERIFY_WORKERS", "2")]
+    # worksteal: a worker that runs out takes tests queued for the other, so one long test at the
+    # end of a queue does not leave a core idle while the other works through the rest.
+    return ["-n", os.environ.get("RLVERIFY_WORKERS", "2"), "--dist", "worksteal"]
 
 
 @nox.session
