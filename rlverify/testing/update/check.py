@@ -25,25 +25,32 @@ import inspect
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from rlverify.errors import ConfigError
 from rlverify.registry.steps.algorithms import STEP_ALGORITHMS, step_algorithm
 from rlverify.registry.steps.cases import StepCase, calls_per_case
-from rlverify.registry.steps.common import LIBRARIES, library_key
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import TargetUpdate, Wiring
 from rlverify.testing._core import single_threaded
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.signature import signature_mismatch
+from rlverify.testing.update.declared import (
+    check_critic_scale,
+    check_target_update,
+    declared_clauses,
+    declared_library,
+    declared_log_det,
+    declared_temperature,
+)
 from rlverify.testing.update.diagnose import (
     Finding,
     absorb_structure,
     diagnose,
     diagnose_case,
 )
-from rlverify.testing.update.expectation import Expectation, is_critic_optimizer
+from rlverify.testing.update.expectation import Expectation
 from rlverify.testing.update.judge import Verdict, judge
 from rlverify.testing.update.report import (
     Deviation,
@@ -163,7 +170,7 @@ def _check(
             algorithm=record.name,
             examples=outcome.examples,
             seconds=time.perf_counter() - started,
-            checks=(*record.what_is_checked(wiring, form), *_declared_clauses(declared or {})),
+            checks=(*record.what_is_checked(wiring, form), *declared_clauses(declared or {})),
             conventions=layout,
             order=_order(outcome.verdicts),
             actor_gradient_at=_actor_at(outcome.verdicts) if record.actors else None,
@@ -377,13 +384,13 @@ def check_update(
         raise ConfigError(f"max_grad_norm must be positive or None, got {max_grad_norm!r}")
     if max_examples < 1:
         raise ConfigError(f"max_examples must be at least 1, got {max_examples!r}")
-    _check_target_update(algorithm, target_update)
-    key = _library(library)
-    declared = _declared_temperature(algorithm, temperature_loss)
-    declared |= _declared_log_det(algorithm, log_det_epsilon)
+    check_target_update(algorithm, target_update)
+    key = declared_library(library)
+    declared = declared_temperature(algorithm, temperature_loss)
+    declared |= declared_log_det(algorithm, log_det_epsilon)
     calls = 2 if target_update is None else max(2, target_update.every)
     layout = conventions or Conventions()
-    _check_critic_scale(algorithm, layout)
+    check_critic_scale(algorithm, layout)
 
     def explore(record: StepAlgorithm, form: int, wiring: Wiring, started: float) -> _Outcome:
         options = Options(record, step, wiring, optimizer or default_optimizer, layout, form)
@@ -455,90 +462,6 @@ def check_on_case(
         layout="as stored",
         explore=explore,
     )
-
-
-def _library(library: object) -> str | None:
-    if library is None:
-        return None
-    key = library_key(library) if isinstance(library, str) else None
-    if key is None:
-        raise ConfigError(
-            f"library must be one of {', '.join(repr(name) for name in LIBRARIES)} or None, "
-            f"got {library!r}"
-        )
-    return key
-
-
-def _declared_temperature(algorithm: str, temperature_loss: object) -> dict[str, Any]:
-    if temperature_loss is None:
-        return {}
-    wiring = step_algorithm(algorithm).wiring
-    if "temperature_loss" not in {f.name for f in fields(wiring)}:
-        raise ConfigError(f"temperature_loss does not apply to {algorithm!r}: its step has none")
-    if temperature_loss not in ("log_alpha", "alpha"):
-        raise ConfigError(
-            f"temperature_loss must be 'log_alpha' or 'alpha', got {temperature_loss!r}"
-        )
-    return {"temperature_loss": temperature_loss}
-
-
-def _declared_clauses(declared: dict[str, Any]) -> tuple[str, ...]:
-    """The report's clauses for the formula conventions a check was told of."""
-    clauses = []
-    if declared.get("temperature_loss") == "alpha":
-        clauses.append("the temperature loss in CleanRL's form −α·(log π + H̄), as declared")
-    if declared.get("log_det_epsilon") is not None:
-        clauses.append(
-            f"every log π with log(1 − tanh² u + {declared['log_det_epsilon']:.3g}) as its tanh "
-            "correction, as declared"
-        )
-    return tuple(clauses)
-
-
-def _declared_log_det(algorithm: str, log_det_epsilon: object) -> dict[str, Any]:
-    if log_det_epsilon is None:
-        return {}
-    wiring = step_algorithm(algorithm).wiring
-    if "log_det_epsilon" not in {f.name for f in fields(wiring)}:
-        raise ConfigError(
-            f"log_det_epsilon does not apply to {algorithm!r}: its step has no log-density"
-        )
-    if (
-        isinstance(log_det_epsilon, bool)
-        or not isinstance(log_det_epsilon, (int, float))
-        or not (0.0 < log_det_epsilon < 1.0)
-    ):
-        raise ConfigError(
-            f"log_det_epsilon must be a number in (0, 1) or None, got {log_det_epsilon!r}"
-        )
-    return {"log_det_epsilon": float(log_det_epsilon)}
-
-
-def _check_critic_scale(algorithm: str, layout: Conventions) -> None:
-    if layout.critic_loss_scale == 1.0:
-        return
-    record = step_algorithm(algorithm)
-    if not any(is_critic_optimizer(name) for form in record.forms for name in form.optimizers):
-        raise ConfigError(
-            f"Conventions(critic_loss_scale=...) does not apply to {algorithm!r}: its step has "
-            "no critic"
-        )
-
-
-def _check_target_update(algorithm: str, target_update: object) -> None:
-    if target_update is None:
-        return
-    if not isinstance(target_update, TargetUpdate):
-        raise ConfigError(
-            "target_update must be a rlverify.testing.TargetUpdate (TargetUpdate(tau=0.01), "
-            f"TargetUpdate(every=100)) or None, got {type(target_update).__name__}"
-        )
-    record = step_algorithm(algorithm)
-    if record.updates_targets:
-        raise ConfigError(
-            f"target_update={target_update!r} does not apply to {algorithm!r}: its step "
-            "soft-updates its targets with the tau it is given, and the kit checks that already"
-        )
 
 
 def _order(verdicts: Sequence[Verdict]) -> str:
