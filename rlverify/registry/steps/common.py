@@ -39,8 +39,9 @@ class StepBug:
     changes: dict[str, Any] = field(hash=False)
     """The :class:`Wiring` fields this bug changes."""
     fixes: Mapping[str, str] = field(default_factory=dict, hash=False)
-    """The fix in a library's own terms, by library (:data:`LIBRARIES`), where the general
-    :attr:`fix` is not what a user of that library would change."""
+    """The fix in a library's own terms, by library (``"stable-baselines3"``, ``"tianshou"``,
+    ``"torchrl"``, ``"cleanrl"``), where the general :attr:`fix` is not what a user of that
+    library would change."""
 
     def wiring(self, base: W) -> W:
         """``base`` (the right wiring, with the options the user declared) with this bug in it."""
@@ -67,7 +68,7 @@ accepts, and what the adapters of :mod:`rlverify.testing.adapters` declare."""
 
 
 def library_key(library: str) -> str | None:
-    """The :data:`LIBRARIES` entry ``library`` names (``"stable-baselines3 2.9.2 (DDPG)"``,
+    """The ``LIBRARIES`` entry ``library`` names (``"stable-baselines3 2.9.2 (DDPG)"``,
     ``"CleanRL (written out)"``: its first word, in lower case), or ``None``."""
     words = library.split()
     key = words[0].lower() if words else ""

@@ -67,8 +67,8 @@ ones."""
 
 
 def library_fix(bug: str, library: str) -> str | None:
-    """The fix of ``bug`` in ``library``'s own terms (a :data:`~rlverify.registry.steps.common.
-    LIBRARIES` entry), where its record has one."""
+    """The fix of ``bug`` in ``library``'s own terms (``"stable-baselines3"``, ``"tianshou"``,
+    ``"torchrl"`` or ``"cleanrl"``), where its record has one."""
     known: list[StepBug | StepContractBug] = [*STEP_BUGS, *STEP_CONTRACT_BUGS.values()]
     for record in known:
         if record.bug == bug and library in record.fixes:
