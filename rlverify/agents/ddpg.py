@@ -5,22 +5,19 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 import torch
 
 from rlverify import torch as rlt
-from rlverify.agents._env import env_name
-from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DDPGConfig
+from rlverify.agents.continuous import ContinuousAgent
 from rlverify.agents.networks import Actor, Critic, gradients, precision_dtype
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
 from rlverify.agents.presets import ddpg_config
-from rlverify.errors import ConfigError
 
 
-class DDPG(OffPolicyAgent[DDPGConfig]):
+class DDPG(ContinuousAgent[DDPGConfig]):
     """DDPG with target actor and critic, experience replay, noise and a random warm-up.
 
     Each gradient step trains the critic on :func:`rlverify.torch.ddpg_critic_target` with
@@ -44,27 +41,6 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
     @staticmethod
     def default_config(env_id: str | None) -> DDPGConfig:
         return ddpg_config(env_id)
-
-    def _check_action_space(self, env: gym.Env[Any, Any]) -> None:
-        space = env.action_space
-        if not isinstance(space, gym.spaces.Box):
-            raise ConfigError(
-                f"DDPG needs a Box action space; {env_name(env)} has {space}; use DQN"
-            )
-        low = np.asarray(space.low, dtype=np.float64).reshape(-1)
-        high = np.asarray(space.high, dtype=np.float64).reshape(-1)
-        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
-            raise ConfigError(
-                f"DDPG needs finite action bounds with high > low; {env_name(env)} has {space}"
-            )
-        self.action_dim = int(low.size)
-        self._env_action_shape = tuple(space.shape)
-        self._env_action_dtype = space.dtype
-        self._low = low
-        self._high = high
-
-    def _action_shape(self) -> tuple[int, ...]:
-        return (self.action_dim,)
 
     def _build(self) -> None:
         config = self.config
@@ -110,16 +86,6 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
 
     # -- acting
 
-    def scale_action(self, normalised: npt.NDArray[Any]) -> npt.NDArray[Any]:
-        """Map normalised actions ``[..., A]`` in ``[-1, 1]`` affinely onto the Box bounds."""
-        scaled = self._low + (np.asarray(normalised, np.float64) + 1.0) * 0.5 * (
-            self._high - self._low
-        )
-        return np.clip(scaled, self._low, self._high).astype(self._env_action_dtype)
-
-    def _to_env(self, normalised: npt.NDArray[Any]) -> npt.NDArray[Any]:
-        return self.scale_action(normalised).reshape(self._env_action_shape)
-
     def _episode_started(self) -> None:
         self.noise.reset()
 
@@ -155,10 +121,6 @@ class DDPG(OffPolicyAgent[DDPGConfig]):
         with torch.no_grad():
             actions: npt.NDArray[Any] = self.actor(torch.from_numpy(observations)).numpy()
             return actions
-
-    def _greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
-        normalised = self._normalised_greedy(observations)
-        return self.scale_action(normalised).reshape(-1, *self._env_action_shape)
 
     def _exploratory(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
         normalised = self._normalised_greedy(observations)

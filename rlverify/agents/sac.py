@@ -5,19 +5,16 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 import torch
 from torch import nn
 
 from rlverify import torch as rlt
-from rlverify.agents._env import env_name
-from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import SACConfig
+from rlverify.agents.continuous import ContinuousAgent
 from rlverify.agents.networks import Critic, GaussianActor, gradients, precision_dtype
 from rlverify.agents.presets import sac_config
-from rlverify.errors import ConfigError
 
 __all__ = ["SAC", "Temperature"]
 
@@ -35,7 +32,7 @@ class Temperature(nn.Module):
         return float(self.log_alpha.detach().exp().item())
 
 
-class SAC(OffPolicyAgent[SACConfig]):
+class SAC(ContinuousAgent[SACConfig]):
     """SAC with two critics and their soft-updated targets, a squashed Gaussian actor and a learnt
     (or fixed) temperature, experience replay and a random warm-up.
 
@@ -76,25 +73,6 @@ class SAC(OffPolicyAgent[SACConfig]):
     @staticmethod
     def default_config(env_id: str | None) -> SACConfig:
         return sac_config(env_id)
-
-    def _check_action_space(self, env: gym.Env[Any, Any]) -> None:
-        space = env.action_space
-        if not isinstance(space, gym.spaces.Box):
-            raise ConfigError(f"SAC needs a Box action space; {env_name(env)} has {space}; use DQN")
-        low = np.asarray(space.low, dtype=np.float64).reshape(-1)
-        high = np.asarray(space.high, dtype=np.float64).reshape(-1)
-        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
-            raise ConfigError(
-                f"SAC needs finite action bounds with high > low; {env_name(env)} has {space}"
-            )
-        self.action_dim = int(low.size)
-        self._env_action_shape = tuple(space.shape)
-        self._env_action_dtype = space.dtype
-        self._low = low
-        self._high = high
-
-    def _action_shape(self) -> tuple[int, ...]:
-        return (self.action_dim,)
 
     @property
     def target_entropy(self) -> float:
@@ -157,16 +135,6 @@ class SAC(OffPolicyAgent[SACConfig]):
 
     # -- acting
 
-    def scale_action(self, normalised: npt.NDArray[Any]) -> npt.NDArray[Any]:
-        """Map normalised actions ``[..., A]`` in ``[-1, 1]`` affinely onto the Box bounds."""
-        scaled = self._low + (np.asarray(normalised, np.float64) + 1.0) * 0.5 * (
-            self._high - self._low
-        )
-        return np.clip(scaled, self._low, self._high).astype(self._env_action_dtype)
-
-    def _to_env(self, normalised: npt.NDArray[Any]) -> npt.NDArray[Any]:
-        return self.scale_action(normalised).reshape(self._env_action_shape)
-
     def _noise(self, rows: int) -> torch.Tensor:
         """Standard normal ``[rows, A]`` from the agent's own torch generator."""
         return torch.randn((rows, self.action_dim), generator=self._torch_rng)
@@ -192,10 +160,6 @@ class SAC(OffPolicyAgent[SACConfig]):
             mean, _ = self.actor(torch.from_numpy(observations))
             actions: npt.NDArray[Any] = torch.tanh(mean).numpy()
             return actions
-
-    def _greedy(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
-        normalised = self._normalised_greedy(observations)
-        return self.scale_action(normalised).reshape(-1, *self._env_action_shape)
 
     def _exploratory(self, observations: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
         return self.scale_action(self._sampled(observations)).reshape(-1, *self._env_action_shape)
