@@ -94,7 +94,7 @@ def _check_replay(owner: str, config: DQNConfig | DDPGConfig | SACConfig) -> Non
 
 @dataclass(frozen=True, kw_only=True)
 class OffPolicyConfig:
-    """The hyperparameters DQN and DDPG share: the run, the replay, the rhythm of the updates and
+    """The hyperparameters DQN, DDPG and SAC share: the run, the replay, the rhythm of the updates and
     keep-best; step counts are environment steps. Each agent's config adds its own."""
 
     total_timesteps: int = 100_000
@@ -134,6 +134,24 @@ class OffPolicyConfig:
     input and output layers, the parameters, the optimiser state, targets and losses stay float32. It
     pays for wide networks only (measured on 400×300, not on the 64- or 128-wide presets: DQN's usual
     networks are too narrow to gain from it) and leaves a single-hidden-layer network unchanged."""
+
+    def _check_counts(self, owner: str) -> None:
+        """The shared step counts, each an integer at or above its minimum."""
+        for name, minimum in (
+            ("total_timesteps", 1),
+            ("buffer_size", 1),
+            ("batch_size", 1),
+            ("learning_starts", 0),
+            ("train_freq", 1),
+            ("gradient_steps", 0),
+            ("keep_best_episodes", 1),
+        ):
+            _integer(owner, name, getattr(self, name), minimum)
+
+    def _check_keep_best_and_precision(self, owner: str) -> None:
+        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
+        if self.keep_best_every is not None:
+            _integer(owner, "keep_best_every", self.keep_best_every, 1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -178,17 +196,8 @@ class DQNConfig(OffPolicyConfig):
 
     def __post_init__(self) -> None:
         owner = "DQNConfig"
-        for name, minimum in (
-            ("total_timesteps", 1),
-            ("buffer_size", 1),
-            ("batch_size", 1),
-            ("learning_starts", 0),
-            ("train_freq", 1),
-            ("gradient_steps", 0),
-            ("target_update_interval", 1),
-            ("keep_best_episodes", 1),
-        ):
-            _integer(owner, name, getattr(self, name), minimum)
+        self._check_counts(owner)
+        _integer(owner, "target_update_interval", self.target_update_interval, 1)
         _real(owner, "learning_rate", self.learning_rate, low=0.0, low_open=True)
         if self.learning_rate_end is not None:
             _real(owner, "learning_rate_end", self.learning_rate_end, low=0.0)
@@ -208,9 +217,7 @@ class DQNConfig(OffPolicyConfig):
             raise ConfigError(f"{owner}.double_q must be a bool, got {self.double_q!r}")
         _choice(owner, "loss", self.loss, ("mse", "huber"))
         _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
-        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
-        if self.keep_best_every is not None:
-            _integer(owner, "keep_best_every", self.keep_best_every, 1)
+        self._check_keep_best_and_precision(owner)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -270,16 +277,7 @@ class DDPGConfig(OffPolicyConfig):
 
     def __post_init__(self) -> None:
         owner = "DDPGConfig"
-        for name, minimum in (
-            ("total_timesteps", 1),
-            ("buffer_size", 1),
-            ("batch_size", 1),
-            ("learning_starts", 0),
-            ("train_freq", 1),
-            ("gradient_steps", 0),
-            ("keep_best_episodes", 1),
-        ):
-            _integer(owner, name, getattr(self, name), minimum)
+        self._check_counts(owner)
         for name in ("actor_learning_rate", "critic_learning_rate", "noise_dt"):
             _real(owner, name, getattr(self, name), low=0.0, low_open=True)
         for name in ("gamma", "tau"):
@@ -297,9 +295,7 @@ class DDPGConfig(OffPolicyConfig):
         _hidden(owner, "critic_hidden_sizes", self.critic_hidden_sizes)
         _choice(owner, "noise", self.noise, ("gaussian", "ou", "none"))
         _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
-        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
-        if self.keep_best_every is not None:
-            _integer(owner, "keep_best_every", self.keep_best_every, 1)
+        self._check_keep_best_and_precision(owner)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -354,16 +350,7 @@ class SACConfig(OffPolicyConfig):
 
     def __post_init__(self) -> None:
         owner = "SACConfig"
-        for name, minimum in (
-            ("total_timesteps", 1),
-            ("buffer_size", 1),
-            ("batch_size", 1),
-            ("learning_starts", 0),
-            ("train_freq", 1),
-            ("gradient_steps", 0),
-            ("keep_best_episodes", 1),
-        ):
-            _integer(owner, name, getattr(self, name), minimum)
+        self._check_counts(owner)
         for name in ("actor_learning_rate", "critic_learning_rate", "alpha_learning_rate"):
             _real(owner, name, getattr(self, name), low=0.0, low_open=True)
         for name in ("gamma", "tau"):
@@ -379,9 +366,7 @@ class SACConfig(OffPolicyConfig):
         if self.target_entropy is not None:
             _real(owner, "target_entropy", self.target_entropy)
         _optional_positive(owner, "max_grad_norm", self.max_grad_norm)
-        _choice(owner, "hidden_precision", self.hidden_precision, _PRECISIONS)
-        if self.keep_best_every is not None:
-            _integer(owner, "keep_best_every", self.keep_best_every, 1)
+        self._check_keep_best_and_precision(owner)
 
 
 AgentConfig: TypeAlias = DQNConfig | DDPGConfig | SACConfig
