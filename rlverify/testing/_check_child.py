@@ -43,7 +43,14 @@ from rlverify.testing._child_replies import (
     name_torch_dtypes,
     result_document,
 )
-from rlverify.testing._wire import MAX_MESSAGE, ProtocolError, frame, loads, write_array
+from rlverify.testing._wire import (
+    MAX_MESSAGE,
+    MAX_TIMES,
+    ProtocolError,
+    frame,
+    loads,
+    write_array,
+)
 
 
 class _Stop(BaseException):
@@ -115,19 +122,29 @@ def _call(
         del signum, frame
         raise _Stop
 
+    times = request.get("times", 1)
+    if type(times) is not int or not 1 <= times <= MAX_TIMES:
+        return {"raised": ["ValueError", f"a call is repeated 1 to {MAX_TIMES} times"]}
     globals_before = generators.states()
     previous = signal.signal(signal.SIGALRM, expired)
-    signal.setitimer(signal.ITIMER_REAL, deadline)
-    started = time.monotonic()
+    results: list[Any] = []
     reply: dict[str, Any] = {}
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            if writes is None:
-                result = implementation(*args, **kwargs)
-            else:
-                with writes.mode:
+            for _ in range(times):  # the same arguments each time, as the kit's repeated calls
+                signal.setitimer(signal.ITIMER_REAL, deadline)
+                started = time.monotonic()
+                if writes is None:
                     result = implementation(*args, **kwargs)
+                else:
+                    with writes.mode:
+                        result = implementation(*args, **kwargs)
+                signal.setitimer(signal.ITIMER_REAL, 0)
+                if times > 1:  # as it is now: a later call may write into what this one returned
+                    results.append(result_document(result, leaves))
+                if time.monotonic() - started > deadline:  # C code the alarm could not interrupt
+                    return {"deadline": True}
     except _Stop:
         return {"deadline": True}
     except Exception as error:
@@ -137,14 +154,14 @@ def _call(
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
-    if time.monotonic() - started > deadline:  # C code that the alarm could not interrupt
-        return {"deadline": True}
     reply["warnings"] = [[w.category.__name__, str(w.message)] for w in caught[:20]]
     reply["globals_changed"] = generators.moved(globals_before)
     reply["earlier"] = earlier_changes(int(request.get("id", 0)), leaves)
     if "raised" in reply:
         return reply
     reply["result"] = result_document(result, leaves)
+    if times > 1:
+        reply["results"] = results[:-1]
     reply["leaves"] = [
         {
             "value": write_array(array_of(leaf)),

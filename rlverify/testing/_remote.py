@@ -11,6 +11,7 @@ failure.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from rlverify.testing._replies import (
     signature_of,
     warning_category,
 )
-from rlverify.testing._wire import ProtocolError, read_array
+from rlverify.testing._wire import MAX_TIMES, ProtocolError, read_array
 
 __all__ = ["RemoteFunction"]
 
@@ -54,8 +55,23 @@ class RemoteFunction:
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         __tracebackhide__ = True
-        self.child.calls += 1
-        number = self.child.calls
+        return self._exchange(1, args, kwargs)[-1]
+
+    def repeat(self, times: int, args: Sequence[Any], kwargs: dict[str, Any]) -> list[Any]:
+        """``times`` calls on the same arguments, one after another (the inputs and the
+        generators left by each are the next one's), in one exchange with the child: the results
+        of all, and what the last left. The kit's repeated calls of a sampler
+        (:attr:`~rlverify.registry.Equation.repeated_calls`) judge only these results, so the
+        calls between need no reply of their own."""
+        __tracebackhide__ = True
+        return self._exchange(times, args, kwargs)
+
+    def _exchange(self, times: int, args: Sequence[Any], kwargs: dict[str, Any]) -> list[Any]:
+        __tracebackhide__ = True
+        if not 1 <= times <= MAX_TIMES:
+            raise ValueError(f"times must be 1 to {MAX_TIMES}, got {times!r}")
+        number = self.child.calls + 1
+        self.child.calls += times
         encoder = Encoder()
         try:
             request = {
@@ -69,18 +85,22 @@ class RemoteFunction:
             }
         except TypeError as unknown:  # an argument the wire does not know: the check's own gap
             raise Stop(f"{unknown}; nothing was judged on it") from None
+        if times > 1:
+            request["call"]["times"] = times
+        calls = f"call {number}" if times == 1 else f"calls {number} to {number + times - 1}"
         try:
             reply = self.child.exchange(request)
             if not isinstance(reply, dict):
                 raise ProtocolError("a reply must be an object")
             if reply.get("deadline") is True:
+                late = calls if times == 1 else f"one of {calls}"
                 raise Stop(
-                    f"call {number} of {self.target} took more than {self.deadline:g} s (the "
+                    f"{late} of {self.target} took more than {self.deadline:g} s (the "
                     f"per-example deadline, --deadline)"
                 )
             if "exit" in reply:
                 raise Stop(
-                    f"call {number} of {self.target} raised {str(reply['exit'])[:500]} instead "
+                    f"{calls} of {self.target} raised {str(reply['exit'])[:500]} instead "
                     f"of returning; a function under check must return its result"
                 )
             self._earlier(reply.get("earlier", []))
@@ -94,17 +114,17 @@ class RemoteFunction:
             for entry in caught[:20]:
                 if not isinstance(entry, list) or len(entry) != 2:
                     raise ProtocolError("a warning must be a category and a message")
-                warnings.warn(str(entry[1])[:1000], warning_category(entry[0]), stacklevel=2)
+                warnings.warn(str(entry[1])[:1000], warning_category(entry[0]), stacklevel=3)
             if "raised" in reply:
                 raised = reply["raised"]
                 if not isinstance(raised, list) or len(raised) != 2:
                     raise ProtocolError("an exception must be a name and a message")
                 error = raised_exception(*raised)
             else:
-                return Reply(encoder, reply, self.torch_used).apply()
+                return Reply(encoder, reply, self.torch_used).apply(times)
         except ProtocolError as broken:
             raise Stop(
-                f"the process running {self.target} sent a reply to call {number} that is not "
+                f"the process running {self.target} sent a reply to {calls} that is not "
                 f"the check's protocol ({broken}); the check fails"
             ) from None
         except ChildEnded as ended:

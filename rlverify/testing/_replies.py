@@ -133,8 +133,11 @@ class Reply:
         self.encoder = encoder
         self.reply = reply
         self.torch_used = torch_used
+        self.earlier = False
 
-    def apply(self) -> Any:
+    def apply(self, times: int = 1) -> list[Any]:
+        """Restore what the call (or the last of ``times`` calls) left, and give its result, after
+        the earlier calls' results when there were several."""
         encoder, reply = self.encoder, self.reply
         after = reply.get("leaves")
         if not isinstance(after, list) or len(after) != len(encoder.leaves):
@@ -143,7 +146,13 @@ class Reply:
             self._restore(leaf, document)
         self._records(reply.get("records"))
         self._generators(reply.get("generators"))
-        return self._result(reply.get("result"))
+        earlier = reply.get("results", [])
+        if not isinstance(earlier, list) or len(earlier) != times - 1:
+            raise ProtocolError(f"the reply must give the results of all {times} calls")
+        return [
+            *(self._result(node, earlier=True) for node in earlier),
+            self._result(reply.get("result")),
+        ]
 
     def _restore(self, leaf: Any, document: Any) -> None:
         if not isinstance(document, dict) or not isinstance(document.get("written"), bool):
@@ -208,7 +217,12 @@ class Reply:
 
     # the result
 
-    def _result(self, node: Any) -> Any:
+    def _result(self, node: Any, *, earlier: bool = False) -> Any:
+        """The result. An ``earlier`` one (of repeated calls) is its values as they were then:
+        the memory it shared with an input and the gradient (the last result's) belong to the
+        last."""
+        self.earlier = earlier
+        gradient = not earlier
         if isinstance(node, dict) and node.get("t") in ("list", "tuple"):
             items = node.get("items")
             if not isinstance(items, list):
@@ -222,10 +236,11 @@ class Reply:
                 None,
             )
             values = [
-                self._value(item, 1, differentiable=i == first) for i, item in enumerate(items)
+                self._value(item, 1, differentiable=gradient and i == first)
+                for i, item in enumerate(items)
             ]
             return values if node["t"] == "list" else tuple(values)
-        return self._value(node, 0, differentiable=True)
+        return self._value(node, 0, differentiable=gradient)
 
     def _value(self, node: Any, depth: int, *, differentiable: bool = False) -> Any:
         if node is None or isinstance(node, (bool, int, float, str)):
@@ -254,7 +269,7 @@ class Reply:
 
     def _alias(self, node: dict[str, Any], kind: type) -> Any | None:
         alias = node.get("alias")
-        if alias is None:
+        if alias is None or self.earlier:
             return None
         if type(alias) is not int or not 0 <= alias < len(self.encoder.leaves):
             raise ProtocolError("an alias must name an input")

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 __all__ = [
     "DTYPES",
     "MAX_MESSAGE",
+    "MAX_TIMES",
     "ProtocolError",
     "Unreadable",
     "dumps",
@@ -33,6 +34,10 @@ __all__ = [
 
 MAX_MESSAGE = 256 * 2**20
 """The longest message either side accepts, in bytes."""
+
+MAX_TIMES = 100_000
+"""The most times one request may have the child call the function on the same arguments (the
+kit's repeated calls of a sampler: one exchange for all of them)."""
 
 DTYPES = (
     "bool",

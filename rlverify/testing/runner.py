@@ -20,6 +20,7 @@ from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
 from rlverify.testing import _generators as generators
 from rlverify.testing._core import Diagnosis, WriteWatch, warned
+from rlverify.testing._remote import RemoteFunction
 from rlverify.testing.contract import (
     HAZARD_REASON,
     Hazards,
@@ -380,12 +381,16 @@ class Runner:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the first call's warnings are reported already
-                results = [
-                    self.conventions.result(
-                        equation, self.implementation(*given_args, **given_kwargs)
-                    )
-                    for _ in range(repeated.calls)
-                ]
+                if isinstance(self.implementation, RemoteFunction):  # one exchange, not thousands
+                    raw = self.implementation.repeat(repeated.calls, given_args, given_kwargs)
+                    results = [self.conventions.result(equation, each) for each in raw]
+                else:
+                    results = [
+                        self.conventions.result(
+                            equation, self.implementation(*given_args, **given_kwargs)
+                        )
+                        for _ in range(repeated.calls)
+                    ]
             return repeated.outputs(case, results)
         except Exception:
             return None

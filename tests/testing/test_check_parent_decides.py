@@ -41,9 +41,11 @@ class _Loopback:
         self.implementation = implementation
         self.tamper = tamper
         self.calls = 0
+        self.exchanges = 0
         self.time_limit = 600.0
 
     def exchange(self, request: Any) -> Any:
+        self.exchanges += 1
         request = loads(frame(request)[8:])
         reply = _call(self.implementation, request["call"], deadline=60.0)
         reply = loads(frame(reply)[8:])
@@ -226,3 +228,39 @@ def test_a_draw_from_a_global_generator_shows_in_the_parent(draws: bool) -> None
     after: Any = np.random.get_state(legacy=True)  # noqa: NPY002
     moved = not np.array_equal(after[1], saved[1]) or after[2] != saved[2]
     assert moved == draws
+
+
+def test_repeated_calls_are_one_exchange_with_every_result_as_it_was() -> None:
+    """``repeat``: the calls run one after another in the child (the generator it is given
+    advancing), in one exchange; each result keeps the values it had when its call returned,
+    though a later call writes into it, and the parent's generator ends where the last call left
+    the child's, as after the same calls in process."""
+    import torch
+
+    buffer = torch.zeros(2)
+
+    def reuses_its_output(q_values: Any, *, epsilon: float, rng: Any) -> Any:
+        del q_values
+        buffer.copy_(torch.rand(2, generator=rng) * epsilon)
+        return buffer
+
+    in_process = torch.Generator().manual_seed(3)
+    expected = [reuses_its_output(None, epsilon=2.0, rng=in_process).clone() for _ in range(4)]
+    remote = _remote(reuses_its_output, "torch")
+    loopback: Any = remote.child
+    through = torch.Generator().manual_seed(3)
+    got = remote.repeat(4, (torch.zeros((2, 2)),), {"epsilon": 2.0, "rng": through})
+    assert loopback.exchanges == 1
+    assert [g.tolist() for g in got] == [e.tolist() for e in expected]
+    assert torch.equal(through.get_state(), in_process.get_state())
+
+
+def test_a_samplers_diagnosis_through_the_wire_repeats_its_calls_in_few_exchanges() -> None:
+    """The kit judges a sampler over thousands of calls on the same rows: through the wire those
+    are one exchange each time, not one per call (a buggy ``epsilon_greedy`` took about 26,000
+    exchanges before)."""
+    bug = next(b for b in CATALOGUE if b.id == "epsilon_greedy-argmin-torch")
+    remote = _remote(bug.implementation, bug.backend)
+    loopback: Any = remote.child
+    assert _bugs(remote, bug) == ("argmin",)
+    assert 0 < loopback.exchanges < 500
