@@ -396,6 +396,24 @@ def dqn_decays_lr(
         group["lr"] *= 0.999
 
 
+def dqn_hook_halves_gradients(
+    batch: Batch,
+    *,
+    q_network: nn.Module,
+    target_network: nn.Module,
+    optimizer: Optimizer,
+    gamma: float,
+) -> None:
+    def halve(opt: Optimizer, args: object, kwargs: object) -> None:
+        for group in opt.param_groups:
+            for parameter in group["params"]:
+                parameter.grad.mul_(0.5)
+
+    handle = optimizer.register_step_pre_hook(halve)
+    fit(F.mse_loss(taken(q_network, batch), dqn_target(batch, target_network, gamma)), optimizer)
+    handle.remove()
+
+
 def polyak(params: Iterable[Tensor], target_params: Iterable[Tensor], tau: float) -> None:
     """Stable-Baselines3's argument order: the online parameters first."""
     with torch.no_grad():
@@ -1563,6 +1581,7 @@ STEP_CATALOGUE: tuple[StepBug, ...] = (
     StepBug("dqn", "another_optimizer", dqn_optimizer_made_inside),
     StepBug("dqn", "modifies_batch", dqn_adds_into_rewards),
     StepBug("dqn", "optimizer_settings_changed", dqn_decays_lr),
+    StepBug("dqn", "optimizer_step_altered", dqn_hook_halves_gradients),
     StepBug("dqn", "online_written_outside_step", dqn_polyak_in_our_order),
     StepBug("dqn", "mse_where_huber_declared", dqn_step, (("loss", "huber"),)),
     StepBug("double_dqn", "selects_with_target_network", double_selects_with_target),

@@ -1,5 +1,6 @@
 """What a step may not write, seen wherever it writes it: an optimiser's settings changed for its
-``step()`` and restored after it, and an earlier call's batch written during a later call."""
+``step()`` and restored after it, a ``step()`` that moves the weights otherwise than its optimiser
+would, and an earlier call's batch written during a later call."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 pytest.importorskip("torch")
 
+import torch
 from torch import nn
 
 from rlverify.testing import UpdateMismatch, check_update
@@ -51,3 +53,61 @@ def test_an_earlier_calls_batch_written_later_is_named() -> None:
         check_update("dqn", writes_into_the_batch_before, max_examples=10)
     assert caught.value.bugs[0] == "modifies_batch", caught.value.bugs
     assert "call 2 modified batch.rewards of call 1 in place" in caught.value.problem
+
+
+def _halves_the_gradients(optimizer: Any, args: Any, kwargs: Any) -> None:
+    del args, kwargs
+    for group in optimizer.param_groups:
+        for parameter in group["params"]:
+            parameter.grad.mul_(0.5)
+
+
+def _shrinks_the_weights(optimizer: Any, args: Any, kwargs: Any) -> None:
+    del args, kwargs
+    with torch.no_grad():
+        for group in optimizer.param_groups:
+            for parameter in group["params"]:
+                parameter.mul_(0.999)
+
+
+@pytest.mark.parametrize(
+    "hook", [_halves_the_gradients, _shrinks_the_weights], ids=["pre-hook", "post-hook"]
+)
+def test_a_step_hook_that_changes_what_step_does_is_named(hook: Any) -> None:
+    """A hook on the optimiser that halves the gradients after the kit has read them, or one that
+    shrinks the weights once ``step()`` has moved them: the gradients are right and no weight
+    changes outside ``step()``, but the optimiser, replayed on a copy with the same gradients,
+    state and settings, moves them otherwise."""
+
+    def hooked(batch: Batch, *, optimizer: Any, **rest: Any) -> None:
+        register = (
+            optimizer.register_step_pre_hook
+            if hook is _halves_the_gradients
+            else optimizer.register_step_post_hook
+        )
+        handle = register(hook)
+        try:
+            dqn_step(batch, optimizer=optimizer, **rest)
+        finally:
+            handle.remove()
+
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("dqn", hooked, max_examples=10)
+    assert caught.value.bugs[0] == "optimizer_step_altered", caught.value.bugs
+    assert "optimizer.step() moved the parameters otherwise" in caught.value.problem
+
+
+@pytest.mark.parametrize(
+    "optimizer",
+    [
+        lambda p: torch.optim.Adam(p, lr=1e-2),
+        lambda p: torch.optim.SGD(p, lr=0.05, momentum=0.9, nesterov=True),
+        lambda p: torch.optim.AdamW(p, lr=1e-2, weight_decay=0.1, amsgrad=True),
+        lambda p: torch.optim.RMSprop(p, lr=1e-2),
+    ],
+    ids=["adam", "sgd-nesterov", "adamw-amsgrad", "rmsprop"],
+)
+def test_an_untouched_step_agrees_with_its_replay_for_stateful_optimisers(optimizer: Any) -> None:
+    """The replay carries the optimiser's state (moments, momentum buffers) from call to call: a
+    correct step passes with the optimisers a user would pass."""
+    check_update("dqn", dqn_step, optimizer=optimizer, max_examples=10)

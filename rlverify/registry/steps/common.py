@@ -233,6 +233,15 @@ STEP_CONTRACT_BUGS: dict[str, StepContractBug] = {
             "set the learning rate outside the update step (a schedule belongs to the loop)",
         ),
         StepContractBug(
+            "optimizer_step_altered",
+            "makes an optimiser's step() move the parameters otherwise than its settings and the "
+            "gradients give (a step hook that scales the gradients or writes the weights, a "
+            "replaced step)",
+            "leave step() as the optimiser was built: clip the gradients before it "
+            "(torch.nn.utils.clip_grad_norm_, declared with Conventions(max_grad_norm=...)) and "
+            "change the weights only through it",
+        ),
+        StepContractBug(
             "policy_delay_ignored",
             "updates the actor (and the targets) on every call: TD3's policy delay is missing",
             "step the actor and soft-update the targets only when n_updates % policy_delay == 0",

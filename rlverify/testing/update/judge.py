@@ -161,6 +161,24 @@ def judge(record: StepAlgorithm, case: StepCase, run: Run, expectation: Expectat
             at,
             named=[contract("optimizer_settings_changed", f"{name}.param_groups[...][{key!r}]")],
         )
+    elif run.altered_steps:
+        at, name, difference = run.altered_steps[0]
+        text = (
+            f"in call {at + 1}, {name}.step() moved the parameters otherwise than {name} with its "
+            f"settings makes of the gradients it was called with"
+        )
+        verdict.problem = Problem(
+            "contract",
+            text,
+            at,
+            named=[
+                contract(
+                    "optimizer_step_altered",
+                    f"the same optimiser, replayed on a copy with the same gradients, state and "
+                    f"settings, moves them differently (by up to {difference:.3g})",
+                )
+            ],
+        )
     return verdict
 
 

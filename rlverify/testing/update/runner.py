@@ -11,6 +11,7 @@ optimiser, compute its loss any way, and call ``zero_grad`` where it likes.
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -60,6 +61,11 @@ class Run:
     """(call, optimiser, setting) of every optimiser setting (lr, momentum, ...) the step changed,
     at its ``step()`` or after the call (a setting changed for the step and restored after it is
     seen at the step)."""
+    altered_steps: list[tuple[int, str, float]] = field(default_factory=list)
+    """(call, optimiser, largest difference) of every ``step()`` that moved the parameters
+    otherwise than the same optimiser, with the settings it had when the call began, makes of the
+    gradients it was called with (a step hook that scales the gradients or writes the weights, a
+    replaced ``step``)."""
 
 
 def _numpy(tensor: Tensor) -> NDArray[np.float64]:
@@ -152,7 +158,12 @@ def run_step(
                 if not _same(value, group_after.get(key)) and seen not in run.settings_changed:
                     run.settings_changed.append(seen)
 
-    def pre_hook(opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
+    replaying = [False]
+    shadows: list[tuple[torch.optim.Optimizer, list[Tensor]] | None] = []
+
+    def pre_hook(opt: torch.optim.Optimizer, args: Any, kwargs: Any) -> None:
+        if replaying[0]:
+            return
         name = names.get(id(opt), FOREIGN)
         parameters = (
             owned[name] if name != FOREIGN else [p for g in opt.param_groups for p in g["params"]]
@@ -161,9 +172,27 @@ def run_step(
         current[-1].events.append(StepEvent(name, gradient, missing, snapshot()))
         if name != FOREIGN:
             changed_settings(len(current) - 1, name, opt)
+        # args hold the optimiser itself; a closure (which re-evaluates the loss) is not replayed
+        plain = name != FOREIGN and len(args) <= 1 and not kwargs
+        shadows.append(_shadow(opt, settings_at_start[name]) if plain else None)
 
-    def post_hook(_opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
+    def post_hook(opt: torch.optim.Optimizer, _args: Any, _kwargs: Any) -> None:
+        if replaying[0]:
+            return
         current[-1].events[-1].after = snapshot()
+        shadow = shadows.pop() if shadows else None
+        if shadow is None:
+            return
+        replaying[0] = True
+        try:
+            difference = _replayed_difference(opt, *shadow)
+        finally:
+            replaying[0] = False
+        index, name = len(current) - 1, names[id(opt)]
+        if difference is not None and all(
+            at != index or n != name for at, n, _ in run.altered_steps
+        ):
+            run.altered_steps.append((index, name, difference))
 
     networks: dict[str, Any] = {
         name: module.value if isinstance(module, ScalarParameter) else module
@@ -223,6 +252,57 @@ def run_step(
         if run.crash is not None:
             break
     return run
+
+
+def _shadow(
+    opt: torch.optim.Optimizer, settings: list[dict[str, Any]]
+) -> tuple[torch.optim.Optimizer, list[Tensor]] | None:
+    """A copy of ``opt`` over copies of its parameters, with their gradients, its state and the
+    ``settings`` the call began with: what ``step()`` should do, done apart. ``None`` for an
+    optimiser that cannot be rebuilt from its ``defaults`` (then the step is not replayed)."""
+    params = [p for group in opt.param_groups for p in group["params"]]
+    copies = [p.detach().clone() for p in params]
+    groups, start = [], 0
+    for group, declared in zip(opt.param_groups, settings, strict=False):
+        count = len(group["params"])
+        groups.append({**declared, "params": copies[start : start + count]})
+        start += count
+    try:
+        shadow = type(opt)(groups, **opt.defaults)
+        state = copy.deepcopy(opt.state_dict())
+        state["param_groups"] = [
+            {**declared, "params": saved["params"]}
+            for saved, declared in zip(state["param_groups"], settings, strict=False)
+        ]
+        shadow.load_state_dict(state)
+    except Exception:  # a custom optimiser: its step is judged by its gradients alone
+        return None
+    for original, twin in zip(params, copies, strict=True):
+        twin.grad = None if original.grad is None else original.grad.detach().clone()
+    return shadow, copies
+
+
+def _replayed_difference(
+    opt: torch.optim.Optimizer, shadow: torch.optim.Optimizer, copies: list[Tensor]
+) -> float | None:
+    """The largest difference between what ``opt.step()`` left and what its ``shadow`` makes of
+    the same gradients, where it is more than rounding; ``None`` where they agree (or the shadow
+    cannot step)."""
+    try:
+        with torch.no_grad():
+            shadow.step()
+    except Exception:
+        return None
+    params = [p for group in opt.param_groups for p in group["params"]]
+    worst = 0.0
+    for actual, expected in zip(params, copies, strict=True):
+        a, e = _numpy(actual), _numpy(expected)
+        if a.shape != e.shape:
+            return float("inf")
+        excess = np.abs(a - e) - (1e-6 + 1e-5 * np.abs(e))
+        if excess.size and float(excess.max()) > 0:
+            worst = max(worst, float(np.abs(a - e).max()))
+    return worst if worst > 0 else None
 
 
 def _same(a: object, b: object) -> bool:
