@@ -8,7 +8,9 @@
 - :mod:`rlverify.testing.bugs` lists the known bugs the diagnosis can name.
 - :func:`check_update` checks a whole update step (DQN, Double DQN, DDPG) the same way: the gradient
   each optimiser applied, the target networks after the step, what else the step wrote, and raises
-  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`.
+  :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`. A step
+  that declares a ``context`` keyword is handed a :class:`StepContext` each call: the spaces, the
+  call number and the kit's noise (:class:`StepNoise`), to install where a library draws its own.
 - :class:`Conventions` says which layout an implementation or a step takes its inputs in, for
   code written to other libraries' conventions (``[B, 1]`` columns, float dones, a done mask,
   modules for target updates); both checks take it. :class:`TargetUpdate` declares the target
@@ -45,7 +47,9 @@ if TYPE_CHECKING:
     )
     from rlverify.testing.update import (
         Batch,
+        StepContext,
         StepDiagnosis,
+        StepNoise,
         UpdateMismatch,
         UpdateReport,
         check_update,
@@ -60,7 +64,9 @@ _LAZY = {
     "StorageReport": "rlverify.testing.storage_check",
     "check_storage": "rlverify.testing.storage_check",
     "Batch": "rlverify.testing.update",
+    "StepContext": "rlverify.testing.update",
     "StepDiagnosis": "rlverify.testing.update",
+    "StepNoise": "rlverify.testing.update",
     "UpdateMismatch": "rlverify.testing.update",
     "UpdateReport": "rlverify.testing.update",
     "check_update": "rlverify.testing.update",
@@ -77,7 +83,9 @@ __all__ = [
     "EquationMismatch",
     "Failure",
     "ScriptedEnv",
+    "StepContext",
     "StepDiagnosis",
+    "StepNoise",
     "StorageMismatch",
     "StorageProblem",
     "StorageReport",

@@ -104,9 +104,12 @@ def signature_mismatch(
     keyword: Sequence[str],
     *,
     adapter_name: str = "adapter",
+    optional: Sequence[str] = (),
 ) -> SignatureMismatch | None:
     """``None`` if ``function`` takes ``positional`` arguments in that order (by position) and
     ``keyword`` ones by name, with no other required parameter; otherwise what differs.
+    ``optional`` keywords are passed only to a function that names them (a step's ``context``),
+    so one it names is bound with the others.
 
     Positional parameters are compared by name too: a function whose first two parameters are the
     contract's second and first (``(terminated, reward, …)``) would be called with them swapped."""
@@ -124,8 +127,9 @@ def signature_mismatch(
     name = getattr(function, "__name__", type(function).__name__)
     contract = contract_text(positional, keyword)
     reason: str | None = None
+    named = [k for k in optional if k in signature.parameters and k not in keyword]
     try:
-        signature.bind(*[None] * len(positional), **dict.fromkeys(keyword))
+        signature.bind(*[None] * len(positional), **dict.fromkeys([*keyword, *named]))
     except TypeError as error:
         reason = str(error)
     if reason is None:

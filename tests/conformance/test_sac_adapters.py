@@ -24,22 +24,3 @@ def test_sb3s_sac_adapter_reads_its_form_and_its_epsilon_from_the_model() -> Non
         assert adapter.options["conventions"].critic_loss_scale == 0.5
     with pytest.raises(TypeError, match=r"stable_baselines3\.SAC"):
         sb3.sac(stable_baselines3.TD3("MlpPolicy", "Pendulum-v1", device="cpu"))
-
-
-def test_the_kits_noise_replaces_normal_rsample_in_the_order_given_and_no_more() -> None:
-    import torch
-
-    from rlverify.testing.adapters._noise import kit_rsample
-
-    first, second = torch.full((2, 1), 0.5), torch.full((2, 1), -1.0)
-    normal = torch.distributions.Normal(torch.zeros(2, 1), torch.full((2, 1), 2.0))
-    with kit_rsample((first, second)):
-        assert torch.equal(normal.rsample(), torch.full((2, 1), 1.0))
-        assert torch.equal(normal.rsample(), torch.full((2, 1), -2.0))
-    with kit_rsample((first,)):
-        normal.rsample()
-        with pytest.raises(RuntimeError, match="beyond the 1"):
-            normal.rsample()
-    with pytest.raises(RuntimeError, match="drew 0 of 1"), kit_rsample((first,)):
-        pass
-    assert normal.rsample().shape == (2, 1)  # torch's own draw again

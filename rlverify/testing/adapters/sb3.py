@@ -15,15 +15,14 @@ for SAC its ``0.5 · Σ_k MSE(Q_k, y)`` critic loss (``Conventions(critic_loss_s
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from rlverify.testing.adapters import StepAdapter
-from rlverify.testing.update import Batch, Conventions
+from rlverify.testing.update import Batch, Conventions, StepContext
 
 __all__ = ["COLUMNS", "ddpg", "dqn", "hard_update", "sac", "soft_update", "td3"]
 
@@ -227,31 +226,13 @@ class _Critics(nn.Module):
         return out
 
 
-@contextlib.contextmanager
-def _kit_noise(noise: Tensor) -> Iterator[None]:
-    """While ``train`` runs, ``Tensor.normal_`` on a tensor of the noise's shape writes the kit's
-    noise: SB3 draws its target policy noise as ``actions.clone().data.normal_(0, σ)``, and the
-    kit's ``noise`` is that draw. Any other ``normal_`` is left to torch."""
-    original = torch.Tensor.normal_
-
-    def normal_(self: Tensor, mean: float = 0.0, std: float = 1.0, **kwargs: Any) -> Tensor:
-        if tuple(self.shape) != tuple(noise.shape):
-            return original(self, mean, std, **kwargs)
-        return self.copy_(noise)
-
-    setattr(torch.Tensor, "normal_", normal_)  # noqa: B010 (a method of a C type)
-    try:
-        yield
-    finally:
-        setattr(torch.Tensor, "normal_", original)  # noqa: B010
-
-
 def td3(model: Any) -> StepAdapter:
     """The ``train`` step of a ``stable_baselines3.TD3`` model (two critics), as a ``"td3"`` step,
     batches in :data:`COLUMNS`. For each call the adapter sets the model's ``policy_delay``,
-    ``target_noise_clip``, ``gamma`` and ``tau`` from the kit's, its update counter to
-    ``n_updates − 1`` (``train`` adds one before its ``_n_updates % policy_delay == 0``), and
-    hands it the kit's smoothing noise in place of its ``normal_`` draw."""
+    ``target_noise_clip``, ``gamma`` and ``tau`` from the kit's, its update counter to the
+    context's ``call − 1`` (``train`` adds one before its ``_n_updates % policy_delay == 0``; SB3
+    has no public setter for it), and installs the kit's smoothing noise where ``train`` draws
+    its own (``actions.clone().data.normal_(0, target_policy_noise)``)."""
     sb3 = _sb3()
     if not isinstance(model, sb3.TD3) or isinstance(model, sb3.DDPG):
         raise TypeError(f"model must be a stable_baselines3.TD3, got {type(model).__name__}")
@@ -272,10 +253,11 @@ def td3(model: Any) -> StepAdapter:
         critic_optimizer: torch.optim.Optimizer,
         gamma: float,
         tau: float,
-        noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
         noise_clip: float,
         policy_delay: int,
-        n_updates: int,
+        n_updates: int,  # noqa: ARG001 (the contract's; the context carries it)
+        context: StepContext,
     ) -> None:
         model.actor, model.actor_target = _Actor(actor, actor_optimizer), _Actor(actor_target, None)
         model.critic = _Critics((critic_1, critic_2), critic_optimizer)
@@ -284,9 +266,10 @@ def td3(model: Any) -> StepAdapter:
         model.critic_batch_norm_stats = model.critic_batch_norm_stats_target = []
         model.gamma, model.tau = gamma, tau
         model.target_noise_clip, model.policy_delay = noise_clip, policy_delay
-        model._n_updates = n_updates - 1
+        model._n_updates = context.call - 1
         _prepare(model, batch, critic_optimizer.param_groups[0]["lr"])
-        with _kit_noise(noise):
+        assert context.noise is not None
+        with context.noise.install():
             model.train(gradient_steps=1, batch_size=len(batch))
 
     return StepAdapter(
@@ -321,8 +304,8 @@ def sac(model: Any) -> StepAdapter:
     batches in :data:`COLUMNS`: with ``ent_coef="auto"`` (the default) in the automatic-temperature
     form, with a number (``ent_coef=0.2``) in the fixed form (``alpha``). For each call the
     adapter puts the kit's networks, optimisers, ``log_alpha`` (or α) and target entropy into the
-    model, sets its ``gamma`` and ``tau``, and hands its two ``rsample`` draws the kit's noise
-    (``noise`` at the observations, first; ``next_noise`` at the next observations). Its critic
+    model, sets its ``gamma`` and ``tau``, and installs the kit's noise for its two ``rsample``
+    draws (``noise`` at the observations, first; ``next_noise`` at the next observations). Its critic
     loss ``0.5 · Σ_k MSE`` and its ``+ ε`` in the log-determinant are declared."""
     sb3 = _sb3()
     if not isinstance(model, sb3.SAC):
@@ -333,8 +316,6 @@ def sac(model: Any) -> StepAdapter:
     if model.use_sde:
         raise ValueError("the adapter does not cover gSDE: build the model with use_sde=False")
     from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
-
-    from rlverify.testing.adapters._noise import kit_rsample
 
     epsilon = float(model.actor.action_dist.epsilon)
     fixed = model.ent_coef_optimizer is None
@@ -347,16 +328,18 @@ def sac(model: Any) -> StepAdapter:
         critic_optimizer: torch.optim.Optimizer,
         gamma: float,
         tau: float,
-        noises: tuple[Tensor, Tensor],
+        context: StepContext,
     ) -> None:
-        distribution = SquashedDiagGaussianDistribution(int(noises[0].shape[1]), epsilon=epsilon)
+        assert context.action_shape is not None
+        assert context.noise is not None
+        distribution = SquashedDiagGaussianDistribution(context.action_shape[0], epsilon=epsilon)
         model.actor = _GaussianActor(actor, actor_optimizer, distribution)
         model.critic = _Critics((pairs[0][0], pairs[1][0]), critic_optimizer)
         model.critic_target = _Critics((pairs[0][1], pairs[1][1]), None)
         model.batch_norm_stats = model.batch_norm_stats_target = []
         model.gamma, model.tau, model.target_update_interval = gamma, tau, 1
         _prepare(model, batch, critic_optimizer.param_groups[0]["lr"])
-        with kit_rsample(noises):
+        with context.noise.install("noise", "next_noise"):
             model.train(gradient_steps=1, batch_size=len(batch))
 
     def automatic(
@@ -374,13 +357,14 @@ def sac(model: Any) -> StepAdapter:
         gamma: float,
         tau: float,
         target_entropy: float,
-        noise: Tensor,
-        next_noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        next_noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        context: StepContext,
     ) -> None:
         model.log_ent_coef, model.ent_coef_optimizer = log_alpha, alpha_optimizer
         model.target_entropy = float(target_entropy)
         pairs = ((critic_1, critic_1_target), (critic_2, critic_2_target))
-        run(batch, actor, pairs, actor_optimizer, critic_optimizer, gamma, tau, (noise, next_noise))
+        run(batch, actor, pairs, actor_optimizer, critic_optimizer, gamma, tau, context)
 
     def fixed_alpha(
         batch: Batch,
@@ -394,13 +378,14 @@ def sac(model: Any) -> StepAdapter:
         critic_optimizer: torch.optim.Optimizer,
         gamma: float,
         tau: float,
-        noise: Tensor,
-        next_noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        next_noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
         alpha: float,
+        context: StepContext,
     ) -> None:
         model.ent_coef_tensor = torch.tensor(float(alpha))
         pairs = ((critic_1, critic_1_target), (critic_2, critic_2_target))
-        run(batch, actor, pairs, actor_optimizer, critic_optimizer, gamma, tau, (noise, next_noise))
+        run(batch, actor, pairs, actor_optimizer, critic_optimizer, gamma, tau, context)
 
     layout = Conventions(columns=True, flags="float", critic_loss_scale=0.5)
     return StepAdapter(

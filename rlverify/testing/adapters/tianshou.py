@@ -16,10 +16,11 @@ Its ``TD3`` has one optimiser per critic (``critic_optim``, ``critic2_optim``): 
 ``"td3"`` step in the kit's two-optimiser form (``critic_1_optimizer``, ``critic_2_optimizer``). It
 builds the algorithm the same way around the kit's actor and critics, loads the kit's three targets
 into its lagged copies (and writes them back after the update), sets its actor-update counter
-``_cnt`` to what Tianshou's own TD3 holds after the ``n_updates − 1`` updates before this one (it
+``_cnt`` to what Tianshou's own TD3 holds after the ``call − 1`` updates before this one (it
 counts from 0 and increments after its ``_cnt % update_actor_freq == 0`` check, so the actor steps
 on calls 1, 1 + policy_delay, ...: the kit names that ``policy_delay_miscounted``, as shipped), and
-hands it the kit's smoothing noise in place of its ``torch.randn`` draw (``policy_noise = 1``).
+installs the kit's smoothing noise where it draws ``torch.randn`` (``policy_noise = 1``); the
+policies' action spaces are the step context's.
 
 Its ``SAC`` (with ``AutoAlpha``) also steps each critic with its own optimiser, one after the
 other, each on its own MSE; the kit's SAC step has one ``critic_optimizer`` over both, so the
@@ -27,15 +28,14 @@ adapter hands Tianshou two stand-in optimisers: the first clears and keeps ``cri
 gradient, the second clears ``critic_2``'s and then steps the kit's ``critic_optimizer`` once on
 both (the critics' losses are independent: the same update). Its ``AutoAlpha`` steps the kit's
 ``log_alpha`` with the kit's ``alpha_optimizer``; its actor is the kit's ``(mean, exp(log_std))``;
-its two ``Normal.rsample`` draws are the kit's ``next_noise`` (the target, computed first, in
+its two ``Normal.rsample`` draws get the kit's ``next_noise`` (the target, computed first, in
 ``_preprocess_batch``) and ``noise``. Its log-density subtracts ``log(1 − tanh² u + ε)`` with ε
 float32's machine epsilon (``correct_log_prob_gaussian_tanh``), declared.
 """
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -44,7 +44,7 @@ from torch import Tensor, nn
 
 from rlverify.testing.adapters import StepAdapter
 from rlverify.testing.conventions import tensor_module
-from rlverify.testing.update import Batch
+from rlverify.testing.update import Batch, StepContext
 
 __all__ = ["dqn", "sac", "soft_update", "td3"]
 
@@ -137,10 +137,11 @@ def dqn(*, is_double: bool = False, huber_loss_delta: float | None = None) -> St
         target_network: nn.Module,
         optimizer: torch.optim.Optimizer,
         gamma: float,
+        context: StepContext,
     ) -> None:
-        n = int(q_network(batch.observations[:1]).shape[1])
+        assert context.action_count is not None
         policy = DiscreteQLearningPolicy(
-            model=_Model(q_network), action_space=gym.spaces.Discrete(n)
+            model=_Model(q_network), action_space=gym.spaces.Discrete(context.action_count)
         )
         algorithm = DQN(
             policy=policy,
@@ -197,24 +198,15 @@ class _Critic(nn.Module):
         return out
 
 
-@contextlib.contextmanager
-def _kit_noise(noise: Tensor) -> Iterator[None]:
-    """While the update runs, ``torch.randn`` of the noise's shape returns the kit's noise:
-    Tianshou's TD3 draws its target policy noise as ``torch.randn(size=act_.shape) *
-    policy_noise``. Any other ``randn`` is left to torch."""
-    original = torch.randn
+def _box(context: StepContext) -> Any:
+    """The step's continuous action space as the Gymnasium ``Box`` a Tianshou policy takes."""
+    import gymnasium as gym
 
-    def randn(*args: Any, **kwargs: Any) -> Tensor:
-        size = kwargs.get("size", args[0] if len(args) == 1 else args)
-        if isinstance(size, (tuple, list, torch.Size)) and tuple(size) == tuple(noise.shape):
-            return noise.clone()
-        return original(*args, **kwargs)
-
-    setattr(torch, "randn", randn)  # noqa: B010 (a torch function, put back below)
-    try:
-        yield
-    finally:
-        setattr(torch, "randn", original)  # noqa: B010
+    low, high, shape = context.action_low, context.action_high, context.action_shape
+    assert low is not None
+    assert high is not None
+    assert shape is not None
+    return gym.spaces.Box(low, high, shape, dtype=np.float32)
 
 
 def _copy(source: nn.Module, destination: nn.Module) -> None:
@@ -227,7 +219,6 @@ def td3() -> StepAdapter:
     """One update of ``tianshou.algorithm.TD3`` (two critics, one optimiser each) as a ``"td3"``
     step in the two-optimiser form, with the kit's noise, delay, γ, τ and noise clip."""
     tianshou = _tianshou()
-    import gymnasium as gym
     from tianshou.algorithm import TD3
     from tianshou.algorithm.modelfree.ddpg import ContinuousDeterministicPolicy
     from tianshou.utils.torch_utils import policy_within_training_step
@@ -246,15 +237,13 @@ def td3() -> StepAdapter:
         critic_2_optimizer: torch.optim.Optimizer,
         gamma: float,
         tau: float,
-        noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
         noise_clip: float,
         policy_delay: int,
-        n_updates: int,
+        n_updates: int,  # noqa: ARG001 (the contract's; the context carries it)
+        context: StepContext,
     ) -> None:
-        A = int(batch.actions.shape[1])
-        policy = ContinuousDeterministicPolicy(
-            actor=_Actor(actor), action_space=gym.spaces.Box(-1.0, 1.0, (A,), dtype=np.float32)
-        )
+        policy = ContinuousDeterministicPolicy(actor=_Actor(actor), action_space=_box(context))
         algorithm = TD3(
             policy=policy,
             policy_optim=_given(actor_optimizer),
@@ -268,7 +257,7 @@ def td3() -> StepAdapter:
             update_actor_freq=policy_delay,
             noise_clip=noise_clip,
         )
-        algorithm._cnt = n_updates - 1  # its own count after the updates before: see above
+        algorithm._cnt = context.call - 1  # its own count after the updates before: see above
         lagged = (
             (algorithm.actor_old.module.network, actor_target),
             (algorithm.critic_old.module.network, critic_1_target),
@@ -277,7 +266,8 @@ def td3() -> StepAdapter:
         for copy, target in lagged:
             _copy(target, copy)
         buffer = _buffer(batch, Tensor.numpy)
-        with policy_within_training_step(policy), _kit_noise(noise):
+        assert context.noise is not None
+        with policy_within_training_step(policy), context.noise.install():
             algorithm.update(buffer=buffer, sample_size=0)
         for copy, target in lagged:
             _copy(copy, target)
@@ -339,12 +329,9 @@ def sac() -> StepAdapter:
     step in the automatic-temperature form, with the kit's noises, γ, τ and target entropy; its
     ε in the log-determinant declared (``log_det_epsilon``)."""
     tianshou = _tianshou()
-    import gymnasium as gym
     from tianshou.algorithm import SAC
     from tianshou.algorithm.modelfree.sac import AutoAlpha, SACPolicy
     from tianshou.utils.torch_utils import policy_within_training_step
-
-    from rlverify.testing.adapters._noise import kit_rsample
 
     epsilon = float(np.finfo(np.float32).eps)
 
@@ -363,14 +350,11 @@ def sac() -> StepAdapter:
         gamma: float,
         tau: float,
         target_entropy: float,
-        noise: Tensor,
-        next_noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        next_noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        context: StepContext,
     ) -> None:
-        A = int(batch.actions.shape[1])
-        policy = SACPolicy(
-            actor=_ProbabilisticActor(actor),
-            action_space=gym.spaces.Box(-1.0, 1.0, (A,), dtype=np.float32),
-        )
+        policy = SACPolicy(actor=_ProbabilisticActor(actor), action_space=_box(context))
         alpha = AutoAlpha(float(target_entropy), float(log_alpha), _given(alpha_optimizer))
         alpha._log_alpha = log_alpha  # the kit's parameter, which alpha_optimizer owns
         algorithm = SAC(
@@ -391,7 +375,8 @@ def sac() -> StepAdapter:
         for copy, target in lagged:
             _copy(target, copy)
         buffer = _buffer(batch, Tensor.numpy)
-        with policy_within_training_step(policy), kit_rsample((next_noise, noise)):
+        assert context.noise is not None
+        with policy_within_training_step(policy), context.noise.install("next_noise", "noise"):
             algorithm.update(buffer=buffer, sample_size=0)
         for copy, target in lagged:
             _copy(copy, target)

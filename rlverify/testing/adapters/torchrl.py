@@ -18,9 +18,9 @@ the kit's ``critic_1`` and ``critic_2`` into rows 0 and 1 of it (and their targe
 rows), runs the library's ``value_loss``, hands the gradient of each row to the kit's critic
 parameters and steps the kit's one ``critic_optimizer``, then loads the stepped critics back. The
 rest follows TorchRL's own TD3 script: the actor loss (``actor_loss``, on row 0, through detached
-critic parameters) after the critic step and ``SoftUpdate``, both only when ``n_updates %
-policy_delay == 0`` (the delay is the training loop's in TorchRL); the smoothing noise is the
-kit's in place of its ``torch.randn_like`` draw (``policy_noise = 1``).
+critic parameters) after the critic step and ``SoftUpdate``, both only when the context's ``call %
+policy_delay == 0`` (the delay is the training loop's in TorchRL); the kit's smoothing noise is
+installed where ``value_loss`` draws ``torch.randn_like`` (``policy_noise = 1``).
 
 ``SACLoss`` keeps its critics stacked the same way and is loaded and read back the same way; its
 actor is a ``ProbabilisticActor`` with TorchRL's ``TanhNormal`` on the kit actor's ``(mean,
@@ -28,20 +28,20 @@ exp(log_std))``, and its ``log_alpha`` is the kit's parameter itself. The step i
 script's: one backward through the sum of ``loss_actor``, ``loss_qvalue`` and ``loss_alpha`` (the
 actor loss reads the critics through detached parameters, the temperature loss a detached log π:
 each gradient is its own loss's), the three optimisers stepped, then ``SoftUpdate``. Its two
-``rsample`` draws are the kit's ``next_noise`` (the target, computed first) and ``noise``.
+``rsample`` draws get the kit's ``next_noise`` (the target, computed first) and ``noise``. DQN's
+one-hot action spec has the context's ``action_count``.
 """
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from rlverify.testing.adapters import StepAdapter
-from rlverify.testing.update import Batch
+from rlverify.testing.update import Batch, StepContext
 
 __all__ = ["ddpg", "dqn", "sac", "soft_update", "td3"]
 
@@ -141,8 +141,10 @@ def dqn(*, double_dqn: bool = False, loss_function: str = "l2") -> StepAdapter:
         target_network: nn.Module,
         optimizer: torch.optim.Optimizer,
         gamma: float,
+        context: StepContext,
     ) -> None:
-        n = int(q_network(batch.observations[:1]).shape[1])
+        assert context.action_count is not None
+        n = context.action_count
         actor = QValueActor(q_network, in_keys=["observation"], spec=OneHot(n))
         loss = DQNLoss(actor, delay_value=True, double_dqn=double_dqn, loss_function=loss_function)
         loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
@@ -217,24 +219,6 @@ def ddpg(*, delay_actor: bool = True) -> StepAdapter:
     return StepAdapter(f"torchrl {torchrl.__version__}", "ddpg", step, {}, deviations)
 
 
-@contextlib.contextmanager
-def _kit_noise(noise: Tensor) -> Iterator[None]:
-    """While the loss runs, ``torch.randn_like`` of a tensor of the noise's shape returns the kit's
-    noise (``TD3Loss.value_loss`` draws ``torch.randn_like(action) * policy_noise``)."""
-    original = torch.randn_like
-
-    def randn_like(tensor: Tensor, *args: Any, **kwargs: Any) -> Tensor:
-        if tuple(tensor.shape) != tuple(noise.shape):
-            return original(tensor, *args, **kwargs)
-        return noise.to(tensor.dtype).clone()
-
-    setattr(torch, "randn_like", randn_like)  # noqa: B010 (a torch function, put back below)
-    try:
-        yield
-    finally:
-        setattr(torch, "randn_like", original)  # noqa: B010
-
-
 def _load_rows(params: Any, modules: Sequence[nn.Module]) -> None:
     """Copy each module's parameters into its row of a stacked parameter TensorDict."""
     leaves = list(params.values(include_nested=True, leaves_only=True))
@@ -275,10 +259,11 @@ def td3(*, loss_function: str = "l2") -> StepAdapter:
         critic_optimizer: torch.optim.Optimizer,
         gamma: float,
         tau: float,
-        noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
         noise_clip: float,
         policy_delay: int,
-        n_updates: int,
+        n_updates: int,  # noqa: ARG001 (the contract's; the context carries it)
+        context: StepContext,
     ) -> None:
         policy = TensorDictModule(actor, in_keys=["observation"], out_keys=["action"])
         value = ValueOperator(_Critic(critic_1), in_keys=["observation", "action"])
@@ -300,7 +285,8 @@ def td3(*, loss_function: str = "l2") -> StepAdapter:
         _load_rows(loss.qvalue_network_params, critics)
         _load_rows(loss.target_qvalue_network_params, targets)
         td = _td(batch, batch.actions)
-        with _kit_noise(noise):
+        assert context.noise is not None
+        with context.noise.install():  # value_loss draws torch.randn_like(action)
             q_loss, *_ = loss.value_loss(td)
         q_loss.backward()
         critic_optimizer.zero_grad()
@@ -310,7 +296,7 @@ def td3(*, loss_function: str = "l2") -> StepAdapter:
                 p.grad = None if leaf.grad is None else leaf.grad[row].clone()
         critic_optimizer.step()
         _load_rows(loss.qvalue_network_params, critics)
-        if n_updates % policy_delay == 0:
+        if context.call % policy_delay == 0:
             actor_loss, *_ = loss.actor_loss(td)
             actor_optimizer.zero_grad()
             actor_loss.backward()
@@ -348,8 +334,6 @@ def sac(*, loss_function: str = "l2") -> StepAdapter:
     from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
     from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
-    from rlverify.testing.adapters._noise import kit_rsample
-
     def step(
         batch: Batch,
         *,
@@ -365,8 +349,9 @@ def sac(*, loss_function: str = "l2") -> StepAdapter:
         gamma: float,
         tau: float,
         target_entropy: float,
-        noise: Tensor,
-        next_noise: Tensor,
+        noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        next_noise: Tensor,  # noqa: ARG001 (the contract's; the context carries it)
+        context: StepContext,
     ) -> None:
         module = TensorDictModule(
             _LocScale(actor), in_keys=["observation"], out_keys=["loc", "scale"]
@@ -393,7 +378,8 @@ def sac(*, loss_function: str = "l2") -> StepAdapter:
         critics, targets = (critic_1, critic_2), (critic_1_target, critic_2_target)
         _load_rows(loss.qvalue_network_params, critics)
         _load_rows(loss.target_qvalue_network_params, targets)
-        with kit_rsample((next_noise, noise)):
+        assert context.noise is not None
+        with context.noise.install("next_noise", "noise"):
             values = loss(_td(batch, batch.actions))
         (values["loss_actor"] + values["loss_qvalue"] + values["loss_alpha"]).sum().backward()
         leaves = list(loss.qvalue_network_params.values(include_nested=True, leaves_only=True))

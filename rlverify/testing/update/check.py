@@ -36,6 +36,7 @@ from rlverify.registry.steps.wiring import TargetUpdate, Wiring
 from rlverify.testing._core import single_threaded
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.signature import signature_mismatch
+from rlverify.testing.update.context import CONTEXT
 from rlverify.testing.update.declared import (
     check_critic_scale,
     check_target_update,
@@ -145,7 +146,9 @@ def _check(
     _warm_up()
     started = time.perf_counter()
     form = form_of(record, step)
-    mismatch = signature_mismatch(step, ("batch",), record.signature(form), adapter_name="step")
+    mismatch = signature_mismatch(
+        step, ("batch",), record.signature(form), adapter_name="step", optional=(CONTEXT,)
+    )
     if mismatch is not None:
         return None, UpdateMismatch(
             algorithm=record.name,
@@ -207,7 +210,10 @@ def _sibling_signature(record: StepAlgorithm, step: Callable[..., Any]) -> list[
         if sibling is None:
             continue
         form = form_of(sibling, step)
-        if signature_mismatch(step, ("batch",), sibling.signature(form)) is None:
+        if (
+            signature_mismatch(step, ("batch",), sibling.signature(form), optional=(CONTEXT,))
+            is None
+        ):
             found.append(
                 StepDiagnosis(
                     "wrong_algorithm",

@@ -31,6 +31,7 @@ from rlverify.registry.steps.trajectory import CallRecord, StepEvent, Trajectory
 from rlverify.registry.torch_networks import ScalarParameter, torch_gaussian_actor
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
+from rlverify.testing.update.context import CONTEXT, declares_context, step_context
 
 __all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
 
@@ -170,6 +171,7 @@ def run_step(
         for name, module in modules.items()
     } | optimizers
     accepted = set(record.signature(case.form))
+    told = declares_context(step)
     for index, arrays in enumerate(case.batches):
         keywords = networks | {
             key: torch.tensor(value, dtype=torch.float32)
@@ -178,6 +180,8 @@ def run_step(
             for key, value in record.keywords(case, index).items()
             if key in accepted
         }
+        if told:  # only a step that asks for it: every other step is called as it always was
+            keywords[CONTEXT] = step_context(record, case, index)
         batch = conventions.batch(arrays) if batches is None else batches[index]
         given.append(
             ({f: torch.as_tensor(getattr(batch, f)).clone() for f in _BATCH_FIELDS}, batch)
