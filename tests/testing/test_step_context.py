@@ -238,8 +238,11 @@ def test_install_replaces_the_draws_of_the_noises_shape_in_order_and_no_more() -
             normal.rsample()
     with pytest.raises(RuntimeError, match="drew 0 of 1"), noise.install():
         pass
-    with pytest.raises(ValueError, match="no temperature_noise"):
-        noise.install("temperature_noise")
+    with (
+        pytest.raises(ValueError, match="no temperature_noise"),
+        noise.install("temperature_noise"),
+    ):
+        pass
     assert not torch.equal(torch.randn(2, 1), first)  # torch's own draw again
     assert torch.randn_like(first).shape == (2, 1)
     assert isinstance(torch.Tensor.normal_(torch.empty(2, 1)), Tensor)

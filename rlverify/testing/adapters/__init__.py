@@ -17,6 +17,11 @@ A step adapter is a :class:`StepAdapter`: the step, the algorithm it is checked 
 that declare the library's conventions (its batch layout, its loss, its gradient clipping, SAC's
 ε in the log-density), so that
 ``check_update(adapter.algorithm, adapter.step, **adapter.options)`` checks the library's own code.
+
+The library adapters' steps declare ``context`` (:class:`~rlverify.testing.StepContext`): they build
+the library's spaces from it, line up its update counter with the call number, and install the
+kit's noise (:meth:`~rlverify.testing.StepNoise.install`) where the library draws its own. The
+guide :doc:`/adapters` gives the recipe for each library, with these modules as the worked examples.
 """
 
 from __future__ import annotations

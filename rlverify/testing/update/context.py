@@ -50,7 +50,8 @@ class StepNoise:
     temperature_noise: Tensor | None = None
     """SAC: the fresh ``ε`` of a temperature loss after the actor's step; ``None`` for TD3."""
 
-    def install(self, *order: NoiseName) -> contextlib.AbstractContextManager[None]:
+    @contextlib.contextmanager
+    def install(self, *order: NoiseName) -> Iterator[None]:
         """While the block runs, the library's standard normal draws of the noise's shape are the
         kit's noises, one draw each, in ``order`` (by default ``"noise"`` alone).
 
@@ -64,13 +65,15 @@ class StepNoise:
         library draws in: Stable-Baselines3's ``SAC.train`` samples at the observations first
         (``"noise", "next_noise"``), Tianshou's and TorchRL's SAC the target first
         (``"next_noise", "noise"``)."""
+        names = order or ("noise",)
         draws = []
-        for name in order or ("noise",):
+        for name in names:
             value = getattr(self, name)
             if value is None:
                 raise ValueError(f"this call has no {name}")
             draws.append(value)
-        return _installed(draws, order or ("noise",))
+        with _installed(draws, names):
+            yield
 
 
 @contextlib.contextmanager
