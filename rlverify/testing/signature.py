@@ -145,8 +145,10 @@ def signature_mismatch(
     if reason is None:
         return None
     mapping = _match(
-        [p.name for p in parameters if p.kind not in _VARIADIC], [*positional, *keyword]
+        [p.name for p in parameters if p.kind not in _VARIADIC and p.name not in named],
+        [*positional, *keyword],
     )
+    mapping |= {k: k for k in named}
     call = []
     for p in parameters:
         if p.kind in _VARIADIC:
@@ -156,7 +158,8 @@ def signature_mismatch(
             continue
         keyword_only = p.kind is inspect.Parameter.KEYWORD_ONLY
         call.append(f"{p.name}={argument}" if keyword_only else argument)
-    signature_line = ", ".join([*positional, *(["*", *keyword] if keyword else [])])
+    after = [*keyword, *named]
+    signature_line = ", ".join([*positional, *(["*", *after] if after else [])])
     adapter = f"    def {adapter_name}({signature_line}):\n        return {name}({', '.join(call)})"
     return SignatureMismatch(name, theirs, contract, adapter, reason)
 

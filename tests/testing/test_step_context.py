@@ -246,3 +246,25 @@ def test_install_replaces_the_draws_of_the_noises_shape_in_order_and_no_more() -
     assert not torch.equal(torch.randn(2, 1), first)  # torch's own draw again
     assert torch.randn_like(first).shape == (2, 1)
     assert isinstance(torch.Tensor.normal_(torch.empty(2, 1)), Tensor)
+
+
+def test_a_signature_mismatch_keeps_context_in_the_adapter_it_writes() -> None:
+    """A step that names ``context`` and another parameter the contract calls otherwise is told
+    so, and the adapter it is shown passes ``context`` on."""
+
+    def step(
+        batch: Any,
+        *,
+        q_network: Any,
+        target_network: Any,
+        optimizer: Any,
+        discount: float,
+        context: StepContext,
+    ) -> None:
+        raise AssertionError("never called: the signature does not fit")
+
+    with pytest.raises(UpdateMismatch) as caught:
+        check_update("dqn", step, max_examples=3)
+    assert caught.value.bugs == ("signature",)
+    assert "optimizer, gamma, context):" in str(caught.value)
+    assert "discount=gamma, context=context)" in str(caught.value)
