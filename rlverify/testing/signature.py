@@ -104,9 +104,12 @@ def signature_mismatch(
     keyword: Sequence[str],
     *,
     adapter_name: str = "adapter",
+    optional: Sequence[str] = (),
 ) -> SignatureMismatch | None:
     """``None`` if ``function`` takes ``positional`` arguments in that order (by position) and
     ``keyword`` ones by name, with no other required parameter; otherwise what differs.
+    ``optional`` keywords are passed only to a function that names them (a step's ``context``),
+    so one it names is bound with the others.
 
     Positional parameters are compared by name too: a function whose first two parameters are the
     contract's second and first (``(terminated, reward, …)``) would be called with them swapped."""
@@ -124,8 +127,9 @@ def signature_mismatch(
     name = getattr(function, "__name__", type(function).__name__)
     contract = contract_text(positional, keyword)
     reason: str | None = None
+    named = [k for k in optional if k in signature.parameters and k not in keyword]
     try:
-        signature.bind(*[None] * len(positional), **dict.fromkeys(keyword))
+        signature.bind(*[None] * len(positional), **dict.fromkeys([*keyword, *named]))
     except TypeError as error:
         reason = str(error)
     if reason is None:
@@ -141,8 +145,10 @@ def signature_mismatch(
     if reason is None:
         return None
     mapping = _match(
-        [p.name for p in parameters if p.kind not in _VARIADIC], [*positional, *keyword]
+        [p.name for p in parameters if p.kind not in _VARIADIC and p.name not in named],
+        [*positional, *keyword],
     )
+    mapping |= {k: k for k in named}
     call = []
     for p in parameters:
         if p.kind in _VARIADIC:
@@ -152,7 +158,8 @@ def signature_mismatch(
             continue
         keyword_only = p.kind is inspect.Parameter.KEYWORD_ONLY
         call.append(f"{p.name}={argument}" if keyword_only else argument)
-    signature_line = ", ".join([*positional, *(["*", *keyword] if keyword else [])])
+    after = [*keyword, *named]
+    signature_line = ", ".join([*positional, *(["*", *after] if after else [])])
     adapter = f"    def {adapter_name}({signature_line}):\n        return {name}({', '.join(call)})"
     return SignatureMismatch(name, theirs, contract, adapter, reason)
 
