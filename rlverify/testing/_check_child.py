@@ -8,7 +8,9 @@ the kit's networks, generators), calls the function and sends back, as plain dat
 asks of a call: the result, every input's numbers after the call (and whether a torch op wrote into
 it), the ``.grad`` the call left, the calls each recording critic saw, the generators' states, the
 warnings, and on torch the gradient of the result's first tensor (summed) with respect to each
-input that requires one. Nothing here decides anything: whatever this process sends, or fails to
+input that requires one. For ``--update`` each request is a step case instead: the step runs on it
+with the kit's networks and optimisers and the run goes back (:mod:`rlverify.testing._child_update`).
+Nothing here decides anything: whatever this process sends, or fails to
 send, the parent's verdict is made from it, and a reply that is not the protocol's is a failure.
 
 A call that ``sys.exit``\\ s or raises ``SystemExit``/``KeyboardInterrupt`` is reported as such; a
@@ -21,7 +23,6 @@ from __future__ import annotations
 
 import functools
 import inspect
-import json
 import os
 import signal
 import sys
@@ -188,109 +189,8 @@ def _signature(implementation: Callable[..., Any]) -> list[list[Any]] | None:
     ]
 
 
-def _update(
-    channel: _Channel,
-    implementation: Callable[..., Any],
-    target: str,
-    deadline: float,
-    name: str,
-    examples: int,
-    options: dict[str, Any],
-    kit: Any,
-) -> NoReturn:
-    """``--update``: run check_update (``kit``, imported before the step's module) here and send
-    its verdict. Computed where the step runs, this verdict is the child's word: docs/safety.md
-    says what that does not guarantee."""
-    from rlverify.errors import ConfigError
-
-    Conventions, TargetUpdate, UpdateMismatch, check_update = kit
-
-    calls = [0]
-
-    def expired(signum: int, frame: Any) -> None:
-        del signum, frame
-        raise _Stop
-
-    @functools.wraps(implementation)
-    def guarded(*args: Any, **kwargs: Any) -> Any:
-        calls[0] += 1
-        previous = signal.signal(signal.SIGALRM, expired)
-        signal.setitimer(signal.ITIMER_REAL, deadline)
-        started = time.monotonic()
-        try:
-            result = implementation(*args, **kwargs)
-        except _Stop:
-            raise _Deadline(calls[0]) from None
-        except Exception:
-            raise  # an ordinary failing example: the kit reports and shrinks it
-        except BaseException as error:
-            raise _Exited(calls[0], describe(error)) from None
-        finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, previous)
-        if time.monotonic() - started > deadline:
-            raise _Deadline(calls[0])
-        return result
-
-    def finish(verdict: str, message: str) -> NoReturn:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        channel.send({"verdict": verdict, "message": message})
-        os._exit(0)
-
-    declared = options.pop("target_update", None)
-    try:
-        report = check_update(
-            name,
-            guarded,
-            max_examples=examples,
-            conventions=Conventions(**options.pop("conventions")),
-            target_update=None if declared is None else TargetUpdate(**declared),
-            **options,
-        )
-    except UpdateMismatch as mismatch:
-        finish("mismatch", mismatch.report())
-    except _Deadline as late:
-        finish(
-            "fail",
-            f"call {late.call} of {target} took more than {deadline:g} s (the per-example "
-            f"deadline, --deadline)",
-        )
-    except _Exited as exited:
-        finish(
-            "fail",
-            f"call {exited.call} of {target} raised {exited.what} instead of returning; a "
-            f"function under check must return its result",
-        )
-    except ConfigError as error:
-        finish("error", str(error))
-    except ModuleNotFoundError as error:
-        from rlverify._extras import missing_dependency
-
-        missing = missing_dependency(error, "check")
-        if missing is None:
-            finish("fail", f"the check raised {describe(error)}")
-        finish("error", str(missing))
-    except BaseException as error:  # anything else the check let through: no verdict is a pass
-        finish("fail", f"the check ended with {describe(error)}")
-    finish("pass", str(report))
-
-
-class _Deadline(BaseException):
-    def __init__(self, call: int) -> None:
-        super().__init__(call)
-        self.call = call
-
-
-class _Exited(BaseException):
-    def __init__(self, call: int, what: str) -> None:
-        super().__init__(call, what)
-        self.call = call
-        self.what = what
-
-
 def main(argv: list[str]) -> NoReturn:
-    requests, replies, kind, target, deadline, *more = argv
+    requests, replies, kind, target, deadline = argv
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     channel = _Channel(int(requests), int(replies))
     os.set_inheritable(channel.requests, False)
@@ -300,11 +200,14 @@ def main(argv: list[str]) -> NoReturn:
     from rlverify.errors import ConfigError
     from rlverify.testing.commands import load_target
 
-    kit = None
-    if kind == "update":  # bound before the step's module can replace it (no guarantee)
-        from rlverify.testing import Conventions, TargetUpdate, UpdateMismatch, check_update
+    handler: Callable[..., dict[str, Any]] = _call
+    if kind == "update":
+        # The kit's runner is imported before the step's module: nothing rests on that (the
+        # parent checks and judges what comes back), it keeps honest runs clear of a module's edits.
+        from rlverify.testing._child_update import run_update, warm_up
 
-        kit = (Conventions, TargetUpdate, UpdateMismatch, check_update)
+        warm_up()
+        handler = run_update
     module = target.rpartition(":")[0]
     try:
         implementation = load_target(target)
@@ -321,18 +224,13 @@ def main(argv: list[str]) -> NoReturn:
         os._exit(0)
     name = getattr(implementation, "__name__", type(implementation).__name__)
     channel.send({"hello": {"name": str(name), "signature": _signature(implementation)}})
-    if kind == "update":
-        algorithm, examples, options = more
-        _update(
-            channel, implementation, target, float(deadline), algorithm, int(examples),
-            json.loads(options), kit,
-        )  # fmt: skip
-    call = functools.partial(_call, implementation, deadline=float(deadline))
+    handle = functools.partial(handler, implementation, deadline=float(deadline))
+    key = "update" if kind == "update" else "call"
     while True:
         request = channel.receive()
-        if not isinstance(request, dict) or "call" not in request:
+        if not isinstance(request, dict) or key not in request:
             os._exit(0)
-        reply = call(request["call"])
+        reply = handle(request[key])
         sys.stdout.flush()
         sys.stderr.flush()
         channel.send(reply)

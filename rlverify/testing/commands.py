@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import json
 import math
 import os
 import sys
@@ -144,11 +143,11 @@ def check_command(
     return 0 (agrees) or 1 (fails).
 
     The target is imported and run in a child process (:mod:`rlverify.testing._check_child`) in
-    a session of its own, never in this one. For ``--equation`` this process runs the whole check
-    and decides: the child only evaluates each call it is sent, as plain data
-    (:mod:`rlverify.testing._remote`), so nothing the function or its module does there can turn
-    a failure into a pass. For ``--update`` the child runs check_update and sends its verdict,
-    which is the child's word (``docs/safety.md``). A function or module that exits, raises
+    a session of its own, never in this one. This process runs the whole check and decides: for
+    ``--equation`` the child only evaluates each call it is sent (:mod:`rlverify.testing._remote`),
+    for ``--update`` it only runs the step on each case it is sent
+    (:mod:`rlverify.testing._remote_step`), both as plain data, so nothing the function or its
+    module does there can turn a failure into a pass. A function or module that exits, raises
     SystemExit or KeyboardInterrupt, crashes the interpreter, or runs past ``deadline`` (one call)
     or ``time_limit`` (the whole check) fails, each with its own message; at the end the child's
     session and every helper it started are killed, and the verdict is printed last. A target that
@@ -206,18 +205,17 @@ def check_command(
     print(f"Checking {target} {against}.\n", flush=True)
     from rlverify.testing._child_process import Child
 
-    argv = [kind, target, repr(deadline)]
-    if kind == "update":
-        argv += [name, str(examples), json.dumps(options)]
-    child = Child(argv, time_limit, progress_every, counting=kind == "equation")
+    child = Child([kind, target, repr(deadline)], time_limit, progress_every)
     try:
+        if kind == "update":
+            _prepare_update()
         hello = _greeted(child, target, time_limit)
         if kind == "equation":
             code, text = _check_equation(
                 child, hello, target, name, backend, examples, deadline, options
             )
         else:
-            code, text = _check_update(child, target)
+            code, text = _check_update(child, hello, target, name, examples, deadline, options)
     finally:
         # Whatever the function started ends here; what it printed was relayed before.
         child.end()
@@ -308,19 +306,56 @@ def _check_equation(
     return 0, str(report)
 
 
-def _check_update(child: Any, target: str) -> tuple[int, str]:
-    """Wait for the child's verdict on an update step (computed there: see docs/safety.md)."""
-    from rlverify.testing._child_process import ChildEnded, ended_message
+def _prepare_update() -> None:
+    """Import the kit (and torch) here while the child imports the step: each takes seconds, and
+    they need not run one after the other."""
+    import rlverify.testing.update.check  # noqa: F401
+
+
+def _check_update(
+    child: Any,
+    hello: Any,
+    target: str,
+    name: str,
+    examples: int,
+    deadline: float,
+    options: dict[str, Any],
+) -> tuple[int, str]:
+    """Run :func:`~rlverify.testing.check_update` here, on a stand-in whose cases the child runs
+    (:mod:`rlverify.testing._remote_step`); the exit code and what to print before it."""
+    from rlverify._extras import missing_dependency
+    from rlverify.testing import Conventions, TargetUpdate, UpdateMismatch, check_update
+    from rlverify.testing._check_child import describe
+    from rlverify.testing._child_process import Stop
+    from rlverify.testing._remote_step import RemoteStep
     from rlverify.testing._wire import ProtocolError
 
     try:
-        verdict = child.exchange(None)
-    except ChildEnded as ended:
-        return 1, ended_message(target, ended.code, child.time_limit)
+        step = RemoteStep(child, hello, target, deadline)
     except ProtocolError as error:
         return 1, f"the process running {target} broke the protocol ({error}); the check fails"
-    if not isinstance(verdict, dict) or not isinstance(verdict.get("message"), str):
-        return 1, f"the process running {target} broke the protocol; the check fails"
-    if verdict.get("verdict") == "error":
-        raise ConfigError(verdict["message"][:4000])
-    return (0 if verdict.get("verdict") == "pass" else 1), verdict["message"]
+    declared = options.get("target_update")
+    try:
+        report = check_update(
+            name,
+            step,
+            max_examples=examples,
+            loss=options["loss"],
+            max_grad_norm=options["max_grad_norm"],
+            conventions=Conventions(**options["conventions"]),
+            target_update=None if declared is None else TargetUpdate(**declared),
+        )
+    except UpdateMismatch as mismatch:
+        return 1, mismatch.report()
+    except Stop as stop:
+        return 1, stop.message
+    except ConfigError:
+        raise
+    except ModuleNotFoundError as error:
+        missing = missing_dependency(error, "check")
+        if missing is None:
+            return 1, f"the check raised {describe(error)}"
+        raise ConfigError(str(missing)) from None
+    except Exception as error:  # anything else the check let through: a failure, never a pass
+        return 1, f"the check ended with {describe(error)}"
+    return 0, str(report)

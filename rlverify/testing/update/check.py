@@ -61,7 +61,12 @@ from rlverify.testing.update.report import (
     contract,
     in_library,
 )
-from rlverify.testing.update.runner import OptimizerFactory, default_optimizer, run_step
+from rlverify.testing.update.runner import (
+    OptimizerFactory,
+    SteppedElsewhere,
+    default_optimizer,
+    run_step,
+)
 from rlverify.testing.update.search import Counterexample, Options, Search, search_cases
 
 __all__ = [
@@ -142,7 +147,8 @@ def _check(
     """The one sequence of a step check: the record, the signature, the runs, then the report or
     the mismatch with its diagnosis."""
     record = step_algorithm(algorithm)
-    _warm_up()
+    if not isinstance(step, SteppedElsewhere):  # elsewhere, no optimiser is built here
+        _warm_up()
     started = time.perf_counter()
     form = form_of(record, step)
     mismatch = signature_mismatch(step, ("batch",), record.signature(form), adapter_name="step")

@@ -12,6 +12,7 @@ optimiser, compute its loss any way, and call ``zero_grad`` where it likes.
 from __future__ import annotations
 
 import warnings
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,7 +33,15 @@ from rlverify.registry.torch_networks import ScalarParameter, torch_gaussian_act
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
 
-__all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
+__all__ = [
+    "FOREIGN",
+    "OptimizerFactory",
+    "Run",
+    "SteppedElsewhere",
+    "build_networks",
+    "default_optimizer",
+    "run_step",
+]
 
 OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
 """Builds an optimiser over the parameters of one online network."""
@@ -60,6 +69,26 @@ class Run:
     """(call, optimiser, setting) of every optimiser setting (lr, momentum, ...) the step changed,
     at its ``step()`` or after the call (a setting changed for the step and restored after it is
     seen at the step)."""
+
+
+class SteppedElsewhere(ABC):
+    """A step that runs somewhere else (``rlverify check --update`` runs the user's step in a
+    child process): :func:`run_step` hands it the case and takes the :class:`Run` it gives back."""
+
+    @abstractmethod
+    def run_case(
+        self,
+        record: StepAlgorithm,
+        case: StepCase,
+        *,
+        optimizer: OptimizerFactory,
+        conventions: Conventions,
+        batches: Sequence[Any] | None,
+    ) -> Run: ...
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        del args, kwargs
+        raise TypeError("a step that runs elsewhere is run by run_step only")
 
 
 def _numpy(tensor: Tensor) -> NDArray[np.float64]:
@@ -127,6 +156,10 @@ def run_step(
     record every call (see the module docstring). ``batches`` replaces the batches the step is
     given (one per call, as the user stored them); the case's stay the truth they are judged by."""
     conventions = conventions or Conventions()
+    if isinstance(step, SteppedElsewhere):
+        return step.run_case(
+            record, case, optimizer=optimizer, conventions=conventions, batches=batches
+        )
     modules = build_networks(record, case)
     owned = {
         name: [p for network in networks for p in modules[network].parameters()]
