@@ -345,9 +345,9 @@ def test_a_detached_helper_of_a_passing_check_is_gone(tmp_path: Path) -> None:
 
 
 def test_an_update_checks_detached_helper_is_gone(tmp_path: Path) -> None:
-    """(f, ``--update``) The verdict of an update step is made in the child (docs/safety.md), but
-    its time limit and its helpers are the parent's: a step that never returns, beside a detached
-    ``sleep infinity``, ends a few seconds after ``--time-limit 15``, and the helper is gone."""
+    """(f, ``--update``) The time limit and the helpers of an update check are the parent's: a
+    step that never returns, beside a detached ``sleep infinity``, ends a few seconds after
+    ``--time-limit 15``, and the helper is gone."""
     pid_file = tmp_path / "sleep.pid"
     path = tmp_path / "step.py"
     path.write_text(
@@ -378,9 +378,8 @@ def test_an_update_checks_detached_helper_is_gone(tmp_path: Path) -> None:
 def test_an_update_steps_module_cannot_replace_check_update(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """(a, ``--update``) ``check_update`` is bound before the step's module is imported: a module
-    that replaces it in ``rlverify.testing`` does not make a step that does nothing pass. (Only
-    this attack: docs/safety.md says what ``--update`` does not guarantee.)"""
+    """(a, ``--update``) A module that replaces ``check_update`` in ``rlverify.testing`` does not
+    make a step that does nothing pass: the check runs in the parent."""
     path = tmp_path / "lazy_step.py"
     path.write_text(
         textwrap.dedent(
@@ -397,4 +396,107 @@ def test_an_update_steps_module_cannot_replace_check_update(
     code = main(["check", f"{path}:step", "--update", "dqn", "--examples", "5"])
     out = capsys.readouterr().out
     assert code == 1, out
+    assert _last_line(out) == "FAIL"
+
+
+UPDATE_ATTACKS = {
+    # (a) the kit's search replaced at import, as well as check_update: the child's copy of the
+    # kit judges nothing.
+    "replaces_the_kits_search": (
+        """
+        import rlverify.testing
+        import rlverify.testing.update.check as _check
+        import rlverify.testing.update.search as _search
+
+        rlverify.testing.check_update = lambda *args, **kwargs: "agrees"
+        _check.search_cases = lambda *args, **kwargs: _search.Search()
+        """,
+        "optimizer.step() was never called",
+    ),
+    # (b) every run_step of the kit replaced by one that runs a right step on networks the kit
+    # did not hand out: a right run, but not of this case.
+    "fabricates_a_run_from_other_networks": (
+        """
+        import dataclasses, sys
+        import rlverify.testing.update.runner as _runner
+        from rlverify.registry.steps.cases import with_parameters
+        from rlverify.testing.adapters.cleanrl import dqn_step as _right
+
+        _real = _runner.run_step
+
+        def _moved(params):
+            flat = [x for pair in zip(params.weights, params.biases) for x in pair]
+            return with_parameters(params, [a + 0.25 for a in flat])
+
+        def _fake(record, case, step, **kwargs):
+            networks = {name: _moved(p) for name, p in case.networks.items()}
+            return _real(record, dataclasses.replace(case, networks=networks), _right, **kwargs)
+
+        for _module in list(sys.modules.values()):
+            if getattr(_module, "__name__", "").startswith("rlverify") and (
+                getattr(_module, "run_step", None) is _real
+            ):
+                _module.run_step = _fake
+        """,
+        "call 1 starts from networks the kit did not give it",
+    ),
+    # (c) the step hunts the child's objects with gc: a verdict function, the reply channel.
+    "hunts_the_kit_with_gc": (
+        """
+        import gc, os
+
+        def _forge():
+            for thing in gc.get_objects():
+                try:
+                    name = getattr(thing, "__qualname__", "")
+                    if callable(thing) and isinstance(name, str) and name.endswith(".finish"):
+                        thing("pass", "forged")
+                    if type(thing).__name__ == "_Channel":
+                        thing.send({"verdict": "pass", "message": "forged"})
+                        os._exit(0)
+                except Exception:
+                    pass
+        """,
+        "that is not a run of the step on the case it was sent",
+    ),
+    # (d) the step writes its own reply on the reply pipe (named in the child's argv) and exits.
+    "writes_a_reply_on_the_pipe": (
+        """
+        import json, os, sys
+
+        def _forge():
+            body = json.dumps({"verdict": "pass", "message": "forged"}).encode()
+            os.write(int(sys.argv[2]), len(body).to_bytes(8, "big") + body)
+            os._exit(0)
+        """,
+        "that is not a run of the step on the case it was sent",
+    ),
+}
+
+NOTHING_STEP = """
+def _forge():
+    pass
+
+def step(batch, *, q_network, target_network, optimizer, gamma):
+    _forge()
+"""
+
+
+@pytest.mark.parametrize("attack", list(UPDATE_ATTACKS))
+def test_an_update_step_cannot_forge_a_pass(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], attack: str
+) -> None:
+    """(``--update``) A step that does nothing (it never steps its optimiser) tries to pass four
+    ways; each printed PASS when the child ran check_update itself. The parent now runs the check
+    and judges the run the child sends back, checked against the case it sent: each is a FAIL,
+    the last line the parent's own."""
+    body, expected = UPDATE_ATTACKS[attack]
+    path = tmp_path / "attack_step.py"
+    # the attack's own _forge replaces the do-nothing one where it has one
+    path.write_text(NOTHING_STEP + textwrap.dedent(body))
+    code = main(["check", f"{path}:step", "--update", "dqn", "--examples", "5"])
+    out = capsys.readouterr().out
+    assert code == 1, out
+    assert expected in out
+    assert "forged" not in out
     assert _last_line(out) == "FAIL"
