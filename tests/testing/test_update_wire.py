@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import re
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -28,7 +29,10 @@ from rlverify.testing._check_child import _signature
 from rlverify.testing._child_process import Stop
 from rlverify.testing._child_update import run_update
 from rlverify.testing._remote_step import RemoteStep
-from rlverify.testing._wire import frame, loads, write_array
+from rlverify.testing._update_wire import case_document, conventions_document
+from rlverify.testing._wire import frame, loads, read_array, write_array
+from rlverify.testing.conventions import Conventions
+from rlverify.testing.update.search import samples
 from tests.testing import correct_steps
 from tests.testing.step_catalogue import STEP_CATALOGUE
 
@@ -129,8 +133,6 @@ def _moved_start(reply: dict[str, Any]) -> dict[str, Any]:
 
 
 def _array(document: dict[str, Any]) -> np.ndarray[Any, Any]:
-    from rlverify.testing._wire import read_array
-
     return read_array(document)
 
 
@@ -250,7 +252,6 @@ def test_a_late_or_exiting_call_ends_the_check(reply: dict[str, Any], message: s
 def test_the_child_reports_a_late_call_and_an_exit() -> None:
     """The child's side: a call past the deadline and a call that exits are named by their call
     of the case, and the step's own ``except Exception`` cannot swallow the deadline."""
-    import time
 
     def slow(batch: Any, **_: Any) -> None:
         with contextlib.suppress(Exception):  # does not swallow the deadline
@@ -265,17 +266,12 @@ def test_the_child_reports_a_late_call_and_an_exit() -> None:
 
 
 def _request() -> dict[str, Any]:
-    from rlverify.testing._update_wire import case_document, conventions_document
-    from rlverify.testing.conventions import Conventions
-    from rlverify.testing.update.search import samples
-
+    """An ``update`` request for one DQN case, as the child reads it."""
     case = samples("dqn", 1)[0]
-    return loads(
-        frame(
-            {
-                "algorithm": "dqn",
-                "case": case_document(case),
-                "conventions": conventions_document(Conventions()),
-            }
-        )[8:]
-    )
+    document = {
+        "algorithm": "dqn",
+        "case": case_document(case),
+        "conventions": conventions_document(Conventions()),
+    }
+    request: dict[str, Any] = loads(frame(document)[8:])
+    return request
