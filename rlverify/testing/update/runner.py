@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import warnings
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,7 +35,15 @@ from rlverify.testing.conventions import Conventions
 from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
 from rlverify.testing.update.context import CONTEXT, declares_context, step_context
 
-__all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
+__all__ = [
+    "FOREIGN",
+    "OptimizerFactory",
+    "Run",
+    "SteppedElsewhere",
+    "build_networks",
+    "default_optimizer",
+    "run_step",
+]
 
 OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
 """Builds an optimiser over the parameters of one online network."""
@@ -67,6 +76,26 @@ class Run:
     otherwise than the same optimiser, with the settings it had when the call began, makes of the
     gradients it was called with (a step hook that scales the gradients or writes the weights, a
     replaced ``step``)."""
+
+
+class SteppedElsewhere(ABC):
+    """A step that runs somewhere else (``rlverify check --update`` runs the user's step in a
+    child process): :func:`run_step` hands it the case and takes the :class:`Run` it gives back."""
+
+    @abstractmethod
+    def run_case(
+        self,
+        record: StepAlgorithm,
+        case: StepCase,
+        *,
+        optimizer: OptimizerFactory,
+        conventions: Conventions,
+        batches: Sequence[Any] | None,
+    ) -> Run: ...
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        del args, kwargs
+        raise TypeError("a step that runs elsewhere is run by run_step only")
 
 
 def _numpy(tensor: Tensor) -> NDArray[np.float64]:
@@ -134,6 +163,10 @@ def run_step(
     record every call (see the module docstring). ``batches`` replaces the batches the step is
     given (one per call, as the user stored them); the case's stay the truth they are judged by."""
     conventions = conventions or Conventions()
+    if isinstance(step, SteppedElsewhere):
+        return step.run_case(
+            record, case, optimizer=optimizer, conventions=conventions, batches=batches
+        )
     modules = build_networks(record, case)
     owned = {
         name: [p for network in networks for p in modules[network].parameters()]
@@ -302,7 +335,7 @@ def _replayed_difference(
     for actual, expected in zip(params, copies, strict=True):
         a, e = _numpy(actual), _numpy(expected)
         if a.shape != e.shape:
-            return float("inf")
+            return float(np.finfo(np.float64).max)
         excess = np.abs(a - e) - (1e-6 + 1e-5 * np.abs(e))
         if excess.size and float(excess.max()) > 0:
             worst = max(worst, float(np.abs(a - e).max()))
