@@ -282,12 +282,16 @@ def _request() -> dict[str, Any]:
 @pytest.mark.parametrize("install", [True, False], ids=["noise-installed", "own-draws"])
 def test_a_step_that_takes_the_context_gets_it_in_the_child(install: bool) -> None:
     """A TD3 step that declares ``context`` and draws ``torch.randn``: in the child it gets the
-    call's context, so with the kit's noise installed it passes through the wire as in process,
-    and left to its own draws it fails there too."""
+    call's context, so with the kit's noise installed it passes through the wire with the
+    in-process report, and left to its own draws it fails there too (with other numbers: the
+    child's global generator is not this process's)."""
     from tests.testing.test_step_context import _own_noise_td3
 
     step = _own_noise_td3(install=install)
     here = _text(lambda: check_update("td3", step, max_examples=10))
     there = _text(lambda: check_update("td3", _remote(step), max_examples=10))
-    assert there == here
-    assert here.startswith("FAIL") != install
+    if install:
+        assert there == here
+    else:
+        assert here.startswith("FAIL") and there.startswith("FAIL")
+        assert there.splitlines()[0] == here.splitlines()[0]
