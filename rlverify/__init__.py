@@ -2,7 +2,7 @@
 
 Every equation of the DQN/DDPG handout is one function written twice: :mod:`rlverify.reference` (NumPy,
 float64, reads like the formula) and :mod:`rlverify.torch` (vectorised, any device). The registry
-:mod:`rlverify.equations` ties each pair to its formula and its Hypothesis cross-check.
+:mod:`rlverify.registry` ties each pair to its formula and its Hypothesis cross-check.
 
 The top-level names load lazily, so ``import rlverify.reference`` never pulls in torch.
 """
@@ -16,16 +16,16 @@ from rlverify._version import __version__
 
 if TYPE_CHECKING:
     from rlverify.agents import DDPG, DQN, SAC
-    from rlverify.equations import EQUATIONS, Equation, get_equation
+    from rlverify.registry import EQUATIONS, Equation, get_equation
     from rlverify.testing import EquationMismatch, check_equation
 
 _LAZY = {
     "DQN": "rlverify.agents",
     "DDPG": "rlverify.agents",
     "SAC": "rlverify.agents",
-    "EQUATIONS": "rlverify.equations",
-    "Equation": "rlverify.equations",
-    "get_equation": "rlverify.equations",
+    "EQUATIONS": "rlverify.registry",
+    "Equation": "rlverify.registry",
+    "get_equation": "rlverify.registry",
     "check_equation": "rlverify.testing",
     "EquationMismatch": "rlverify.testing",
 }

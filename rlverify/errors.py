@@ -2,6 +2,15 @@
 
 from __future__ import annotations
 
+__all__ = [
+    "CheckpointError",
+    "ConfigError",
+    "RlverifyError",
+    "RunFolderError",
+    "SaveError",
+    "TrainingDiverged",
+]
+
 
 class RlverifyError(Exception):
     """Base class of rlverify's user-facing errors: the message alone says what went wrong."""

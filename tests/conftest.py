@@ -55,7 +55,7 @@ if HAS_TORCH:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    from rlverify.equations import equation_names
+    from rlverify.registry import equation_names
 
     known = set(equation_names())
     skip_torch = pytest.mark.skip(reason="torch is not installed (reference tier)")

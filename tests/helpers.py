@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from rlverify.equations import DType, get_equation
-from rlverify.testing.strategies import Case
+from rlverify.registry import Case, DType, get_equation
 from rlverify.verify import cross_check
 
 needs_torch = pytest.mark.needs_torch

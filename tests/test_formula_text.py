@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify._formula_text import to_unicode
-from rlverify.equations import EQUATIONS
+from rlverify.registry import EQUATIONS
 
 
 @pytest.mark.parametrize(

@@ -88,8 +88,8 @@ _BASE_TIER = """
 import sys
 
 import rlverify
-import rlverify.equations
 import rlverify.reference
+import rlverify.registry
 import rlverify.testing
 import rlverify.testing.strategies
 from rlverify import check_equation
@@ -104,7 +104,7 @@ report = check_equation(
     "dqn_td_target", rlverify.reference.dqn_td_target, backend="numpy", max_examples=5
 )
 assert report.dtypes == ("float64",), report
-assert len(rlverify.equations.EQUATIONS) > 0
+assert len(rlverify.registry.EQUATIONS) > 0
 print(sorted(name for name in sys.modules if name.partition(".")[0] == "torch"))
 """
 

@@ -28,7 +28,7 @@ Check = tuple[str, Callable[[], object]]
 def _function_checks(examples: int) -> Iterator[Check]:
     import rlverify.reference
     import rlverify.torch
-    from rlverify.equations import EQUATIONS
+    from rlverify.registry import EQUATIONS
     from rlverify.testing import Conventions, check_equation
     from tests.testing import independent
     from tests.testing import test_epsilon_greedy_calls as eps

@@ -42,7 +42,7 @@ class MLPParams:
     """The parameters of a small MLP, ``[W_1, b_1, W_2, b_2, …]`` in :class:`torch.nn.Linear` layout
     (``W`` is ``[out, in]``), with its activations. The same parameters build a NumPy network for the
     reference (:meth:`numpy_actor`, :meth:`numpy_critic`) and a torch module for the torch backend
-    (:func:`rlverify.testing.torch_networks.torch_actor`, ``torch_critic``)."""
+    (:func:`rlverify.registry.torch_networks.torch_actor`, ``torch_critic``)."""
 
     weights: tuple[NDArray[np.float64], ...]
     biases: tuple[NDArray[np.float64], ...]

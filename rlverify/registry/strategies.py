@@ -33,8 +33,6 @@ from numpy.typing import NDArray
 from rlverify.registry.cases import Case, MLPParams
 
 __all__ = [
-    "Case",
-    "MLPParams",
     "action_counts",
     "actor_critic_params",
     "batch_sizes",

@@ -116,7 +116,7 @@ def _record(value: object) -> Any:
 
 class ScalarParameter(nn.Module):
     """One bare 0-d parameter as a module (SAC's ``log_alpha``), so that the kit records and
-    optimises it as it does a network; a step is handed :attr:`value` itself."""
+    optimises it as it does a network; a step is handed its ``value`` parameter itself."""
 
     def __init__(self, value: float, dtype: torch.dtype = torch.float32) -> None:
         super().__init__()

@@ -5,7 +5,6 @@
   :class:`EquationMismatch`, with the minimal failing input and a diagnosis, when it disagrees.
 - :mod:`rlverify.testing.strategies` holds the public Hypothesis strategies of the equations' inputs
   (transitions, Q-value batches, MLP parameter sets, ...), for properties of your own.
-- :mod:`rlverify.testing.bugs` lists the known bugs the diagnosis can name.
 - :func:`check_update` checks a whole update step (DQN, Double DQN, DDPG) the same way: the gradient
   each optimiser applied, the target networks after the step, what else the step wrote, and raises
   :class:`UpdateMismatch` with a diagnosis from :mod:`rlverify.registry.steps.hypotheses`. A step
@@ -32,7 +31,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from rlverify.registry.steps.wiring import TargetUpdate
-from rlverify.testing import bugs, strategies
+from rlverify.testing import strategies
 from rlverify.testing.check import check_equation
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure
@@ -93,7 +92,6 @@ __all__ = [
     "Transition",
     "UpdateMismatch",
     "UpdateReport",
-    "bugs",
     "check_equation",
     "check_storage",
     "check_update",

@@ -59,7 +59,7 @@ def check_equation(
     torch, must update the target's tensors in place; with NumPy it may also return new arrays.
 
     Args:
-        name: the equation's name in :data:`rlverify.equations.EQUATIONS`.
+        name: the equation's name in :data:`rlverify.registry.EQUATIONS`.
         implementation: the function to check.
         backend: ``"torch"`` (tensors in) or ``"numpy"`` (float64 arrays in).
         max_examples: Hypothesis examples per dtype.

@@ -170,7 +170,7 @@ def check_command(
         name, kind, examples = update, "update", 100 if examples is None else examples
     else:
         assert equation is not None
-        from rlverify.equations import get_equation
+        from rlverify.registry import get_equation
 
         try:
             get_equation(equation)

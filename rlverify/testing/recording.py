@@ -14,7 +14,7 @@ __all__ = ["RecordingNumpyCritic", "changed", "is_tensor", "state_of"]
 
 
 class RecordingNumpyCritic:
-    """The NumPy side of :class:`rlverify.testing.torch_networks.RecordingCritic`."""
+    """The NumPy side of :class:`rlverify.registry.torch_networks.RecordingCritic`."""
 
     def __init__(self, critic: MLPCritic, *, column: bool) -> None:
         self.critic = critic

@@ -5,9 +5,10 @@ a float64 run of the same case see exactly the same numbers, and the reference s
 rounding. Floats are bounded, finite and never subnormal. Batch sizes start at 1, where broadcast bugs
 hide, and Hypothesis shrinks toward it.
 
-A *case* is a plain ``dict`` from argument name to value: float64 arrays, boolean arrays, int64 arrays,
-Python floats and ints, or :class:`~rlverify.registry.MLPParams` for a network. The registry turns a case into the
-arguments of each backend (:meth:`rlverify.registry.Equation.arguments`).
+A *case* (:data:`rlverify.registry.Case`) is a plain ``dict`` from argument name to value: float64
+arrays, boolean arrays, int64 arrays, Python floats and ints, or :class:`~rlverify.registry.MLPParams`
+for a network. The registry turns a case into the arguments of each backend
+(:meth:`rlverify.registry.Equation.arguments`).
 
 This module gathers, in one place,
 

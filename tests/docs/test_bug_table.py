@@ -10,7 +10,7 @@ from pathlib import Path
 from rlverify_docs import pages
 from rlverify_docs.tests_ast import read_tests
 
-from rlverify.equations import EQUATIONS, get_equation
+from rlverify.registry import EQUATIONS, get_equation
 
 ROOT = Path(__file__).resolve().parents[2]
 GUIDE = ROOT / "docs" / "verify-your-own.md"

@@ -20,7 +20,7 @@ import pytest
 from rlverify_docs import pages, trace
 from rlverify_docs.tests_ast import read_test_file, read_tests
 
-from rlverify.equations import EQUATIONS, get_equation
+from rlverify.registry import EQUATIONS, get_equation
 
 ROOT = Path(__file__).resolve().parents[2]
 EXT = ROOT / "docs" / "_ext"

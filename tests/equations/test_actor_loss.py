@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from rlverify.testing.strategies import Case, actor_loss_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import actor_loss_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

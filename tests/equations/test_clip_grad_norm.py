@@ -11,7 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.testing.strategies import Case, clip_grad_norm_cases, floats
+from rlverify.registry import Case
+from rlverify.testing.strategies import clip_grad_norm_cases, floats
 from tests.helpers import (
     EPS,
     TORCH_DTYPES,

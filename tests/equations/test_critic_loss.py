@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from rlverify.testing.strategies import Case, critic_loss_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import critic_loss_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given
 
 from rlverify import reference
-from rlverify.testing.strategies import Case, ddpg_target_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import ddpg_target_cases
 from tests.helpers import (
     BACKENDS,
     TORCH_DTYPES,
@@ -142,7 +143,7 @@ def test_column_and_flat_critic_outputs_give_the_same_target(
 
     The [B, 1] output is squeezed, never broadcast against the [B] reward into [B, B].
     """
-    from rlverify.equations import get_equation
+    from rlverify.registry import get_equation
 
     equation = get_equation(NAME)
     library, dtype = ddpg_critic_target.library, ddpg_critic_target.dtype
@@ -158,7 +159,7 @@ def test_column_and_flat_critic_outputs_give_the_same_target(
 def _target_of_three(backend: Backendish, *, target_actor: Any, target_critic: Any) -> Any:
     """The backend's ddpg_critic_target on three zero rewards from two-feature states (γ = 0.9),
     with the given networks."""
-    from rlverify.equations import get_equation
+    from rlverify.registry import get_equation
 
     library, dtype = library_and_dtype(backend)
     impl = get_equation(NAME).implementation(library)  # type: ignore[arg-type]
@@ -196,7 +197,7 @@ def test_rejects_a_critic_output_that_is_not_one_value_per_transition(
 @pytest.mark.parametrize("ddpg_critic_target", implementations(NAME))
 def test_rejects_mismatched_batches_and_bad_gamma(ddpg_critic_target: Implementation) -> None:
     """A next-state batch of another size, or γ outside [0, 1], is refused by name."""
-    from rlverify.testing.strategies import MLPParams
+    from rlverify.registry import MLPParams
 
     actor = MLPParams((np.ones((1, 2)),), (np.zeros(1),))
     critic = MLPParams((np.ones((1, 3)),), (np.zeros(1),), state_features=2)

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from rlverify import reference
 from rlverify.reference.networks import Activation
-from rlverify.testing.strategies import Case, dpg_cases, float_arrays
+from rlverify.registry import Case
+from rlverify.testing.strategies import dpg_cases, float_arrays
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,
@@ -71,7 +72,7 @@ def test_torch_is_minus_the_gradient_of_the_torch_actor_loss(case: Case) -> None
     """The torch policy gradient is −∇_θ of rlverify.torch.actor_loss, by backward()."""
     import torch
 
-    from rlverify.testing.torch_networks import torch_actor, torch_critic
+    from rlverify.registry.torch_networks import torch_actor, torch_critic
     from rlverify.torch import actor_loss, deterministic_policy_gradient
 
     actor = torch_actor(case["actor"], torch.float64)
@@ -95,7 +96,7 @@ def test_torch_leaves_every_grad_attribute_untouched(case: Case) -> None:
     """
     import torch
 
-    from rlverify.testing.torch_networks import torch_actor, torch_critic
+    from rlverify.registry.torch_networks import torch_actor, torch_critic
     from rlverify.torch import deterministic_policy_gradient
 
     actor = torch_actor(case["actor"], torch.float64)

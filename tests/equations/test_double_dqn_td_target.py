@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rlverify.testing.strategies import Case, double_dqn_target_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import double_dqn_target_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

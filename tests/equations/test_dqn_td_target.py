@@ -8,7 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.testing.strategies import Case, dqn_target_cases, floats
+from rlverify.registry import Case
+from rlverify.testing.strategies import dqn_target_cases, floats
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from rlverify.testing.strategies import Case, epsilon_greedy_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import epsilon_greedy_cases
 from tests.helpers import (
     BACKENDS,
     TORCH_DTYPES,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from rlverify.equations import as_outputs, get_equation
-from rlverify.testing.strategies import Case, target_update_cases
+from rlverify.registry import Case, as_outputs, get_equation
+from rlverify.testing.strategies import target_update_cases
 from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, needs_torch, run
 
 NAME = "hard_update"

@@ -10,7 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.testing.strategies import Case, floats, huber_loss_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import floats, huber_loss_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

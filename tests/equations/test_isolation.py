@@ -14,7 +14,7 @@ def test_importing_the_reference_does_not_import_torch() -> None:
     """``import rlverify.reference`` (and the registry and strategies) loads no torch module, so the
     reference tier runs without torch and the oracle cannot lean on the code it checks."""
     code = (
-        "import sys, rlverify.reference, rlverify.equations, rlverify.testing.strategies; "
+        "import sys, rlverify.reference, rlverify.registry, rlverify.testing.strategies; "
         "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

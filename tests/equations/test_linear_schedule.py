@@ -6,7 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rlverify.testing.strategies import Case, linear_schedule_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import linear_schedule_cases
 from tests.helpers import TORCH_DTYPES, assert_cross_check, needs_torch
 
 NAME = "linear_schedule"

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from rlverify import reference
-from rlverify.testing.strategies import Case, float_arrays, floats, q_learning_cases, unit_interval
+from rlverify.registry import Case
+from rlverify.testing.strategies import float_arrays, floats, q_learning_cases, unit_interval
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,
@@ -88,7 +89,7 @@ def test_torch_host_loop_equals_the_tensor_loop(dtype: str, case: Case, values: 
     """
     import torch
 
-    from rlverify.equations import get_equation
+    from rlverify.registry import get_equation
     from rlverify.torch import q_learning as module
 
     if values:  # values from a small set: many ties, and maxima overwritten by smaller ones
@@ -259,7 +260,7 @@ def test_repeated_sweeps_converge_to_the_value_iteration_fixed_point(
 @given(case=q_learning_cases())
 def test_input_table_is_not_modified(q_learning_update: Implementation, case: Case) -> None:
     """The update returns a new table and leaves its input as it was."""
-    from rlverify.equations import as_outputs, get_equation
+    from rlverify.registry import as_outputs, get_equation
 
     equation = get_equation(NAME)
     library, dtype = q_learning_update.library, q_learning_update.dtype

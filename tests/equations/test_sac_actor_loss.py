@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given
 
 from rlverify import reference
+from rlverify.registry import Case
 from rlverify.registry.equations.sac import sac_actor_loss_gradient
-from rlverify.testing.strategies import Case, sac_actor_loss_cases
+from rlverify.testing.strategies import sac_actor_loss_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,
@@ -93,7 +94,7 @@ def test_torch_gradient_is_the_chain_rule_through_the_reparameterisation(case: C
     """
     import torch
 
-    from rlverify.testing.torch_networks import torch_critic, torch_gaussian_actor
+    from rlverify.registry.torch_networks import torch_critic, torch_gaussian_actor
     from rlverify.torch import sac_actor_loss
 
     actor = torch_gaussian_actor(case["actor"], torch.float64)

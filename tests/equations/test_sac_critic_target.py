@@ -13,8 +13,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.registry import MLPParams, get_equation
-from rlverify.testing.strategies import Case, sac_target_cases
+from rlverify.registry import Case, MLPParams, get_equation
+from rlverify.testing.strategies import sac_target_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Backendish,

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from rlverify.testing.strategies import Case, sac_temperature_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import sac_temperature_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

@@ -10,8 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.equations import as_outputs, get_equation
-from rlverify.testing.strategies import Case, target_update_cases, unit_interval
+from rlverify.registry import Case, as_outputs, get_equation
+from rlverify.testing.strategies import target_update_cases, unit_interval
 from tests.helpers import BACKENDS, TORCH_DTYPES, assert_cross_check, close, needs_torch, run
 
 NAME = "soft_update"

@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.registry import DType
-from rlverify.testing.strategies import Case, float_arrays, floats, squashed_gaussian_cases
+from rlverify.registry import Case, DType
+from rlverify.testing.strategies import float_arrays, floats, squashed_gaussian_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Implementation,

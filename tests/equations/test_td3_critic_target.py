@@ -12,7 +12,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rlverify import reference
-from rlverify.testing.strategies import Case, td3_target_cases
+from rlverify.registry import Case
+from rlverify.testing.strategies import td3_target_cases
 from tests.helpers import (
     TORCH_DTYPES,
     Backendish,

@@ -20,8 +20,8 @@ import torch.nn.functional as F  # noqa: N812
 
 import rlverify.reference
 import rlverify.torch
-from rlverify.equations import EQUATIONS, Equation
 from rlverify.errors import ConfigError
+from rlverify.registry import EQUATIONS, Equation
 from rlverify.testing import CheckReport, EquationMismatch, check_equation
 from tests.testing import independent
 
@@ -345,12 +345,11 @@ def test_a_non_callable_is_a_config_error() -> None:
         "rlverify.testing.check",
         "rlverify.testing._core",
         "rlverify.testing.runner",
-        "rlverify.equations",
         "rlverify.registry",
         "rlverify.registry.equations.dqn",
         "rlverify.registry.record",
         "rlverify.testing.strategies",
-        "rlverify.testing.bugs",
+        "rlverify.registry.bugs",
         "rlverify.verify",
     ],
 )
@@ -363,7 +362,7 @@ def test_any_module_can_be_imported_first(first: str) -> None:
         f"importlib.import_module({first!r})\n"
         "from rlverify.testing.check import check_equation\n"
         "from rlverify.testing import EquationMismatch, check_equation as again\n"
-        "from rlverify.equations import EQUATIONS, get_equation\n"
+        "from rlverify.registry import EQUATIONS, get_equation\n"
         "import rlverify.registry, rlverify.testing.strategies\n"
         "assert check_equation is again and issubclass(EquationMismatch, AssertionError)\n"
         "assert get_equation('dqn_loss') in EQUATIONS\n"

@@ -17,6 +17,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
 from rlverify.errors import ConfigError
+from rlverify.registry import CONTRACT_BUGS
 from rlverify.registry.steps.cases import BatchArrays, StepCase, step_cases
 from rlverify.registry.steps.hypotheses import STEP_BUGS, STEP_CONTRACT_BUGS
 from rlverify.testing import (
@@ -27,7 +28,6 @@ from rlverify.testing import (
     check_equation,
     check_update,
 )
-from rlverify.testing.bugs import CONTRACT_BUGS
 from tests.testing import correct_steps as cs
 from tests.testing import step_catalogue
 from tests.testing.step_catalogue import STEP_CATALOGUE, StepBug
@@ -77,7 +77,7 @@ def test_the_td3_catalogue_covers_the_classes_the_issue_and_trackers_name() -> N
 
 
 def _function_level_bugs() -> set[str]:
-    from rlverify.equations import EQUATIONS
+    from rlverify.registry import EQUATIONS
 
     return set(CONTRACT_BUGS) | {b.bug for eq in EQUATIONS for b in eq.bugs}
 

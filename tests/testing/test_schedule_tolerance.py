@@ -18,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rlverify.equations import get_equation
 from rlverify.reference import linear_schedule
+from rlverify.registry import get_equation
 from rlverify.registry.equations.exploration import SCHEDULE_ULPS
 from rlverify.testing import EquationMismatch, check_equation
 

@@ -8,8 +8,8 @@ from hypothesis import find, given
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
+from rlverify.registry import Case, MLPParams
 from rlverify.testing import strategies as rs
-from rlverify.testing.strategies import Case, MLPParams
 
 
 def _float32_exact(array: NDArray[np.float64]) -> bool:

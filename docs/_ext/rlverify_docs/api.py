@@ -40,7 +40,7 @@ PUBLIC_MODULES = (
     "rlverify",
     "rlverify.errors",
     "rlverify.registry",
-    "rlverify.equations",
+    "rlverify.registry.torch_networks",
     "rlverify.reference",
     "rlverify.torch",
     "rlverify.testing",
@@ -88,7 +88,7 @@ def public_names(module: ModuleType) -> list[str]:
 
 
 def _equation_names() -> set[str]:
-    from rlverify.equations import equation_names
+    from rlverify.registry import equation_names
 
     return set(equation_names())
 
@@ -129,19 +129,11 @@ def public_symbols() -> Iterator[PublicSymbol]:
             yield PublicSymbol(module_name, name, getattr(module, name))
 
 
-FACADES = {
-    "rlverify.equations": "rlverify.registry",
-    "rlverify.testing.strategies": "rlverify.registry",
-    "rlverify.testing.bugs": "rlverify.registry",
-}
-"""Modules that re-export names of another public module (under an older name, or to gather them in
-one place): where that module exports the same object, its page documents it."""
-
-
 def _reexport_of(symbol: PublicSymbol) -> str | None:
-    """The full name of the same object where it is documented, if this is a re-export: in a deeper
-    public module, or in the module a façade (:data:`FACADES`) re-exports, following re-exports of
-    re-exports to the end."""
+    """The full name of the same object where it is documented, if this is a re-export of a deeper
+    public module's name, following re-exports of re-exports to the end. A public module re-exports
+    only from below itself (``tests/test_public_api.py`` holds every ``__all__`` to that), so each
+    object has one page."""
     first = _reexport_once(symbol)
     target = first
     while target is not None:
@@ -157,7 +149,7 @@ def _reexport_once(symbol: PublicSymbol) -> str | None:
     if isinstance(symbol.value, (str, bytes, int, float, bool, type(None))):
         return None  # equal scalars may or may not be the same object: say nothing
     for other in public_modules():
-        if not other.startswith(f"{symbol.module}.") and other != FACADES.get(symbol.module):
+        if not other.startswith(f"{symbol.module}."):
             continue
         module = import_public(other)
         if module is None or symbol.name not in public_names(module):
@@ -242,7 +234,7 @@ def api_lines(module_name: str, exclude: frozenset[str] = frozenset()) -> list[s
             "   * - Function",
             "     - Equation",
         ]
-        from rlverify.equations import get_equation
+        from rlverify.registry import get_equation
 
         for symbol in linked:
             title = pages.escape(get_equation(symbol.name).title)
@@ -318,7 +310,7 @@ def _docstrings(env: BuildEnvironment) -> dict[str, dict[str, bool]]:
 
 def _strategy_of(obj: Any) -> list[str]:
     """For the case strategy of an equation, a description from the registry."""
-    from rlverify.equations import EQUATIONS
+    from rlverify.registry import EQUATIONS
 
     for equation in EQUATIONS:
         if equation.cases is obj:

@@ -1,7 +1,7 @@
 """rlverify's Sphinx extension: equation pages from the registry, the API reference from ``__all__``,
 math as MathML, and the traceability and completeness checks.
 
-When the build starts, one page per equation of :data:`rlverify.equations.EQUATIONS` is written under
+When the build starts, one page per equation of :data:`rlverify.registry.EQUATIONS` is written under
 ``docs/equations/`` (ignored by git) from the registry and from the tests marked
 ``@pytest.mark.verifies``, read from their source. Every traceability problem becomes a build warning.
 """
@@ -36,7 +36,7 @@ def _repository(app: Sphinx) -> Path:
 
 def write_pages(app: Sphinx) -> None:
     """Write the equation pages (only those whose text changed) and report traceability problems."""
-    from rlverify.equations import EQUATIONS
+    from rlverify.registry import EQUATIONS
     from rlverify_docs import pages, trace
     from rlverify_docs.tests_ast import read_tests
 

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from rlverify.equations import EQUATIONS, Equation
+from rlverify.registry import EQUATIONS, Equation
 from rlverify_docs import pages
 from rlverify_docs.tests_ast import ParsedTest, read_tests
 

@@ -14,7 +14,7 @@ class Diagnosis:
     """A known bug that explains a failure."""
 
     bug: str
-    """Identifier, as in :mod:`rlverify.testing.bugs`."""
+    """Identifier, as in :data:`rlverify.registry.CONTRACT_BUGS` and an equation's bugs."""
     title: str
     fix: str
     evidence: str

@@ -310,7 +310,7 @@ def check_update(
       ``mean(α log π(ã|s) − min_k Q_k(s, ã))`` at ``noise``, ``log_alpha`` on
       ``−log α·(log π + H̄)`` (``temperature_loss="alpha"``: CleanRL's ``−α·(log π + H̄)``), the
       soft update of both critic targets; α is ``exp(log_alpha)`` as the call found it. The
-      actor is a :class:`~rlverify.testing.torch_networks.GaussianActor` (``s ↦ (mean,
+      actor is a :class:`~rlverify.registry.torch_networks.GaussianActor` (``s ↦ (mean,
       log_std)``); ``noise`` and ``next_noise`` are standard normal ``[B, A]`` draws of the kit
       (use ``rlverify.torch.squashed_gaussian``). The temperature's log π may be the actor's
       before its step at ``noise`` (Stable-Baselines3's order) or after it (CleanRL's), at

@@ -29,9 +29,14 @@ from torch.optim.optimizer import (
 from rlverify.registry.steps.cases import Arrays, StepCase
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.trajectory import CallRecord, StepEvent, Trajectory
-from rlverify.registry.torch_networks import ScalarParameter, torch_gaussian_actor
+from rlverify.registry.torch_networks import (
+    ScalarParameter,
+    torch_actor,
+    torch_critic,
+    torch_gaussian_actor,
+    torch_mlp,
+)
 from rlverify.testing.conventions import Conventions
-from rlverify.testing.torch_networks import torch_actor, torch_critic, torch_mlp
 from rlverify.testing.update.context import CONTEXT, declares_context, step_context
 
 __all__ = ["FOREIGN", "OptimizerFactory", "Run", "build_networks", "default_optimizer", "run_step"]
