@@ -30,6 +30,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _folder(text: str) -> str:
+    """A folder name that names something: an empty ``--out ""`` (an unset shell variable) would
+    mean the current directory, and a run would write its files among the user's own."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} names no folder (an unset variable?); give a folder's name"
+        )
+    return text
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -193,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--out",
         default=None,
+        type=_folder,
         metavar="DIR",
         help="run folder (default: runs/ALGO-ENV_ID-seedSEED in the current directory)",
     )
@@ -243,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--out",
         default=None,
+        type=_folder,
         metavar="DIR",
         help="sweep folder (default: sweeps/ALGO-ENV_ID... in the current directory)",
     )
@@ -284,7 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Read DIR/runs/*/ and write DIR/report.json, report.md, curves.png, "
         "returns.png and profile.png; print the table.",
     )
-    report.add_argument("directory", metavar="DIR", help="a folder that 'rlverify sweep' wrote")
+    report.add_argument(
+        "directory", type=_folder, metavar="DIR", help="a folder that 'rlverify sweep' wrote"
+    )
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -293,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluation episodes.",
     )
     evaluate.add_argument(
-        "directory", metavar="DIR", help="a run folder that 'rlverify train' wrote"
+        "directory", type=_folder, metavar="DIR", help="a run folder that 'rlverify train' wrote"
     )
     evaluate.add_argument(
         "--episodes",

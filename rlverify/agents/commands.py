@@ -50,7 +50,14 @@ from rlverify.agents.overrides import (
 )
 from rlverify.agents.presets import SAC_THRESHOLDS, THRESHOLDS
 from rlverify.agents.presets import threshold as threshold_of
-from rlverify.agents.runfolder import RunFolder, checkpoint_bytes, say, signal_name, write_text
+from rlverify.agents.runfolder import (
+    RunFolder,
+    checkpoint_bytes,
+    not_a_file,
+    say,
+    signal_name,
+    write_text,
+)
 from rlverify.agents.sac import SAC
 from rlverify.errors import CheckpointError, ConfigError, TrainingDiverged
 
@@ -174,12 +181,11 @@ def train_command(
         "checkpoint_every", CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
     )
     directory = Path(out) if out is not None else default_out(algo, env_id, seed)
-    path = directory / CHECKPOINT
     # Small networks gain nothing from more threads, and a fixed count keeps runs bit-for-bit equal.
     torch.set_num_threads(1)
     fresh: Agent | None = None
-    if resume and not path.is_file():
-        raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
+    if resume:
+        _check_resumable(directory)
     if not resume:  # bad overrides or env ids are refused before the folder is made
         _, values = apply_overrides(cls.default_config(env_id), overrides)
         fresh = cls.from_preset(env_id, seed=seed, **values)
@@ -189,6 +195,20 @@ def train_command(
             folder, cls, env_id, seed, steps, fresh, progress, overrides, eval_every, every,
             on_checkpoint,
         )  # fmt: skip
+
+
+def _check_resumable(directory: Path) -> None:
+    """Refuse ``--resume`` in one line unless ``directory`` holds a checkpoint file: a directory,
+    a pipe, a device or a dangling link at its name is named as what it is (reading a pipe or
+    ``/dev/zero`` would never end)."""
+    path = directory / CHECKPOINT
+    kind = not_a_file(path)
+    if kind == "nothing":
+        raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
+    if kind is not None:
+        raise CheckpointError(
+            f"{str(path)!r} is {kind}, not a checkpoint file; nothing to resume from it"
+        )
 
 
 def _train_in(
@@ -212,8 +232,7 @@ def _train_in(
     agent: Agent
     evaluations: list[dict[str, float]] = []
     if fresh is None:
-        if not path.is_file():
-            raise CheckpointError(f"nothing to resume: no {CHECKPOINT} in {str(directory)!r}")
+        _check_resumable(directory)
         document = checkpoint.read(path, algo=algo)
         # Compared before anything is built from the file: the env is the one named here.
         saved_env, saved_seed = document.get("env_id"), document.get("seed")

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rlverify.agents.runfolder import write_figure, write_text
+from rlverify.agents.runfolder import not_a_file, write_figure, write_text
 from rlverify.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -80,7 +80,7 @@ def read_evaluations(path: Path) -> list[dict[str, float]]:
     """The rows of ``evaluations.csv`` (:data:`EVALUATION_COLUMNS`, as numbers); none without the
     file. A file that cannot be read, lacks a column or holds a value that is not a finite number
     is a one-line ConfigError naming it and the row."""
-    if not path.is_file():
+    if not_a_file(path) == "nothing":
         return []
     rows = read_csv(path, EVALUATION_COLUMNS)
     return [{name: row[name] for name in EVALUATION_COLUMNS} for row in rows]
@@ -93,6 +93,9 @@ def read_csv(path: Path, columns: tuple[str, ...]) -> list[dict[str, float]]:
         ConfigError: the file cannot be read, lacks one of ``columns``, or a row holds a value that
             is not a finite number; naming the file (and the row).
     """
+    kind = not_a_file(path)
+    if kind is not None:  # a pipe would block the read forever, a device never end it
+        raise ConfigError(f"cannot read {str(path)!r}: it is {kind}, not a file")
     try:
         with path.open(newline="", encoding="utf-8") as handle:
             reader = csv.DictReader(handle)

@@ -142,6 +142,11 @@ class RunFolder:
             ) from None
         if is_file:
             raise RunFolderError(f"{str(path)!r} is a file, not a folder: choose another --out")
+        if path.is_symlink() and not path.exists():
+            raise RunFolderError(
+                f"{str(path)!r} is a symbolic link to {os.readlink(path)!r}, which is not a folder "
+                f"(it does not exist, or the link loops): choose another --out"
+            )
         if not self.create:
             return
         try:
@@ -171,6 +176,10 @@ class RunFolder:
                 raise RunFolderError(
                     f"{str(lock)!r} is a symbolic link, not rlverify's lock: rlverify never writes "
                     f"through a link; remove it and run again"
+                ) from None
+            if error.errno == errno.EISDIR:
+                raise RunFolderError(
+                    f"{str(lock)!r} is a directory, not rlverify's lock; remove it and run again"
                 ) from None
             raise RunFolderError(
                 f"cannot write in the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
@@ -278,6 +287,28 @@ def checkpoint_bytes(agent: Any) -> int:
     return total + 1_000_000
 
 
+def not_a_file(path: Path) -> str | None:
+    """What is at ``path`` when it is not a plain file (links followed), in words for a message:
+    ``"nothing"`` when nothing is there, ``"a directory"``, ``"a named pipe"``, ``"a device"``,
+    ``"a link to nothing"`` and so on; None for a plain file. Opening a pipe to read blocks until
+    someone writes, and a device such as ``/dev/zero`` never ends: neither is ever opened."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return "a link to nothing" if path.is_symlink() else "nothing"
+    except OSError as error:
+        return f"unreadable ({_reason(error)})"
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISFIFO(mode):
+        return "a named pipe"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "not a plain file"
+
+
 def _megabytes(n: int) -> str:
     return f"{n / 1e6:.1f} MB"
 
@@ -364,6 +395,7 @@ __all__ = [
     "RunFolder",
     "checkpoint_bytes",
     "holder",
+    "not_a_file",
     "replacing",
     "say",
     "signal_name",

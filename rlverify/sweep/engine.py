@@ -11,12 +11,13 @@ not run again, the others resume from their run folders' checkpoints.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +25,9 @@ from rlverify.agents.base import check_steps
 from rlverify.agents.commands import (
     SUMMARY,
 )
-from rlverify.agents.runfolder import RunFolder, write_text
+from rlverify.agents.runfolder import RunFolder, not_a_file, write_text
 from rlverify.errors import ConfigError
+from rlverify.sweep import leftovers
 from rlverify.sweep.plan import PRESETS, SWEEP_FILE, Plan, run_folder
 from rlverify.sweep.trial import run_trial
 
@@ -58,7 +60,9 @@ def require_ray(*, local: bool = False) -> Any:
     return ray
 
 
-def _progress_callback(total: int, finished: int, quiet: bool) -> Any:
+def _progress_callback(
+    total: int, finished: int, quiet: bool, on_start: Callable[[], None] = lambda: None
+) -> Any:
     from ray import tune
     from tqdm import tqdm
 
@@ -103,6 +107,12 @@ def _progress_callback(total: int, finished: int, quiet: bool) -> Any:
                 file=sys.stdout,
             )
             self.bar.update(1)
+
+        def on_trial_start(
+            self, iteration: int, trials: list[Any], trial: Any, **info: Any
+        ) -> None:
+            del iteration, trials, trial, info
+            on_start()  # the trial's worker is one more process to stop if the driver dies
 
         def on_trial_recover(
             self, iteration: int, trials: list[Any], trial: Any, **info: Any
@@ -168,7 +178,7 @@ def run_sweep(
         check_steps("--checkpoint-every", checkpoint_every)
     ray = require_ray(local=address is None)
     root = Path(out).resolve()
-    if resume and not (root / SWEEP_FILE).is_file():
+    if resume and not_a_file(root / SWEEP_FILE) == "nothing":
         raise ConfigError(f"nothing to resume: no {SWEEP_FILE} in {str(root)!r}")
     # The folder is this sweep's alone until it returns, Ray's run included: a second sweep (or
     # train) into it is refused, naming this one's PID, before it reads or writes anything.
@@ -304,9 +314,55 @@ def _sweep_in(
         "logging_level": logging.ERROR,
     }
     if address is None:
-        ray.init(address="local", num_cpus=cpus or os.cpu_count(), **options)
-    else:
-        ray.init(address=address, **options)
+        # A previous driver of this folder killed together with its watchdog may have left Ray's
+        # processes running; the lock says that driver is gone, so they are stopped now.
+        stopped = leftovers.stop_recorded(root)
+        if stopped:
+            print(
+                f"rlverify sweep: stopped what a killed driver of {str(root)!r} had left of its "
+                f"Ray (PIDs {', '.join(map(str, stopped))})",
+                file=sys.stderr,
+            )
+    with leftovers.watched(root) if address is None else _no_watchdog() as remember:
+        if address is None:
+            ray.init(address="local", num_cpus=cpus or os.cpu_count(), **options)
+        else:
+            ray.init(address=address, **options)
+        remember()
+        return _tune(
+            ray, tune, plan, root, pending, nodes, record, starts, storage=storage,
+            max_concurrent=max_concurrent, max_failures=max_failures, checkpoint_every=checkpoint_every, progress=progress,
+            callbacks=callbacks, remember=remember,
+        )  # fmt: skip
+
+
+@contextlib.contextmanager
+def _no_watchdog() -> Iterator[Callable[[], None]]:
+    """On a cluster Ray's processes are the cluster's, not this driver's: nothing is recorded."""
+    yield lambda: None
+
+
+def _tune(
+    ray: Any,
+    tune: Any,
+    plan: Plan,
+    root: Path,
+    pending: list[Any],
+    nodes: dict[str, dict[str, Any]],
+    record: Callable[[], None],
+    starts: int,
+    *,
+    storage: str | None,
+    max_concurrent: int | None,
+    max_failures: int,
+    checkpoint_every: int | None,
+    progress: bool,
+    callbacks: Sequence[Any],
+    remember: Callable[[], None],
+) -> dict[str, Any]:
+    """The Tune run of :func:`_sweep_in`, with Ray started; Ray is shut down when it returns."""
+    from rlverify.sweep.report import write_report
+
     try:
         nodes.update({n["node_id"]: n for n in _nodes(ray)})
         record()
@@ -346,7 +402,10 @@ def _sweep_in(
                     verbose=0,
                     callbacks=[
                         _progress_callback(
-                            len(plan.trials), len(plan.trials) - len(pending), not progress
+                            len(plan.trials),
+                            len(plan.trials) - len(pending),
+                            not progress,
+                            remember,
                         ),
                         *callbacks,
                     ],

@@ -18,7 +18,7 @@ import numpy as np
 
 from rlverify._version import __version__
 from rlverify.agents.commands import SUMMARY
-from rlverify.agents.runfolder import write_text
+from rlverify.agents.runfolder import not_a_file, write_text
 from rlverify.errors import ConfigError
 from rlverify.sweep import stats
 from rlverify.sweep.agreement import planned, refusal
@@ -37,11 +37,29 @@ def _not_json(constant: str) -> None:
     raise ValueError(f"{constant} is not a number JSON allows")
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """An object whose keys are each given once: readers differ on which of two values counts
+    (Python's the last, others the first), so a file that says both is not read at all."""
+    value = dict(pairs)
+    if len(value) != len(pairs):
+        seen: set[str] = set()
+        twice = next(key for key, _ in pairs if key in seen or seen.add(key))  # type: ignore[func-returns-value]
+        raise ValueError(f"the key {twice!r} is given twice")
+    return value
+
+
 def read_json(path: Path) -> dict[str, Any]:
     """The JSON object in ``path``; anything else (unreadable, truncated, ``NaN``, nested too deep
     to read, not an object) is a one-line ConfigError naming the file."""
+    kind = not_a_file(path)
+    if kind is not None:  # a pipe would block the read forever, a device never end it
+        raise ConfigError(f"cannot read {str(path)!r}: it is {kind}, not a file")
     try:
-        value = json.loads(path.read_text(encoding="utf-8"), parse_constant=_not_json)
+        value = json.loads(
+            path.read_text(encoding="utf-8"),
+            parse_constant=_not_json,
+            object_pairs_hook=_unique_keys,
+        )
     except RecursionError:
         raise ConfigError(f"cannot read {str(path)!r}: nested too deep") from None
     except (OSError, ValueError) as error:
@@ -105,6 +123,22 @@ def _checked(
             raise ConfigError(f"{str(path)!r}: {key} must be {what}, got {_short(document[key])}")
 
 
+_PLAN_KEYS = ("pairs", "seeds", "steps", "eval_every", "overrides")
+
+
+def _plan(path: Path, sweep: dict[str, Any]) -> Plan | None:
+    """The plan in ``sweep.json`` to check each run against; None where it holds no whole plan (a
+    report of run folders gathered by hand). A plan with every key, one of them of the wrong type,
+    is a one-line ConfigError: read as no plan, it would let every run through unchecked."""
+    document = sweep.get("plan")
+    if isinstance(document, dict) and all(key in document for key in _PLAN_KEYS):
+        try:
+            return Plan.from_dict(document)
+        except (TypeError, ConfigError) as error:
+            raise ConfigError(f"{str(path)!r}: {error}; no run can be checked against it") from None
+    return planned(document)
+
+
 def _short(value: object) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
@@ -163,7 +197,7 @@ def collect_runs(
     unfinished: list[str] = []
     refused: list[dict[str, str]] = []
     for folder in sorted(p for p in runs_dir.iterdir() if not p.name.startswith(".")):
-        if not folder.is_dir() or not (folder / SUMMARY).is_file():
+        if not folder.is_dir() or not_a_file(folder / SUMMARY) == "nothing":
             unfinished.append(folder.name)
             continue
         summary = read_json(folder / SUMMARY)
@@ -171,11 +205,15 @@ def collect_runs(
             unfinished.append(folder.name)
             continue
         _checked(folder / SUMMARY, summary, _SUMMARY_FIELDS)
-        trial = read_json(folder / TRIAL_FILE) if (folder / TRIAL_FILE).is_file() else {}
+        trial = (
+            read_json(folder / TRIAL_FILE) if not_a_file(folder / TRIAL_FILE) != "nothing" else {}
+        )
         _checked(folder / TRIAL_FILE, trial, _TRIAL_FIELDS)
         why = refusal(folder, summary, plan)
         if why is not None:
-            refused.append({"run": folder.name, "why": why})
+            # A reason quotes the file's values: a 10 MB string there is not printed whole.
+            short = why if len(why) <= 300 else why[:297] + "..."
+            refused.append({"run": folder.name, "why": short})
             continue
         runs.append(
             {
@@ -282,9 +320,9 @@ def build_report(directory: str | Path) -> dict[str, Any]:
     root = Path(directory)
     if not root.is_dir():
         raise ConfigError(f"{str(root)!r} does not exist or is not a folder")
-    sweep = read_json(root / SWEEP_FILE) if (root / SWEEP_FILE).is_file() else {}
+    sweep = read_json(root / SWEEP_FILE) if not_a_file(root / SWEEP_FILE) != "nothing" else {}
     engine = _engine(root / SWEEP_FILE, sweep)
-    runs, unfinished, refused = collect_runs(root, planned(sweep.get("plan")))
+    runs, unfinished, refused = collect_runs(root, _plan(root / SWEEP_FILE, sweep))
     nodes = list(engine.get("nodes") or [])
     known = {node.get("node_id") for node in nodes}
     for run in runs:  # a node that joined after the sweep started still ran trials

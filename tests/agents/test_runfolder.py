@@ -314,3 +314,24 @@ def test_without_fcntl_the_folder_is_checked_but_not_locked(
     (tmp_path / "file").write_text("x")
     with pytest.raises(RunFolderError, match="is a file"):
         RunFolder(tmp_path / "file").__enter__()
+
+
+# -- links and folders where they do not belong --------------------------------------------------------
+
+
+@pytest.mark.parametrize("target", ["nowhere", "loop"])
+def test_a_folder_that_is_a_link_to_no_folder_is_named(tmp_path: Path, target: str) -> None:
+    """``--out`` a dangling or looping link was 'cannot make the run folder: File exists'."""
+    (tmp_path / "out").symlink_to(tmp_path / target if target == "nowhere" else "out")
+    with pytest.raises(RunFolderError) as info:
+        RunFolder(tmp_path / "out").__enter__()
+    assert "is a symbolic link to" in _one_line(info.value)
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_a_lock_that_is_a_folder_is_named(tmp_path: Path) -> None:
+    """It was 'cannot write in the run folder: Is a directory', naming the folder, not the lock."""
+    (tmp_path / "run" / LOCK).mkdir(parents=True)
+    with pytest.raises(RunFolderError) as info:
+        RunFolder(tmp_path / "run").__enter__()
+    assert f"{str(tmp_path / 'run' / LOCK)!r} is a directory" in _one_line(info.value)

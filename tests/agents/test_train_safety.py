@@ -446,3 +446,43 @@ def test_ctrl_c_in_the_final_evaluation_writes_summary_json_without_it(
     assert code == 0, err
     summary = json.loads((tmp_path / "run" / SUMMARY).read_text())
     assert summary["eval_mean_return"] is not None and summary["eval_interrupted"] is False
+
+
+# -- what stands where a file should be ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("what", ["pipe", "folder", "dev-zero"])
+def test_resume_names_a_checkpoint_that_is_not_a_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], what: str
+) -> None:
+    """A pipe, a folder or a link to /dev/zero at checkpoint.pt: --resume said 'no checkpoint.pt'
+    (and a fresh run 'already holds a run; pass --resume'). It names what is there instead, and
+    never opens it (a pipe would block, /dev/zero never end)."""
+    out = tmp_path / "r"
+    out.mkdir()
+    if what == "pipe":
+        os.mkfifo(out / CHECKPOINT)
+    elif what == "folder":
+        (out / CHECKPOINT).mkdir()
+    else:
+        (out / CHECKPOINT).symlink_to("/dev/zero")
+    kind = {"pipe": "a named pipe", "folder": "a directory", "dev-zero": "a device"}[what]
+    code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--out", str(out), "--resume")
+    line = _one_line_error(code, err)
+    assert f"{str(out / CHECKPOINT)!r} is {kind}, not a checkpoint file" in line, line
+
+
+def test_an_empty_out_is_refused_not_the_current_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--out "$UNSET"`` trained into the current directory, among the user's own files."""
+    monkeypatch.chdir(tmp_path)
+    for argv in (("train", "dqn", "CartPole-v1", "--steps", "30"), ("report",),
+                 ("sweep", "dqn", "CartPole-v1", "--seeds", "0"), ("evaluate",)):  # fmt: skip
+        positional = argv[0] in ("report", "evaluate")
+        with pytest.raises(SystemExit) as info:
+            main([*argv, " "] if positional else [*argv, "--out", ""])
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert "names no folder" in err, err
+    assert list(tmp_path.iterdir()) == []

@@ -95,6 +95,35 @@ def test_an_edited_summary_is_refused_and_named(
     assert _refused(sweep) == [{"run": RUN, "why": why}]
 
 
+def test_a_refusal_quoting_a_huge_value_stays_short(
+    sweep: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An algorithm name of 10 MB in summary.json was quoted whole in the refusal: on the
+    terminal, in report.md and in report.json."""
+    _edit(sweep / "runs" / RUN / "summary.json", lambda s: s.update(algo="x" * 10_000_000))
+    assert main(["report", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    (refused,) = json.loads((sweep / "report.json").read_text())["refused"]
+    assert refused["why"].startswith("summary.json names the algorithm 'xxx")
+    assert len(refused["why"]) <= 300
+    assert len(out) < 2000 and (sweep / "report.md").stat().st_size < 5000
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("seeds", [False]), ("steps", "300"), ("overrides", [{"gamma": 0.5}]), ("pairs", "dqn")],
+)
+def test_a_plan_of_the_wrong_type_is_one_line_not_no_plan(
+    sweep: Path, field: str, value: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Such a plan was read as no plan at all, and every run counted unchecked."""
+    _edit(sweep / "sweep.json", lambda d: d["plan"].update({field: value}))
+    assert main(["report", str(sweep)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "sweep.json" in err and f"plan.{field}" in err, err
+    assert not (sweep / "report.json").exists()
+
+
 def test_a_run_copied_under_another_seed_is_refused_by_its_checkpoint(sweep: Path) -> None:
     """The folder and summary say seed 1, the checkpoint was trained with seed 0."""
     other = sweep / "runs" / "dqn-CartPole-v1-seed1"

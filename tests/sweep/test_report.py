@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -211,9 +212,37 @@ def _corrupt_evaluations(root: Path) -> None:
     path.write_text("step,train_seconds,train_cpu_seconds,mean_return,std_return\n1,2,3,x,5\n")
 
 
+def _replace_by(path: Path, what: str) -> None:
+    """Put a named pipe, a folder or a link to ``/dev/zero`` where the file ``path`` was: reading
+    the first blocks until someone writes, the last never ends."""
+    path.unlink()
+    if what == "pipe":
+        os.mkfifo(path)
+    elif what == "folder":
+        path.mkdir()
+    else:
+        path.symlink_to("/dev/zero")
+
+
+def _key_twice(root: Path) -> None:
+    text = _summary(root).read_text()
+    _summary(root).write_text(
+        text.replace('"eval_mean_return":', '"eval_mean_return": 1e3, "eval_mean_return":')
+    )
+
+
 @pytest.mark.parametrize(
     ("damage", "names"),
     [
+        (lambda r: _replace_by(_summary(r), "pipe"), ("seed1", "summary.json", "a named pipe")),
+        (lambda r: _replace_by(_summary(r), "folder"), ("seed1", "summary.json", "a directory")),
+        (lambda r: _replace_by(_summary(r), "zero"), ("seed1", "summary.json", "a device")),
+        (
+            lambda r: _replace_by(r / "runs" / "dqn-CartPole-v1-seed1" / "evaluations.csv", "pipe"),
+            ("seed1", "evaluations.csv", "a named pipe"),
+        ),
+        (lambda r: _replace_by(r / "sweep.json", "pipe"), ("sweep.json", "a named pipe")),
+        (_key_twice, ("seed1", "summary.json", "'eval_mean_return' is given twice")),
         (lambda r: _edit_summary(r, eval_std_return=_MISSING), ("seed1", "summary.json", "eval_std_return")),
         (lambda r: _edit_summary(r, eval_mean_return="30"), ("seed1", "summary.json", "eval_mean_return")),
         (lambda r: _edit_summary(r, seed="1"), ("seed1", "summary.json", "seed")),
@@ -242,7 +271,8 @@ def _corrupt_evaluations(root: Path) -> None:
         (_corrupt_evaluations, ("seed1", "evaluations.csv")),
     ],
     ids=[
-        "missing-key", "score-a-string", "seed-a-string", "threshold-a-string", "algo-a-list",
+        "summary-a-named-pipe", "summary-a-directory", "summary-a-link-to-dev-zero",
+        "evaluations-a-named-pipe", "sweep-a-named-pipe", "summary-a-key-twice", "missing-key", "score-a-string", "seed-a-string", "threshold-a-string", "algo-a-list",
         "negative-steps", "nan-score", "nested-100000-deep", "trial-numeric-node-id",
         "sweep-engine-a-string", "sweep-nodes-not-nodes", "sweep-truncated", "metrics-corrupt",
         "metrics-missing", "evaluations-corrupt",
