@@ -65,6 +65,9 @@ _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 _CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | getattr(os, "O_BINARY", 0)
 """How a temporary file is opened: a new file or nothing; never a link's target."""
 
+# os.replace takes the same dir_fd arguments as os.rename (one renameat), which is the one listed.
+_DIRECTORY_FD = os.open in os.supports_dir_fd and os.rename in os.supports_dir_fd
+
 _PID_WIDTH = 20
 """The lock holds its PID left-aligned in a field this wide (and a newline); a release writes blanks
 over it. A fixed width lets the field be rewritten without truncating the file."""
@@ -110,6 +113,8 @@ class RunFolder:
         self.removed: list[str] = []
         """Leftover temporary files removed on entering."""
         self._descriptor: int | None = None
+        self._folder: int | None = None
+        self._name = ""
 
     def __enter__(self) -> RunFolder:
         self._make()
@@ -117,10 +122,25 @@ class RunFolder:
         try:
             self._probe()
             self._clean()
+            self._hold()
         except BaseException:
             self._unlock()
             raise
         return self
+
+    def _hold(self) -> None:
+        """From here on, files written in the folder go into this folder (see :data:`_HELD`)."""
+        if not _DIRECTORY_FD or fcntl is None:
+            return
+        flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0)
+        try:
+            self._folder = os.open(self.path, flags)
+        except OSError as error:
+            raise RunFolderError(
+                f"cannot use the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
+            ) from None
+        self._name = os.path.abspath(self.path)
+        _HELD[self._name] = self._folder
 
     def __exit__(
         self,
@@ -217,6 +237,11 @@ class RunFolder:
         os.write(descriptor, f"{text:<{_PID_WIDTH}}\n".encode("ascii"))
 
     def _unlock(self) -> None:
+        folder, self._folder = self._folder, None
+        if folder is not None:
+            if _HELD.get(self._name) == folder:
+                del _HELD[self._name]
+            os.close(folder)
         descriptor, self._descriptor = self._descriptor, None
         if descriptor is not None:
             with contextlib.suppress(OSError):
@@ -313,12 +338,25 @@ def _megabytes(n: int) -> str:
     return f"{n / 1e6:.1f} MB"
 
 
+_HELD: dict[str, int] = {}
+"""The folders this process holds (absolute path as named: a descriptor of the folder opened when
+it was taken). A file written there goes into that folder, wherever it has since been moved, never
+into whatever now stands at its name (another folder, a link to one)."""
+
+
+def _held(target: Path) -> int | None:
+    return _HELD.get(os.path.abspath(target.parent)) if _DIRECTORY_FD else None
+
+
 def _create_beside(target: Path) -> tuple[int, Path]:
     """Create a new, empty file beside ``target`` (``.NAME.tmp-`` and 16 random hexadecimal digits)
     and open it for writing: created here or not at all (``O_EXCL``), never through a link."""
+    folder = _held(target)
     for _ in range(100):
         temporary = target.with_name(f".{target.name}.tmp-{secrets.token_hex(8)}")
         try:
+            if folder is not None:
+                return os.open(temporary.name, _CREATE, 0o666, dir_fd=folder), temporary
             return os.open(temporary, _CREATE, 0o666), temporary
         except FileExistsError:
             continue
@@ -336,16 +374,23 @@ def replacing(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
     """
     target = Path(path)
     descriptor, temporary = _create_beside(target)
+    folder = _held(target)
     replaced = False
     try:
         with os.fdopen(descriptor, "wb") as handle:
             yield handle
-        os.replace(temporary, target)
+        if folder is not None:
+            os.replace(temporary.name, target.name, src_dir_fd=folder, dst_dir_fd=folder)
+        else:
+            os.replace(temporary, target)
         replaced = True
     finally:
         if not replaced:
             with contextlib.suppress(OSError):
-                temporary.unlink()
+                if folder is not None:
+                    os.unlink(temporary.name, dir_fd=folder)
+                else:
+                    temporary.unlink()
 
 
 def write_bytes(path: str | os.PathLike[str], data: bytes) -> None:

@@ -335,3 +335,20 @@ def test_a_lock_that_is_a_folder_is_named(tmp_path: Path) -> None:
     with pytest.raises(RunFolderError) as info:
         RunFolder(tmp_path / "run").__enter__()
     assert f"{str(tmp_path / 'run' / LOCK)!r} is a directory" in _one_line(info.value)
+
+
+def test_a_held_folder_swapped_for_a_link_is_still_the_one_written(tmp_path: Path) -> None:
+    """The run folder moved away mid-run and a link to another folder put at its name: a save
+    wrote checkpoint.pt and metrics.csv through the link, into the other folder. Files go into the
+    folder the run holds, wherever it is now."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    with RunFolder(tmp_path / "run"):
+        (tmp_path / "run").rename(tmp_path / "moved")
+        (tmp_path / "run").symlink_to(elsewhere)
+        write_text(tmp_path / "run" / "metrics.csv", "step\n")
+        with runfolder.replacing(tmp_path / "run" / "checkpoint.pt") as handle:
+            handle.write(b"weights")
+    assert list(elsewhere.iterdir()) == []
+    assert (tmp_path / "moved" / "metrics.csv").read_text() == "step\n"
+    assert (tmp_path / "moved" / "checkpoint.pt").read_bytes() == b"weights"
