@@ -261,3 +261,44 @@ def test_a_killed_driver_resumes_without_rerunning_a_finished_trial(tmp_path: Pa
     report = json.loads((out / "report.json").read_text())
     assert [run["seed"] for run in report["runs"]] == [0, 1]
     assert report["unfinished"] == []
+
+
+def _ray_processes(root: Path) -> list[int]:
+    """The processes of the Ray a sweep into ``root`` started, from the record its driver keeps."""
+    from rlverify.sweep import leftovers
+
+    record = json.loads((root / leftovers.RECORD).read_text())
+    return [entry["pid"] for entry in record]
+
+
+def test_rays_processes_end_with_a_driver_killed_with_kill_9(tmp_path: Path) -> None:
+    """Ray's DashboardAgent and RuntimeEnvAgent outlived a ``kill -9`` of the driver by more than a
+    minute; the driver's watchdog stops every process the driver's Ray started within seconds."""
+    out = tmp_path / "sweep"
+    argv = ["sweep", "dqn", "CartPole-v1", "--seeds", "0", "--steps", "20000", "--set", FAST[0],
+            "--checkpoint-every", "500", "--out", str(out), "--no-progress"]  # fmt: skip
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "rlverify", *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    pids: list[int] = []
+    try:
+        deadline = time.monotonic() + 240
+        checkpoint = out / "runs" / "dqn-CartPole-v1-seed0" / CHECKPOINT
+        while time.monotonic() < deadline and driver.poll() is None and not checkpoint.is_file():
+            time.sleep(0.2)
+        assert checkpoint.is_file(), "the trial saved no checkpoint within 240 s"
+        pids = _ray_processes(out)
+        assert len(pids) >= 3  # the GCS, the raylet, its agents, the trial's worker
+    finally:
+        driver.kill()  # the driver alone, as `kill -9 PID` does; not its process group
+        driver.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not all(_gone(pid) for pid in pids):
+        time.sleep(0.2)
+    left = [pid for pid in pids if not _gone(pid)]
+    for pid in left:  # never leave them running, also when the test fails
+        os.kill(pid, signal.SIGKILL)
+    assert left == []
