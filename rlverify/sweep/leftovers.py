@@ -42,6 +42,15 @@ def _stat(pid: int) -> tuple[int, int] | None:
     return int(fields[1]), int(fields[19])
 
 
+def _is_rays(pid: int) -> bool:
+    """Whether ``pid``'s command line names Ray (``ray::...``, ``raylet``, ``gcs_server``, Ray's
+    scripts): a record planted in the folder cannot make a sweep stop any other process."""
+    try:
+        return b"ray" in (_PROC / str(pid) / "cmdline").read_bytes()
+    except OSError:
+        return False
+
+
 def descendants(pid: int) -> dict[int, int]:
     """Every live descendant of ``pid``, with its start time: ``{pid: start}``."""
     children: dict[int, list[tuple[int, int]]] = {}
@@ -89,13 +98,17 @@ def _recorded(path: Path) -> list[tuple[int, int]]:
 
 
 def stop_recorded(root: Path, *, grace: float = 5.0) -> list[int]:
-    """Stop every process in ``root``'s record that still runs with the start time recorded
-    (SIGTERM, then SIGKILL after ``grace`` seconds); remove the record. Returns the PIDs that were
+    """Stop every process in ``root``'s record that still runs with the start time recorded and
+    a command line that names Ray (SIGTERM, then SIGKILL after ``grace`` seconds); remove the record. Returns the PIDs that were
     still running."""
     path = root / RECORD
     if path.is_symlink() or not path.is_file():  # a record rlverify did not write is not obeyed
         return []
-    alive = [pid for pid, start in _recorded(path) if (_stat(pid) or (0, -1))[1] == start]
+    alive = [
+        pid
+        for pid, start in _recorded(path)
+        if (_stat(pid) or (0, -1))[1] == start and _is_rays(pid)
+    ]
     stopped = list(alive)
     for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, 1.0)):
         for pid in alive:

@@ -40,12 +40,22 @@ DRIVER = textwrap.dedent(
     from pathlib import Path
     from rlverify.sweep.leftovers import watched
     with watched(Path(sys.argv[1])) as remember:
-        helper = subprocess.Popen(["sleep", "300"], start_new_session=True)
+        helper = subprocess.Popen(
+            [sys.executable, "-c", "import time; time.sleep(300)", "ray::stand-in"],
+            start_new_session=True,
+        )
         remember()
         print(helper.pid, flush=True)
         time.sleep(300)
     """
 )
+
+
+def _sleeper(name: str) -> subprocess.Popen[bytes]:
+    """A process that sleeps, with ``name`` on its command line (Ray's say ``ray::...``)."""
+    return subprocess.Popen(
+        [sys.executable, "-c", "import time; time.sleep(300)", name], start_new_session=True
+    )
 
 
 def test_a_helper_of_a_driver_killed_with_kill_9_is_stopped(tmp_path: Path) -> None:
@@ -82,7 +92,7 @@ def test_a_helper_of_a_driver_killed_with_kill_9_is_stopped(tmp_path: Path) -> N
 
 def test_a_driver_that_ends_normally_leaves_no_record_and_stops_nothing(tmp_path: Path) -> None:
     """On a normal end (Ray shut down by the driver) nothing recorded is signalled."""
-    helper = subprocess.Popen(["sleep", "300"], start_new_session=True)
+    helper = _sleeper("ray::stand-in")
     try:
         with leftovers.watched(tmp_path) as remember:
             remember()  # records the helper: this process started it
@@ -97,30 +107,32 @@ def test_a_driver_that_ends_normally_leaves_no_record_and_stops_nothing(tmp_path
 
 def test_the_next_start_stops_what_the_record_lists_and_only_that(tmp_path: Path) -> None:
     """For a watchdog killed with its driver: the next sweep into the folder stops each listed
-    process whose start time is the recorded one; a PID whose start time differs (given since to
-    another process) is left alone."""
-    listed = subprocess.Popen(["sleep", "300"], start_new_session=True)
-    reused = subprocess.Popen(["sleep", "300"], start_new_session=True)
+    process whose start time is the recorded one and whose command line is Ray's; a PID whose
+    start time differs (given since to another process), or a process that is not Ray's, is left
+    alone."""
+    listed, reused, other = (_sleeper("ray::stand-in"), _sleeper("ray::stand-in"), _sleeper("mine"))
     try:
         start = leftovers.descendants(os.getpid())
         record = [
             {"pid": listed.pid, "start": start[listed.pid]},
             {"pid": reused.pid, "start": start[reused.pid] + 1},
+            {"pid": other.pid, "start": start[other.pid]},
         ]
         (tmp_path / leftovers.RECORD).write_text(json.dumps(record))
         assert leftovers.stop_recorded(tmp_path) == [listed.pid]
         assert listed.wait(timeout=10) == -signal.SIGTERM
         assert reused.poll() is None
+        assert other.poll() is None, "a record planted in the folder stopped a process not Ray's"
         assert not (tmp_path / leftovers.RECORD).exists()
     finally:
-        for process in (listed, reused):
+        for process in (listed, reused, other):
             if process.poll() is None:
                 process.kill()
                 process.wait()
 
 
 def test_a_record_that_is_a_link_is_not_obeyed(tmp_path: Path) -> None:
-    helper = subprocess.Popen(["sleep", "300"], start_new_session=True)
+    helper = _sleeper("ray::stand-in")
     try:
         start = leftovers.descendants(os.getpid())[helper.pid]
         (tmp_path / "elsewhere.json").write_text(json.dumps([{"pid": helper.pid, "start": start}]))
