@@ -13,7 +13,9 @@ import math
 import os
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 from rlverify._extras import missing_dependency
 from rlverify._version import __version__
@@ -394,12 +396,54 @@ def _dispatch(args: argparse.Namespace) -> int:
     return evaluate_command(args.directory, episodes=args.episodes, seed=args.seed)
 
 
+class _Stopped(BaseException):
+    """SIGTERM or SIGHUP where no command handles it (starting up, writing the last lines)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, frame: object) -> None:
+    del frame
+    raise _Stopped(signum)
+
+
+_ONE_LINE_SIGNALS = ("train", "evaluate", "report")
+"""The commands that SIGTERM and SIGHUP stop in one line wherever their own handlers are not in
+place: rlverify check and sweep manage their child processes on these signals themselves."""
+
+
+@contextlib.contextmanager
+def _stopped_in_one_line(command: str) -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`_Stopped` while the block runs (where they would end the
+    process without a word); a signal the caller ignores (``nohup``) stays ignored."""
+    previous: dict[int, Any] = {}
+    if command in _ONE_LINE_SIGNALS and threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            signum = getattr(signal, name, None)
+            if signum is not None and signal.getsignal(signum) is signal.SIG_DFL:
+                previous[signum] = signal.signal(signum, _raise_stopped)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return _dispatch(args)
+        with _stopped_in_one_line(args.command):
+            return _dispatch(args)
+    except _Stopped as stopped:
+        print(
+            f"rlverify {args.command}: stopped by {signal.Signals(stopped.signum).name}",
+            file=sys.stderr,
+        )
+        return 128 + stopped.signum
     except ModuleNotFoundError as error:
         missing = missing_dependency(error, args.command)
         if missing is None:

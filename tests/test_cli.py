@@ -187,3 +187,26 @@ def test_every_argument_of_every_command_has_help() -> None:
         if not isinstance(action, argparse._HelpAction) and not action.help
     ]
     assert bare == []
+
+
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])
+def test_a_signal_while_starting_is_one_line(
+    name: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGTERM or SIGHUP while `rlverify train` still imports torch ended it with no word (Ctrl-C
+    there was one line already). Now one line and 128 + the signal; the handlers go afterwards."""
+    import signal
+
+    import rlverify.cli
+
+    signum = getattr(signal, name)
+
+    def starting(args: object) -> int:
+        os.kill(os.getpid(), signum)
+        raise AssertionError("the signal did not stop the command")
+
+    monkeypatch.setattr(rlverify.cli, "_dispatch", starting)
+    before = signal.getsignal(signum)
+    assert main(["train", "dqn", "CartPole-v1"]) == 128 + signum
+    assert capsys.readouterr().err == f"rlverify train: stopped by {name}\n"
+    assert signal.getsignal(signum) is before
