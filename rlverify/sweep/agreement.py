@@ -19,6 +19,7 @@ from rlverify.agents.commands import CHECKPOINT, default_out
 from rlverify.agents.config import DDPGConfig, DQNConfig, SACConfig, config_to_dict
 from rlverify.agents.overrides import apply_overrides
 from rlverify.agents.presets import ddpg_config, dqn_config, sac_config
+from rlverify.agents.runfolder import not_a_file
 from rlverify.errors import RlverifyError
 from rlverify.sweep.plan import Plan
 
@@ -86,7 +87,10 @@ def refusal(folder: Path, summary: dict[str, Any], plan: Plan | None) -> str | N
             difference = _first_difference(config, config_to_dict(expected), "the plan gives")
             if difference is not None:
                 return f"summary.json's config has {difference}"
-    if (folder / CHECKPOINT).is_file():
+    kind = not_a_file(folder / CHECKPOINT)
+    if kind not in (None, "nothing"):  # never opened: a pipe would block, /dev/zero never end
+        return f"checkpoint.pt is {kind}, not a checkpoint file"
+    if kind is None:
         try:
             document = checkpoint.read(folder / CHECKPOINT, algo=algo)
         except RlverifyError as error:

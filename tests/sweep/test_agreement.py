@@ -5,6 +5,7 @@ named with the reason. One real 300-step run is trained for all of them (seconds
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -122,6 +123,24 @@ def test_a_plan_of_the_wrong_type_is_one_line_not_no_plan(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "sweep.json" in err and f"plan.{field}" in err, err
     assert not (sweep / "report.json").exists()
+
+
+@pytest.mark.parametrize("what", ["pipe", "folder", "dev-zero"])
+def test_a_checkpoint_that_is_not_a_file_is_refused_not_skipped(sweep: Path, what: str) -> None:
+    """A checkpoint replaced by a folder, a pipe or a link to /dev/zero was skipped, and the run
+    counted without the checkpoint check (a run copied under another seed passed that way)."""
+    path = sweep / "runs" / RUN / "checkpoint.pt"
+    path.unlink()
+    if what == "pipe":
+        os.mkfifo(path)
+    elif what == "folder":
+        path.mkdir()
+    else:
+        path.symlink_to("/dev/zero")
+    kind = {"pipe": "a named pipe", "folder": "a directory", "dev-zero": "a device"}[what]
+    assert _refused(sweep) == [
+        {"run": RUN, "why": f"checkpoint.pt is {kind}, not a checkpoint file"}
+    ]
 
 
 def test_a_run_copied_under_another_seed_is_refused_by_its_checkpoint(sweep: Path) -> None:
