@@ -201,6 +201,10 @@ class RunFolder:
                 raise RunFolderError(
                     f"{str(lock)!r} is a directory, not rlverify's lock; remove it and run again"
                 ) from None
+            if os.path.lexists(lock):  # the folder takes files; its lock is what refuses
+                raise RunFolderError(
+                    f"cannot open {str(lock)!r}, the {self.kind} folder's lock: {_reason(error)}"
+                ) from None
             raise RunFolderError(
                 f"cannot write in the {self.kind} folder {str(self.path)!r}: {_reason(error)}"
             ) from None

@@ -352,3 +352,20 @@ def test_a_held_folder_swapped_for_a_link_is_still_the_one_written(tmp_path: Pat
     assert list(elsewhere.iterdir()) == []
     assert (tmp_path / "moved" / "metrics.csv").read_text() == "step\n"
     assert (tmp_path / "moved" / "checkpoint.pt").read_bytes() == b"weights"
+
+
+@pytest.mark.skipif(shutil.which("chattr") is None, reason="needs chattr")
+def test_a_lock_that_cannot_be_opened_is_named(tmp_path: Path) -> None:
+    """An immutable lock (``chattr +i``: root cannot write it either) was 'cannot write in the run
+    folder', naming the folder, whose files are writable."""
+    lock = tmp_path / "run" / LOCK
+    lock.parent.mkdir()
+    lock.touch()
+    if subprocess.run(["chattr", "+i", str(lock)], capture_output=True).returncode != 0:
+        pytest.skip("the filesystem takes no immutable flag")
+    try:
+        with pytest.raises(RunFolderError) as info:
+            RunFolder(tmp_path / "run").__enter__()
+        assert f"cannot open {str(lock)!r}, the run folder's lock" in _one_line(info.value)
+    finally:
+        subprocess.run(["chattr", "-i", str(lock)], check=True)
