@@ -25,6 +25,8 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from rlverify.errors import SaveError
+
 RECORD = ".ray-processes.json"
 """The sweep folder's list of the processes its driver started: ``[{"pid": .., "start": ..}]``."""
 
@@ -79,7 +81,10 @@ def record(root: Path, *, exclude: int | None = None) -> None:
     if exclude is not None:
         started.pop(exclude, None)
     entries = [{"pid": pid, "start": start} for pid, start in sorted(started.items())]
-    write_text(root / RECORD, json.dumps(entries) + "\n")
+    # Best effort: a record that cannot be written (a folder planted at its name, a full disk)
+    # must not stop the sweep between Ray's start and its shutdown.
+    with contextlib.suppress(SaveError):
+        write_text(root / RECORD, json.dumps(entries) + "\n")
 
 
 def _recorded(path: Path) -> list[tuple[int, int]]:

@@ -142,3 +142,12 @@ def test_a_record_that_is_a_link_is_not_obeyed(tmp_path: Path) -> None:
     finally:
         helper.kill()
         helper.wait()
+
+
+def test_a_record_that_cannot_be_written_does_not_stop_the_sweep(tmp_path: Path) -> None:
+    """A folder planted at the record's name: recording is skipped, not an error between Ray's
+    start and its shutdown (which would leave Ray running)."""
+    (tmp_path / leftovers.RECORD).mkdir()
+    with leftovers.watched(tmp_path) as remember:
+        remember()
+    assert (tmp_path / leftovers.RECORD).is_dir()
