@@ -331,8 +331,9 @@ def _sweep_in(
         remember()
         return _tune(
             ray, tune, plan, root, pending, nodes, record, starts, storage=storage,
-            max_concurrent=max_concurrent, max_failures=max_failures, checkpoint_every=checkpoint_every, progress=progress,
-            callbacks=callbacks, remember=remember,
+            max_concurrent=max_concurrent, max_failures=max_failures,
+            checkpoint_every=checkpoint_every, progress=progress, callbacks=callbacks,
+            remember=remember,
         )  # fmt: skip
 
 
