@@ -45,12 +45,17 @@ def _stat(pid: int) -> tuple[int, int] | None:
 
 
 def _is_rays(pid: int) -> bool:
-    """Whether ``pid``'s command line names Ray (``ray::...``, ``raylet``, ``gcs_server``, Ray's
+    """Whether ``pid``'s command line is Ray's (a title ``ray::...``, or a program or script of
+    the installed ``ray`` package: the raylet, the GCS, the dashboard's and log monitor's
     scripts): a record planted in the folder cannot make a sweep stop any other process."""
     try:
-        return b"ray" in (_PROC / str(pid) / "cmdline").read_bytes()
+        arguments = (_PROC / str(pid) / "cmdline").read_bytes().split(b"\0")
     except OSError:
         return False
+    return any(
+        argument.startswith(b"ray::") or b"/site-packages/ray/" in argument
+        for argument in arguments
+    )
 
 
 def descendants(pid: int) -> dict[int, int]:
