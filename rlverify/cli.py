@@ -13,7 +13,9 @@ import math
 import os
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 from rlverify._extras import missing_dependency
 from rlverify._version import __version__
@@ -28,6 +30,16 @@ def _positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {value}")
     return value
+
+
+def _folder(text: str) -> str:
+    """A folder name that names something: an empty ``--out ""`` (an unset shell variable) would
+    mean the current directory, and a run would write its files among the user's own."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} names no folder (an unset variable?); give a folder's name"
+        )
+    return text
 
 
 def _positive_float(text: str) -> float:
@@ -193,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--out",
         default=None,
+        type=_folder,
         metavar="DIR",
         help="run folder (default: runs/ALGO-ENV_ID-seedSEED in the current directory)",
     )
@@ -243,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--out",
         default=None,
+        type=_folder,
         metavar="DIR",
         help="sweep folder (default: sweeps/ALGO-ENV_ID... in the current directory)",
     )
@@ -284,7 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Read DIR/runs/*/ and write DIR/report.json, report.md, curves.png, "
         "returns.png and profile.png; print the table.",
     )
-    report.add_argument("directory", metavar="DIR", help="a folder that 'rlverify sweep' wrote")
+    report.add_argument(
+        "directory", type=_folder, metavar="DIR", help="a folder that 'rlverify sweep' wrote"
+    )
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -293,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluation episodes.",
     )
     evaluate.add_argument(
-        "directory", metavar="DIR", help="a run folder that 'rlverify train' wrote"
+        "directory", type=_folder, metavar="DIR", help="a run folder that 'rlverify train' wrote"
     )
     evaluate.add_argument(
         "--episodes",
@@ -380,12 +396,54 @@ def _dispatch(args: argparse.Namespace) -> int:
     return evaluate_command(args.directory, episodes=args.episodes, seed=args.seed)
 
 
+class _Stopped(BaseException):
+    """SIGTERM or SIGHUP where no command handles it (starting up, writing the last lines)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, frame: object) -> None:
+    del frame
+    raise _Stopped(signum)
+
+
+_ONE_LINE_SIGNALS = ("train", "evaluate", "report")
+"""The commands that SIGTERM and SIGHUP stop in one line wherever their own handlers are not in
+place: rlverify check and sweep manage their child processes on these signals themselves."""
+
+
+@contextlib.contextmanager
+def _stopped_in_one_line(command: str) -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`_Stopped` while the block runs (where they would end the
+    process without a word); a signal the caller ignores (``nohup``) stays ignored."""
+    previous: dict[int, Any] = {}
+    if command in _ONE_LINE_SIGNALS and threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            signum = getattr(signal, name, None)
+            if signum is not None and signal.getsignal(signum) is signal.SIG_DFL:
+                previous[signum] = signal.signal(signum, _raise_stopped)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return _dispatch(args)
+        with _stopped_in_one_line(args.command):
+            return _dispatch(args)
+    except _Stopped as stopped:
+        print(
+            f"rlverify {args.command}: stopped by {signal.Signals(stopped.signum).name}",
+            file=sys.stderr,
+        )
+        return 128 + stopped.signum
     except ModuleNotFoundError as error:
         missing = missing_dependency(error, args.command)
         if missing is None:

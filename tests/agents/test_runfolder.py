@@ -314,3 +314,58 @@ def test_without_fcntl_the_folder_is_checked_but_not_locked(
     (tmp_path / "file").write_text("x")
     with pytest.raises(RunFolderError, match="is a file"):
         RunFolder(tmp_path / "file").__enter__()
+
+
+# -- links and folders where they do not belong --------------------------------------------------------
+
+
+@pytest.mark.parametrize("target", ["nowhere", "loop"])
+def test_a_folder_that_is_a_link_to_no_folder_is_named(tmp_path: Path, target: str) -> None:
+    """``--out`` a dangling or looping link was 'cannot make the run folder: File exists'."""
+    (tmp_path / "out").symlink_to(tmp_path / target if target == "nowhere" else "out")
+    with pytest.raises(RunFolderError) as info:
+        RunFolder(tmp_path / "out").__enter__()
+    assert "is a symbolic link to" in _one_line(info.value)
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_a_lock_that_is_a_folder_is_named(tmp_path: Path) -> None:
+    """It was 'cannot write in the run folder: Is a directory', naming the folder, not the lock."""
+    (tmp_path / "run" / LOCK).mkdir(parents=True)
+    with pytest.raises(RunFolderError) as info:
+        RunFolder(tmp_path / "run").__enter__()
+    assert f"{str(tmp_path / 'run' / LOCK)!r} is a directory" in _one_line(info.value)
+
+
+def test_a_held_folder_swapped_for_a_link_is_still_the_one_written(tmp_path: Path) -> None:
+    """The run folder moved away mid-run and a link to another folder put at its name: a save
+    wrote checkpoint.pt and metrics.csv through the link, into the other folder. Files go into the
+    folder the run holds, wherever it is now."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    with RunFolder(tmp_path / "run"):
+        (tmp_path / "run").rename(tmp_path / "moved")
+        (tmp_path / "run").symlink_to(elsewhere)
+        write_text(tmp_path / "run" / "metrics.csv", "step\n")
+        with runfolder.replacing(tmp_path / "run" / "checkpoint.pt") as handle:
+            handle.write(b"weights")
+    assert list(elsewhere.iterdir()) == []
+    assert (tmp_path / "moved" / "metrics.csv").read_text() == "step\n"
+    assert (tmp_path / "moved" / "checkpoint.pt").read_bytes() == b"weights"
+
+
+@pytest.mark.skipif(shutil.which("chattr") is None, reason="needs chattr")
+def test_a_lock_that_cannot_be_opened_is_named(tmp_path: Path) -> None:
+    """An immutable lock (``chattr +i``: root cannot write it either) was 'cannot write in the run
+    folder', naming the folder, whose files are writable."""
+    lock = tmp_path / "run" / LOCK
+    lock.parent.mkdir()
+    lock.touch()
+    if subprocess.run(["chattr", "+i", str(lock)], capture_output=True).returncode != 0:
+        pytest.skip("the filesystem takes no immutable flag")
+    try:
+        with pytest.raises(RunFolderError) as info:
+            RunFolder(tmp_path / "run").__enter__()
+        assert f"cannot open {str(lock)!r}, the run folder's lock" in _one_line(info.value)
+    finally:
+        subprocess.run(["chattr", "-i", str(lock)], check=True)

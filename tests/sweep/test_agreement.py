@@ -5,6 +5,7 @@ named with the reason. One real 300-step run is trained for all of them (seconds
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -93,6 +94,53 @@ def test_an_edited_summary_is_refused_and_named(
 ) -> None:
     _edit(sweep / "runs" / RUN / "summary.json", change)
     assert _refused(sweep) == [{"run": RUN, "why": why}]
+
+
+def test_a_refusal_quoting_a_huge_value_stays_short(
+    sweep: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An algorithm name of 10 MB in summary.json was quoted whole in the refusal: on the
+    terminal, in report.md and in report.json."""
+    _edit(sweep / "runs" / RUN / "summary.json", lambda s: s.update(algo="x" * 10_000_000))
+    assert main(["report", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    (refused,) = json.loads((sweep / "report.json").read_text())["refused"]
+    assert refused["why"].startswith("summary.json names the algorithm 'xxx")
+    assert len(refused["why"]) <= 300
+    assert len(out) < 2000 and (sweep / "report.md").stat().st_size < 5000
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("seeds", [False]), ("steps", "300"), ("overrides", [{"gamma": 0.5}]), ("pairs", "dqn")],
+)
+def test_a_plan_of_the_wrong_type_is_one_line_not_no_plan(
+    sweep: Path, field: str, value: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Such a plan was read as no plan at all, and every run counted unchecked."""
+    _edit(sweep / "sweep.json", lambda d: d["plan"].update({field: value}))
+    assert main(["report", str(sweep)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "sweep.json" in err and f"plan.{field}" in err, err
+    assert not (sweep / "report.json").exists()
+
+
+@pytest.mark.parametrize("what", ["pipe", "folder", "dev-zero"])
+def test_a_checkpoint_that_is_not_a_file_is_refused_not_skipped(sweep: Path, what: str) -> None:
+    """A checkpoint replaced by a folder, a pipe or a link to /dev/zero was skipped, and the run
+    counted without the checkpoint check (a run copied under another seed passed that way)."""
+    path = sweep / "runs" / RUN / "checkpoint.pt"
+    path.unlink()
+    if what == "pipe":
+        os.mkfifo(path)
+    elif what == "folder":
+        path.mkdir()
+    else:
+        path.symlink_to("/dev/zero")
+    kind = {"pipe": "a named pipe", "folder": "a directory", "dev-zero": "a device"}[what]
+    assert _refused(sweep) == [
+        {"run": RUN, "why": f"checkpoint.pt is {kind}, not a checkpoint file"}
+    ]
 
 
 def test_a_run_copied_under_another_seed_is_refused_by_its_checkpoint(sweep: Path) -> None:
