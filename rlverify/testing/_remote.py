@@ -23,8 +23,8 @@ from rlverify.testing._replies import (
     Reply,
     advance_generators,
     check_same_kind,
+    greeting,
     raised_exception,
-    signature_of,
     warning_category,
 )
 from rlverify.testing._wire import MAX_TIMES, ProtocolError, read_array
@@ -38,20 +38,15 @@ class RemoteFunction:
     def __init__(
         self, child: Child, hello: Any, target: str, deadline: float, torch_used: bool
     ) -> None:
-        if not isinstance(hello, dict):
-            raise ProtocolError("the child's first message is not a greeting")
+        name, signature = greeting(hello, "function")
         self.child = child
         self.target = target
         self.deadline = deadline
         self.torch_used = torch_used
-        name = hello.get("name")
-        # printed in reports (an adapter's text): a name, not text the child chose
-        fits = isinstance(name, str) and name.isidentifier() and len(name) <= 100
-        self.__name__ = self.__qualname__ = name if fits else "function"
+        self.__name__ = self.__qualname__ = name
         self.history = {}
-        parameters = hello.get("signature")
-        if parameters is not None:
-            self.__signature__ = signature_of(parameters)
+        if signature is not None:
+            self.__signature__ = signature
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         __tracebackhide__ = True

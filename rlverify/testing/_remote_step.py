@@ -18,7 +18,7 @@ from rlverify.errors import ConfigError
 from rlverify.registry.steps.cases import Arrays, StepCase
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.testing._child_process import Child, ChildEnded, Stop, ended_message
-from rlverify.testing._replies import signature_of
+from rlverify.testing._replies import greeting
 from rlverify.testing._update_wire import case_document, conventions_document, run_from
 from rlverify.testing._wire import ProtocolError
 from rlverify.testing.conventions import Conventions
@@ -38,18 +38,13 @@ class RemoteStep(SteppedElsewhere):
     """Stands for the user's step in the parent: each case is run by the child."""
 
     def __init__(self, child: Child, hello: Any, target: str, deadline: float) -> None:
-        if not isinstance(hello, dict):
-            raise ProtocolError("the child's first message is not a greeting")
+        name, signature = greeting(hello, "step")
         self.child = child
         self.target = target
         self.deadline = deadline
-        name = hello.get("name")
-        # printed in reports: a name, not text the child chose
-        fits = isinstance(name, str) and name.isidentifier() and len(name) <= 100
-        self.__name__ = self.__qualname__ = name if fits else "step"
-        parameters = hello.get("signature")
-        if parameters is not None:
-            self.__signature__ = signature_of(parameters)
+        self.__name__ = self.__qualname__ = name
+        if signature is not None:
+            self.__signature__ = signature
 
     def run_case(
         self,

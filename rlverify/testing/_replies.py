@@ -103,6 +103,19 @@ def advance_generators(names: Any) -> None:
             torch.rand(1)
 
 
+def greeting(hello: Any, fallback: str) -> tuple[str, inspect.Signature | None]:
+    """The name and the signature the child's first message gives its function or step. The name
+    is printed in reports (in an adapter's text): an identifier, else ``fallback``, never text the
+    child chose."""
+    if not isinstance(hello, dict):
+        raise ProtocolError("the child's first message is not a greeting")
+    name = hello.get("name")
+    if not (isinstance(name, str) and name.isidentifier() and len(name) <= 100):
+        name = fallback
+    parameters = hello.get("signature")
+    return name, None if parameters is None else signature_of(parameters)
+
+
 def signature_of(parameters: Any) -> inspect.Signature:
     if not isinstance(parameters, list) or len(parameters) > 100:
         raise ProtocolError("a signature must be a list of parameters")

@@ -15,9 +15,12 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rlverify.errors import ConfigError
+
+if TYPE_CHECKING:
+    from rlverify.testing import EquationMismatch, UpdateMismatch
 
 __all__ = ["DEADLINE", "PROGRESS_EVERY", "TIME_LIMIT", "check_command", "load_target"]
 
@@ -271,10 +274,7 @@ def _check_equation(
 ) -> tuple[int, str]:
     """Run :func:`~rlverify.testing.check_equation` here, on a stand-in that has the child
     evaluate each call; the exit code and what to print before it."""
-    from rlverify._extras import missing_dependency
     from rlverify.testing import Conventions, EquationMismatch, check_equation
-    from rlverify.testing._check_child import describe
-    from rlverify.testing._child_process import Stop
     from rlverify.testing._remote import RemoteFunction
     from rlverify.testing._wire import ProtocolError
 
@@ -282,28 +282,16 @@ def _check_equation(
         function = RemoteFunction(child, hello, target, deadline, backend == "torch")
     except ProtocolError as error:
         return 1, f"the process running {target} broke the protocol ({error}); the check fails"
-    try:
-        report = check_equation(
+    return _decided(
+        lambda: check_equation(
             name,
             function,
             backend=backend,  # type: ignore[arg-type]
             max_examples=examples,
             conventions=Conventions(**options["conventions"]),
-        )
-    except EquationMismatch as mismatch:
-        return 1, mismatch.report()
-    except Stop as stop:
-        return 1, stop.message
-    except ConfigError:
-        raise
-    except ModuleNotFoundError as error:
-        missing = missing_dependency(error, "check")
-        if missing is None:
-            return 1, f"the check raised {describe(error)}"
-        raise ConfigError(str(missing)) from None
-    except Exception as error:  # anything else the check let through: a failure, never a pass
-        return 1, f"the check ended with {describe(error)}"
-    return 0, str(report)
+        ),
+        EquationMismatch,
+    )
 
 
 def _prepare_update() -> None:
@@ -323,10 +311,7 @@ def _check_update(
 ) -> tuple[int, str]:
     """Run :func:`~rlverify.testing.check_update` here, on a stand-in whose cases the child runs
     (:mod:`rlverify.testing._remote_step`); the exit code and what to print before it."""
-    from rlverify._extras import missing_dependency
     from rlverify.testing import Conventions, TargetUpdate, UpdateMismatch, check_update
-    from rlverify.testing._check_child import describe
-    from rlverify.testing._child_process import Stop
     from rlverify.testing._remote_step import RemoteStep
     from rlverify.testing._wire import ProtocolError
 
@@ -335,8 +320,8 @@ def _check_update(
     except ProtocolError as error:
         return 1, f"the process running {target} broke the protocol ({error}); the check fails"
     declared = options.get("target_update")
-    try:
-        report = check_update(
+    return _decided(
+        lambda: check_update(
             name,
             step,
             max_examples=examples,
@@ -344,9 +329,24 @@ def _check_update(
             max_grad_norm=options["max_grad_norm"],
             conventions=Conventions(**options["conventions"]),
             target_update=None if declared is None else TargetUpdate(**declared),
-        )
-    except UpdateMismatch as mismatch:
-        return 1, mismatch.report()
+        ),
+        UpdateMismatch,
+    )
+
+
+def _decided(
+    check: Callable[[], object], mismatch: type[EquationMismatch] | type[UpdateMismatch]
+) -> tuple[int, str]:
+    """Run ``check`` here, in the parent: the exit code and what to print before it. Only a
+    check that returns is a pass; whatever else it lets through is a failure."""
+    from rlverify._extras import missing_dependency
+    from rlverify.testing._check_child import describe
+    from rlverify.testing._child_process import Stop
+
+    try:
+        report = check()
+    except mismatch as failed:
+        return 1, failed.report()
     except Stop as stop:
         return 1, stop.message
     except ConfigError:
