@@ -170,6 +170,7 @@ def test_a_sac_step_that_samples_normal_rsample_agrees_with_the_noise_in_its_ord
     check_update("sac", _own_noise_sac("noise", "next_noise"), max_examples=10)
 
 
+@pytest.mark.slow  # each failing SAC check runs a diagnosis: 5-15 s
 @pytest.mark.parametrize("order", [(), ("next_noise", "noise")], ids=["own draws", "swapped"])
 def test_the_sac_step_with_its_own_draws_or_the_order_swapped_is_caught(order: Any) -> None:
     with pytest.raises(UpdateMismatch):

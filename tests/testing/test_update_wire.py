@@ -94,8 +94,18 @@ _SAME = [
 ]
 
 
+_SLOW = {"td3_done_is_terminated_or_truncated"}
+"""Steps whose failing check (a diagnosis, twice) takes tens of seconds: the slow tier's."""
+
+
 @pytest.mark.parametrize(
-    ("algorithm", "step", "options"), _SAME, ids=[f"{a}-{s.__name__}" for a, s, _ in _SAME]
+    ("algorithm", "step", "options"),
+    [
+        pytest.param(
+            a, s, o, id=f"{a}-{s.__name__}", marks=[pytest.mark.slow] if s.__name__ in _SLOW else []
+        )
+        for a, s, o in _SAME
+    ],
 )
 def test_the_kit_gives_the_same_report_through_the_wire(
     algorithm: str, step: Callable[..., Any], options: dict[str, Any]
@@ -279,7 +289,13 @@ def _request() -> dict[str, Any]:
     return request
 
 
-@pytest.mark.parametrize("install", [True, False], ids=["noise-installed", "own-draws"])
+@pytest.mark.parametrize(
+    "install",
+    [
+        pytest.param(True, id="noise-installed"),
+        pytest.param(False, id="own-draws", marks=pytest.mark.slow),  # a diagnosis, twice
+    ],
+)
 def test_a_step_that_takes_the_context_gets_it_in_the_child(install: bool) -> None:
     """A TD3 step that declares ``context`` and draws ``torch.randn``: in the child it gets the
     call's context, so with the kit's noise installed it passes through the wire with the
