@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Callable
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -240,3 +242,21 @@ def meta_tensor(shape: tuple[int, ...], dtype: Any = None) -> Any:
     import torch
 
     return torch.zeros(shape, dtype=dtype or torch.float32, device="meta")
+
+
+NOT_A_FILE = {"pipe": "a named pipe", "folder": "a directory", "dev-zero": "a device"}
+"""What rlverify's one-line errors call each thing :func:`put_not_a_file` can put in a file's
+place."""
+
+
+def put_not_a_file(path: Path, what: str) -> None:
+    """Put a named pipe, a folder or a link to ``/dev/zero`` (``what``: a key of
+    :data:`NOT_A_FILE`) where the file ``path`` is or would be: reading the first blocks until
+    someone writes, the last never ends."""
+    path.unlink(missing_ok=True)
+    if what == "pipe":
+        os.mkfifo(path)
+    elif what == "folder":
+        path.mkdir()
+    else:
+        path.symlink_to("/dev/zero")

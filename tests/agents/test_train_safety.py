@@ -29,6 +29,7 @@ from rlverify.agents import DQN
 from rlverify.agents.commands import CHECKPOINT, SUMMARY
 from rlverify.agents.runfolder import LOCK
 from rlverify.cli import main
+from tests.helpers import NOT_A_FILE, put_not_a_file
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -460,16 +461,10 @@ def test_resume_names_a_checkpoint_that_is_not_a_file(
     never opens it (a pipe would block, /dev/zero never end)."""
     out = tmp_path / "r"
     out.mkdir()
-    if what == "pipe":
-        os.mkfifo(out / CHECKPOINT)
-    elif what == "folder":
-        (out / CHECKPOINT).mkdir()
-    else:
-        (out / CHECKPOINT).symlink_to("/dev/zero")
-    kind = {"pipe": "a named pipe", "folder": "a directory", "dev-zero": "a device"}[what]
+    put_not_a_file(out / CHECKPOINT, what)
     code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--out", str(out), "--resume")
     line = _one_line_error(code, err)
-    assert f"{str(out / CHECKPOINT)!r} is {kind}, not a checkpoint file" in line, line
+    assert f"{str(out / CHECKPOINT)!r} is {NOT_A_FILE[what]}, not a checkpoint file" in line, line
 
 
 def test_an_empty_out_is_refused_not_the_current_directory(

@@ -5,7 +5,6 @@ named with the reason. One real 300-step run is trained for all of them (seconds
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -16,6 +15,7 @@ import pytest
 from rlverify.agents.commands import train_command
 from rlverify.cli import main
 from rlverify.sweep.report import build_report
+from tests.helpers import NOT_A_FILE, put_not_a_file
 from tests.sweep import fake_ray
 
 RUN = "dqn-CartPole-v1-seed0"
@@ -129,17 +129,9 @@ def test_a_plan_of_the_wrong_type_is_one_line_not_no_plan(
 def test_a_checkpoint_that_is_not_a_file_is_refused_not_skipped(sweep: Path, what: str) -> None:
     """A checkpoint replaced by a folder, a pipe or a link to /dev/zero was skipped, and the run
     counted without the checkpoint check (a run copied under another seed passed that way)."""
-    path = sweep / "runs" / RUN / "checkpoint.pt"
-    path.unlink()
-    if what == "pipe":
-        os.mkfifo(path)
-    elif what == "folder":
-        path.mkdir()
-    else:
-        path.symlink_to("/dev/zero")
-    kind = {"pipe": "a named pipe", "folder": "a directory", "dev-zero": "a device"}[what]
+    put_not_a_file(sweep / "runs" / RUN / "checkpoint.pt", what)
     assert _refused(sweep) == [
-        {"run": RUN, "why": f"checkpoint.pt is {kind}, not a checkpoint file"}
+        {"run": RUN, "why": f"checkpoint.pt is {NOT_A_FILE[what]}, not a checkpoint file"}
     ]
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from rlverify.cli import main
 from rlverify.sweep import stats
 from rlverify.sweep.plots import learning_curves
 from rlverify.sweep.report import build_report
+from tests.helpers import put_not_a_file
 
 SCORES = [10.0, 20.0, 30.0, 40.0, 1000.0]
 REACHED_AT = [None, None, (5000, 5.0), (3000, 3.0), (7000, 7.0)]
@@ -212,18 +212,6 @@ def _corrupt_evaluations(root: Path) -> None:
     path.write_text("step,train_seconds,train_cpu_seconds,mean_return,std_return\n1,2,3,x,5\n")
 
 
-def _replace_by(path: Path, what: str) -> None:
-    """Put a named pipe, a folder or a link to ``/dev/zero`` where the file ``path`` was: reading
-    the first blocks until someone writes, the last never ends."""
-    path.unlink()
-    if what == "pipe":
-        os.mkfifo(path)
-    elif what == "folder":
-        path.mkdir()
-    else:
-        path.symlink_to("/dev/zero")
-
-
 def _key_twice(root: Path) -> None:
     text = _summary(root).read_text()
     _summary(root).write_text(
@@ -234,14 +222,14 @@ def _key_twice(root: Path) -> None:
 @pytest.mark.parametrize(
     ("damage", "names"),
     [
-        (lambda r: _replace_by(_summary(r), "pipe"), ("seed1", "summary.json", "a named pipe")),
-        (lambda r: _replace_by(_summary(r), "folder"), ("seed1", "summary.json", "a directory")),
-        (lambda r: _replace_by(_summary(r), "zero"), ("seed1", "summary.json", "a device")),
+        (lambda r: put_not_a_file(_summary(r), "pipe"), ("seed1", "summary.json", "a named pipe")),
+        (lambda r: put_not_a_file(_summary(r), "folder"), ("seed1", "summary.json", "a directory")),
+        (lambda r: put_not_a_file(_summary(r), "dev-zero"), ("seed1", "summary.json", "a device")),
         (
-            lambda r: _replace_by(r / "runs" / "dqn-CartPole-v1-seed1" / "evaluations.csv", "pipe"),
+            lambda r: put_not_a_file(r / "runs" / "dqn-CartPole-v1-seed1" / "evaluations.csv", "pipe"),
             ("seed1", "evaluations.csv", "a named pipe"),
         ),
-        (lambda r: _replace_by(r / "sweep.json", "pipe"), ("sweep.json", "a named pipe")),
+        (lambda r: put_not_a_file(r / "sweep.json", "pipe"), ("sweep.json", "a named pipe")),
         (_key_twice, ("seed1", "summary.json", "'eval_mean_return' is given twice")),
         (lambda r: _edit_summary(r, eval_std_return=_MISSING), ("seed1", "summary.json", "eval_std_return")),
         (lambda r: _edit_summary(r, eval_mean_return="30"), ("seed1", "summary.json", "eval_mean_return")),
