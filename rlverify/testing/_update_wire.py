@@ -183,6 +183,16 @@ def _object(document: Any, keys: set[str], what: str) -> dict[str, Any]:
     return result
 
 
+def _triples(document: Any, limit: int, records: str, record: str) -> list[list[Any]]:
+    """The first ``limit`` entries of a list of three-item records, each checked to be one
+    (``records``, ``record``: what the list and one entry are, for the message)."""
+    _require(isinstance(document, list), f"{records} are not a list")
+    entries: list[list[Any]] = document[:limit]
+    for item in entries:
+        _require(isinstance(item, list) and len(item) == 3, f"{record} is not a record")
+    return entries
+
+
 def _index(value: Any, limit: int, what: str) -> int:
     _require(type(value) is int and 0 <= value < limit, f"{what} is not one of the calls")
     result: int = value
@@ -336,12 +346,11 @@ def run_from(
         previous = end
     warned = top["warned"]
     _require(isinstance(warned, list) and len(warned) <= _MAX_EVENTS, "warnings are not a list")
-    modified = top["modified_batch"]
-    _require(isinstance(modified, list), "the changed batches are not a list")
+    limit = _MAX_EVENTS * calls_in_case
     modified_batch = []
-    for item in modified[: _MAX_EVENTS * calls_in_case]:
-        _require(isinstance(item, list) and len(item) == 3, "a changed batch is not a record")
-        at, field, during = item
+    for at, field, during in _triples(
+        top["modified_batch"], limit, "the changed batches", "a changed batch"
+    ):
         _require(field in _BATCH_FIELDS, "a changed batch names no field of a batch")
         modified_batch.append(
             (
@@ -350,12 +359,10 @@ def run_from(
                 _index(during, expected_calls, "a changed batch"),
             )
         )
-    changed = top["settings_changed"]
-    _require(isinstance(changed, list), "the changed settings are not a list")
     settings_changed = []
-    for item in changed[: _MAX_EVENTS * calls_in_case]:
-        _require(isinstance(item, list) and len(item) == 3, "a changed setting is not a record")
-        at, optimizer, setting = item
+    for at, optimizer, setting in _triples(
+        top["settings_changed"], limit, "the changed settings", "a changed setting"
+    ):
         _require(optimizer in owned, "a changed setting names no optimiser of the case")
         settings_changed.append(
             (
@@ -364,12 +371,10 @@ def run_from(
                 _text(setting, "a setting"),
             )
         )
-    altered = top["altered_steps"]
-    _require(isinstance(altered, list), "the altered optimiser steps are not a list")
     altered_steps = []
-    for item in altered[: _MAX_EVENTS * calls_in_case]:
-        _require(isinstance(item, list) and len(item) == 3, "an altered step is not a record")
-        at, optimizer, difference = item
+    for at, optimizer, difference in _triples(
+        top["altered_steps"], limit, "the altered optimiser steps", "an altered step"
+    ):
         _require(optimizer in owned, "an altered step names no optimiser of the case")
         _require(
             type(difference) in (int, float) and difference > 0,
