@@ -341,9 +341,9 @@ def _replayed_difference(
         a, e = _numpy(actual), _numpy(expected)
         if a.shape != e.shape:
             return float(np.finfo(np.float64).max)
-        excess = np.abs(a - e) - (1e-6 + 1e-5 * np.abs(e))
-        if excess.size and float(excess.max()) > 0:
-            worst = max(worst, float(np.abs(a - e).max()))
+        gap = np.abs(a - e)
+        if bool((gap > 1e-6 + 1e-5 * np.abs(e)).any()):
+            worst = max(worst, float(gap.max()))
     return worst if worst > 0 else None
 
 
