@@ -27,14 +27,13 @@ from typing import Any
 from rlverify.errors import ConfigError
 from rlverify.registry import Backend, DType, Equation, get_equation
 from rlverify.registry.cases import Case
-from rlverify.testing._core import single_threaded
+from rlverify.testing._core import signature_mismatch, single_threaded
 from rlverify.testing.contract import Hazards, checks_done, contract_diagnosis, equation_inputs
 from rlverify.testing.conventions import Conventions
 from rlverify.testing.diagnosis import ABSENCES, diagnose
 from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure, Layout
 from rlverify.testing.runner import Outcome, Runner
 from rlverify.testing.search import Search, drive
-from rlverify.testing.signature import signature_mismatch
 
 __all__ = ["check_equation"]
 

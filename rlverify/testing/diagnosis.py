@@ -13,6 +13,7 @@ import numpy as np
 from rlverify.registry import DType, Equation, Outputs
 from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case
+from rlverify.testing._core import HYPOTHESIS_SLACK
 from rlverify.testing.contract import equation_inputs, within
 from rlverify.testing.results import Diagnosis, Layout
 from rlverify.testing.runner import Outcome, Runner
@@ -20,11 +21,6 @@ from rlverify.testing.search import samples
 
 DIAGNOSIS_SAMPLES = 20
 """How many inputs beyond the failing ones a bug hypothesis must also explain."""
-
-HYPOTHESIS_SLACK = 64.0
-"""A bug formula is compared with the implementation's outputs at this many times the equation's
-rounding tolerance: naming a bug needs no ulp precision, and a buggy formula may round differently
-from the reference (a sum rounds B times more than a mean)."""
 
 
 def diagnose(

@@ -1,4 +1,5 @@
-"""A failure as both kits raise it inside Hypothesis, and a known bug that explains one."""
+"""A failure as both kits raise it inside Hypothesis, a known bug that explains one, and how
+closely a bug hypothesis must reproduce what was seen to explain it."""
 
 from __future__ import annotations
 
@@ -6,7 +7,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Counterexample", "Diagnosis", "counterexamples", "kind_classes"]
+__all__ = ["HYPOTHESIS_SLACK", "Counterexample", "Diagnosis", "counterexamples", "kind_classes"]
+
+HYPOTHESIS_SLACK = 64.0
+"""A bug hypothesis (an equation's or a step's) is compared with what the implementation did at this
+many times the rounding tolerance: naming a bug needs no ulp precision, and a buggy formula rounds
+differently from the reference (a sum rounds B times more than a mean)."""
 
 
 @dataclass(frozen=True)

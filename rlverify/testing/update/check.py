@@ -33,9 +33,8 @@ from rlverify.registry.steps.algorithms import STEP_ALGORITHMS, step_algorithm
 from rlverify.registry.steps.cases import StepCase, calls_per_case
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.wiring import TargetUpdate, Wiring
-from rlverify.testing._core import single_threaded
+from rlverify.testing._core import signature_mismatch, single_threaded
 from rlverify.testing.conventions import Conventions
-from rlverify.testing.signature import signature_mismatch
 from rlverify.testing.update.context import CONTEXT
 from rlverify.testing.update.declared import (
     check_critic_scale,

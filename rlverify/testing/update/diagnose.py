@@ -24,6 +24,7 @@ from rlverify.registry.steps.hypotheses import GRADIENT_CLAMPED, GRADIENT_SCALES
 from rlverify.registry.steps.model import observed_predictions, within
 from rlverify.registry.steps.record import StepAlgorithm
 from rlverify.registry.steps.trajectory import Trajectory
+from rlverify.testing._core import HYPOTHESIS_SLACK
 from rlverify.testing.update.expectation import (
     Expectation,
     GradientChange,
@@ -37,7 +38,6 @@ from rlverify.testing.update.search import Counterexample, Options, samples
 
 __all__ = [
     "DIAGNOSIS_SAMPLES",
-    "HYPOTHESIS_SLACK",
     "Finding",
     "absorb_structure",
     "diagnose",
@@ -47,9 +47,6 @@ __all__ = [
 
 DIAGNOSIS_SAMPLES = 12
 """How many fresh cases beyond the failing ones a step hypothesis must also explain."""
-HYPOTHESIS_SLACK = 64.0
-"""A hypothesis is compared with what the step did at this many times the rounding tolerance: a
-buggy step rounds differently from its formula, and naming a bug needs no ulp precision."""
 
 
 @dataclass(frozen=True)
