@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 
     from rlverify.registry import Equation
     from rlverify.registry.steps.cases import BatchArrays
-    from rlverify.testing.update.batch import Batch
+    from rlverify.testing._core.batch import Batch
 
 __all__ = ["Conventions", "tensor_module"]
 
@@ -143,7 +143,7 @@ class Conventions:
         ``dtype``, float32 by default)."""
         import torch
 
-        from rlverify.testing.update.batch import Batch
+        from rlverify.testing._core.batch import Batch
 
         floats = torch.float32 if dtype is None else dtype
 

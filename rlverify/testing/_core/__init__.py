@@ -1,13 +1,16 @@
 """What the equation-level kit (``check_equation``) and the step-level kit (``check_update``) share:
 the Hypothesis settings of a search and the thread guard around it, the failure and diagnosis types,
 the formatting of arrays, the watch on in-place writes, the signature check that runs before any
-value, and the slack at which a bug hypothesis must explain a failure.
+value, the slack at which a bug hypothesis must explain a failure, and the replay :class:`Batch`
+(built by the shared :class:`~rlverify.testing.Conventions`, received by a step).
 
-Internal: the public names are in :mod:`rlverify.testing`. Nothing here knows an equation or a step.
+Internal: the public names are in :mod:`rlverify.testing`. Nothing here knows a particular equation
+or step algorithm.
 """
 
 from __future__ import annotations
 
+from rlverify.testing._core.batch import Batch
 from rlverify.testing._core.failures import (
     HYPOTHESIS_SLACK,
     Counterexample,
@@ -22,6 +25,7 @@ from rlverify.testing._core.writes import WriteWatch, writes_can_be_watched
 
 __all__ = [
     "HYPOTHESIS_SLACK",
+    "Batch",
     "Counterexample",
     "Diagnosis",
     "SignatureMismatch",

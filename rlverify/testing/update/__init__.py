@@ -3,8 +3,8 @@
 layouts."""
 
 from rlverify.registry.steps.wiring import TargetUpdate
+from rlverify.testing._core import Batch
 from rlverify.testing.conventions import Conventions
-from rlverify.testing.update.batch import Batch
 from rlverify.testing.update.check import check_update
 from rlverify.testing.update.context import StepContext, StepNoise
 from rlverify.testing.update.report import StepDiagnosis, UpdateMismatch, UpdateReport
