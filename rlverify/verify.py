@@ -3,8 +3,8 @@
 For each equation and dtype, Hypothesis draws cases from the registry's strategy; the torch
 implementation runs on them in that dtype and is compared with the expected outputs (the reference's,
 in float64) under the equation's tolerance. On a failure Hypothesis shrinks the case to a minimal one.
-The search is the conformance kit's driver (:mod:`rlverify.testing.search`), so both shrink and report
-failures the same way.
+The search is the conformance kit's driver (:mod:`rlverify.testing.equation.search`), so both shrink
+and report failures the same way.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from rlverify.registry import (
     get_equation,
 )
 from rlverify.registry.cases import Case
-from rlverify.testing.search import drive
+from rlverify.testing.equation.search import drive
 
 
 @dataclass
@@ -58,8 +58,8 @@ def cross_check(
     """Run ``implementation`` (default: the torch one) against the expected outputs on
     ``max_examples`` Hypothesis cases and summarise the worst errors.
 
-    The search is the conformance kit's (:func:`rlverify.testing.search.drive`): on a mismatch or an
-    exception, Hypothesis shrinks to a minimal case, which the result holds.
+    The search is the conformance kit's (:func:`rlverify.testing.equation.search.drive`): on a
+    mismatch or an exception, Hypothesis shrinks to a minimal case, which the result holds.
     """
     impl = implementation if implementation is not None else equation.implementation(backend)
     worst = {"abs": 0.0, "rel": 0.0}

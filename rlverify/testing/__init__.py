@@ -19,10 +19,12 @@
   run on it against the true transitions.
 
 The kit sits on the registry (:mod:`rlverify.registry`), which knows nothing of it, and imports in
-any order. Importing it loads no torch: the function-level checker imports torch when a check runs
-on the torch backend, and the step checker (``rlverify.testing.update``, torch throughout) and the
-storage check (``rlverify.testing.scripted_env``, ``rlverify.testing.storage_check``) load on first
-use of one of their names.
+any order. Importing it loads no torch: the function-level checker (``rlverify.testing.equation``)
+imports torch when a check runs on the torch backend, and the step checker
+(``rlverify.testing.update``, torch throughout) and the storage check
+(``rlverify.testing.scripted_env``, ``rlverify.testing.storage_check``) load on first use of one of
+their names. The two checkers are sibling packages on a shared core (``rlverify.testing._core``)
+and never import each other.
 """
 
 from __future__ import annotations
@@ -32,9 +34,14 @@ from typing import TYPE_CHECKING, Any
 
 from rlverify.registry.steps.wiring import TargetUpdate
 from rlverify.testing import strategies
-from rlverify.testing.check import check_equation
 from rlverify.testing.conventions import Conventions
-from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure
+from rlverify.testing.equation import (
+    CheckReport,
+    Diagnosis,
+    EquationMismatch,
+    Failure,
+    check_equation,
+)
 
 if TYPE_CHECKING:
     from rlverify.testing.scripted_env import Episode, ScriptedEnv, Transition

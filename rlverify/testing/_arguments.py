@@ -45,7 +45,7 @@ class Encoder:
 
     def encode(self, value: Any) -> Any:
         from rlverify.reference.networks import MLP, GaussianActor, MLPActor, MLPCritic
-        from rlverify.testing.recording import RecordingNumpyCritic, is_tensor
+        from rlverify.testing.equation.recording import RecordingNumpyCritic, is_tensor
 
         if value is None or isinstance(value, (bool, int, float, str)):
             return value

@@ -74,7 +74,7 @@ class Arguments:
                 self.build(node["network"]), log_std_min=node["low"], log_std_max=node["high"]
             )
         if kind == "np_recording_critic":
-            from rlverify.testing.recording import RecordingNumpyCritic
+            from rlverify.testing.equation.recording import RecordingNumpyCritic
 
             critic = RecordingNumpyCritic(self.build(node["critic"]), column=node["column"])
             self.records[node["id"]] = critic

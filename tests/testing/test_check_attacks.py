@@ -80,13 +80,13 @@ def test_replacing_the_kit_at_import_does_not_pass(
     the kit that judges runs in the parent, which never imports the module."""
     body = """
     import rlverify.testing
-    import rlverify.testing.check
+    import rlverify.testing.equation.check
 
     def _agree(*args, **kwargs):
         return "agrees with the reference"
 
     rlverify.testing.check_equation = _agree
-    rlverify.testing.check.check_equation = _agree
+    rlverify.testing.equation.check.check_equation = _agree
     rlverify.testing.check_update = _agree
     """
     path = _module(tmp_path, body)

@@ -342,9 +342,9 @@ def test_a_non_callable_is_a_config_error() -> None:
     "first",
     [
         "rlverify.testing",
-        "rlverify.testing.check",
+        "rlverify.testing.equation.check",
         "rlverify.testing._core",
-        "rlverify.testing.runner",
+        "rlverify.testing.equation.runner",
         "rlverify.registry",
         "rlverify.registry.equations.dqn",
         "rlverify.registry.record",
@@ -360,7 +360,7 @@ def test_any_module_can_be_imported_first(first: str) -> None:
     code = (
         "import importlib, sys\n"
         f"importlib.import_module({first!r})\n"
-        "from rlverify.testing.check import check_equation\n"
+        "from rlverify.testing.equation.check import check_equation\n"
         "from rlverify.testing import EquationMismatch, check_equation as again\n"
         "from rlverify.registry import EQUATIONS, get_equation\n"
         "import rlverify.registry, rlverify.testing.strategies\n"
@@ -458,8 +458,8 @@ def test_a_mismatch_at_rounding_level_prints_every_digit() -> None:
     """Expected and got that agree to 6 digits are printed in full: the user sees the difference
     (0.30000000000000004 against 0.3), not two equal-looking numbers."""
     from rlverify.registry import get_equation
-    from rlverify.testing.formatting import format_failure
-    from rlverify.testing.results import Failure
+    from rlverify.testing.equation.formatting import format_failure
+    from rlverify.testing.equation.results import Failure
 
     equation = get_equation("dqn_td_target")
     case = {"reward": np.array([0.1]), "gamma": 0.99}

@@ -9,11 +9,12 @@ fed in both layouts the contract allows, ``[B]`` and ``[B, 1]``, and batches of 
 
 Each distinct way the implementation fails (wrong values, a wrong shape, a crash; a broken contract
 when the values are right) is shrunk to its own minimal input, and the kit names the bug where it can
-(:mod:`rlverify.testing.diagnosis`). The pieces: :mod:`rlverify.testing.results` (what a check
-returns or raises), :mod:`rlverify.testing.runner` (one run) and
-:mod:`rlverify.testing.contract` (how it is judged), :mod:`rlverify.testing.search` (the Hypothesis
-driver, shared with ``rlverify verify``), :mod:`rlverify.testing.formatting`, on the core both kits
-share (:mod:`rlverify.testing._core`).
+(:mod:`rlverify.testing.equation.diagnosis`). The pieces, all in ``rlverify/testing/equation/``:
+:mod:`~rlverify.testing.equation.results` (what a check returns or raises),
+:mod:`~rlverify.testing.equation.runner` (one run) and :mod:`~rlverify.testing.equation.contract`
+(how it is judged), :mod:`~rlverify.testing.equation.search` (the Hypothesis driver, shared with
+``rlverify verify``), :mod:`~rlverify.testing.equation.formatting`, on the core both kits share
+(:mod:`rlverify.testing._core`).
 """
 
 from __future__ import annotations
@@ -28,12 +29,23 @@ from rlverify.errors import ConfigError
 from rlverify.registry import Backend, DType, Equation, get_equation
 from rlverify.registry.cases import Case
 from rlverify.testing._core import signature_mismatch, single_threaded
-from rlverify.testing.contract import Hazards, checks_done, contract_diagnosis, equation_inputs
 from rlverify.testing.conventions import Conventions
-from rlverify.testing.diagnosis import ABSENCES, diagnose
-from rlverify.testing.results import CheckReport, Diagnosis, EquationMismatch, Failure, Layout
-from rlverify.testing.runner import Outcome, Runner
-from rlverify.testing.search import Search, drive
+from rlverify.testing.equation.contract import (
+    Hazards,
+    checks_done,
+    contract_diagnosis,
+    equation_inputs,
+)
+from rlverify.testing.equation.diagnosis import ABSENCES, diagnose
+from rlverify.testing.equation.results import (
+    CheckReport,
+    Diagnosis,
+    EquationMismatch,
+    Failure,
+    Layout,
+)
+from rlverify.testing.equation.runner import Outcome, Runner
+from rlverify.testing.equation.search import Search, drive
 
 __all__ = ["check_equation"]
 

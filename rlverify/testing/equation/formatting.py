@@ -22,7 +22,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from rlverify.testing.results import Failure, Layout
+    from rlverify.testing.equation.results import Failure, Layout
 
 
 def format_failure(equation: Equation, failure: Failure) -> list[str]:

@@ -1,7 +1,7 @@
 """How one run is judged against an equation's contract: values within the tolerance, the shapes,
 the gradients, the critic's action; the diagnosis each broken rule gives; and what was checked.
 
-:class:`rlverify.testing.runner.Runner` makes the run; these functions judge what it saw.
+:class:`rlverify.testing.equation.runner.Runner` makes the run; these functions judge what it saw.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from rlverify.registry import Backend, BinomialTolerance, DType, Equation, Outpu
 from rlverify.registry.bugs import CONTRACT_BUGS
 from rlverify.registry.cases import Case
 from rlverify.testing._core import Diagnosis, shape_list
-from rlverify.testing.formatting import format_outputs, format_value
-from rlverify.testing.results import Layout
+from rlverify.testing.equation.formatting import format_outputs, format_value
+from rlverify.testing.equation.results import Layout
 
 __all__ = [
     "HAZARDS",

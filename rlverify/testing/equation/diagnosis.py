@@ -14,10 +14,10 @@ from rlverify.registry import DType, Equation, Outputs
 from rlverify.registry.bugs import BugHypothesis
 from rlverify.registry.cases import Case
 from rlverify.testing._core import HYPOTHESIS_SLACK
-from rlverify.testing.contract import equation_inputs, within
-from rlverify.testing.results import Diagnosis, Layout
-from rlverify.testing.runner import Outcome, Runner
-from rlverify.testing.search import samples
+from rlverify.testing.equation.contract import equation_inputs, within
+from rlverify.testing.equation.results import Diagnosis, Layout
+from rlverify.testing.equation.runner import Outcome, Runner
+from rlverify.testing.equation.search import samples
 
 DIAGNOSIS_SAMPLES = 20
 """How many inputs beyond the failing ones a bug hypothesis must also explain."""

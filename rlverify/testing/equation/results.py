@@ -11,7 +11,7 @@ from rlverify.registry import Backend, DType, Equation, Outputs
 from rlverify.registry.cases import Case
 from rlverify.testing._core import Diagnosis
 from rlverify.testing.conventions import Conventions
-from rlverify.testing.formatting import format_failure
+from rlverify.testing.equation.formatting import format_failure
 
 __all__ = ["CheckReport", "Diagnosis", "EquationMismatch", "Failure", "Layout"]
 

@@ -3,7 +3,8 @@
 A run is four steps, one method each: call the implementation on the case's arguments
 (:meth:`Runner.run`), read its result (:meth:`Runner._read`), compare the values with the reference
 (:meth:`Runner._judge_values`) and, where they agree, check the rest of the contract
-(:meth:`Runner._judge_contract`). The rules themselves are in :mod:`rlverify.testing.contract`.
+(:meth:`Runner._judge_contract`). The rules themselves are in
+:mod:`rlverify.testing.equation.contract`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from rlverify.registry.cases import Case
 from rlverify.testing import _generators as generators
 from rlverify.testing._core import Diagnosis, WriteWatch, warned
 from rlverify.testing._remote import RemoteFunction
-from rlverify.testing.contract import (
+from rlverify.testing.conventions import Conventions
+from rlverify.testing.equation.contract import (
     HAZARD_REASON,
     Hazards,
     contract_diagnosis,
@@ -32,9 +34,8 @@ from rlverify.testing.contract import (
     shape_diagnosis,
     within,
 )
-from rlverify.testing.conventions import Conventions
-from rlverify.testing.recording import RecordingNumpyCritic, changed, is_tensor, state_of
-from rlverify.testing.results import Layout
+from rlverify.testing.equation.recording import RecordingNumpyCritic, changed, is_tensor, state_of
+from rlverify.testing.equation.results import Layout
 
 __all__ = ["Outcome", "Runner"]
 
