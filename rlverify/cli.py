@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument(
         "--update",
         metavar="ALGO",
-        help="which algorithm's update step the function is: dqn, double_dqn, ddpg or td3",
+        help="which algorithm's update step the function is: dqn, double_dqn, ddpg, td3 or sac",
     )
     check.add_argument(
         "--backend",

@@ -101,6 +101,18 @@ def test_check_help_describes_backend_and_examples(capsys: pytest.CaptureFixture
     assert "(--equation NAME | --update ALGO)" in text
 
 
+def test_check_help_names_every_step_algorithm(capsys: pytest.CaptureFixture[str]) -> None:
+    # The command line stays light (it imports no registry to build its help), so the list is
+    # written out there; this keeps it the registry's list.
+    from rlverify.registry.steps.algorithms import STEP_ALGORITHMS
+
+    with pytest.raises(SystemExit):
+        main(["check", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    *first, last = STEP_ALGORITHMS
+    assert f"which algorithm's update step the function is: {', '.join(first)} or {last}" in text
+
+
 def _run_into_a_closed_pipe(argv: list[str]) -> tuple[int, str]:
     """Run ``rlverify ARGV`` with its output going into a pipe whose reader has already gone (as
     ``| head -1`` is, once it has its line): the exit code and what it printed on stderr."""
