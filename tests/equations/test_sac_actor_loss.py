@@ -12,7 +12,7 @@ from hypothesis import given
 
 from rlverify import reference
 from rlverify.registry import Case
-from rlverify.registry.equations.sac import sac_actor_loss_gradient
+from rlverify.registry.equations.sac.actor_loss import sac_actor_loss_gradient
 from rlverify.testing.strategies import sac_actor_loss_cases
 from tests.helpers import (
     TORCH_DTYPES,
@@ -86,10 +86,10 @@ def test_torch_gradient_is_the_chain_rule_through_the_reparameterisation(case: C
     """∇_θ L by autograd equals the chain rule written out on the reference's Jacobians, in float64:
     the gradient reaches μ and log σ through the action the critics see and through log π.
 
-    The chain rule (:func:`rlverify.registry.equations.sac.sac_actor_loss_gradient`) multiplies
-    ∂L/∂μ = (2αa − g(1 − a²))/N and ∂L/∂log σ = (α(2aσε − 1) − g(1 − a²)σε)/N by the actor's
-    Jacobians, g = ∇_a of the smallest critic. A sample detached before the critics, a log π
-    computed from detached μ or σ, or a non-reparameterised sample keep the loss's value and
+    The chain rule (:func:`rlverify.registry.equations.sac.actor_loss.sac_actor_loss_gradient`)
+    multiplies ∂L/∂μ = (2αa − g(1 − a²))/N and ∂L/∂log σ = (α(2aσε − 1) − g(1 − a²)σε)/N by the
+    actor's Jacobians, g = ∇_a of the smallest critic. A sample detached before the critics, a
+    log π computed from detached μ or σ, or a non-reparameterised sample keep the loss's value and
     change this gradient.
     """
     import torch

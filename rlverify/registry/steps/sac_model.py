@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from rlverify import reference
 from rlverify.registry.cases import MLPParams
-from rlverify.registry.equations.sac import sac_actor_loss_gradient
+from rlverify.registry.equations.sac.actor_loss import sac_actor_loss_gradient
 from rlverify.registry.steps.cases import Arrays, StepCase, actor_updates, with_parameters
 from rlverify.registry.steps.ddpg import DDPGWiring
 from rlverify.registry.steps.model import (
