@@ -29,6 +29,7 @@ from rlverify.agents.runfolder import RunFolder, not_a_file, write_text
 from rlverify.errors import ConfigError
 from rlverify.sweep import leftovers
 from rlverify.sweep.plan import PRESETS, SWEEP_FILE, Plan, run_folder
+from rlverify.sweep.progress import progress_callback
 from rlverify.sweep.trial import run_trial
 
 MAX_FAILURES = 3
@@ -58,86 +59,6 @@ def require_ray(*, local: bool = False) -> Any:
     except ImportError:
         raise ConfigError(INSTALL_HINT) from None
     return ray
-
-
-def _progress_callback(
-    total: int, finished: int, quiet: bool, on_start: Callable[[], None] = lambda: None
-) -> Any:
-    from ray import tune
-    from tqdm import tqdm
-
-    class Progress(tune.Callback):  # type: ignore[misc]
-        """One line per finished trial on stdout, and a bar over all trials on stderr."""
-
-        def __init__(self) -> None:
-            self.done = finished
-            self.bar = tqdm(
-                total=total,
-                initial=finished,
-                unit="run",
-                desc="sweep",
-                file=sys.stderr,
-                disable=quiet,
-                dynamic_ncols=True,
-            )
-
-        def on_trial_complete(
-            self, iteration: int, trials: list[Any], trial: Any, **info: Any
-        ) -> None:
-            del iteration, trials, info
-            self.done += 1
-            result = trial.last_result
-            name = trial.config["trial"]["name"]
-            if result.get("error"):
-                self.bar.write(f"[{self.done}/{total}] {name}: failed: {result['error']}")
-                self.bar.update(1)
-                return
-            score = f"{result.get('eval_mean_return', float('nan')):.2f}"
-            reached = result.get("reached_threshold")
-            verdict = (
-                ""
-                if reached is None
-                else (" (threshold reached)" if reached else " (BELOW threshold)")
-            )
-            first = result.get("time_to_threshold_seconds")
-            when = "" if first is None else f"; first at the threshold after {first:.1f} s"
-            self.bar.write(
-                f"[{self.done}/{total}] {name}: {score}{verdict} in "
-                f"{result.get('train_seconds', 0.0):.1f} s of training{when}",
-                file=sys.stdout,
-            )
-            self.bar.update(1)
-
-        def on_trial_start(
-            self, iteration: int, trials: list[Any], trial: Any, **info: Any
-        ) -> None:
-            del iteration, trials, trial, info
-            on_start()  # the trial's worker is one more process to stop if the driver dies
-
-        def on_trial_recover(
-            self, iteration: int, trials: list[Any], trial: Any, **info: Any
-        ) -> None:
-            del iteration, trials, info
-            self.bar.write(
-                f"{trial.config['trial']['name']}: its worker stopped; starting it again from its last "
-                f"checkpoint",
-                file=sys.stderr,
-            )
-
-        def on_trial_error(
-            self, iteration: int, trials: list[Any], trial: Any, **info: Any
-        ) -> None:
-            del iteration, trials, info
-            self.bar.write(
-                f"{trial.config['trial']['name']}: failed after {MAX_FAILURES} restarts; see {trial.path}",
-                file=sys.stderr,
-            )
-
-        def on_experiment_end(self, trials: list[Any], **info: Any) -> None:
-            del trials, info
-            self.bar.close()
-
-    return Progress()
 
 
 def _nodes(ray: Any) -> list[dict[str, Any]]:
@@ -402,11 +323,12 @@ def _tune(
                     checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
                     verbose=0,
                     callbacks=[
-                        _progress_callback(
+                        progress_callback(
                             len(plan.trials),
                             len(plan.trials) - len(pending),
-                            not progress,
-                            remember,
+                            quiet=not progress,
+                            on_start=remember,
+                            max_failures=max_failures,
                         ),
                         *callbacks,
                     ],
