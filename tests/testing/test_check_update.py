@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
+import rlverify.testing.update.check as update_check
 from rlverify.errors import ConfigError
 from rlverify.registry import CONTRACT_BUGS
 from rlverify.registry.steps.cases import BatchArrays, StepCase, step_cases
@@ -93,8 +94,25 @@ def test_the_step_catalogue_names_at_least_15_new_step_bugs_and_the_issues_class
     assert named <= known, named - known
 
 
+LOOK_AGAIN_EXAMPLES = 3
+"""Examples of each search after the first bug is absorbed, in the catalogue test: it holds the bug
+named first, which the first search decides; the searches after it (twenty passing examples each,
+most of a catalogued bug's check) still run, on a few cases, so that absorbing every catalogued bug
+is exercised. The thorough profile looks again in full. What the later searches name is held by
+tests/testing/test_step_deviations.py."""
+
+
+@pytest.fixture
+def brief_second_looks(monkeypatch: pytest.MonkeyPatch) -> None:
+    if not THOROUGH:
+        monkeypatch.setattr(
+            update_check, "look_again_examples", lambda max_examples: LOOK_AGAIN_EXAMPLES
+        )
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("entry", STEP_CATALOGUE, ids=lambda entry: entry.id)
+@pytest.mark.usefixtures("brief_second_looks")
 def test_every_catalogued_step_bug_is_caught_and_named_first(entry: StepBug) -> None:
     with pytest.raises(UpdateMismatch) as caught:
         check_update(
