@@ -80,9 +80,11 @@ def _bugs(implementation: Callable[..., Any], bug: Bug) -> tuple[str, ...]:
 @pytest.mark.slow
 @pytest.mark.parametrize("bug", CATALOGUE, ids=lambda bug: bug.id)
 def test_the_kit_names_the_same_bugs_through_the_wire(bug: Bug) -> None:
-    """Every catalogued bug: the diagnosis through the wire is the in-process one."""
-    in_process = _bugs(bug.implementation, bug)
-    assert in_process, "the catalogue's bug must be caught in process"
+    """Every catalogued bug: the diagnosis through the wire is the in-process one. The in-process
+    diagnosis is the catalogue's ``(bug, *also)``: tests/testing/test_catalogue.py holds the same
+    call (the same examples, no shrinking, the same hazards) in process to exactly that, in the
+    same tier, so it is not run a second time here."""
+    in_process = (bug.bug, *bug.also)
     assert _bugs(_remote(bug.implementation, bug.backend), bug) == in_process
 
 
