@@ -173,8 +173,9 @@ def test_a_sac_step_that_samples_normal_rsample_agrees_with_the_noise_in_its_ord
 @pytest.mark.slow  # each failing SAC check runs a diagnosis: 5-15 s
 @pytest.mark.parametrize("order", [(), ("next_noise", "noise")], ids=["own draws", "swapped"])
 def test_the_sac_step_with_its_own_draws_or_the_order_swapped_is_caught(order: Any) -> None:
+    # Caught or not is the first search's verdict: shrinking the case it found changes no part of it.
     with pytest.raises(UpdateMismatch):
-        check_update("sac", _own_noise_sac(*order), max_examples=10)
+        check_update("sac", _own_noise_sac(*order), max_examples=10, shrink=False)
 
 
 def _masked(text: str) -> str:
