@@ -113,8 +113,14 @@ def test_the_kit_gives_the_same_report_through_the_wire(
     """Honest steps, correct or with a catalogued bug: the same verdict, the same report, word
     for word, in process and through the wire (the search draws the same cases; the run that
     comes back is the run)."""
-    here = _text(lambda: check_update(algorithm, step, max_examples=10, **options))
-    there = _text(lambda: check_update(algorithm, _remote(step), max_examples=10, **options))
+    # Shrinking a TD3 case, here and through the wire, is most of this check's time: the slow
+    # tier's TD3 step is compared on the case the search found, the fast tier's steps on the cases
+    # shrunk through the wire.
+    shrink = step.__name__ not in _SLOW
+    here = _text(lambda: check_update(algorithm, step, max_examples=10, shrink=shrink, **options))
+    there = _text(
+        lambda: check_update(algorithm, _remote(step), max_examples=10, shrink=shrink, **options)
+    )
     assert there == here
 
 
