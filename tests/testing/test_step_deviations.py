@@ -177,10 +177,13 @@ def td3_counted_from_zero_and_unclipped(batch: Batch, **k: Any) -> None:
                     t.lerp_(p, k["tau"])
 
 
+# The two slow checks below do not shrink: which deviations are named, and in which order, is the
+# searches' verdict, which shrinking leaves as it is (and shrinking is most of a failing TD3 check's
+# time). test_a_scaled_gradient_that_is_also_clamped_names_both names two deviations on shrunk cases.
 @pytest.mark.slow
 def test_a_step_with_two_deviations_names_both_in_the_order_found() -> None:
     with pytest.raises(UpdateMismatch) as caught:
-        check_update("td3", td3_counted_from_zero_and_unclipped, max_examples=40)
+        check_update("td3", td3_counted_from_zero_and_unclipped, max_examples=40, shrink=False)
     error = caught.value
     assert error.bugs == ("policy_delay_miscounted", "target_action_not_clipped"), str(error)
     assert len(error.deviations) == 1
@@ -193,7 +196,7 @@ def test_two_deviations_in_two_optimisers_are_both_named() -> None:
     """The critic's target treats truncations as terminal and the actor's loss is summed: neither
     bug alone reproduces the whole step, each reproduces its optimiser's gradients."""
     with pytest.raises(UpdateMismatch) as caught:
-        check_update("ddpg", ddpg_summed_and_truncation_as_terminal, max_examples=40)
+        check_update("ddpg", ddpg_summed_and_truncation_as_terminal, max_examples=40, shrink=False)
     error = caught.value
     assert set(error.bugs) == {"truncation_as_terminal", "gradient_times_batch_size"}, str(error)
     assert len(error.deviations) == 1
