@@ -313,6 +313,9 @@ def _tune(
                 param_space=space,
                 tune_config=tune.TuneConfig(
                     max_concurrent_trials=max_concurrent,
+                    # A worker that finished a trial runs the next: starting one (importing torch,
+                    # the agents and Ray's worker) took about as long as a short trial's training.
+                    reuse_actors=True,
                     trial_name_creator=lambda trial: trial.config["trial"]["name"],
                     trial_dirname_creator=lambda trial: trial.config["trial"]["name"],
                 ),
