@@ -86,10 +86,15 @@ def test_verify_rejects_a_non_positive_example_count(capsys: pytest.CaptureFixtu
     assert "must be positive, got 0" in capsys.readouterr().err
 
 
-def test_check_help_describes_backend_and_examples(capsys: pytest.CaptureFixture[str]) -> None:
+def _check_help(capsys: pytest.CaptureFixture[str]) -> str:
+    """``rlverify check --help``, its lines joined into one (argparse wraps to the terminal)."""
     with pytest.raises(SystemExit):
         main(["check", "--help"])
-    text = " ".join(capsys.readouterr().out.split())
+    return " ".join(capsys.readouterr().out.split())
+
+
+def test_check_help_describes_backend_and_examples(capsys: pytest.CaptureFixture[str]) -> None:
+    text = _check_help(capsys)
     assert (
         "with --equation: what your function takes and returns, torch tensors or NumPy arrays "
         "(default: torch); a step is torch" in text
@@ -106,9 +111,7 @@ def test_check_help_names_every_step_algorithm(capsys: pytest.CaptureFixture[str
     # written out there; this keeps it the registry's list.
     from rlverify.registry.steps.algorithms import STEP_ALGORITHMS
 
-    with pytest.raises(SystemExit):
-        main(["check", "--help"])
-    text = " ".join(capsys.readouterr().out.split())
+    text = _check_help(capsys)
     *first, last = STEP_ALGORITHMS
     assert f"which algorithm's update step the function is: {', '.join(first)} or {last}" in text
 
