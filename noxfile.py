@@ -1,9 +1,10 @@
 """Nox sessions for rlverify.
 
-``nox`` alone runs the default sessions: ``tests`` (the fast tier), ``slow`` (the tests marked slow:
-child processes sent signals, whole training runs, the long catalogues), ``typecheck`` and ``lint``.
-The others are run by name: ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``,
-``docs``, ``bench``, ``mutation``, ``preset-timings``, and the scripts of ``tools/``: ``catalogue``,
+``nox`` alone runs the default sessions: ``suite`` (the fast tier and the tests marked slow, in one
+pytest run), ``typecheck`` and ``lint``. The others are run by name: ``tests`` (the fast tier alone),
+``slow`` (the tests marked slow alone: child processes sent signals, whole training runs, the long
+catalogues), ``reference``, ``matrix``, ``sweep``, ``conformance``, ``regression``, ``docs``,
+``bench``, ``mutation``, ``preset-timings``, and the scripts of ``tools/``: ``catalogue``,
 ``false_alarms``.
 
 Wherever a session installs torch, it pins ``torch==2.13.0`` (TORCH below): the project itself accepts
@@ -20,7 +21,7 @@ import os
 
 import nox
 
-nox.options.sessions = ["tests", "slow", "typecheck", "lint"]
+nox.options.sessions = ["suite", "typecheck", "lint"]
 nox.options.error_on_missing_interpreters = False
 
 TORCH = os.environ.get("RLVERIFY_TORCH", "torch==2.13.0")
@@ -90,6 +91,14 @@ def _pytest_workers() -> list[str]:
     # worksteal: a worker that runs out takes tests queued for the other, so one long test at the
     # end of a queue does not leave a core idle while the other works through the rest.
     return ["-n", os.environ.get("RLVERIFY_WORKERS", "2"), "--dist", "worksteal"]
+
+
+@nox.session
+def suite(session: nox.Session) -> None:
+    """The fast tier and the tests marked ``slow`` in one pytest run: what ``tests`` and ``slow``
+    run, in one environment, collected once, the two workers sharing the whole queue."""
+    _install_project(session, "test")
+    session.run("pytest", *_pytest_workers(), "-m", _DESELECTED, *session.posargs)
 
 
 @nox.session
