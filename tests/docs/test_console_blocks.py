@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
-PAGES = sorted(p for p in DOCS.rglob("*.md") if "_build" not in p.parts)
+from tests.docs.sources import DOCS, doc_sources
+
+PAGES = doc_sources(".md")
 _BLOCK = re.compile(r"^```(console|text)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 _LATEX = re.compile(r"\\(?:[a-zA-Z]+)\{|\\(?:theta|gamma|tau|alpha|sum|max|min|frac|mathcal)\b")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
+from tests.docs.sources import DOCS, doc_sources
 
 # Furo's text column is 46em wide; a code block is set at 81.25% of the text size with 0.875rem of
 # padding on each side, and a monospace glyph is about 0.6 of its font size wide: (46 − 1.75) /
@@ -17,13 +17,7 @@ COLUMN = 90
 
 
 def _sources() -> list[Path]:
-    build = DOCS / "_build"
-    return sorted(
-        path
-        for pattern in ("*.md", "*.rst")
-        for path in DOCS.rglob(pattern)
-        if build not in path.parents
-    )
+    return doc_sources(".md", ".rst")
 
 
 def _code_blocks(text: str) -> list[list[str]]:
