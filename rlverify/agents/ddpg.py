@@ -12,7 +12,7 @@ import torch
 from rlverify import torch as rlt
 from rlverify.agents.config import DDPGConfig
 from rlverify.agents.continuous import ContinuousAgent
-from rlverify.agents.networks import Actor, Critic, gradients, precision_dtype
+from rlverify.agents.networks import Actor, Critic, clear_gradients, gradients, precision_dtype
 from rlverify.agents.noise import ActionNoise, GaussianNoise, NoNoise, OrnsteinUhlenbeckNoise
 from rlverify.agents.presets import ddpg_config
 
@@ -156,7 +156,7 @@ class DDPG(ContinuousAgent[DDPGConfig]):
         value = float(critic_value.item())
         if not math.isfinite(value):
             raise self._diverged("critic loss", value, step)
-        self.critic_optimizer.zero_grad()
+        clear_gradients(self.critic_optimizer)
         critic_value.backward()
         if config.max_grad_norm is not None:
             rlt.clip_grad_norm(gradients(self._critic_parameters), max_norm=config.max_grad_norm)
@@ -166,7 +166,7 @@ class DDPG(ContinuousAgent[DDPGConfig]):
         actor_value = float(policy_value.item())
         if not math.isfinite(actor_value):
             raise self._diverged("actor loss", actor_value, step)
-        self.actor_optimizer.zero_grad()
+        clear_gradients(self.actor_optimizer)
         # Into the actor's parameters only: the critic is differentiated through, not trained here,
         # so autograd skips its weight gradients (a third of its backward pass).
         policy_value.backward(inputs=self._actor_parameters)

@@ -14,7 +14,7 @@ from rlverify import torch as rlt
 from rlverify.agents._env import env_name
 from rlverify.agents.base import OffPolicyAgent
 from rlverify.agents.config import DQNConfig
-from rlverify.agents.networks import QNetwork, gradients, precision_dtype
+from rlverify.agents.networks import QNetwork, clear_gradients, gradients, precision_dtype
 from rlverify.agents.presets import dqn_config
 from rlverify.errors import ConfigError
 
@@ -174,7 +174,7 @@ class DQN(OffPolicyAgent[DQNConfig]):
 
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate_at(step)
-        self.optimizer.zero_grad()
+        clear_gradients(self.optimizer)
         loss.backward()
         if config.max_grad_norm is not None:
             rlt.clip_grad_norm(gradients(self._parameters), max_norm=config.max_grad_norm)

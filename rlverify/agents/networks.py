@@ -169,6 +169,15 @@ class Critic(nn.Module):
         return out.squeeze(1)
 
 
+def clear_gradients(optimizer: torch.optim.Optimizer) -> None:
+    """What ``optimizer.zero_grad()`` does: each of its parameters' ``.grad`` set to ``None``, the
+    next backward pass writing a fresh one, without the profiler record and the setup that
+    ``zero_grad`` spends on each call, which a step of these small networks feels."""
+    for group in optimizer.param_groups:
+        for parameter in group["params"]:
+            parameter.grad = None
+
+
 def gradients(parameters: Sequence[Tensor]) -> list[Tensor]:
     """The gradients the last backward pass left on ``parameters`` (those that have one), in order:
     the tensors :func:`rlverify.torch.clip_grad_norm` scales in place before the optimiser reads them."""

@@ -13,7 +13,13 @@ from torch import nn
 from rlverify import torch as rlt
 from rlverify.agents.config import SACConfig
 from rlverify.agents.continuous import ContinuousAgent
-from rlverify.agents.networks import Critic, GaussianActor, gradients, precision_dtype
+from rlverify.agents.networks import (
+    Critic,
+    GaussianActor,
+    clear_gradients,
+    gradients,
+    precision_dtype,
+)
 from rlverify.agents.presets import sac_config
 
 __all__ = ["SAC", "Temperature"]
@@ -189,7 +195,7 @@ class SAC(ContinuousAgent[SACConfig]):
             temperature_value = float(temperature_loss.item())
             if not math.isfinite(temperature_value):
                 raise self._diverged("temperature loss", temperature_value, step)
-            self.alpha_optimizer.zero_grad()
+            clear_gradients(self.alpha_optimizer)
             temperature_loss.backward()
             self.alpha_optimizer.step()
 
@@ -209,7 +215,7 @@ class SAC(ContinuousAgent[SACConfig]):
         value = float(critic_value.item())
         if not math.isfinite(value):
             raise self._diverged("critic loss", value, step)
-        self.critic_optimizer.zero_grad()
+        clear_gradients(self.critic_optimizer)
         critic_value.backward()
         if config.max_grad_norm is not None:
             rlt.clip_grad_norm(gradients(self._critic_parameters), max_norm=config.max_grad_norm)
@@ -225,7 +231,7 @@ class SAC(ContinuousAgent[SACConfig]):
         actor_value = float(policy_value.item())
         if not math.isfinite(actor_value):
             raise self._diverged("actor loss", actor_value, step)
-        self.actor_optimizer.zero_grad()
+        clear_gradients(self.actor_optimizer)
         # Into the actor's parameters only: the critics are differentiated through, not trained
         # here, so autograd skips their weight gradients.
         policy_value.backward(inputs=self._actor_parameters)
