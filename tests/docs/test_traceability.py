@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 from rlverify_docs import pages, trace
-from rlverify_docs.tests_ast import read_test_file, read_tests
+from rlverify_docs.tests_ast import ParsedTest, read_test_file, read_tests
 
 from rlverify.registry import EQUATIONS, get_equation
 
@@ -26,11 +26,19 @@ ROOT = Path(__file__).resolve().parents[2]
 EXT = ROOT / "docs" / "_ext"
 
 
+@pytest.fixture(scope="module")
+def repository_tests() -> tuple[ParsedTest, ...]:
+    """The repository's tests as the check reads them: parsed once for the tests below that check
+    the repository, or a copy of it whose test files they leave as they are (the copy's are these
+    files, so reading them again would give the same tests)."""
+    return tuple(read_tests(ROOT))
+
+
 @pytest.mark.slow
-def test_every_equation_page_and_test_are_linked() -> None:
+def test_every_equation_page_and_test_are_linked(repository_tests: tuple[ParsedTest, ...]) -> None:
     """Every registered equation has a page with both implementations, a property test and a
     cross-check; every test a page names runs; every equation test names a known equation."""
-    problems = trace.find_problems(trace.Repository(ROOT))
+    problems = trace.find_problems(trace.Repository(ROOT), tests=repository_tests)
     assert not problems, "\n".join(problems)
 
 
@@ -171,11 +179,13 @@ def test_links_that_cannot_be_read_or_do_not_run_are_caught(tmp_path: Path) -> N
 
 
 @pytest.mark.slow
-def test_a_registered_equation_without_a_page_is_caught(tmp_path: Path) -> None:
+def test_a_registered_equation_without_a_page_is_caught(
+    tmp_path: Path, repository_tests: tuple[ParsedTest, ...]
+) -> None:
     """If the plan leaves an equation out, or the equation pages drop out of the toctree, the check
     says so."""
     repo = _copy(tmp_path)
-    tests = read_tests(repo.root)
+    tests = list(repository_tests)
     planned = pages.plan(EQUATIONS, tests, pages.read_facts(ROOT))
     missing = [p for p in planned if p.equation != "soft_update"]
     assert "equation 'soft_update' is registered but has no page" in "\n".join(
@@ -183,23 +193,28 @@ def test_a_registered_equation_without_a_page_is_caught(tmp_path: Path) -> None:
     )
     index = repo.docs / "index.md"
     index.write_text(index.read_text(encoding="utf-8").replace("equations/index", ""), "utf-8")
-    assert "the equation pages would not be reachable" in "\n".join(trace.find_problems(repo))
+    problems = trace.find_problems(repo, tests=repository_tests)
+    assert "the equation pages would not be reachable" in "\n".join(problems)
 
 
 @pytest.mark.slow
-def test_a_new_equation_without_tests_or_implementations_is_caught(tmp_path: Path) -> None:
+def test_a_new_equation_without_tests_or_implementations_is_caught(
+    tmp_path: Path, repository_tests: tuple[ParsedTest, ...]
+) -> None:
     """A record added to the registry gets a page at once, and the check asks for its
     implementations and its tests."""
     repo = _copy(tmp_path)
     extra = dataclasses.replace(get_equation("dqn_td_target"), name="n_step_target")
-    problems = "\n".join(trace.find_problems(repo, (*EQUATIONS, extra)))
+    problems = "\n".join(trace.find_problems(repo, (*EQUATIONS, extra), repository_tests))
     assert "rlverify.reference does not export n_step_target" in problems
     assert "rlverify.torch does not export n_step_target" in problems
     assert "equation 'n_step_target' has no property test" in problems
 
 
 @pytest.mark.slow
-def test_a_hand_written_page_naming_a_missing_test_is_caught(tmp_path: Path) -> None:
+def test_a_hand_written_page_naming_a_missing_test_is_caught(
+    tmp_path: Path, repository_tests: tuple[ParsedTest, ...]
+) -> None:
     """A ``{test}`` link on a hand-written page must name a test that exists and verifies an
     equation."""
     repo = _copy(tmp_path)
@@ -207,7 +222,7 @@ def test_a_hand_written_page_naming_a_missing_test_is_caught(tmp_path: Path) -> 
         "See {test}`the proof <tests/equations/test_dqn_td_target.py::test_no_such_test>`.\n",
         encoding="utf-8",
     )
-    problems = "\n".join(trace.find_problems(repo))
+    problems = "\n".join(trace.find_problems(repo, tests=repository_tests))
     assert (
         "docs/extra.md names the test tests/equations/test_dqn_td_target.py::test_no_such_test"
         in (problems)
