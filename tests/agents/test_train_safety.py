@@ -194,19 +194,44 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(
     )
 
 
+class _StoppedBeforeLearn:
+    """``rlverify train`` runs sent SIGTERM between the start line and ``learn``'s first step, one
+    per ``--out``: the tests of that stop and of the resume hint it prints read the same run, so
+    each folder name is run once."""
+
+    def __init__(self, tmp_path_factory: pytest.TempPathFactory) -> None:
+        self._factory = tmp_path_factory
+        self._runs: dict[str, tuple[int, list[str], Path]] = {}
+
+    def __call__(self, out: str) -> tuple[int, list[str], Path]:
+        """The exit code, the stderr lines and the run folder of the run into ``out``."""
+        if out not in self._runs:
+            where = self._factory.mktemp("stopped-before-learn")
+            child = _Child(where, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out",
+                           out, "--steps", "3000", "--no-progress")  # fmt: skip
+            child.wait_for("signal 15")
+            code, lines = child.release()
+            self._runs[out] = (code, lines, where / out)
+        return self._runs[out]
+
+
+@pytest.fixture(scope="module")
+def stopped_before_learn(tmp_path_factory: pytest.TempPathFactory) -> _StoppedBeforeLearn:
+    return _StoppedBeforeLearn(tmp_path_factory)
+
+
 @pytest.mark.slow
-def test_a_signal_just_before_the_first_step_stops_the_run(tmp_path: Path) -> None:
+def test_a_signal_just_before_the_first_step_stops_the_run(
+    stopped_before_learn: _StoppedBeforeLearn,
+) -> None:
     """SIGTERM between the start line and ``learn``'s first step: the run stops at step 0 with a
     resumable checkpoint (it used to be forgotten, and the whole run trained on). The CI failure
     this reproduces: the concurrent-folder test's SIGTERM landed in that window."""
-    child = _Child(tmp_path, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", "run",
-                   "--steps", "3000", "--no-progress")  # fmt: skip
-    child.wait_for("signal 15")
-    code, lines = child.release()
+    code, lines, run = stopped_before_learn("my run")
     assert code == 128 + signal.SIGTERM, lines
     assert "SIGTERM at step 0 of 3000; checkpoint saved" in lines[-1], lines
-    assert DQN.load(tmp_path / "run" / CHECKPOINT).num_timesteps == 0
-    assert not (tmp_path / "run" / SUMMARY).exists()
+    assert DQN.load(run / CHECKPOINT).num_timesteps == 0
+    assert not (run / SUMMARY).exists()
 
 
 @pytest.mark.parametrize("kind", ["file", "under-a-file", "proc"])
@@ -375,15 +400,12 @@ def test_signals_during_the_save_wait_for_it(
 @pytest.mark.slow
 @pytest.mark.parametrize("out", ["my run", "two\nlines", "it's $HOME; rm -rf x"])
 def test_the_resume_hint_is_a_shell_command_that_gives_back_the_folder(
-    out: str, tmp_path: Path
+    out: str, stopped_before_learn: _StoppedBeforeLearn
 ) -> None:
     """The resume hint is quoted for a POSIX shell: split as a shell would, it gives back the
     command with the --out given, spaces, newlines and quotes included (it used to be pasted in
     as it was, and ran another command)."""
-    child = _Child(tmp_path, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", out,
-                   "--steps", "3000", "--no-progress")  # fmt: skip
-    child.wait_for("signal 15")
-    code, lines = child.release()
+    code, lines, run = stopped_before_learn(out)
     assert code == 128 + signal.SIGTERM, lines
     err = "\n".join(lines)
     assert err.count("resume with: ") == 1, lines
@@ -391,7 +413,7 @@ def test_the_resume_hint_is_a_shell_command_that_gives_back_the_folder(
     assert command == [
         "rlverify", "train", "dqn", "CartPole-v1", "--seed", "0", "--out", out, "--resume",
     ]  # fmt: skip
-    assert DQN.load(tmp_path / out / CHECKPOINT).num_timesteps == 0
+    assert DQN.load(run / CHECKPOINT).num_timesteps == 0
 
 
 @pytest.mark.slow
