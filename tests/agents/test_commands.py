@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import io
 import json
 import os
 import signal
@@ -51,12 +53,39 @@ def _metrics(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if "time" not in k} for row in csv.DictReader(handle)]
 
 
+SHORT_RUN = ("train", "dqn", "CartPole-v1", "--steps", "1200", "--no-progress")
+"""The short DQN run several tests train (with ``--out`` and their options)."""
+
+
+class _SharedShortRuns:
+    """Short runs that several tests read and none changes, each trained once per module: the runs
+    are deterministic, so a second training of the same command would write the same folder."""
+
+    def __init__(self, tmp_path_factory: pytest.TempPathFactory) -> None:
+        self._factory = tmp_path_factory
+        self._runs: dict[tuple[str, ...], tuple[int, str, Path]] = {}
+
+    def __call__(self, *extra: str) -> tuple[int, str, Path]:
+        """The exit code, the standard output and the folder of ``SHORT_RUN`` with ``extra``."""
+        if extra not in self._runs:
+            out = self._factory.mktemp("short-run") / "run"
+            printed = io.StringIO()
+            with contextlib.redirect_stdout(printed):
+                code = main([*SHORT_RUN, "--out", str(out), *extra])
+            self._runs[extra] = (code, printed.getvalue(), out)
+        return self._runs[extra]
+
+
+@pytest.fixture(scope="module")
+def shared_short_runs(tmp_path_factory: pytest.TempPathFactory) -> _SharedShortRuns:
+    return _SharedShortRuns(tmp_path_factory)
+
+
 @pytest.mark.slow
-def test_train_writes_the_run_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "run"
-    code, stdout, _ = _run(
-        capsys, "train", "dqn", "CartPole-v1", "--steps", "1200", "--out", str(out), "--no-progress"
-    )
+def test_train_writes_the_run_directory(
+    shared_short_runs: _SharedShortRuns, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, stdout, out = shared_short_runs()
     assert code == 0
     assert {p.name for p in out.iterdir()} >= {
         CHECKPOINT,
@@ -291,10 +320,7 @@ def _summary(path: Path) -> dict[str, Any]:
 
 
 def _short_run(capsys: pytest.CaptureFixture[str], out: Path, *extra: str) -> tuple[int, str, str]:
-    return _run(
-        capsys, "train", "dqn", "CartPole-v1", "--steps", "1200", "--out", str(out),
-        "--no-progress", *extra,
-    )  # fmt: skip
+    return _run(capsys, *SHORT_RUN, "--out", str(out), *extra)
 
 
 @pytest.mark.slow
@@ -408,27 +434,26 @@ def test_resume_accepts_overrides_the_checkpoint_agrees_with(
 
 @pytest.mark.slow
 def test_eval_every_adds_evaluations_without_changing_the_run(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    shared_short_runs: _SharedShortRuns,
 ) -> None:
     """--eval-every 300 evaluates at steps 300, 600, 900 and the final 1200 into evaluations.csv;
     the run itself (metrics, weights) is bit for bit the one without it, and the last row is the
     summary's evaluation."""
-    code, _, _ = _short_run(capsys, tmp_path / "plain")
+    code, _, plain = shared_short_runs()
     assert code == 0
-    code, _, _ = _short_run(capsys, tmp_path / "evaluated", "--eval-every", "300")
+    code, _, evaluated = shared_short_runs("--eval-every", "300")
     assert code == 0
-    assert _metrics(tmp_path / "plain") == _metrics(tmp_path / "evaluated")
+    assert _metrics(plain) == _metrics(evaluated)
     assert state_equal(
-        agent_state(DQN.load(tmp_path / "plain" / CHECKPOINT)),
-        agent_state(DQN.load(tmp_path / "evaluated" / CHECKPOINT)),
+        agent_state(DQN.load(plain / CHECKPOINT)), agent_state(DQN.load(evaluated / CHECKPOINT))
     )
-    rows = read_evaluations(tmp_path / "evaluated" / EVALUATIONS)
+    rows = read_evaluations(evaluated / EVALUATIONS)
     assert [row["step"] for row in rows] == [300, 600, 900, 1200]
-    summary = _summary(tmp_path / "evaluated")
+    summary = _summary(evaluated)
     assert rows[-1]["mean_return"] == summary["eval_mean_return"]
     assert rows[-1]["train_seconds"] == summary["train_seconds"]
     assert [row["train_seconds"] for row in rows] == sorted(row["train_seconds"] for row in rows)
-    assert [row["step"] for row in read_evaluations(tmp_path / "plain" / EVALUATIONS)] == [1200]
+    assert [row["step"] for row in read_evaluations(plain / EVALUATIONS)] == [1200]
     # Each periodic evaluation scores the policy of its step: the same as evaluating then.
     agent = DQN.from_preset("CartPole-v1")
     agent.learn(1200, callback=lambda a: a.num_timesteps < 600)
@@ -491,11 +516,11 @@ def test_evaluation_time_is_not_training_time(
 
 @pytest.mark.slow
 def test_resume_keeps_the_evaluations_up_to_the_checkpoint(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], shared_short_runs: _SharedShortRuns
 ) -> None:
     """A run stopped at 600 steps with evaluations every 300 and resumed to 1200 has the same
     evaluations as the uninterrupted run, even when rows after the checkpoint were written."""
-    code, _, _ = _short_run(capsys, tmp_path / "whole", "--eval-every", "300")
+    code, _, whole = shared_short_runs("--eval-every", "300")
     assert code == 0
     part = tmp_path / "part"
     code, _, _ = _short_run(capsys, part, "--eval-every", "300", "--steps", "600")
@@ -509,7 +534,7 @@ def test_resume_keeps_the_evaluations_up_to_the_checkpoint(
         return [(r["step"], r["mean_return"]) for r in read_evaluations(path / EVALUATIONS)]
 
     # The stopped run's final evaluation at 600 is a row of its own, as a periodic one would be.
-    assert scores(part) == scores(tmp_path / "whole")
+    assert scores(part) == scores(whole)
 
 
 def test_time_to_threshold_is_the_first_evaluation_at_or_above_it() -> None:
