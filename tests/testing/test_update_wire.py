@@ -310,8 +310,12 @@ def test_a_step_that_takes_the_context_gets_it_in_the_child(install: bool) -> No
     from tests.testing.test_step_context import _own_noise_td3
 
     step = _own_noise_td3(install=install)
-    here = _text(lambda: check_update("td3", step, max_examples=10))
-    there = _text(lambda: check_update("td3", _remote(step), max_examples=10))
+    # Left to its own draws the step fails here and there, on other cases: caught or not is each
+    # first search's verdict, so those two are not shrunk (the in-process check of the same step
+    # in tests/testing/test_step_context.py shrinks); with the noise installed both shrink.
+    shrink = install
+    here = _text(lambda: check_update("td3", step, max_examples=10, shrink=shrink))
+    there = _text(lambda: check_update("td3", _remote(step), max_examples=10, shrink=shrink))
     if install:
         assert there == here
     else:
