@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -228,48 +227,52 @@ def test_non_finite_loss_is_one_line_and_keeps_the_checkpoint(
     assert DQN.load(out / CHECKPOINT).num_timesteps == 1100
 
 
+# ``rlverify train`` in a child that sends itself SIGTERM once the step named by its first argument
+# has ended: the signal arrives mid-run at that step on any machine, however loaded, without a sleep.
+_SIGTERM_AT_STEP = """
+import os, signal, sys
+from rlverify.agents import loop
+
+at, argv = int(sys.argv[1]), sys.argv[2:]
+real_take_step = loop.take_step
+
+def take_step(agent, env, buffer):
+    real_take_step(agent, env, buffer)
+    if agent.num_timesteps == at:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+loop.take_step = take_step
+from rlverify.cli import main
+sys.exit(main(argv))
+"""
+
+
 @pytest.mark.slow
 def test_sigterm_saves_and_resume_equals_uninterrupted(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """SIGTERM mid-run: exit 143, a one-line resume hint, a complete checkpoint; --resume then ends
-    exactly where the uninterrupted run ends (metrics.csv and every saved state)."""
-    steps = "2500"
+    """SIGTERM mid-run: exit 143, a one-line resume hint, a complete checkpoint at the step the
+    signal came in; --resume then ends exactly where the uninterrupted run ends (metrics.csv and
+    every saved state)."""
+    steps, at = "2500", 1000
     interrupted = tmp_path / "interrupted"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "rlverify",
-            "train",
-            "dqn",
-            "CartPole-v1",
-            "--steps",
-            steps,
-            "--out",
-            str(interrupted),
-            "--no-progress",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+    argv = ["train", "dqn", "CartPole-v1", "--steps", steps, "--out", str(interrupted)]
+    process = subprocess.run(
+        [sys.executable, "-c", _SIGTERM_AT_STEP, str(at), *argv, "--no-progress"],
+        capture_output=True,
         text=True,
-        env=env,
+        timeout=300,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
-    assert process.stdout is not None
-    assert "training DQN on CartPole-v1" in process.stdout.readline()
-    time.sleep(0.6)
-    process.send_signal(signal.SIGTERM)
-    _, stderr = process.communicate(timeout=60)
-    if process.returncode == 0:
-        pytest.skip("the run finished before the signal arrived (machine too fast)")
-    assert process.returncode == 128 + signal.SIGTERM
+    stderr = process.stderr
+    assert "training DQN on CartPole-v1" in process.stdout
+    assert process.returncode == 128 + signal.SIGTERM, stderr
     lines = stderr.strip().splitlines()
     assert len(lines) == 1, stderr
-    assert "SIGTERM at step" in lines[0]
+    assert f"SIGTERM at step {at}" in lines[0]
     assert f"rlverify train dqn CartPole-v1 --seed 0 --out {interrupted} --resume" in lines[0]
     stopped = DQN.load(interrupted / CHECKPOINT)
-    assert 0 < stopped.num_timesteps < int(steps)
+    assert stopped.num_timesteps == at
 
     code, _, _ = _run(
         capsys,
