@@ -35,7 +35,10 @@ def test_the_readme_test_command_is_what_ci_runs() -> None:
     [command] = _commands(_sections(README)["Tests"])
     assert command[command.index("&&") + 1 :] == ["nox"]
     ci = (ROOT / ".ci" / "run").read_text("utf-8")
-    assert re.search(r'^stage "README test command: nox" "\$nox"$', ci, flags=re.MULTILINE)
+    # The first line that runs nox names the README's command and passes nox no argument (it may
+    # run beside another stage, in a `together` group).
+    [first] = [line for line in ci.splitlines() if '"$nox' in line][:1]
+    assert re.fullmatch(r'\s*(stage )?"README test command: nox" "\$nox"( \\)?', first), first
 
 
 @pytest.mark.parametrize(
