@@ -5,12 +5,14 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import functools
 import io
 import json
 import os
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -56,33 +58,29 @@ SHORT_RUN = ("train", "dqn", "CartPole-v1", "--steps", "1200", "--no-progress")
 """The short DQN run several tests train (with ``--out`` and their options)."""
 
 
-class _SharedShortRuns:
-    """Short runs that several tests read and none changes, each trained once per module: the runs
-    are deterministic, so a second training of the same command would write the same folder."""
-
-    def __init__(self, tmp_path_factory: pytest.TempPathFactory) -> None:
-        self._factory = tmp_path_factory
-        self._runs: dict[tuple[str, ...], tuple[int, str, Path]] = {}
-
-    def __call__(self, *extra: str) -> tuple[int, str, Path]:
-        """The exit code, the standard output and the folder of ``SHORT_RUN`` with ``extra``."""
-        if extra not in self._runs:
-            out = self._factory.mktemp("short-run") / "run"
-            printed = io.StringIO()
-            with contextlib.redirect_stdout(printed):
-                code = main([*SHORT_RUN, "--out", str(out), *extra])
-            self._runs[extra] = (code, printed.getvalue(), out)
-        return self._runs[extra]
+ShortRun = Callable[..., tuple[int, str, Path]]
+"""``SHORT_RUN`` with the given extra arguments: its exit code, standard output and run folder."""
 
 
 @pytest.fixture(scope="module")
-def shared_short_runs(tmp_path_factory: pytest.TempPathFactory) -> _SharedShortRuns:
-    return _SharedShortRuns(tmp_path_factory)
+def shared_short_runs(tmp_path_factory: pytest.TempPathFactory) -> ShortRun:
+    """Short runs that several tests read and none changes, each trained once per module: the runs
+    are deterministic, so a second training of the same command would write the same folder."""
+
+    @functools.cache
+    def run(*extra: str) -> tuple[int, str, Path]:
+        out = tmp_path_factory.mktemp("short-run") / "run"
+        printed = io.StringIO()
+        with contextlib.redirect_stdout(printed):
+            code = main([*SHORT_RUN, "--out", str(out), *extra])
+        return code, printed.getvalue(), out
+
+    return run
 
 
 @pytest.mark.slow
 def test_train_writes_the_run_directory(
-    shared_short_runs: _SharedShortRuns, capsys: pytest.CaptureFixture[str]
+    shared_short_runs: ShortRun, capsys: pytest.CaptureFixture[str]
 ) -> None:
     code, stdout, out = shared_short_runs()
     assert code == 0
@@ -437,7 +435,7 @@ def test_resume_accepts_overrides_the_checkpoint_agrees_with(
 
 @pytest.mark.slow
 def test_eval_every_adds_evaluations_without_changing_the_run(
-    shared_short_runs: _SharedShortRuns,
+    shared_short_runs: ShortRun,
 ) -> None:
     """--eval-every 300 evaluates at steps 300, 600, 900 and the final 1200 into evaluations.csv;
     the run itself (metrics, weights) is bit for bit the one without it, and the last row is the
@@ -519,7 +517,7 @@ def test_evaluation_time_is_not_training_time(
 
 @pytest.mark.slow
 def test_resume_keeps_the_evaluations_up_to_the_checkpoint(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], shared_short_runs: _SharedShortRuns
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], shared_short_runs: ShortRun
 ) -> None:
     """A run stopped at 600 steps with evaluations every 300 and resumed to 1200 has the same
     evaluations as the uninterrupted run, even when rows after the checkpoint were written."""

@@ -8,6 +8,7 @@ sent its signals and creates a flag file.
 from __future__ import annotations
 
 import errno
+import functools
 import json
 import os
 import shlex
@@ -18,6 +19,7 @@ import sys
 import textwrap
 import time
 from collections import namedtuple
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -194,35 +196,31 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(
     )
 
 
-class _StoppedBeforeLearn:
+StoppedRun = Callable[[str], tuple[int, list[str], Path]]
+"""The run into the given ``--out``: its exit code, its stderr lines and its run folder."""
+
+
+@pytest.fixture(scope="module")
+def stopped_before_learn(tmp_path_factory: pytest.TempPathFactory) -> StoppedRun:
     """``rlverify train`` runs sent SIGTERM between the start line and ``learn``'s first step, one
     per ``--out``: the tests of that stop and of the resume hint it prints read the same run, so
     each folder name is run once."""
 
-    def __init__(self, tmp_path_factory: pytest.TempPathFactory) -> None:
-        self._factory = tmp_path_factory
-        self._runs: dict[str, tuple[int, list[str], Path]] = {}
+    @functools.cache
+    def run(out: str) -> tuple[int, list[str], Path]:
+        where = tmp_path_factory.mktemp("stopped-before-learn")
+        child = _Child(where, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", out,
+                       "--steps", "3000", "--no-progress")  # fmt: skip
+        child.wait_for("signal 15")
+        code, lines = child.release()
+        return code, lines, where / out
 
-    def __call__(self, out: str) -> tuple[int, list[str], Path]:
-        """The exit code, the stderr lines and the run folder of the run into ``out``."""
-        if out not in self._runs:
-            where = self._factory.mktemp("stopped-before-learn")
-            child = _Child(where, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out",
-                           out, "--steps", "3000", "--no-progress")  # fmt: skip
-            child.wait_for("signal 15")
-            code, lines = child.release()
-            self._runs[out] = (code, lines, where / out)
-        return self._runs[out]
-
-
-@pytest.fixture(scope="module")
-def stopped_before_learn(tmp_path_factory: pytest.TempPathFactory) -> _StoppedBeforeLearn:
-    return _StoppedBeforeLearn(tmp_path_factory)
+    return run
 
 
 @pytest.mark.slow
 def test_a_signal_just_before_the_first_step_stops_the_run(
-    stopped_before_learn: _StoppedBeforeLearn,
+    stopped_before_learn: StoppedRun,
 ) -> None:
     """SIGTERM between the start line and ``learn``'s first step: the run stops at step 0 with a
     resumable checkpoint (it used to be forgotten, and the whole run trained on). The CI failure
@@ -400,7 +398,7 @@ def test_signals_during_the_save_wait_for_it(
 @pytest.mark.slow
 @pytest.mark.parametrize("out", ["my run", "two\nlines", "it's $HOME; rm -rf x"])
 def test_the_resume_hint_is_a_shell_command_that_gives_back_the_folder(
-    out: str, stopped_before_learn: _StoppedBeforeLearn
+    out: str, stopped_before_learn: StoppedRun
 ) -> None:
     """The resume hint is quoted for a POSIX shell: split as a shell would, it gives back the
     command with the --out given, spaces, newlines and quotes included (it used to be pasted in

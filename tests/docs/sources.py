@@ -13,6 +13,6 @@ def doc_sources(*suffixes: str) -> list[Path]:
     ``docs/_build``: a Sphinx build may be writing there while the tests read the sources."""
     found: list[Path] = []
     for folder, subfolders, files in os.walk(DOCS):
-        subfolders[:] = sorted(name for name in subfolders if name != "_build")
+        subfolders[:] = [name for name in subfolders if name != "_build"]
         found += (Path(folder, name) for name in files if name.endswith(suffixes))
     return sorted(found)
