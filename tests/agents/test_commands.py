@@ -8,10 +8,7 @@ import dataclasses
 import functools
 import io
 import json
-import os
 import signal
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
@@ -32,6 +29,7 @@ from rlverify.agents.config import replace_config
 from rlverify.agents.presets import THRESHOLDS
 from rlverify.cli import main
 from tests.agents.conftest import NAN_REWARD_ENV, agent_state, state_equal
+from tests.agents.hooked_child import Child
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -227,24 +225,6 @@ def test_non_finite_loss_is_one_line_and_keeps_the_checkpoint(
 
 # ``rlverify train`` in a child that sends itself SIGTERM once the step named by its first argument
 # has ended: the signal arrives mid-run at that step on any machine, however loaded, without a sleep.
-_SIGTERM_AT_STEP = """
-import os, signal, sys
-from rlverify.agents import loop
-
-at, argv = int(sys.argv[1]), sys.argv[2:]
-real_take_step = loop.take_step
-
-def take_step(agent, env, buffer):
-    real_take_step(agent, env, buffer)
-    if agent.num_timesteps == at:
-        os.kill(os.getpid(), signal.SIGTERM)
-
-loop.take_step = take_step
-from rlverify.cli import main
-sys.exit(main(argv))
-"""
-
-
 @pytest.mark.slow
 def test_sigterm_saves_and_resume_equals_uninterrupted(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -255,18 +235,11 @@ def test_sigterm_saves_and_resume_equals_uninterrupted(
     steps, at = "2500", 1000
     interrupted = tmp_path / "interrupted"
     argv = ["train", "dqn", "CartPole-v1", "--steps", steps, "--out", str(interrupted)]
-    process = subprocess.run(
-        [sys.executable, "-c", _SIGTERM_AT_STEP, str(at), *argv, "--no-progress"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    stderr = process.stderr
-    assert "training DQN on CartPole-v1" in process.stdout
-    assert process.returncode == 128 + signal.SIGTERM, stderr
-    lines = stderr.strip().splitlines()
-    assert len(lines) == 1, stderr
+    child = Child(tmp_path, f"sigterm-at-step:{at}", *argv, "--no-progress")
+    child.wait_for(f"training DQN on CartPole-v1 (seed 0) to step {steps} in {interrupted}")
+    code, lines = child.release()
+    assert code == 128 + signal.SIGTERM, lines
+    assert len(lines) == 1, lines
     assert f"SIGTERM at step {at}" in lines[0]
     assert f"rlverify train dqn CartPole-v1 --seed 0 --out {interrupted} --resume" in lines[0]
     stopped = DQN.load(interrupted / CHECKPOINT)

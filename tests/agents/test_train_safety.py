@@ -1,8 +1,8 @@
 """``rlverify train`` against hostile run folders, concurrent runs and signals at bad moments.
 
-The subprocess tests never rely on timing: a hook in the child announces the moment the test waits
-for (a save started, the env stuck, the final evaluation begun) and holds there until the test has
-sent its signals and creates a flag file.
+The subprocess tests never rely on timing: each runs ``rlverify`` in a child with a hook
+(:mod:`tests.agents.hooked_child`) that announces the moment the test waits for and holds there
+until the test has sent its signals.
 """
 
 from __future__ import annotations
@@ -10,13 +10,10 @@ from __future__ import annotations
 import errno
 import functools
 import json
-import os
 import shlex
 import shutil
 import signal
-import subprocess
 import sys
-import textwrap
 import time
 from collections import namedtuple
 from collections.abc import Callable
@@ -31,6 +28,7 @@ from rlverify.agents import DQN
 from rlverify.agents.commands import CHECKPOINT, SUMMARY
 from rlverify.agents.runfolder import LOCK
 from rlverify.cli import main
+from tests.agents.hooked_child import Child
 from tests.helpers import NOT_A_FILE, put_not_a_file
 
 
@@ -47,127 +45,6 @@ def _one_line_error(code: int, err: str) -> str:
     return lines[0]
 
 
-_HOOKS = textwrap.dedent(
-    """
-    import sys, time
-    from pathlib import Path
-
-    hook, flag, *argv = sys.argv[1:]
-
-    import signal
-    real_signal = signal.signal
-    def announcing(signum, handler):
-        # Every Python handler installed says when it has run: the test waits for that line before
-        # it sends the next signal (two signals sent at once may reach a handler only once, and a
-        # signal sent while a handler runs may run its own handler inside that one, first).
-        if not callable(handler):
-            return real_signal(signum, handler)
-        def announce(number, frame):
-            try:
-                return handler(number, frame)
-            finally:
-                print(f"signal {number}", flush=True)
-        announce.inner = handler
-        previous = real_signal(signum, announce)
-        return getattr(previous, "inner", previous)
-    signal.signal = announcing
-    real_getsignal = signal.getsignal
-    signal.getsignal = lambda signum: getattr(real_getsignal(signum), "inner", real_getsignal(signum))
-
-    def wait(what):
-        print(what, flush=True)
-        deadline = time.monotonic() + 120
-        while not Path(flag).exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
-
-    if hook == "slow-save":
-        import torch
-        real_save = torch.save
-        def save(*args, **kwargs):
-            wait("saving")
-            return real_save(*args, **kwargs)
-        torch.save = save
-    elif hook == "slow-start":
-        import gymnasium
-        real_make = gymnasium.make
-        def make(*args, **kwargs):
-            wait("starting")
-            return real_make(*args, **kwargs)
-        gymnasium.make = make
-    elif hook == "slow-evaluate":
-        from rlverify.agents.base import OffPolicyAgent
-        real_evaluate = OffPolicyAgent.evaluate
-        def evaluate(self, *args, **kwargs):
-            wait("evaluating")
-            return real_evaluate(self, *args, **kwargs)
-        OffPolicyAgent.evaluate = evaluate
-    elif hook == "signal-before-learn":
-        import os
-        from rlverify.agents.base import OffPolicyAgent
-        real_learn = OffPolicyAgent.learn
-        def learn(self, *args, **kwargs):
-            # SIGTERM after the start line, before the first step: the window the CLI's handler
-            # is already installed in but ``learn`` has not started.
-            os.kill(os.getpid(), signal.SIGTERM)
-            return real_learn(self, *args, **kwargs)
-        OffPolicyAgent.learn = learn
-    elif hook == "stuck-env":
-        import gymnasium
-        from gymnasium.envs.classic_control.cartpole import CartPoleEnv
-        calls = [0]
-        class Stuck(CartPoleEnv):
-            def step(self, action):
-                calls[0] += 1
-                if calls[0] == 300:
-                    wait("stuck")
-                return super().step(action)
-        gymnasium.register("RlverifyStuck-v0", entry_point=Stuck, max_episode_steps=500)
-
-    from rlverify.cli import main
-    sys.exit(main(argv))
-    """
-)
-
-
-class _Child:
-    """``rlverify`` in a child process with one of the hooks above."""
-
-    def __init__(self, tmp_path: Path, hook: str, *argv: str) -> None:
-        self.flag = tmp_path / "go"
-        self.process = subprocess.Popen(
-            [sys.executable, "-c", _HOOKS, hook, str(self.flag), *argv],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=tmp_path,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-
-    def wait_for(self, line: str) -> None:
-        """Read the child's output up to ``line`` (it blocks there until :meth:`release`)."""
-        assert self.process.stdout is not None
-        for _ in range(50):
-            got = self.process.stdout.readline()
-            if not got:
-                break
-            if got.strip() == line:
-                return
-        self.process.kill()
-        raise AssertionError(f"the child never said {line!r}: {self.process.communicate()}")
-
-    def signal(self, *signums: int, handled: bool = True) -> None:
-        """Send each signal, and (``handled``) wait until a handler in the child has run for it."""
-        for signum in signums:
-            self.process.send_signal(signum)
-            if handled:
-                self.wait_for(f"signal {signum}")
-
-    def release(self) -> tuple[int, list[str]]:
-        self.flag.write_text("go")
-        _, err = self.process.communicate(timeout=300)
-        return self.process.returncode, err.strip().splitlines()
-
-
 # -- folders --------------------------------------------------------------------------------------
 
 
@@ -177,7 +54,7 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(
 ) -> None:
     """Two runs into one folder at once: the second refuses in one line with the first's PID and
     touches nothing; the first goes on and its run is whole."""
-    first = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
+    first = Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
                    "--no-progress")  # fmt: skip
     first.wait_for("training DQN on CartPole-v1 (seed 0) to step 60000 in run")
     code, _, err = _run(capsys, "train", "dqn", "CartPole-v1", "--seed", "1", "--out",
@@ -209,7 +86,7 @@ def stopped_before_learn(tmp_path_factory: pytest.TempPathFactory) -> StoppedRun
     @functools.cache
     def run(out: str) -> tuple[int, list[str], Path]:
         where = tmp_path_factory.mktemp("stopped-before-learn")
-        child = _Child(where, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", out,
+        child = Child(where, "signal-before-learn", "train", "dqn", "CartPole-v1", "--out", out,
                        "--steps", "3000", "--no-progress")  # fmt: skip
         child.wait_for("signal 15")
         code, lines = child.release()
@@ -373,7 +250,7 @@ def test_signals_during_the_save_wait_for_it(
     said in one line. The run exits with the first signal's code, the checkpoint loads, and no
     temporary file is left. SIGHUP (a closed terminal) is one of them: it used to end the process
     unsaved, without a line."""
-    child = _Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
+    child = Child(tmp_path, "slow-save", "train", "dqn", "CartPole-v1", "--out", "run",
                    "--no-progress")  # fmt: skip
     child.wait_for("training DQN on CartPole-v1 (seed 0) to step 60000 in run")
     child.signal(first)
@@ -418,7 +295,7 @@ def test_the_resume_hint_is_a_shell_command_that_gives_back_the_folder(
 def test_a_second_ctrl_c_stops_a_stuck_step_and_saves_the_one_before(tmp_path: Path) -> None:
     """An env step that never returns: the first Ctrl-C cannot stop between steps; the second
     stops at once, the stuck step is taken back, and the run is saved at the step before."""
-    child = _Child(tmp_path, "stuck-env", "train", "dqn", "RlverifyStuck-v0", "--out", "run",
+    child = Child(tmp_path, "stuck-env", "train", "dqn", "RlverifyStuck-v0", "--out", "run",
                    "--no-progress")  # fmt: skip
     child.wait_for("stuck")
     child.signal(signal.SIGINT, signal.SIGINT)
@@ -432,7 +309,7 @@ def test_a_second_ctrl_c_stops_a_stuck_step_and_saves_the_one_before(tmp_path: P
 
 @pytest.mark.slow
 def test_ctrl_c_while_starting_is_one_line(tmp_path: Path) -> None:
-    child = _Child(tmp_path, "slow-start", "train", "dqn", "CartPole-v1", "--out", "run")
+    child = Child(tmp_path, "slow-start", "train", "dqn", "CartPole-v1", "--out", "run")
     child.wait_for("starting")
     child.signal(signal.SIGINT, handled=False)  # Python's own handler, installed before the hook
     code, lines = child.release()
@@ -447,7 +324,7 @@ def test_ctrl_c_in_the_final_evaluation_writes_summary_json_without_it(
     """Ctrl-C while the trained run is evaluated: one line, the checkpoint of the last step, and a
     summary.json whose evaluation is null; --resume then only evaluates, ending as a whole run."""
     # Without keep-best, whose scoring at the last step would be the first evaluation to run.
-    child = _Child(tmp_path, "slow-evaluate", "train", "dqn", "CartPole-v1", "--steps", "60",
+    child = Child(tmp_path, "slow-evaluate", "train", "dqn", "CartPole-v1", "--steps", "60",
                    "--out", "run", "--no-progress", "--set", "keep_best_every=None")  # fmt: skip
     child.wait_for("evaluating")
     child.signal(signal.SIGINT)
