@@ -73,11 +73,14 @@ def _exported(init: Path) -> set[str]:
     return names
 
 
-def _defined(path: Path, qualname: str) -> bool:
-    """Whether ``qualname`` (``f`` or ``Class.f``) is a function defined in ``path``."""
+def _defined(path: Path, qualname: str, parsed: dict[Path, list[ast.stmt]]) -> bool:
+    """Whether ``qualname`` (``f`` or ``Class.f``) is a function defined in ``path``; ``parsed``
+    keeps each file's statements, so that one call of the caller reads a test file once."""
     if not path.exists():
         return False
-    body: list[ast.stmt] = ast.parse(path.read_text(encoding="utf-8")).body
+    if path not in parsed:
+        parsed[path] = ast.parse(path.read_text(encoding="utf-8")).body
+    body = parsed[path]
     *owners, name = qualname.split(".")
     for owner in owners:
         classes = [n for n in body if isinstance(n, ast.ClassDef) and n.name == owner]
@@ -162,9 +165,10 @@ def page_problems(
             )
         if not equation.symbols:
             problems.append(f"equation {name!r} names no symbols: its page has no symbol table")
+    parsed: dict[Path, list[ast.stmt]] = {}
     for page in planned:
         for test in page.tests:
-            if not _defined(repo.root / test.path, test.qualname):
+            if not _defined(repo.root / test.path, test.qualname, parsed):
                 problems.append(f"{page.docname} names {test.nodeid}, which does not exist")
             elif not test.collected or not test.statement:
                 problems.append(
