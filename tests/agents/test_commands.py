@@ -223,8 +223,9 @@ def test_non_finite_loss_is_one_line_and_keeps_the_checkpoint(
     assert DQN.load(out / CHECKPOINT).num_timesteps == 1100
 
 
-# ``rlverify train`` in a child that sends itself SIGTERM once the step named by its first argument
-# has ended: the signal arrives mid-run at that step on any machine, however loaded, without a sleep.
+# ``rlverify train`` in a child that sends itself SIGTERM once step ``at`` has ended (the
+# ``sigterm-at-step`` hook): the signal arrives mid-run at that step on any machine, however loaded,
+# without a sleep.
 @pytest.mark.slow
 def test_sigterm_saves_and_resume_equals_uninterrupted(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
