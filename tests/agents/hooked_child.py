@@ -47,27 +47,23 @@ HOOKS = textwrap.dedent(
         while not Path(flag).exists() and time.monotonic() < deadline:
             time.sleep(0.01)
 
+    def hold_before(owner, name, what):
+        # ``owner.name`` (a function, or a method of a class) first announces ``what`` and waits.
+        real = getattr(owner, name)
+        def held(*args, **kwargs):
+            wait(what)
+            return real(*args, **kwargs)
+        setattr(owner, name, held)
+
     if hook == "slow-save":
         import torch
-        real_save = torch.save
-        def save(*args, **kwargs):
-            wait("saving")
-            return real_save(*args, **kwargs)
-        torch.save = save
+        hold_before(torch, "save", "saving")
     elif hook == "slow-start":
         import gymnasium
-        real_make = gymnasium.make
-        def make(*args, **kwargs):
-            wait("starting")
-            return real_make(*args, **kwargs)
-        gymnasium.make = make
+        hold_before(gymnasium, "make", "starting")
     elif hook == "slow-evaluate":
         from rlverify.agents.base import OffPolicyAgent
-        real_evaluate = OffPolicyAgent.evaluate
-        def evaluate(self, *args, **kwargs):
-            wait("evaluating")
-            return real_evaluate(self, *args, **kwargs)
-        OffPolicyAgent.evaluate = evaluate
+        hold_before(OffPolicyAgent, "evaluate", "evaluating")
     elif hook == "signal-before-learn":
         import os
         from rlverify.agents.base import OffPolicyAgent
